@@ -1,0 +1,83 @@
+#version 450
+// optim_schedule: second pass of the gradient norm and the per-step optimiser decisions, on the
+// GPU so that many steps can run in one submit with no host round trip.
+//   norm  = sqrt(sum of partial sums);  skip the step if any gradient was non-finite
+//   scale = max_norm > 0 ? min(1, max_norm / norm) : 1           (global-norm clipping)
+//   t     = number of applied steps including this one (skipped steps do not advance t)
+//   lr    = lr0 * (lr_final / lr0)^(min(t-1, decay_steps) / decay_steps) * min(1, t / warmup)
+//   bc1   = 1 - beta1^t, bc2 = 1 - beta2^t                         (Adam bias corrections)
+// State layout (uint/float words): 0 step, 1 skipped, 2 grad_norm, 3 lr, 4 scale, 5 skip_now,
+// 6 bc1, 7 bc2 (mirrored by engine/src/kernels/optim_schedule.rs).
+//
+// Dispatch: exactly one workgroup. Bindings: 0 partials (read), 1 state (read-write).
+// Specialization: 0 WG. Push: groups, lr0, lr_final, decay_steps, warmup_steps, max_norm,
+// beta1, beta2.
+layout(constant_id = 0) const int WG = 64;
+layout(local_size_x_id = 0) in;
+
+layout(std430, set = 0, binding = 0) readonly buffer Partials { float partials[]; };
+layout(std430, set = 0, binding = 1) buffer State {
+    uint step;
+    uint skipped;
+    float grad_norm;
+    float lr;
+    float scale;
+    uint skip_now;
+    float bc1;
+    float bc2;
+} st;
+
+layout(push_constant) uniform Push {
+    uint groups;
+    float lr0;
+    float lr_final;
+    uint decay_steps;
+    uint warmup_steps;
+    float max_norm;
+    float beta1;
+    float beta2;
+} pc;
+
+shared float s_sum[WG];
+shared float s_bad[WG];
+
+void main() {
+    uint lid = gl_LocalInvocationID.x;
+    float sum = 0.0;
+    float bad = 0.0;
+    for (uint g = lid; g < pc.groups; g += uint(WG)) {
+        sum += partials[2u * g];
+        bad += partials[2u * g + 1u];
+    }
+    s_sum[lid] = sum;
+    s_bad[lid] = bad;
+    barrier();
+    for (uint h = uint(WG) / 2u; h > 0u; h >>= 1u) {
+        if (lid < h) {
+            s_sum[lid] += s_sum[lid + h];
+            s_bad[lid] += s_bad[lid + h];
+        }
+        barrier();
+    }
+    if (lid != 0u) return;
+
+    float norm = sqrt(s_sum[0]);
+    st.grad_norm = norm;
+    if (s_bad[0] > 0.0) {
+        st.skip_now = 1u;
+        st.skipped += 1u;
+        return;
+    }
+    st.skip_now = 0u;
+    uint t = st.step + 1u;
+    st.step = t;
+    float scale = 1.0;
+    if (pc.max_norm > 0.0 && norm > pc.max_norm) scale = pc.max_norm / norm;
+    st.scale = scale;
+    float progress = pc.decay_steps > 0u ? float(min(t - 1u, pc.decay_steps)) / float(pc.decay_steps) : 0.0;
+    float lr = pc.lr0 * pow(pc.lr_final / pc.lr0, progress);
+    if (pc.warmup_steps > 0u) lr *= min(1.0, float(t) / float(pc.warmup_steps));
+    st.lr = lr;
+    st.bc1 = 1.0 - pow(pc.beta1, float(t));
+    st.bc2 = 1.0 - pow(pc.beta2, float(t));
+}
