@@ -1,1 +1,14 @@
-//! placeholder
+//! scatternerf: a Vulkan compute engine for ScatterNeRF (ICCV 2023).
+//!
+//! This crate holds the GPU layer ([`gpu`]), one Rust module per SPIR-V kernel ([`kernels`]),
+//! the parameter layouts ([`model`]), the GPU networks and optimiser built from the kernels
+//! ([`network`]) and the f64 reference that specifies every kernel ([`reference`]).
+
+pub mod error;
+pub mod gpu;
+pub mod kernels;
+pub mod model;
+pub mod network;
+pub mod reference;
+
+pub use error::{Error, Result};

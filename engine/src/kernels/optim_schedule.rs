@@ -1,0 +1,100 @@
+//! `optim_schedule.comp`: second pass of the gradient norm and the per-step optimiser
+//! decisions (skip on non-finite, clip scale, learning rate, bias corrections), on the GPU.
+
+use crate::gpu::{Access, BindingDecl, BindingKind, BufferSlice, KernelDecl};
+
+/// Workgroup size.
+pub const WG: u32 = 64;
+
+/// The kernel.
+pub static DECL: KernelDecl = KernelDecl {
+    name: "optim_schedule",
+    spirv: super::spv!("optim_schedule"),
+    bindings: &[
+        BindingDecl { name: "partials", kind: BindingKind::Storage, access: Access::Read },
+        BindingDecl { name: "state", kind: BindingKind::Storage, access: Access::ReadWrite },
+    ],
+    push_size: 32,
+    spec_count: 1,
+};
+
+/// The optimiser state words, as the kernel keeps them.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct State {
+    /// Applied steps.
+    pub step: u32,
+    /// Skipped steps (non-finite gradients).
+    pub skipped: u32,
+    /// Global gradient norm of the last step (before clipping).
+    pub grad_norm: f32,
+    /// Learning rate of the last applied step.
+    pub lr: f32,
+    /// Clip scale of the last applied step.
+    pub scale: f32,
+    /// 1 if the last step was skipped.
+    pub skip_now: u32,
+    /// 1 - beta1^t.
+    pub bc1: f32,
+    /// 1 - beta2^t.
+    pub bc2: f32,
+}
+
+/// Bytes of [`State`].
+pub const STATE_BYTES: u64 = 32;
+const _: () = assert!(std::mem::size_of::<State>() == STATE_BYTES as usize);
+
+impl State {
+    /// Decodes the state from 8 little-endian words.
+    pub fn from_bytes(b: &[u8]) -> State {
+        let w = |i: usize| u32::from_le_bytes([b[4 * i], b[4 * i + 1], b[4 * i + 2], b[4 * i + 3]]);
+        State {
+            step: w(0),
+            skipped: w(1),
+            grad_norm: f32::from_bits(w(2)),
+            lr: f32::from_bits(w(3)),
+            scale: f32::from_bits(w(4)),
+            skip_now: w(5),
+            bc1: f32::from_bits(w(6)),
+            bc2: f32::from_bits(w(7)),
+        }
+    }
+}
+
+/// Push constants.
+#[repr(C)]
+#[derive(Debug, Clone, Copy)]
+pub struct Push {
+    /// Partials to add (grad_norm::GROUPS).
+    pub groups: u32,
+    /// Initial learning rate.
+    pub lr0: f32,
+    /// Learning rate reached after `decay_steps`.
+    pub lr_final: f32,
+    /// Steps of exponential decay (0: constant).
+    pub decay_steps: u32,
+    /// Steps of linear warm-up (0: none).
+    pub warmup_steps: u32,
+    /// Global-norm clip threshold (0: no clipping).
+    pub max_norm: f32,
+    /// Adam beta1.
+    pub beta1: f32,
+    /// Adam beta2.
+    pub beta2: f32,
+}
+super::push_size!(Push, 32);
+
+/// Named buffers.
+pub struct Bindings {
+    /// Output of grad_norm.
+    pub partials: BufferSlice,
+    /// The 32-byte optimiser state.
+    pub state: BufferSlice,
+}
+
+impl Bindings {
+    /// In binding order.
+    pub fn slices(&self) -> [BufferSlice; 2] {
+        [self.partials, self.state]
+    }
+}

@@ -1,0 +1,8 @@
+//! GPU networks and the optimiser, composed from the kernels: the MLP with its two
+//! implementations (per-layer and fused) and the AdamW step.
+
+mod adam;
+mod mlp;
+
+pub use adam::{Adam, AdamBuffers, AdamConfig};
+pub use mlp::{Mlp, MlpBuffers, MlpPath, PathChoice, PathMeasurement};

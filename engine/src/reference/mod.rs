@@ -1,0 +1,6 @@
+//! The plain-Rust f64 reference: the executable specification of every kernel. Small named
+//! steps, each with its analytic backward; GPU tests compare against these, and these are
+//! checked against central finite differences.
+
+pub mod adam;
+pub mod mlp;
