@@ -10,5 +10,6 @@ pub mod kernels;
 pub mod model;
 pub mod network;
 pub mod reference;
+pub mod testing;
 
 pub use error::{Error, Result};

@@ -25,6 +25,8 @@ layout(std430, set = 0, binding = 4) readonly buffer State {
     uint skip_now;
     float bc1;
     float bc2;
+    float sum1;
+    float sum2;
 } st;
 
 layout(push_constant) uniform Push {

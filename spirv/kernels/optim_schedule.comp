@@ -5,9 +5,12 @@
 //   scale = max_norm > 0 ? min(1, max_norm / norm) : 1           (global-norm clipping)
 //   t     = number of applied steps including this one (skipped steps do not advance t)
 //   lr    = lr0 * (lr_final / lr0)^(min(t-1, decay_steps) / decay_steps) * min(1, t / warmup)
-//   bc1   = 1 - beta1^t, bc2 = 1 - beta2^t                         (Adam bias corrections)
+//   bc    = 1 - beta^t                                              (Adam bias corrections)
+// 1 - beta^t cancels catastrophically in f32 for beta2 = 0.999 (and pow() is approximate on
+// some drivers), so it is computed as (1 - beta) * S_t with S_t = 1 + beta * S_{t-1}, a sum of
+// positive terms: (1 - beta) is exact in f32 (Sterbenz) and S_t has relative error ~t*2^-24.
 // State layout (uint/float words): 0 step, 1 skipped, 2 grad_norm, 3 lr, 4 scale, 5 skip_now,
-// 6 bc1, 7 bc2 (mirrored by engine/src/kernels/optim_schedule.rs).
+// 6 bc1, 7 bc2, 8 sum1, 9 sum2 (mirrored by engine/src/kernels/optim_schedule.rs).
 //
 // Dispatch: exactly one workgroup. Bindings: 0 partials (read), 1 state (read-write).
 // Specialization: 0 WG. Push: groups, lr0, lr_final, decay_steps, warmup_steps, max_norm,
@@ -25,6 +28,8 @@ layout(std430, set = 0, binding = 1) buffer State {
     uint skip_now;
     float bc1;
     float bc2;
+    float sum1;
+    float sum2;
 } st;
 
 layout(push_constant) uniform Push {
@@ -78,6 +83,8 @@ void main() {
     float lr = pc.lr0 * pow(pc.lr_final / pc.lr0, progress);
     if (pc.warmup_steps > 0u) lr *= min(1.0, float(t) / float(pc.warmup_steps));
     st.lr = lr;
-    st.bc1 = 1.0 - pow(pc.beta1, float(t));
-    st.bc2 = 1.0 - pow(pc.beta2, float(t));
+    st.sum1 = 1.0 + pc.beta1 * st.sum1;
+    st.sum2 = 1.0 + pc.beta2 * st.sum2;
+    st.bc1 = (1.0 - pc.beta1) * st.sum1;
+    st.bc2 = (1.0 - pc.beta2) * st.sum2;
 }

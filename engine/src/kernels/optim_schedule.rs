@@ -38,14 +38,18 @@ pub struct State {
     pub bc1: f32,
     /// 1 - beta2^t.
     pub bc2: f32,
+    /// sum_{k<t} beta1^k (bc1 = (1 - beta1) * sum1, free of cancellation).
+    pub sum1: f32,
+    /// sum_{k<t} beta2^k.
+    pub sum2: f32,
 }
 
 /// Bytes of [`State`].
-pub const STATE_BYTES: u64 = 32;
+pub const STATE_BYTES: u64 = 40;
 const _: () = assert!(std::mem::size_of::<State>() == STATE_BYTES as usize);
 
 impl State {
-    /// Decodes the state from 8 little-endian words.
+    /// Decodes the state from 10 little-endian words.
     pub fn from_bytes(b: &[u8]) -> State {
         let w = |i: usize| u32::from_le_bytes([b[4 * i], b[4 * i + 1], b[4 * i + 2], b[4 * i + 3]]);
         State {
@@ -57,6 +61,8 @@ impl State {
             skip_now: w(5),
             bc1: f32::from_bits(w(6)),
             bc2: f32::from_bits(w(7)),
+            sum1: f32::from_bits(w(8)),
+            sum2: f32::from_bits(w(9)),
         }
     }
 }
@@ -88,7 +94,7 @@ super::push_size!(Push, 32);
 pub struct Bindings {
     /// Output of grad_norm.
     pub partials: BufferSlice,
-    /// The 32-byte optimiser state.
+    /// The 40-byte optimiser state.
     pub state: BufferSlice,
 }
 

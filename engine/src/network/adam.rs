@@ -81,7 +81,7 @@ pub struct AdamBuffers {
     pub adam_v: BufferSlice,
     /// `2 * grad_norm::GROUPS` floats.
     pub norm_partials: BufferSlice,
-    /// 32-byte optimiser state.
+    /// 40-byte optimiser state.
     pub state: BufferSlice,
 }
 

@@ -34,23 +34,33 @@ pub fn activate_grad_from_output(act: Activation, y: f64) -> f64 {
 /// Every layer's output for `rows` rows of padded input `x` (`rows x n_in_padded`):
 /// `out[l]` is `rows x layers[l].n_out`. `y_l = act_l(W_l y_{l-1} + b_l)`.
 pub fn forward(layout: &MlpLayout, params: &[f64], x: &[f64], rows: usize) -> Vec<Vec<f64>> {
+    forward_with_pre_activations(layout, params, x, rows).0
+}
+
+/// [`forward`], also returning every layer's pre-activation `z_l = W_l y_{l-1} + b_l` (tests
+/// use it to keep away from ReLU kinks, where f32 and f64 may legitimately disagree).
+pub fn forward_with_pre_activations(layout: &MlpLayout, params: &[f64], x: &[f64], rows: usize) -> (Vec<Vec<f64>>, Vec<Vec<f64>>) {
     let mut outs: Vec<Vec<f64>> = Vec::with_capacity(layout.layers.len());
+    let mut pres: Vec<Vec<f64>> = Vec::with_capacity(layout.layers.len());
     for (li, l) in layout.layers.iter().enumerate() {
         let (n_in, n_out) = (l.n_in as usize, l.n_out as usize);
         let input: &[f64] = if li == 0 { x } else { &outs[li - 1] };
         let w = &params[l.weight_offset as usize..];
         let b = &params[l.bias_offset as usize..];
         let mut y = vec![0.0; rows * n_out];
+        let mut pre = vec![0.0; rows * n_out];
         for r in 0..rows {
             let xi = &input[r * n_in..(r + 1) * n_in];
             for j in 0..n_out {
                 let z: f64 = (0..n_in).map(|i| w[j * n_in + i] * xi[i]).sum::<f64>() + b[j];
+                pre[r * n_out + j] = z;
                 y[r * n_out + j] = activate(l.act, z);
             }
         }
         outs.push(y);
+        pres.push(pre);
     }
-    outs
+    (outs, pres)
 }
 
 /// Gradients of `sum(dy * y_out)`: returns `(dparams, dx)` with `dparams` in the layout's
