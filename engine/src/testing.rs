@@ -106,7 +106,13 @@ pub struct MlpFixture {
 
 impl MlpFixture {
     /// Plans, allocates and binds an MLP of `shape` for up to `capacity` rows.
-    pub fn new(ctx: &Arc<Context>, shape: MlpShape, capacity: u32, reduce: GradReduce, adam: AdamConfig) -> crate::Result<Self> {
+    pub fn new(
+        ctx: &Arc<Context>,
+        shape: MlpShape,
+        capacity: u32,
+        reduce: GradReduce,
+        adam: AdamConfig,
+    ) -> crate::Result<Self> {
         let layout = shape.layout()?;
         let capacity = Mlp::round_capacity(capacity);
         let pbytes = u64::from(layout.param_floats) * 4;

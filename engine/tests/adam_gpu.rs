@@ -57,7 +57,12 @@ fn adam_steps_match_the_reference_including_clipping_schedule_and_skips() {
         assert_eq!((s.step, s.skipped, s.skip_now == 1), (st.step, st.skipped, out.skipped), "step {step}");
         if !out.skipped {
             assert!((f64::from(s.lr) - out.lr).abs() <= 1e-4 * out.lr, "step {step}: lr {} vs {}", s.lr, out.lr);
-            assert!((f64::from(s.scale) - out.scale).abs() <= 1e-4 * out.scale, "step {step}: scale {} vs {}", s.scale, out.scale);
+            assert!(
+                (f64::from(s.scale) - out.scale).abs() <= 1e-4 * out.scale,
+                "step {step}: scale {} vs {}",
+                s.scale,
+                out.scale
+            );
             assert!((f64::from(s.grad_norm) - out.grad_norm).abs() <= 1e-4 * out.grad_norm, "step {step}: norm");
         }
         if step == 3 {

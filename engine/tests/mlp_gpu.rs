@@ -118,7 +118,9 @@ fn atomic_reductions_match_the_reference() {
 
 #[test]
 fn forced_fallback_refuses_float_atomics_and_runs_compare_and_swap() {
-    let Some(ctx) = testing::context(ContextOptions { disable_float_atomics: true, ..Default::default() }) else { return };
+    let Some(ctx) = testing::context(ContextOptions { disable_float_atomics: true, ..Default::default() }) else {
+        return;
+    };
     assert!(!ctx.caps().float32_atomic_add);
     let shape = cases()[1].shape;
     match MlpFixture::new(&ctx, shape, 64, GradReduce::AtomicFloat, AdamConfig::default()) {

@@ -28,10 +28,12 @@ const int OUT4 = OUT / 4;
 
 layout(std430, set = 0, binding = 0) readonly buffer X { vec4 x[]; };
 layout(std430, set = 0, binding = 1) readonly buffer DZ { vec4 dz[]; };
-#ifdef ATOMIC_CAS
+#if defined(ATOMIC_CAS)
 layout(std430, set = 0, binding = 2) buffer T { uint target[]; };
-#else
+#elif defined(ATOMIC_FLOAT)
 layout(std430, set = 0, binding = 2) buffer T { float target[]; };
+#else
+layout(std430, set = 0, binding = 2) writeonly buffer T { float target[]; };
 #endif
 
 layout(push_constant) uniform Push {

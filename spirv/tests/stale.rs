@@ -10,10 +10,7 @@ fn committed_spirv_matches_sources() {
             stale.push(v.name);
         }
     }
-    assert!(
-        stale.is_empty(),
-        "stale SPIR-V (run `cargo run -p snf-spirv` and commit): {stale:?}"
-    );
+    assert!(stale.is_empty(), "stale SPIR-V (run `cargo run -p snf-spirv` and commit): {stale:?}");
 }
 
 #[test]

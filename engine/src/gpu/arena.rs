@@ -91,7 +91,8 @@ impl MemoryPlan {
         if needed > budget {
             let mut sorted: Vec<&BufferDesc> = self.items.iter().collect();
             sorted.sort_by(|a, b| b.size.cmp(&a.size).then(a.name.cmp(&b.name)));
-            let largest = sorted.iter().take(3).map(|b| format!("{}={}", b.name, b.size)).collect::<Vec<_>>().join(", ");
+            let largest =
+                sorted.iter().take(3).map(|b| format!("{}={}", b.name, b.size)).collect::<Vec<_>>().join(", ");
             return Err(Error::OverBudget { needed, budget, largest });
         }
         Ok(())
@@ -225,7 +226,11 @@ impl Arena {
 
     /// Looks a buffer up by its plan name.
     pub fn id(&self, name: &str) -> Result<BufferId> {
-        self.buffers.iter().position(|b| b.desc.name == name).map(BufferId).ok_or_else(|| Error::UnknownBuffer(name.into()))
+        self.buffers
+            .iter()
+            .position(|b| b.desc.name == name)
+            .map(BufferId)
+            .ok_or_else(|| Error::UnknownBuffer(name.into()))
     }
 
     /// The whole buffer as a slice.

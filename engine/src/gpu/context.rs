@@ -104,8 +104,7 @@ impl Context {
     pub fn new(options: &ContextOptions) -> Result<Arc<Self>> {
         // SAFETY: loading the system Vulkan loader.
         let entry = unsafe { ash::Entry::load() }.map_err(|e| Error::Loader(e.to_string()))?;
-        let want_validation =
-            options.validation || std::env::var(VALIDATION_ENV).map(|v| v == "1").unwrap_or(false);
+        let want_validation = options.validation || std::env::var(VALIDATION_ENV).map(|v| v == "1").unwrap_or(false);
         if want_validation && !has_layer(&entry, VALIDATION_LAYER) {
             return Err(Error::Unsupported(
                 "validation requested but VK_LAYER_KHRONOS_validation is not installed (apt install vulkan-validationlayers)".into(),
@@ -149,8 +148,8 @@ impl Context {
                     .pfn_user_callback(Some(messenger_callback))
                     .user_data(counters.as_ref() as *const ValidationCounters as *mut _);
                 // SAFETY: the counters are boxed and outlive the messenger (destroyed in Drop).
-                let m = unsafe { loader.create_debug_utils_messenger(&info, None) }
-                    .vk("vkCreateDebugUtilsMessengerEXT")?;
+                let m =
+                    unsafe { loader.create_debug_utils_messenger(&info, None) }.vk("vkCreateDebugUtilsMessengerEXT")?;
                 Some((loader, m))
             }
             None => None,
@@ -166,15 +165,17 @@ impl Context {
         validation: Option<Box<ValidationCounters>>,
         options: &ContextOptions,
     ) -> Result<Arc<Self>> {
-        let cleanup = |instance: &ash::Instance, debug: &Option<(ash::ext::debug_utils::Instance, vk::DebugUtilsMessengerEXT)>| {
-            // SAFETY: nothing else was created from the instance.
-            unsafe {
-                if let Some((loader, m)) = debug {
-                    loader.destroy_debug_utils_messenger(*m, None);
+        let cleanup =
+            |instance: &ash::Instance,
+             debug: &Option<(ash::ext::debug_utils::Instance, vk::DebugUtilsMessengerEXT)>| {
+                // SAFETY: nothing else was created from the instance.
+                unsafe {
+                    if let Some((loader, m)) = debug {
+                        loader.destroy_debug_utils_messenger(*m, None);
+                    }
+                    instance.destroy_instance(None);
                 }
-                instance.destroy_instance(None);
-            }
-        };
+            };
         // SAFETY: instance is valid.
         let physicals = match unsafe { instance.enumerate_physical_devices() } {
             Ok(p) => p,
@@ -189,10 +190,7 @@ impl Context {
             .filter_map(|(i, &p)| {
                 // SAFETY: p came from this instance.
                 let families = unsafe { instance.get_physical_device_queue_family_properties(p) };
-                families
-                    .iter()
-                    .position(|f| f.queue_flags.contains(vk::QueueFlags::COMPUTE))
-                    .map(|q| (p, q as u32, i))
+                families.iter().position(|f| f.queue_flags.contains(vk::QueueFlags::COMPUTE)).map(|q| (p, q as u32, i))
             })
             .collect();
         let candidates: Vec<_> = with_compute.iter().map(|&(p, _, _)| describe_physical(&instance, p)).collect();
@@ -252,17 +250,17 @@ impl Context {
         };
 
         let priorities = [1.0f32];
-        let queue_ci = [vk::DeviceQueueCreateInfo::default().queue_family_index(queue_family).queue_priorities(&priorities)];
+        let queue_ci =
+            [vk::DeviceQueueCreateInfo::default().queue_family_index(queue_family).queue_priorities(&priorities)];
         let mut dev_exts: Vec<*const c_char> = Vec::new();
-        let mut enable_atomic = vk::PhysicalDeviceShaderAtomicFloatFeaturesEXT::default();
+        let mut enable_atomic =
+            vk::PhysicalDeviceShaderAtomicFloatFeaturesEXT::default().shader_buffer_float32_atomic_add(float_atomics);
         if float_atomics {
             dev_exts.push(atomic_ext.as_ptr());
-            enable_atomic.shader_buffer_float32_atomic_add = vk::TRUE;
         }
-        let mut enable11 = vk::PhysicalDeviceVulkan11Features::default();
-        enable11.storage_buffer16_bit_access = f11.storage_buffer16_bit_access;
-        let mut enable12 = vk::PhysicalDeviceVulkan12Features::default();
-        enable12.shader_float16 = f12.shader_float16;
+        let mut enable11 = vk::PhysicalDeviceVulkan11Features::default()
+            .storage_buffer16_bit_access(f11.storage_buffer16_bit_access == vk::TRUE);
+        let mut enable12 = vk::PhysicalDeviceVulkan12Features::default().shader_float16(f12.shader_float16 == vk::TRUE);
         let mut dci = vk::DeviceCreateInfo::default()
             .queue_create_infos(&queue_ci)
             .enabled_extension_names(&dev_exts)
@@ -282,15 +280,16 @@ impl Context {
         // SAFETY: family/index 0 was requested above.
         let queue = unsafe { device.get_device_queue(queue_family, 0) };
         // SAFETY: valid device.
-        let pipeline_cache = match unsafe { device.create_pipeline_cache(&vk::PipelineCacheCreateInfo::default(), None) } {
-            Ok(c) => c,
-            Err(e) => {
-                // SAFETY: nothing was created from the device.
-                unsafe { device.destroy_device(None) };
-                cleanup(&instance, &debug);
-                return Err(Error::Vulkan { call: "vkCreatePipelineCache", result: e });
-            }
-        };
+        let pipeline_cache =
+            match unsafe { device.create_pipeline_cache(&vk::PipelineCacheCreateInfo::default(), None) } {
+                Ok(c) => c,
+                Err(e) => {
+                    // SAFETY: nothing was created from the device.
+                    unsafe { device.destroy_device(None) };
+                    cleanup(&instance, &debug);
+                    return Err(Error::Vulkan { call: "vkCreatePipelineCache", result: e });
+                }
+            };
         count_object();
 
         let name = candidates[chosen].0.clone();
@@ -364,7 +363,12 @@ impl Context {
 
     /// Submits one command buffer and waits for it; `batch` labels the work for a device-lost
     /// report.
-    pub(crate) fn submit_and_wait(&self, cmd: vk::CommandBuffer, fence: vk::Fence, batch: &dyn Fn() -> String) -> Result<()> {
+    pub(crate) fn submit_and_wait(
+        &self,
+        cmd: vk::CommandBuffer,
+        fence: vk::Fence,
+        batch: &dyn Fn() -> String,
+    ) -> Result<()> {
         let cmds = [cmd];
         let submit = [vk::SubmitInfo::default().command_buffers(&cmds)];
         let lost = |call: &'static str| Error::DeviceLost { call, batch: batch() };

@@ -54,14 +54,8 @@ pub fn type_rank(ty: vk::PhysicalDeviceType) -> u32 {
 /// Picks an index from `(name, type)` candidates for an already resolved selector (see
 /// [`DeviceSelector::resolve_env`]); `Err` explains why nothing matched.
 pub fn choose(candidates: &[(String, vk::PhysicalDeviceType)], selector: &DeviceSelector) -> Result<usize, String> {
-    let listing = || {
-        candidates
-            .iter()
-            .enumerate()
-            .map(|(i, (n, t))| format!("{i}: {n} ({t:?})"))
-            .collect::<Vec<_>>()
-            .join(", ")
-    };
+    let listing =
+        || candidates.iter().enumerate().map(|(i, (n, t))| format!("{i}: {n} ({t:?})")).collect::<Vec<_>>().join(", ");
     if candidates.is_empty() {
         return Err("the Vulkan loader reports no physical device with a compute queue (install mesa-vulkan-drivers for lavapipe)".into());
     }

@@ -150,7 +150,10 @@ impl Context {
             // SAFETY: valid create infos; objects are owned by the returned Pipeline.
             unsafe {
                 let set_layout = dev
-                    .create_descriptor_set_layout(&vk::DescriptorSetLayoutCreateInfo::default().bindings(&bindings), None)
+                    .create_descriptor_set_layout(
+                        &vk::DescriptorSetLayoutCreateInfo::default().bindings(&bindings),
+                        None,
+                    )
                     .vk("vkCreateDescriptorSetLayout")?;
                 let ranges = [vk::PushConstantRange::default()
                     .stage_flags(vk::ShaderStageFlags::COMPUTE)
@@ -213,10 +216,20 @@ pub struct BoundKernel {
 impl BoundKernel {
     /// Binds `slices` (in the kernel's declared binding order; kernel modules build this list
     /// from a struct of named buffers) to a new descriptor set.
-    pub fn new(ctx: &Arc<Context>, pipeline: Arc<Pipeline>, slices: &[BufferSlice], label: &'static str) -> Result<Self> {
+    pub fn new(
+        ctx: &Arc<Context>,
+        pipeline: Arc<Pipeline>,
+        slices: &[BufferSlice],
+        label: &'static str,
+    ) -> Result<Self> {
         let decl = pipeline.decl;
         if slices.len() != decl.bindings.len() {
-            return Err(Error::Config(format!("{}: {} buffers for {} bindings", decl.name, slices.len(), decl.bindings.len())));
+            return Err(Error::Config(format!(
+                "{}: {} buffers for {} bindings",
+                decl.name,
+                slices.len(),
+                decl.bindings.len()
+            )));
         }
         let caps = ctx.caps();
         for (s, b) in slices.iter().zip(decl.bindings) {
@@ -245,13 +258,17 @@ impl BoundKernel {
             sizes.push(vk::DescriptorPoolSize { ty: vk::DescriptorType::STORAGE_BUFFER, descriptor_count: 1 });
         }
         // SAFETY: valid device and create info.
-        let pool = unsafe { dev.create_descriptor_pool(&vk::DescriptorPoolCreateInfo::default().max_sets(1).pool_sizes(&sizes), None) }
-            .vk("vkCreateDescriptorPool")?;
+        let pool = unsafe {
+            dev.create_descriptor_pool(&vk::DescriptorPoolCreateInfo::default().max_sets(1).pool_sizes(&sizes), None)
+        }
+        .vk("vkCreateDescriptorPool")?;
         count_object();
         let layouts = [pipeline.set_layout];
         // SAFETY: the pool has room for exactly this set.
         let set = match unsafe {
-            dev.allocate_descriptor_sets(&vk::DescriptorSetAllocateInfo::default().descriptor_pool(pool).set_layouts(&layouts))
+            dev.allocate_descriptor_sets(
+                &vk::DescriptorSetAllocateInfo::default().descriptor_pool(pool).set_layouts(&layouts),
+            )
         } {
             Ok(s) => s[0],
             Err(e) => {

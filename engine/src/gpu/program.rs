@@ -35,15 +35,24 @@ const ALL_MEMORY: vk::AccessFlags = vk::AccessFlags::from_raw(
         | vk::AccessFlags::TRANSFER_READ.as_raw()
         | vk::AccessFlags::TRANSFER_WRITE.as_raw(),
 );
-const WORK_STAGES: vk::PipelineStageFlags =
-    vk::PipelineStageFlags::from_raw(vk::PipelineStageFlags::COMPUTE_SHADER.as_raw() | vk::PipelineStageFlags::TRANSFER.as_raw());
+const WORK_STAGES: vk::PipelineStageFlags = vk::PipelineStageFlags::from_raw(
+    vk::PipelineStageFlags::COMPUTE_SHADER.as_raw() | vk::PipelineStageFlags::TRANSFER.as_raw(),
+);
 
 impl Recorder<'_> {
     fn barrier(&mut self) {
         let mb = [vk::MemoryBarrier::default().src_access_mask(ALL_MEMORY).dst_access_mask(ALL_MEMORY)];
         // SAFETY: recording into a command buffer in the recording state.
         unsafe {
-            self.ctx.device.cmd_pipeline_barrier(self.cmd, WORK_STAGES, WORK_STAGES, vk::DependencyFlags::empty(), &mb, &[], &[])
+            self.ctx.device.cmd_pipeline_barrier(
+                self.cmd,
+                WORK_STAGES,
+                WORK_STAGES,
+                vk::DependencyFlags::empty(),
+                &mb,
+                &[],
+                &[],
+            )
         };
         self.pending_writes.clear();
         self.pending_reads.clear();
@@ -65,10 +74,15 @@ impl Recorder<'_> {
         if let Some((pool, cap)) = self.queries {
             let index = self.labels.len() as u32 + 1;
             if index >= cap {
-                return Err(Error::Config(format!("program recorded more dispatches than the {} it was sized for", cap - 1)));
+                return Err(Error::Config(format!(
+                    "program recorded more dispatches than the {} it was sized for",
+                    cap - 1
+                )));
             }
             // SAFETY: the query was reset at the start of this command buffer.
-            unsafe { self.ctx.device.cmd_write_timestamp(self.cmd, vk::PipelineStageFlags::BOTTOM_OF_PIPE, pool, index) };
+            unsafe {
+                self.ctx.device.cmd_write_timestamp(self.cmd, vk::PipelineStageFlags::BOTTOM_OF_PIPE, pool, index)
+            };
         }
         self.labels.push(label);
         Ok(())
@@ -78,7 +92,12 @@ impl Recorder<'_> {
     pub fn dispatch(&mut self, kernel: &BoundKernel, push: &[u8], groups: [u32; 3]) -> Result<()> {
         let decl = kernel.decl();
         if push.len() as u32 != decl.push_size {
-            return Err(Error::Config(format!("{}: {} push bytes, {} declared", decl.name, push.len(), decl.push_size)));
+            return Err(Error::Config(format!(
+                "{}: {} push bytes, {} declared",
+                decl.name,
+                push.len(),
+                decl.push_size
+            )));
         }
         let max = self.ctx.caps().max_workgroup_count_x;
         if groups[0] == 0 || groups[0] > max || groups[1] == 0 || groups[2] == 0 {
@@ -232,7 +251,15 @@ impl Program {
             let mb = [vk::MemoryBarrier::default()
                 .src_access_mask(ALL_MEMORY)
                 .dst_access_mask(vk::AccessFlags::HOST_READ | vk::AccessFlags::HOST_WRITE)];
-            dev.cmd_pipeline_barrier(prog.cmd, WORK_STAGES, vk::PipelineStageFlags::HOST, vk::DependencyFlags::empty(), &mb, &[], &[]);
+            dev.cmd_pipeline_barrier(
+                prog.cmd,
+                WORK_STAGES,
+                vk::PipelineStageFlags::HOST,
+                vk::DependencyFlags::empty(),
+                &mb,
+                &[],
+                &[],
+            );
             dev.end_command_buffer(prog.cmd).vk("vkEndCommandBuffer")?;
         }
         Ok(prog)
@@ -246,9 +273,12 @@ impl Program {
             let n = (self.labels.len() + 1).min(count as usize);
             // SAFETY: the submission completed, so the first n queries are available.
             unsafe {
-                self.ctx
-                    .device
-                    .get_query_pool_results(qp, 0, &mut self.ticks[..n], vk::QueryResultFlags::TYPE_64 | vk::QueryResultFlags::WAIT)
+                self.ctx.device.get_query_pool_results(
+                    qp,
+                    0,
+                    &mut self.ticks[..n],
+                    vk::QueryResultFlags::TYPE_64 | vk::QueryResultFlags::WAIT,
+                )
             }
             .vk("vkGetQueryPoolResults")?;
         }

@@ -148,7 +148,8 @@ impl MlpLayout {
 
     /// Floats of the activation (and activation-gradient) buffer for `capacity` rows.
     pub fn act_floats(&self, capacity: u32) -> u64 {
-        self.act_block_offset(capacity, self.layers.len() - 1) + u64::from(capacity) * u64::from(self.shape.out_padded())
+        self.act_block_offset(capacity, self.layers.len() - 1)
+            + u64::from(capacity) * u64::from(self.shape.out_padded())
     }
 
     /// Parameter indices that are padding (always zero).

@@ -57,7 +57,10 @@ impl AdamConfig {
             return Err(Error::Config("optimiser settings must be finite".into()));
         }
         if self.lr <= 0.0 || self.lr_final <= 0.0 {
-            return Err(Error::Config(format!("learning rates must be > 0 (lr {}, lr_final {})", self.lr, self.lr_final)));
+            return Err(Error::Config(format!(
+                "learning rates must be > 0 (lr {}, lr_final {})",
+                self.lr, self.lr_final
+            )));
         }
         if !(0.0..1.0).contains(&self.beta1) || !(0.0..1.0).contains(&self.beta2) {
             return Err(Error::Config(format!("betas must be in [0, 1) (got {}, {})", self.beta1, self.beta2)));

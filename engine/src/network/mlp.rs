@@ -11,7 +11,9 @@
 use crate::error::{Error, Result};
 use crate::gpu::{BoundKernel, BufferKind, BufferSlice, Context, MemoryPlan, Program, Recorder};
 use crate::kernels::mlp_weight_grad::{self as wgrad, GradReduce};
-use crate::kernels::{self, mlp_fused_backward, mlp_fused_forward, mlp_layer_backward, mlp_layer_forward, reduce_partials, PushConstants};
+use crate::kernels::{
+    self, mlp_fused_backward, mlp_fused_forward, mlp_layer_backward, mlp_layer_forward, reduce_partials, PushConstants,
+};
 use crate::model::MlpLayout;
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
@@ -109,14 +111,24 @@ impl Mlp {
 
     /// Adds the network's own buffers (`{name}.input`, `.d_input`, `.acts`, `.act_grads`,
     /// `.wgrad_partials`) to a plan.
-    pub fn plan(plan: &mut MemoryPlan, name: &str, layout: &MlpLayout, capacity: u32, reduce: GradReduce) -> Result<()> {
+    pub fn plan(
+        plan: &mut MemoryPlan,
+        name: &str,
+        layout: &MlpLayout,
+        capacity: u32,
+        reduce: GradReduce,
+    ) -> Result<()> {
         let capacity = Self::round_capacity(capacity);
         let io = u64::from(capacity) * u64::from(layout.shape.in_padded()) * F32;
         plan.add(format!("{name}.input"), io, BufferKind::Storage)?;
         plan.add(format!("{name}.d_input"), io, BufferKind::Storage)?;
         plan.add(format!("{name}.acts"), layout.act_floats(capacity) * F32, BufferKind::Storage)?;
         plan.add(format!("{name}.act_grads"), layout.act_floats(capacity) * F32, BufferKind::Storage)?;
-        plan.add(format!("{name}.wgrad_partials"), Self::partials_bytes(layout, capacity, reduce).max(256), BufferKind::Storage)?;
+        plan.add(
+            format!("{name}.wgrad_partials"),
+            Self::partials_bytes(layout, capacity, reduce).max(256),
+            BufferKind::Storage,
+        )?;
         Ok(())
     }
 
@@ -136,7 +148,9 @@ impl Mlp {
             return Err(Error::Config(format!("MLP param_base {param_base} is not a multiple of 64 floats")));
         }
         if reduce == GradReduce::AtomicFloat && !ctx.caps().float32_atomic_add {
-            return Err(Error::Unsupported("float atomics requested for weight gradients (use atomic_cas or partials)".into()));
+            return Err(Error::Unsupported(
+                "float atomics requested for weight gradients (use atomic_cas or partials)".into(),
+            ));
         }
         let need = [
             ("input", buffers.input, u64::from(capacity) * u64::from(layout.shape.in_padded()) * F32),
@@ -173,7 +187,8 @@ impl Mlp {
                 let (o, r) = block(li - 1, l.n_in);
                 buffers.act_grads.sub(o, r)
             };
-            let w = buffers.params.sub(u64::from(param_base + l.weight_offset) * F32, u64::from(l.n_in * l.n_out) * F32);
+            let w =
+                buffers.params.sub(u64::from(param_base + l.weight_offset) * F32, u64::from(l.n_in * l.n_out) * F32);
             let forward = BoundKernel::new(
                 ctx,
                 ctx.pipeline(&mlp_layer_forward::DECL, &mlp_layer_forward::spec(l))?,
@@ -224,7 +239,17 @@ impl Mlp {
             .slices(),
             "mlp_fused_backward",
         )?;
-        Ok(Mlp { layout, capacity, param_base, reduce, path: MlpPath::PerLayer, layers, fused_forward, fused_backward, buffers })
+        Ok(Mlp {
+            layout,
+            capacity,
+            param_base,
+            reduce,
+            path: MlpPath::PerLayer,
+            layers,
+            fused_forward,
+            fused_backward,
+            buffers,
+        })
     }
 
     /// The layout.
@@ -341,7 +366,13 @@ impl Mlp {
     /// `repeats` timed runs per path, median GPU time). Measuring runs the network on whatever
     /// the buffers hold and leaves weight gradients accumulated in `param_grads`; call it before
     /// training starts and clear the gradients afterwards.
-    pub fn choose_path(&mut self, ctx: &Arc<Context>, choice: PathChoice, rows: u32, repeats: usize) -> Result<PathMeasurement> {
+    pub fn choose_path(
+        &mut self,
+        ctx: &Arc<Context>,
+        choice: PathChoice,
+        rows: u32,
+        repeats: usize,
+    ) -> Result<PathMeasurement> {
         let rows = rows.min(self.capacity);
         if let PathChoice::Force(p) = choice {
             self.path = p;

@@ -33,7 +33,8 @@ pub struct StepOutcome {
 /// `lr(t) = lr0 (lr_final/lr0)^(min(t-1, T)/T) * min(1, t/warmup)` for applied step t >= 1.
 pub fn learning_rate(cfg: &AdamConfig, t: u32) -> f64 {
     let (lr0, lr1) = (f64::from(cfg.lr), f64::from(cfg.lr_final));
-    let progress = if cfg.decay_steps > 0 { f64::from((t - 1).min(cfg.decay_steps)) / f64::from(cfg.decay_steps) } else { 0.0 };
+    let progress =
+        if cfg.decay_steps > 0 { f64::from((t - 1).min(cfg.decay_steps)) / f64::from(cfg.decay_steps) } else { 0.0 };
     let mut lr = lr0 * (lr1 / lr0).powf(progress);
     if cfg.warmup_steps > 0 {
         lr *= (f64::from(t) / f64::from(cfg.warmup_steps)).min(1.0);
@@ -65,7 +66,8 @@ pub fn step(cfg: &AdamConfig, state: &mut AdamState, params: &mut [f64], grads: 
         let g = grads[i] * scale;
         state.m[i] = b1 * state.m[i] + (1.0 - b1) * g;
         state.v[i] = b2 * state.v[i] + (1.0 - b2) * g * g;
-        let update = (state.m[i] / bc1) / ((state.v[i] / bc2).sqrt() + f64::from(cfg.eps)) + f64::from(cfg.weight_decay) * params[i];
+        let update = (state.m[i] / bc1) / ((state.v[i] / bc2).sqrt() + f64::from(cfg.eps))
+            + f64::from(cfg.weight_decay) * params[i];
         params[i] -= lr * update;
     }
     StepOutcome { skipped: false, grad_norm, lr, scale }
@@ -100,7 +102,14 @@ mod tests {
 
     #[test]
     fn clipping_and_schedule() {
-        let cfg = AdamConfig { lr: 1e-2, lr_final: 1e-4, decay_steps: 100, warmup_steps: 10, max_grad_norm: 1.0, ..AdamConfig::default() };
+        let cfg = AdamConfig {
+            lr: 1e-2,
+            lr_final: 1e-4,
+            decay_steps: 100,
+            warmup_steps: 10,
+            max_grad_norm: 1.0,
+            ..AdamConfig::default()
+        };
         assert!((learning_rate(&cfg, 1) - 1e-3).abs() < 1e-15); // warm-up 1/10
         assert!((learning_rate(&cfg, 51) - 1e-3).abs() < 1e-12); // halfway in log space
         assert!((learning_rate(&cfg, 1000) - 1e-4).abs() < 1e-15);

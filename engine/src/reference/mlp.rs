@@ -39,7 +39,12 @@ pub fn forward(layout: &MlpLayout, params: &[f64], x: &[f64], rows: usize) -> Ve
 
 /// [`forward`], also returning every layer's pre-activation `z_l = W_l y_{l-1} + b_l` (tests
 /// use it to keep away from ReLU kinks, where f32 and f64 may legitimately disagree).
-pub fn forward_with_pre_activations(layout: &MlpLayout, params: &[f64], x: &[f64], rows: usize) -> (Vec<Vec<f64>>, Vec<Vec<f64>>) {
+pub fn forward_with_pre_activations(
+    layout: &MlpLayout,
+    params: &[f64],
+    x: &[f64],
+    rows: usize,
+) -> (Vec<Vec<f64>>, Vec<Vec<f64>>) {
     let mut outs: Vec<Vec<f64>> = Vec::with_capacity(layout.layers.len());
     let mut pres: Vec<Vec<f64>> = Vec::with_capacity(layout.layers.len());
     for (li, l) in layout.layers.iter().enumerate() {
@@ -66,7 +71,14 @@ pub fn forward_with_pre_activations(layout: &MlpLayout, params: &[f64], x: &[f64
 /// Gradients of `sum(dy * y_out)`: returns `(dparams, dx)` with `dparams` in the layout's
 /// flat indexing (`param_floats` long) and `dx` as `rows x n_in_padded`.
 /// Per layer, from the top: `dz = dy * act'(y)`, `dW = dz^T x`, `db = sum_r dz`, `dx = W^T dz`.
-pub fn backward(layout: &MlpLayout, params: &[f64], x: &[f64], acts: &[Vec<f64>], dy: &[f64], rows: usize) -> (Vec<f64>, Vec<f64>) {
+pub fn backward(
+    layout: &MlpLayout,
+    params: &[f64],
+    x: &[f64],
+    acts: &[Vec<f64>],
+    dy: &[f64],
+    rows: usize,
+) -> (Vec<f64>, Vec<f64>) {
     let mut dparams = vec![0.0; layout.param_floats as usize];
     let mut g = dy.to_vec();
     for (li, l) in layout.layers.iter().enumerate().rev() {
@@ -133,7 +145,8 @@ mod tests {
             let s = MlpShape { n_in: 5, width: 16, hidden: 2, n_out: 3, output };
             let l = s.layout().unwrap();
             let mut seed = 7u64;
-            let mut p: Vec<f64> = (0..l.param_floats).map(|i| if l.is_padding(i) { 0.0 } else { 0.5 * lcg(&mut seed) }).collect();
+            let mut p: Vec<f64> =
+                (0..l.param_floats).map(|i| if l.is_padding(i) { 0.0 } else { 0.5 * lcg(&mut seed) }).collect();
             let rows = 3;
             let n_in = s.in_padded() as usize;
             let x: Vec<f64> = (0..rows * n_in).map(|k| if k % n_in < 5 { lcg(&mut seed) } else { 0.0 }).collect();
@@ -154,7 +167,11 @@ mod tests {
                 let down = loss(&p, &x);
                 p[i] = orig;
                 let fd = (up - down) / (2.0 * h);
-                assert!((fd - dp[i]).abs() <= 1e-6 * (1.0 + fd.abs()), "{output:?} param {i}: fd {fd} vs analytic {}", dp[i]);
+                assert!(
+                    (fd - dp[i]).abs() <= 1e-6 * (1.0 + fd.abs()),
+                    "{output:?} param {i}: fd {fd} vs analytic {}",
+                    dp[i]
+                );
             }
             let mut xm = x.clone();
             for k in 0..x.len() {
@@ -165,7 +182,11 @@ mod tests {
                 let down = loss(&p, &xm);
                 xm[k] = orig;
                 let fd = (up - down) / (2.0 * h);
-                assert!((fd - dx[k]).abs() <= 1e-6 * (1.0 + fd.abs()), "{output:?} input {k}: fd {fd} vs analytic {}", dx[k]);
+                assert!(
+                    (fd - dx[k]).abs() <= 1e-6 * (1.0 + fd.abs()),
+                    "{output:?} input {k}: fd {fd} vs analytic {}",
+                    dx[k]
+                );
             }
         }
     }

@@ -1,0 +1,280 @@
+//! Micro-benchmark of the compute core on the chosen device (not a test): measured FP32 peak,
+//! copy bandwidth, dispatch and submit overhead, and both MLP paths' forward and backward
+//! throughput in GFLOP/s and as a fraction of the measured peak, plus a full training step.
+//!
+//! `cargo run --release --bin bench [-- --rows N --repeats R --csv PATH]`; pick the device with
+//! `SNF_DEVICE`. Every figure is a median over R timed runs after a warm-up run, from GPU
+//! timestamps where the device has them; every MLP figure is printed with its maximum error
+//! against the f64 reference on a sample of rows, measured in the same run.
+
+use scatternerf::gpu::{Arena, BoundKernel, BufferKind, Context, ContextOptions, MemoryPlan, Program};
+use scatternerf::kernels::mlp_weight_grad::GradReduce;
+use scatternerf::kernels::{empty, fp32_peak, PushConstants};
+use scatternerf::model::{Activation, MlpShape};
+use scatternerf::network::{AdamConfig, MlpPath, PathChoice};
+use scatternerf::reference;
+use scatternerf::testing::{Lcg, MlpFixture};
+use std::io::Write;
+use std::sync::Arc;
+use std::time::Instant;
+
+struct Args {
+    rows: u32,
+    repeats: usize,
+    csv: Option<String>,
+}
+
+fn parse_args() -> Result<Args, String> {
+    let mut a = Args { rows: 65536, repeats: 5, csv: None };
+    let mut it = std::env::args().skip(1);
+    while let Some(k) = it.next() {
+        let mut val = || it.next().ok_or_else(|| format!("{k} needs a value"));
+        match k.as_str() {
+            "--rows" => a.rows = val()?.parse().map_err(|e| format!("--rows: {e}"))?,
+            "--repeats" => a.repeats = val()?.parse().map_err(|e| format!("--repeats: {e}"))?,
+            "--csv" => a.csv = Some(val()?),
+            "-h" | "--help" => {
+                println!("usage: bench [--rows N (65536)] [--repeats R (5)] [--csv PATH]");
+                std::process::exit(0);
+            }
+            other => return Err(format!("unknown argument {other} (try --help)")),
+        }
+    }
+    if a.rows == 0 || a.repeats == 0 {
+        return Err("--rows and --repeats must be > 0".into());
+    }
+    Ok(a)
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+/// Median milliseconds of `prog` (GPU timestamps, else wall clock) after one warm-up run.
+fn time_ms(prog: &mut Program, repeats: usize) -> scatternerf::Result<f64> {
+    prog.run()?;
+    let mut t = Vec::with_capacity(repeats);
+    for _ in 0..repeats {
+        let start = Instant::now();
+        prog.run()?;
+        t.push(prog.gpu_ms().unwrap_or_else(|| start.elapsed().as_secs_f64() * 1e3));
+    }
+    Ok(median(t))
+}
+
+fn wall_ms(prog: &mut Program, repeats: usize) -> scatternerf::Result<f64> {
+    prog.run()?;
+    let mut t = Vec::with_capacity(repeats);
+    for _ in 0..repeats {
+        let start = Instant::now();
+        prog.run()?;
+        t.push(start.elapsed().as_secs_f64() * 1e3);
+    }
+    Ok(median(t))
+}
+
+struct Row {
+    what: String,
+    value: f64,
+    unit: &'static str,
+    note: String,
+}
+
+fn main() {
+    let args = match parse_args() {
+        Ok(a) => a,
+        Err(e) => {
+            eprintln!("error: {e}");
+            std::process::exit(2);
+        }
+    };
+    if let Err(e) = run(&args) {
+        eprintln!("error: {e}");
+        std::process::exit(1);
+    }
+}
+
+fn run(args: &Args) -> scatternerf::Result<()> {
+    let ctx = Context::new(&ContextOptions::default())?;
+    println!("# scatternerf micro-benchmark");
+    println!("device: {}", ctx.describe());
+    println!("rows per MLP pass: {}, median of {} runs after a warm-up\n", args.rows, args.repeats);
+    let mut rows: Vec<Row> = Vec::new();
+
+    let peak = bench_device(&ctx, args, &mut rows)?;
+    for shape in [
+        MlpShape { n_in: 64, width: 64, hidden: 3, n_out: 64, output: Activation::None },
+        MlpShape { n_in: 32, width: 64, hidden: 2, n_out: 16, output: Activation::None },
+        MlpShape { n_in: 32, width: 128, hidden: 2, n_out: 16, output: Activation::None },
+        MlpShape { n_in: 16, width: 32, hidden: 1, n_out: 4, output: Activation::Sigmoid },
+    ] {
+        bench_mlp(&ctx, args, shape, peak, &mut rows)?;
+    }
+
+    println!("| measurement | value | unit | note |\n|---|---:|---|---|");
+    for r in &rows {
+        println!("| {} | {:.3} | {} | {} |", r.what, r.value, r.unit, r.note);
+    }
+    if let Some(path) = &args.csv {
+        let mut f = std::fs::File::create(path).map_err(|e| scatternerf::Error::Config(format!("{path}: {e}")))?;
+        let mut text = String::from("measurement,value,unit,note\n");
+        for r in &rows {
+            text.push_str(&format!("\"{}\",{},{},\"{}\"\n", r.what, r.value, r.unit, r.note));
+        }
+        f.write_all(text.as_bytes()).map_err(|e| scatternerf::Error::Config(format!("{path}: {e}")))?;
+        println!("\nwrote {path}");
+    }
+    Ok(())
+}
+
+/// Peak FLOP/s, copy bandwidth, dispatch and submit overhead. Returns the peak in GFLOP/s.
+fn bench_device(ctx: &Arc<Context>, args: &Args, rows: &mut Vec<Row>) -> scatternerf::Result<f64> {
+    let invocations = 1u32 << 16;
+    let copy_bytes = 64u64 << 20;
+    let mut plan = MemoryPlan::new();
+    let out = plan.add("bench.peak_out", u64::from(invocations) * 4, BufferKind::Storage)?;
+    let a = plan.add("bench.copy_src", copy_bytes, BufferKind::Storage)?;
+    let b = plan.add("bench.copy_dst", copy_bytes, BufferKind::Storage)?;
+    let arena = Arena::new(ctx, plan, 1 << 30)?;
+
+    let peak_k = BoundKernel::new(
+        ctx,
+        ctx.pipeline(&fp32_peak::DECL, &[fp32_peak::WG as i32])?,
+        &fp32_peak::Bindings { out: arena.slice(out) }.slices(),
+        "fp32_peak",
+    )?;
+    let iterations = 1024;
+    let push = fp32_peak::Push { iterations, m: 0.999, c: 0.001 };
+    let mut prog =
+        Program::record(ctx, 4, true, |r| r.dispatch(&peak_k, push.bytes(), [invocations / fp32_peak::WG, 1, 1]))?;
+    let ms = time_ms(&mut prog, args.repeats)?;
+    let flop = u64::from(invocations) * u64::from(iterations) * fp32_peak::FLOP_PER_ITERATION;
+    let peak = flop as f64 / (ms * 1e-3) / 1e9;
+    rows.push(Row {
+        what: "FP32 mul+add peak".into(),
+        value: peak,
+        unit: "GFLOP/s",
+        note: format!("fp32_peak, {ms:.2} ms"),
+    });
+
+    let (sa, sb) = (arena.slice(a), arena.slice(b));
+    let mut prog = Program::record(ctx, 4, true, |r| r.copy(sa, sb, "copy"))?;
+    let ms = time_ms(&mut prog, args.repeats)?;
+    rows.push(Row {
+        what: "vkCmdCopyBuffer bandwidth".into(),
+        value: 2.0 * copy_bytes as f64 / (ms * 1e-3) / 1e9,
+        unit: "GB/s",
+        note: "read + write, 64 MiB".into(),
+    });
+
+    let empty_k = BoundKernel::new(ctx, ctx.pipeline(&empty::DECL, &[empty::WG])?, &[], "empty")?;
+    let n = 1000;
+    let mut prog = Program::record(ctx, n, false, |r| {
+        for _ in 0..n {
+            r.dispatch(&empty_k, &[], [1, 1, 1])?;
+        }
+        Ok(())
+    })?;
+    let ms = wall_ms(&mut prog, args.repeats)?;
+    rows.push(Row {
+        what: "dispatch overhead".into(),
+        value: ms * 1e3 / f64::from(n),
+        unit: "us",
+        note: "1000 empty dispatches in one submit".into(),
+    });
+    let mut prog = Program::record(ctx, 1, false, |_| Ok(()))?;
+    let ms = wall_ms(&mut prog, args.repeats.max(20))?;
+    rows.push(Row {
+        what: "submit + wait overhead".into(),
+        value: ms * 1e3,
+        unit: "us",
+        note: "empty command buffer".into(),
+    });
+    let mut prog = Program::record(ctx, 1, false, |r| r.dispatch(&empty_k, &[], [1, 1, 1]))?;
+    let ms = wall_ms(&mut prog, args.repeats.max(20))?;
+    rows.push(Row { what: "submit + wait, one dispatch".into(), value: ms * 1e3, unit: "us", note: String::new() });
+    drop(prog);
+    drop(empty_k);
+    drop(peak_k);
+    drop(arena);
+    Ok(peak)
+}
+
+/// Both paths' forward and backward on one shape, plus a training step on the chosen path.
+fn bench_mlp(
+    ctx: &Arc<Context>,
+    args: &Args,
+    shape: MlpShape,
+    peak: f64,
+    rows: &mut Vec<Row>,
+) -> scatternerf::Result<()> {
+    let n = scatternerf::network::Mlp::round_capacity(args.rows);
+    let mut fx = MlpFixture::new(ctx, shape, n, GradReduce::Partials, AdamConfig::default())?;
+    let mut rng = Lcg(42);
+    let params = fx.randomize_params(&mut rng)?;
+    let n_in = shape.in_padded() as usize;
+    let x: Vec<f32> = (0..n as usize * n_in)
+        .map(|k| if k % n_in < shape.n_in as usize { rng.next_signed() as f32 } else { 0.0 })
+        .collect();
+    fx.upload_input(&x)?;
+    let dy = vec![1e-3f32; n as usize * shape.out_padded() as usize];
+    fx.upload_output_grad(&dy)?;
+    let macs = shape.macs_per_row() as f64 * f64::from(n);
+    let name = format!("MLP {}-{}x{}-{}", shape.n_in, shape.width, shape.hidden, shape.n_out);
+
+    // Error of the forward output on the first rows, against the f64 reference.
+    let check_rows = 64usize;
+    let layout = fx.mlp.layout().clone();
+    let p64: Vec<f64> = params.iter().map(|&v| f64::from(v)).collect();
+    let x64: Vec<f64> = x[..check_rows * n_in].iter().map(|&v| f64::from(v)).collect();
+    let reference_out = reference::mlp::forward(&layout, &p64, &x64, check_rows).pop().unwrap_or_default();
+
+    for path in [MlpPath::PerLayer, MlpPath::Fused] {
+        let mut fwd = Program::record(ctx, 16, true, |r| fx.mlp.record_forward_on(r, n, path))?;
+        let ms_f = time_ms(&mut fwd, args.repeats)?;
+        drop(fwd);
+        let out = fx.download_output(check_rows as u32)?;
+        let err = out.iter().zip(&reference_out).map(|(&g, &r)| (f64::from(g) - r).abs()).fold(0.0, f64::max);
+        let gf = 2.0 * macs / (ms_f * 1e-3) / 1e9;
+        rows.push(Row {
+            what: format!("{name} forward, {path:?}"),
+            value: gf,
+            unit: "GFLOP/s",
+            note: format!("{:.1}% of peak, {ms_f:.1} ms, max |err| {err:.1e} vs f64", 100.0 * gf / peak),
+        });
+        let mut bwd = Program::record(ctx, 32, true, |r| fx.mlp.record_backward_on(r, n, true, path))?;
+        let ms_b = time_ms(&mut bwd, args.repeats)?;
+        drop(bwd);
+        // Backward = input gradients (2 FLOP/MAC) + weight gradients (2 FLOP/MAC).
+        let gb = 4.0 * macs / (ms_b * 1e-3) / 1e9;
+        rows.push(Row {
+            what: format!("{name} backward, {path:?}"),
+            value: gb,
+            unit: "GFLOP/s",
+            note: format!("{:.1}% of peak, {ms_b:.1} ms (input + weight gradients)", 100.0 * gb / peak),
+        });
+    }
+    let m = fx.mlp.choose_path(ctx, PathChoice::Auto, n.min(8192), 3)?;
+    fx.clear_optimizer()?;
+    let mut step = Program::record(ctx, 64, true, |r| {
+        fx.mlp.record_forward(r, n)?;
+        fx.mlp.record_backward(r, n, false)?;
+        fx.adam.record_step(r)
+    })?;
+    let ms = time_ms(&mut step, args.repeats)?;
+    let breakdown: Vec<String> = step.timings().iter().map(|t| format!("{} {:.1}", t.label, t.ms)).collect();
+    rows.push(Row {
+        what: format!("{name} training step, engine picked {:?}", m.chosen),
+        value: f64::from(n) / (ms * 1e-3) / 1e6,
+        unit: "M rows/s",
+        note: format!(
+            "{ms:.1} ms/step; pick measured per-layer {:.2} ms vs fused {:.2} ms on {} rows; ms by kernel: {}",
+            m.per_layer_ms.unwrap_or(0.0),
+            m.fused_ms.unwrap_or(0.0),
+            m.rows,
+            breakdown.join(", ")
+        ),
+    });
+    Ok(())
+}
