@@ -85,7 +85,8 @@ mod tests {
         let mut p = vec![1.0, 1.0, 1.0];
         let out = step(&cfg, &mut st, &mut p, &[3.0, -0.5, 1e-3]);
         assert!(!out.skipped);
-        assert!((p[0] - 0.9).abs() < 1e-12 && (p[1] - 1.1).abs() < 1e-12 && (p[2] - 0.9).abs() < 1e-12, "{p:?}");
+        // The config is f32, so lr is 0.1 to f32 precision (~1e-9 here).
+        assert!((p[0] - 0.9).abs() < 1e-8 && (p[1] - 1.1).abs() < 1e-8 && (p[2] - 0.9).abs() < 1e-8, "{p:?}");
     }
 
     #[test]
@@ -110,9 +111,11 @@ mod tests {
             max_grad_norm: 1.0,
             ..AdamConfig::default()
         };
-        assert!((learning_rate(&cfg, 1) - 1e-3).abs() < 1e-15); // warm-up 1/10
-        assert!((learning_rate(&cfg, 51) - 1e-3).abs() < 1e-12); // halfway in log space
-        assert!((learning_rate(&cfg, 1000) - 1e-4).abs() < 1e-15);
+        let rel = |a: f64, b: f64| (a - b).abs() / b;
+        // Rates are f32 in the config: agreement to f32 precision.
+        assert!(rel(learning_rate(&cfg, 1), 1e-3) < 1e-6); // warm-up 1/10
+        assert!(rel(learning_rate(&cfg, 51), 1e-3) < 1e-6); // halfway in log space
+        assert!(rel(learning_rate(&cfg, 1000), 1e-4) < 1e-6);
         let mut st = AdamState::default();
         let mut p = vec![0.0; 2];
         let out = step(&cfg, &mut st, &mut p, &[3.0, 4.0]);
