@@ -3,7 +3,8 @@
 //   dz = dy * act'(y)        (written in place over dy: the weight gradient needs dz)
 //   dx = W^T dz              (written when WRITE_DX != 0)
 //
-// Dispatch: one invocation per row, ceil(rows / WG) workgroups in x.
+// Dispatch: one invocation per TWO rows (each weight load feeds both), ceil(rows / (2 WG))
+// workgroups in x.
 // Bindings: 0 y (rows x OUT, read), 1 grad_out (rows x OUT, read dy / write dz),
 //           2 dx (rows x IN4 vec4, write), 3 w (uniform: OUT x IN4 vec4).
 // Specialization: 0 WG, 1 IN4, 2 OUT, 3 ACT.
@@ -28,17 +29,33 @@ layout(push_constant) uniform Push {
 } pc;
 
 void main() {
-    uint row = gl_GlobalInvocationID.x;
-    if (row >= pc.rows) return;
-    vec4 acc[IN4];
-    for (int i = 0; i < IN4; ++i) acc[i] = vec4(0.0);
+    uint ra = gl_GlobalInvocationID.x * 2u;
+    if (ra >= pc.rows) return;
+    bool has_b = ra + 1u < pc.rows;
+    uint rb = has_b ? ra + 1u : ra;
+    vec4 acc_a[IN4];
+    vec4 acc_b[IN4];
+    for (int i = 0; i < IN4; ++i) {
+        acc_a[i] = vec4(0.0);
+        acc_b[i] = vec4(0.0);
+    }
     for (int j = 0; j < OUT; ++j) {
-        uint k = row * OUT + j;
-        float dz = g[k] * activate_grad_from_output(ACT, y[k]);
-        g[k] = dz;
-        for (int i = 0; i < IN4; ++i) acc[i] += w[j * IN4 + i] * dz;
+        uint ka = ra * OUT + j;
+        uint kb = rb * OUT + j;
+        float dza = g[ka] * activate_grad_from_output(ACT, y[ka]);
+        float dzb = has_b ? g[kb] * activate_grad_from_output(ACT, y[kb]) : 0.0;
+        g[ka] = dza;
+        if (has_b) g[kb] = dzb;
+        for (int i = 0; i < IN4; ++i) {
+            vec4 wv = w[j * IN4 + i];
+            acc_a[i] += wv * dza;
+            acc_b[i] += wv * dzb;
+        }
     }
     if (pc.write_dx != 0u) {
-        for (int i = 0; i < IN4; ++i) dx[row * IN4 + i] = acc[i];
+        for (int i = 0; i < IN4; ++i) {
+            dx[ra * IN4 + i] = acc_a[i];
+            if (has_b) dx[rb * IN4 + i] = acc_b[i];
+        }
     }
 }

@@ -1,14 +1,16 @@
 #version 450
 // mlp_layer_forward: one dense layer y = act(W x + b), per-layer path.
 //
-// Dispatch: one invocation per row, ceil(rows / WG) workgroups in x.
+// Dispatch: one invocation per TWO rows, ceil(rows / (2 WG)) workgroups in x.
 // Bindings: 0 x (rows x IN4 vec4, read), 1 y (rows x OUT floats, write),
 //           2 w (uniform: OUT x IN4 vec4, row-major W[out][in]), 3 params (read, biases).
 // Specialization: 0 WG, 1 IN4 (padded input width / 4), 2 OUT (padded output width), 3 ACT.
 // Push: rows, bias_offset (floats into params).
 // Why a uniform buffer: on lavapipe uniform loads are 8-lane gathers while storage loads are
 // per-lane scalar loops, so W from a UBO measured ~3x faster (LAVAPIPE.md). The inner loop has a
-// constant trip count so the input row lives in registers once the loop is unrolled.
+// constant trip count so the input rows live in registers once the loop is unrolled. Each
+// invocation computes two rows so that every weight load feeds two multiply-adds: uniform
+// loads, not arithmetic, bound this kernel on lavapipe.
 #extension GL_GOOGLE_include_directive : require
 #include "common.glsl"
 
@@ -29,14 +31,26 @@ layout(push_constant) uniform Push {
 } pc;
 
 void main() {
-    uint row = gl_GlobalInvocationID.x;
-    if (row >= pc.rows) return;
-    vec4 xin[IN4];
-    for (int i = 0; i < IN4; ++i) xin[i] = x[row * IN4 + i];
+    uint ra = gl_GlobalInvocationID.x * 2u;
+    if (ra >= pc.rows) return;
+    bool has_b = ra + 1u < pc.rows;
+    uint rb = has_b ? ra + 1u : ra;
+    vec4 xa[IN4];
+    vec4 xb[IN4];
+    for (int i = 0; i < IN4; ++i) {
+        xa[i] = x[ra * IN4 + i];
+        xb[i] = x[rb * IN4 + i];
+    }
     for (int j = 0; j < OUT; ++j) {
-        vec4 acc = vec4(0.0);
-        for (int i = 0; i < IN4; ++i) acc += w[j * IN4 + i] * xin[i];
-        float z = acc.x + acc.y + acc.z + acc.w + params[pc.bias_offset + j];
-        y[row * OUT + j] = activate(ACT, z);
+        vec4 acc_a = vec4(0.0);
+        vec4 acc_b = vec4(0.0);
+        for (int i = 0; i < IN4; ++i) {
+            vec4 wv = w[j * IN4 + i];
+            acc_a += wv * xa[i];
+            acc_b += wv * xb[i];
+        }
+        float bias = params[pc.bias_offset + j];
+        y[ra * OUT + j] = activate(ACT, acc_a.x + acc_a.y + acc_a.z + acc_a.w + bias);
+        if (has_b) y[rb * OUT + j] = activate(ACT, acc_b.x + acc_b.y + acc_b.z + acc_b.w + bias);
     }
 }

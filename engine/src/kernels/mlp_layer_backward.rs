@@ -4,8 +4,10 @@
 use crate::gpu::{Access, BindingDecl, BindingKind, BufferSlice, KernelDecl};
 use crate::model::LayerLayout;
 
-/// Workgroup size.
+/// Workgroup size (invocations).
 pub const WG: u32 = 64;
+/// Rows computed by one invocation.
+pub const ROWS_PER_INVOCATION: u32 = 2;
 
 /// The kernel.
 pub static DECL: KernelDecl = KernelDecl {

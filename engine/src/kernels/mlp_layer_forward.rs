@@ -1,11 +1,13 @@
-//! `mlp_layer_forward.comp`: one dense layer `y = act(W x + b)`, one invocation per row,
+//! `mlp_layer_forward.comp`: one dense layer `y = act(W x + b)`, one invocation per two rows,
 //! weights from a uniform buffer (the fast path on lavapipe), biases from the parameter SSBO.
 
 use crate::gpu::{Access, BindingDecl, BindingKind, BufferSlice, KernelDecl};
 use crate::model::LayerLayout;
 
-/// Workgroup size (rows per workgroup).
+/// Workgroup size (invocations per workgroup).
 pub const WG: u32 = 64;
+/// Rows computed by one invocation (each weight load feeds this many rows).
+pub const ROWS_PER_INVOCATION: u32 = 2;
 
 /// The kernel.
 pub static DECL: KernelDecl = KernelDecl {
