@@ -59,6 +59,16 @@ pub enum Error {
     /// A buffer name that is not in the arena.
     #[error("no buffer named {0} in this arena")]
     UnknownBuffer(String),
+    /// Bad input data: names the file and the field.
+    #[error("{file}: {field}: {msg}")]
+    Data {
+        /// The file (or scene directory) at fault.
+        file: String,
+        /// The field, e.g. `frames[3].transform_matrix`.
+        field: String,
+        /// What is wrong.
+        msg: String,
+    },
     /// Invalid configuration or arguments.
     #[error("invalid configuration: {0}")]
     Config(String),

@@ -4,9 +4,12 @@
 //! the parameter layouts ([`model`]), the GPU networks and optimiser built from the kernels
 //! ([`network`]) and the f64 reference that specifies every kernel ([`reference`]).
 
+pub mod data;
+pub mod dehaze;
 pub mod error;
 pub mod gpu;
 pub mod kernels;
+pub mod metrics;
 pub mod model;
 pub mod network;
 pub mod reference;

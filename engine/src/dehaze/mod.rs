@@ -1,0 +1,133 @@
+//! The dark channel prior (He, Sun, Tang, CVPR 2009): the global airlight `c_p0` that the
+//! airlight loss (Eq. 20) falls back on, a transmission estimate, and the single-image dehaze
+//! used as a baseline. Works on whatever encoding the image is in; the caller decides.
+//!
+//! Choices: dark channel over 15x15 patches (min over channels, then a separable min filter,
+//! edges clamped); airlight = mean input colour of the brightest 0.1% dark-channel pixels (the
+//! mean is steadier than He's single brightest pixel on snow and specular highlights);
+//! transmission `t = 1 - omega * dark(I / A)` with omega = 0.95, floored at t0 = 0.1; no guided-
+//! filter refinement (the baseline is meant to be the plain method).
+
+use crate::data::image::RgbImage;
+
+/// Patch size of the dark channel.
+pub const PATCH: u32 = 15;
+/// Fraction of haze kept so far objects still look far (He et al.).
+pub const OMEGA: f64 = 0.95;
+/// Transmission floor for the inversion.
+pub const T0: f64 = 0.1;
+
+/// Minimum over a `patch x patch` window of a single-channel image (edges clamped).
+fn min_filter(values: &[f64], width: usize, height: usize, patch: usize) -> Vec<f64> {
+    let r = patch / 2;
+    let mut tmp = vec![0.0; values.len()];
+    for y in 0..height {
+        for x in 0..width {
+            let (x0, x1) = (x.saturating_sub(r), (x + r).min(width - 1));
+            tmp[y * width + x] = (x0..=x1).map(|i| values[y * width + i]).fold(f64::INFINITY, f64::min);
+        }
+    }
+    let mut out = vec![0.0; values.len()];
+    for y in 0..height {
+        let (y0, y1) = (y.saturating_sub(r), (y + r).min(height - 1));
+        for x in 0..width {
+            out[y * width + x] = (y0..=y1).map(|j| tmp[j * width + x]).fold(f64::INFINITY, f64::min);
+        }
+    }
+    out
+}
+
+/// Dark channel of `img / scale` (per-channel scale; pass [1, 1, 1] for the plain channel).
+pub fn dark_channel(img: &RgbImage, scale: [f64; 3], patch: u32) -> Vec<f64> {
+    let per_pixel: Vec<f64> = (0..img.pixels())
+        .map(|i| (0..3).map(|c| f64::from(img.data[i * 3 + c]) / scale[c].max(1e-6)).fold(f64::INFINITY, f64::min))
+        .collect();
+    min_filter(&per_pixel, img.width as usize, img.height as usize, patch as usize)
+}
+
+/// Global airlight: mean colour of the brightest 0.1% (at least one) dark-channel pixels.
+pub fn estimate_airlight(img: &RgbImage) -> [f64; 3] {
+    let dark = dark_channel(img, [1.0; 3], PATCH);
+    let mut order: Vec<usize> = (0..dark.len()).collect();
+    // Ties broken by index so the result does not depend on the sort's stability.
+    order.sort_by(|&a, &b| dark[b].total_cmp(&dark[a]).then(a.cmp(&b)));
+    let n = (dark.len() / 1000).max(1);
+    let mut a = [0.0; 3];
+    for &i in &order[..n] {
+        for (c, v) in a.iter_mut().enumerate() {
+            *v += f64::from(img.data[i * 3 + c]);
+        }
+    }
+    a.map(|v| v / n as f64)
+}
+
+/// Transmission estimate `1 - omega * dark(I / A)`, clamped to [t0, 1].
+pub fn transmission(img: &RgbImage, airlight: [f64; 3]) -> Vec<f64> {
+    dark_channel(img, airlight, PATCH).into_iter().map(|d| (1.0 - OMEGA * d).clamp(T0, 1.0)).collect()
+}
+
+/// Result of the single-image baseline.
+#[derive(Debug, Clone)]
+pub struct Dehazed {
+    /// `J = (I - A) / t + A`, clamped to [0, 1].
+    pub image: RgbImage,
+    /// The airlight used.
+    pub airlight: [f64; 3],
+    /// Per-pixel transmission.
+    pub transmission: Vec<f64>,
+}
+
+/// Dehazes one image with the dark channel prior.
+pub fn dehaze(img: &RgbImage) -> Dehazed {
+    let airlight = estimate_airlight(img);
+    let t = transmission(img, airlight);
+    let mut out = RgbImage::new(img.width, img.height);
+    for (i, ti) in t.iter().enumerate() {
+        for c in 0..3 {
+            let v = (f64::from(img.data[i * 3 + c]) - airlight[c]) / ti + airlight[c];
+            out.data[i * 3 + c] = v.clamp(0.0, 1.0) as f32;
+        }
+    }
+    Dehazed { image: out, airlight, transmission: t }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn min_filter_by_hand() {
+        let v = vec![5.0, 1.0, 7.0, 3.0, 9.0, 2.0];
+        // 3x2 image, 3x3 window: every output sees its clamped neighbourhood.
+        assert_eq!(min_filter(&v, 3, 2, 3), vec![1.0, 1.0, 1.0, 1.0, 1.0, 1.0]);
+        assert_eq!(min_filter(&v, 6, 1, 3), vec![1.0, 1.0, 1.0, 3.0, 2.0, 2.0]);
+    }
+
+    #[test]
+    fn recovers_airlight_and_transmission_of_a_synthetic_haze() {
+        // A dark textured scene with depth increasing upwards, hazed by Koschmieder.
+        let (w, h) = (64u32, 48u32);
+        let a = [0.8, 0.82, 0.85];
+        let mut img = RgbImage::new(w, h);
+        let mut t_true = vec![0.0; (w * h) as usize];
+        for y in 0..h {
+            for x in 0..w {
+                let depth = 2.0 + 60.0 * (1.0 - f64::from(y) / f64::from(h));
+                let t = (-0.05 * depth).exp();
+                // Each patch holds a dark pixel (one channel near zero): the prior's assumption.
+                let j = if (x + y) % 3 == 0 { [0.02, 0.3, 0.2] } else { [0.4, 0.1, 0.5] };
+                let c: Vec<f32> = (0..3).map(|k| (t * j[k] + (1.0 - t) * a[k]) as f32).collect();
+                img.set(x, y, [c[0], c[1], c[2]]);
+                t_true[(y * w + x) as usize] = t;
+            }
+        }
+        let d = dehaze(&img);
+        for c in 0..3 {
+            assert!((d.airlight[c] - a[c]).abs() < 0.1, "airlight {:?} vs {a:?}", d.airlight);
+        }
+        // Away from the top rows (where the window sees the haziest pixels) t is close.
+        let mid = (w * h / 2 + w / 2) as usize;
+        assert!((d.transmission[mid] - t_true[mid]).abs() < 0.12, "{} vs {}", d.transmission[mid], t_true[mid]);
+        assert!(d.image.is_finite());
+    }
+}
