@@ -83,8 +83,8 @@ pub fn dehaze(img: &RgbImage) -> Dehazed {
     let t = transmission(img, airlight);
     let mut out = RgbImage::new(img.width, img.height);
     for (i, ti) in t.iter().enumerate() {
-        for c in 0..3 {
-            let v = (f64::from(img.data[i * 3 + c]) - airlight[c]) / ti + airlight[c];
+        for (c, a) in airlight.iter().enumerate() {
+            let v = (f64::from(img.data[i * 3 + c]) - a) / ti + a;
             out.data[i * 3 + c] = v.clamp(0.0, 1.0) as f32;
         }
     }
