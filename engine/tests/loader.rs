@@ -1,0 +1,154 @@
+//! The transforms.json loader on the synthetic scene written to disk, on instant-ngp- and
+//! nerfstudio-style variants, and on every error path: each error names the file and field.
+
+use scatternerf::data::synthetic::{self, SyntheticConfig};
+use scatternerf::data::transforms::load;
+use scatternerf::data::Split;
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+
+fn temp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("snf-loader-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn small() -> SyntheticConfig {
+    SyntheticConfig { width: 40, height: 24, frames: 5, ..Default::default() }
+}
+
+fn edit(dir: &Path, f: impl FnOnce(&mut Value)) {
+    let p = dir.join("transforms.json");
+    let mut v: Value = serde_json::from_str(&std::fs::read_to_string(&p).unwrap()).unwrap();
+    f(&mut v);
+    std::fs::write(&p, serde_json::to_string(&v).unwrap()).unwrap();
+}
+
+fn load_err(dir: &Path) -> String {
+    load(dir).expect_err("expected a load error").to_string()
+}
+
+#[test]
+fn the_written_synthetic_scene_loads_back_exactly() {
+    let dir = temp_dir("roundtrip");
+    let cfg = small();
+    let scene = synthetic::write(&cfg, &dir).unwrap();
+    let mem = synthetic::generate(&cfg);
+    assert_eq!(scene.frames.len(), 5);
+    assert_eq!(scene.split(Split::Test).count(), 1);
+    let truth = scene.fog_truth.clone().unwrap();
+    assert_eq!(truth.sigma_p, 0.04);
+    for (a, b) in scene.frames.iter().zip(&mem.frames) {
+        assert_eq!(a.stem, b.stem);
+        assert_eq!(a.pose, b.pose);
+        assert!((a.intrinsics.fx - b.intrinsics.fx).abs() < 1e-9);
+        for (x, y) in a.image.data.iter().zip(&b.image.data) {
+            assert!((x - y).abs() <= 0.5 / 255.0 + 1e-6, "8-bit quantisation only");
+        }
+        let (da, db) = (a.depth.as_ref().unwrap(), b.depth.as_ref().unwrap());
+        for (x, y) in da.iter().zip(db) {
+            if *x > 0.0 {
+                assert!((x - y).abs() <= 0.0005 + 1e-6, "millimetre quantisation only: {x} vs {y}");
+            }
+        }
+        assert!(a.clear.is_some());
+    }
+}
+
+#[test]
+fn instant_ngp_and_nerfstudio_variants_load() {
+    let dir = temp_dir("variants");
+    synthetic::write(&small(), &dir).unwrap();
+    // instant-ngp: camera_angle_x instead of fl_x, paths without extension, extra keys.
+    edit(&dir, |v| {
+        let fx = v["fl_x"].as_f64().unwrap();
+        let w = v["w"].as_f64().unwrap();
+        let o = v.as_object_mut().unwrap();
+        for k in ["fl_x", "fl_y", "cx", "cy"] {
+            o.remove(k);
+        }
+        o.insert("camera_angle_x".into(), (2.0 * (0.5 * w / fx).atan()).into());
+        o.insert("aabb_scale".into(), 16.into());
+        o.insert("scale".into(), 0.33.into());
+        for f in o["frames"].as_array_mut().unwrap() {
+            let p = f["file_path"].as_str().unwrap().trim_end_matches(".png").to_string();
+            f["file_path"] = p.into();
+            f["sharpness"] = 30.5.into();
+            f.as_object_mut().unwrap().remove("split");
+        }
+    });
+    let s = load(&dir).unwrap();
+    assert_eq!(s.frames.len(), 5);
+    assert!(s.frames.iter().all(|f| f.split == Split::Train), "fewer than 8 frames: no automatic test frame");
+    let fx = synthetic::intrinsics(&small()).fx;
+    assert!((s.frames[0].intrinsics.fx - fx).abs() < 1e-9);
+    // nerfstudio: OPENCV with distortion and per-frame intrinsics overrides.
+    edit(&dir, |v| {
+        let o = v.as_object_mut().unwrap();
+        o.insert("camera_model".into(), "OPENCV".into());
+        o.insert("k1".into(), 0.05.into());
+        o.insert("p2".into(), 0.001.into());
+        o["frames"][1]["fl_x"] = 99.0.into();
+        o["frames"][1]["fl_y"] = 98.0.into();
+    });
+    let s = load(&dir).unwrap();
+    assert_eq!(s.frames[1].intrinsics.fx, 99.0);
+    assert_eq!(s.frames[1].intrinsics.fy, 98.0);
+    assert_eq!(s.frames[0].intrinsics.distortion.unwrap().k1, 0.05);
+}
+
+#[test]
+fn bad_inputs_are_clear_errors_naming_file_and_field() {
+    let dir = temp_dir("errors");
+    synthetic::write(&small(), &dir).unwrap();
+    let pristine = std::fs::read_to_string(dir.join("transforms.json")).unwrap();
+    let reset = || std::fs::write(dir.join("transforms.json"), &pristine).unwrap();
+
+    edit(&dir, |v| v["frames"][2]["file_path"] = "images/missing.png".into());
+    let e = load_err(&dir);
+    assert!(e.contains("transforms.json") && e.contains("frames[2].file_path") && e.contains("missing.png"), "{e}");
+    reset();
+
+    edit(&dir, |v| v["frames"][1]["transform_matrix"][0][0] = 2.0.into());
+    let e = load_err(&dir);
+    assert!(e.contains("frames[1].transform_matrix") && e.contains("orthonormal"), "{e}");
+    reset();
+
+    edit(&dir, |v| v["frames"][0]["transform_matrix"][1][3] = "NaN".into());
+    assert!(load_err(&dir).contains("non-finite"));
+    reset();
+
+    edit(&dir, |v| v["frames"][0]["transform_matrix"] = serde_json::json!([[1, 0, 0], [0, 1, 0]]));
+    assert!(load_err(&dir).contains("4x4"));
+    reset();
+
+    edit(&dir, |v| v["w"] = 41.into());
+    let e = load_err(&dir);
+    assert!(e.contains("40x24") && e.contains("41"), "{e}");
+    reset();
+
+    edit(&dir, |v| v["frames"][3]["depth_file_path"] = "clear/frame_0003.png".into());
+    let e = load_err(&dir);
+    assert!(e.contains("frames[3].depth_file_path") && e.contains("single-channel"), "{e}");
+    reset();
+
+    scatternerf::data::image_io::save_gray16(&dir.join("depth/small.png"), 8, 8, &[0; 64]).unwrap();
+    edit(&dir, |v| v["frames"][3]["depth_file_path"] = "depth/small.png".into());
+    let e = load_err(&dir);
+    assert!(e.contains("depth is 8x8") && e.contains("40x24"), "{e}");
+    reset();
+
+    edit(&dir, |v| v["frames"] = serde_json::json!([]));
+    assert!(load_err(&dir).contains("no frames"));
+    reset();
+
+    edit(&dir, |v| v["frames"][4]["file_path"] = v["frames"][0]["file_path"].clone());
+    assert!(load_err(&dir).contains("share the file stem"));
+    reset();
+
+    std::fs::write(dir.join("transforms.json"), "{ not json").unwrap();
+    assert!(load_err(&dir).contains("not a valid transforms.json"));
+    let e = load(&dir.join("nowhere")).err().unwrap().to_string();
+    assert!(e.contains("cannot read"), "{e}");
+}
