@@ -38,6 +38,7 @@ pub const VARIANTS: &[Variant] = &[
     plain("grad_norm", "grad_norm.comp"),
     plain("optim_schedule", "optim_schedule.comp"),
     plain("adam", "adam.comp"),
+    plain("render_loss", "render_loss.comp"),
 ];
 
 /// The folder holding the GLSL sources and the committed `.spv` files.

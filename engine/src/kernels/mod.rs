@@ -13,6 +13,7 @@ pub mod mlp_layer_forward;
 pub mod mlp_weight_grad;
 pub mod optim_schedule;
 pub mod reduce_partials;
+pub mod render_loss;
 
 use crate::gpu::KernelDecl;
 
@@ -62,6 +63,7 @@ pub fn all() -> Vec<&'static KernelDecl> {
         &grad_norm::DECL,
         &optim_schedule::DECL,
         &adam::DECL,
+        &render_loss::DECL,
     ]
 }
 

@@ -1,0 +1,116 @@
+//! `render_loss.comp`: per ray, the foggy and clear composites, depth, transmission and the
+//! five losses, and the backward pass to per-sample gradients. Mirrors
+//! `reference::render::loss_and_grad`.
+
+use crate::gpu::{Access, BindingDecl, BindingKind, BufferSlice, KernelDecl};
+use crate::reference::render::{AirlightWeighting, LossConfig};
+
+/// Workgroup size (rays per workgroup).
+pub const WG: u32 = 64;
+/// Floats per input sample: t, delta, sigma_c, c_c.rgb, sigma_p, c_p.rgb.
+pub const SAMPLE_IN: usize = 10;
+/// Floats per input ray: count, pixel.rgb, depth target, tail sigma_p, tail length,
+/// tail c_p.rgb, c_bg.rgb, 3 unused.
+pub const RAY_IN: usize = 16;
+/// Floats per sample gradient: d sigma_c, d c_c.rgb, d sigma_p, d c_p.rgb.
+pub const SAMPLE_GRAD: usize = 8;
+/// Floats per ray output: foggy.rgb, clear.rgb, depth, transmission, opacity, loss rgb,
+/// airlight, clear entropy, fog entropy, depth, total, unused.
+pub const RAY_OUT: usize = 16;
+/// Floats per ray gradient: d tail sigma_p, d tail c_p.rgb, d c_bg.rgb, unused.
+pub const RAY_GRAD: usize = 8;
+
+/// The kernel.
+pub static DECL: KernelDecl = KernelDecl {
+    name: "render_loss",
+    spirv: super::spv!("render_loss"),
+    bindings: &[
+        BindingDecl { name: "samples", kind: BindingKind::Storage, access: Access::Read },
+        BindingDecl { name: "rays", kind: BindingKind::Storage, access: Access::Read },
+        BindingDecl { name: "sample_grads", kind: BindingKind::Storage, access: Access::ReadWrite },
+        BindingDecl { name: "ray_out", kind: BindingKind::Storage, access: Access::Write },
+        BindingDecl { name: "ray_grads", kind: BindingKind::Storage, access: Access::Write },
+    ],
+    push_size: 52,
+    spec_count: 2,
+};
+
+/// Specialization constants: WG, MAX_SAMPLES.
+pub fn spec(max_samples: u32) -> [i32; 2] {
+    [WG as i32, max_samples as i32]
+}
+
+/// Push constants.
+#[repr(C)]
+#[derive(Debug, Clone, Copy)]
+pub struct Push {
+    /// Rays in the batch.
+    pub rays: u32,
+    /// Factor on every gradient (1 / rays for the batch mean).
+    pub grad_scale: f32,
+    /// psi1.
+    pub w_rgb: f32,
+    /// psi2.
+    pub w_airlight: f32,
+    /// psi3.
+    pub w_clear_entropy: f32,
+    /// psi4.
+    pub w_fog_entropy: f32,
+    /// psi5.
+    pub w_depth: f32,
+    /// lambda of Eq. 20.
+    pub airlight_lambda: f32,
+    /// Entropy mask threshold.
+    pub entropy_mask: f32,
+    /// 1 for the printed airlight weighting.
+    pub printed_weighting: u32,
+    /// c_p0 red.
+    pub prior_r: f32,
+    /// c_p0 green.
+    pub prior_g: f32,
+    /// c_p0 blue.
+    pub prior_b: f32,
+}
+super::push_size!(Push, 52);
+
+impl Push {
+    /// Push constants for a batch from the loss configuration and the global airlight prior.
+    pub fn new(rays: u32, grad_scale: f32, cfg: &LossConfig, prior: [f64; 3]) -> Self {
+        Push {
+            rays,
+            grad_scale,
+            w_rgb: cfg.rgb as f32,
+            w_airlight: cfg.airlight as f32,
+            w_clear_entropy: cfg.clear_entropy as f32,
+            w_fog_entropy: cfg.fog_entropy as f32,
+            w_depth: cfg.depth as f32,
+            airlight_lambda: cfg.airlight_lambda as f32,
+            entropy_mask: cfg.entropy_mask as f32,
+            printed_weighting: u32::from(cfg.airlight_weighting == AirlightWeighting::Printed),
+            prior_r: prior[0] as f32,
+            prior_g: prior[1] as f32,
+            prior_b: prior[2] as f32,
+        }
+    }
+}
+
+/// Named buffers.
+pub struct Bindings {
+    /// rays x MAX_SAMPLES x SAMPLE_IN floats.
+    pub samples: BufferSlice,
+    /// rays x RAY_IN floats.
+    pub rays: BufferSlice,
+    /// rays x MAX_SAMPLES x SAMPLE_GRAD floats.
+    pub sample_grads: BufferSlice,
+    /// rays x RAY_OUT floats.
+    pub ray_out: BufferSlice,
+    /// rays x RAY_GRAD floats.
+    pub ray_grads: BufferSlice,
+}
+
+impl Bindings {
+    /// In binding order.
+    pub fn slices(&self) -> [BufferSlice; 5] {
+        [self.samples, self.rays, self.sample_grads, self.ray_out, self.ray_grads]
+    }
+}
