@@ -7,5 +7,6 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod adam;
+pub mod field;
 pub mod mlp;
 pub mod render;
