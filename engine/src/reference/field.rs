@@ -79,7 +79,8 @@ pub fn hash_encode_backward(layout: &FieldLayout, u: [f64; 3], d_enc: &[f64], d_
 }
 
 /// Real spherical harmonics up to degree 3 (16 values) of a unit direction, in the ordering
-/// and normalisation of tiny-cuda-nn.
+/// and normalisation of tiny-cuda-nn (constants kept at their published precision).
+#[allow(clippy::excessive_precision)]
 pub fn spherical_harmonics(d: [f64; 3]) -> [f64; 16] {
     let [x, y, z] = d;
     let (xx, yy, zz) = (x * x, y * y, z * z);
@@ -90,7 +91,7 @@ pub fn spherical_harmonics(d: [f64; 3]) -> [f64; 16] {
         -0.488_602_511_902_919_87 * x,
         1.092_548_430_592_079_2 * x * y,
         -1.092_548_430_592_079_2 * y * z,
-        0.946_174_695_757_559_97 * zz - 0.315_391_565_252_519_99,
+        0.946_174_695_757_56 * zz - 0.315_391_565_252_52,
         -1.092_548_430_592_079_2 * x * z,
         0.546_274_215_296_039_59 * (xx - yy),
         0.590_043_589_926_643_52 * y * (-3.0 * xx + yy),
