@@ -229,3 +229,46 @@ impl MlpFixture {
         Ok(crate::kernels::optim_schedule::State::from_bytes(&b))
     }
 }
+
+/// Named storage buffers plus a staging buffer, for kernel tests.
+pub struct Scratch {
+    /// The arena.
+    pub arena: Arena,
+    staging: BufferId,
+}
+
+impl Scratch {
+    /// Storage buffers of the given names and byte sizes, and a 4 MiB staging buffer.
+    pub fn new(ctx: &Arc<Context>, buffers: &[(&str, u64)]) -> crate::Result<Self> {
+        let mut plan = MemoryPlan::new();
+        for (name, bytes) in buffers {
+            plan.add(*name, *bytes, BufferKind::StorageUniform)?;
+        }
+        let staging = plan.add("staging", 4 << 20, BufferKind::Staging)?;
+        Ok(Scratch { arena: Arena::new(ctx, plan, 1 << 30)?, staging })
+    }
+
+    /// The whole buffer.
+    pub fn slice(&self, name: &str) -> crate::gpu::BufferSlice {
+        self.arena.slice(self.arena.id(name).expect("scratch buffer"))
+    }
+
+    /// Uploads f32 values to the start of a buffer.
+    pub fn put_f32(&mut self, name: &str, data: &[f32]) -> crate::Result<()> {
+        let s = self.slice(name);
+        self.arena.upload_f32(self.staging, s, data)
+    }
+
+    /// Uploads u32 values.
+    pub fn put_u32(&mut self, name: &str, data: &[u32]) -> crate::Result<()> {
+        let s = self.slice(name);
+        let bytes: Vec<u8> = data.iter().flat_map(|v| v.to_le_bytes()).collect();
+        self.arena.upload(self.staging, s, &bytes)
+    }
+
+    /// Downloads `n` f32 values.
+    pub fn get_f32(&mut self, name: &str, n: usize) -> crate::Result<Vec<f32>> {
+        let s = self.slice(name);
+        self.arena.download_f32(self.staging, s, n)
+    }
+}

@@ -39,6 +39,13 @@ pub const VARIANTS: &[Variant] = &[
     plain("optim_schedule", "optim_schedule.comp"),
     plain("adam", "adam.comp"),
     plain("render_loss", "render_loss.comp"),
+    plain("hash_encode", "hash_encode.comp"),
+    Variant {
+        name: "hash_encode_backward_atomic_float",
+        source: "hash_encode_backward.comp",
+        defines: &["ATOMIC_FLOAT"],
+    },
+    Variant { name: "hash_encode_backward_atomic_cas", source: "hash_encode_backward.comp", defines: &["ATOMIC_CAS"] },
 ];
 
 /// The folder holding the GLSL sources and the committed `.spv` files.

@@ -6,6 +6,8 @@ pub mod adam;
 pub mod empty;
 pub mod fp32_peak;
 pub mod grad_norm;
+pub mod hash_encode;
+pub mod hash_encode_backward;
 pub mod mlp_fused_backward;
 pub mod mlp_fused_forward;
 pub mod mlp_layer_backward;
@@ -64,6 +66,9 @@ pub fn all() -> Vec<&'static KernelDecl> {
         &optim_schedule::DECL,
         &adam::DECL,
         &render_loss::DECL,
+        &hash_encode::DECL,
+        &hash_encode_backward::DECL_ATOMIC_FLOAT,
+        &hash_encode_backward::DECL_ATOMIC_CAS,
     ]
 }
 

@@ -1,0 +1,123 @@
+//! The hash encoding and its backward scatter against the f64 reference, with dense and
+//! hashed levels, points on the unit cube's faces and corners, and both atomic variants.
+//!
+//! Tolerance: in f32 the cell fraction f = u N - floor(u N) carries an absolute error of about
+//! N u 2^-24 (6e-6 at N = 96), which moves every trilinear weight by as much: the forward
+//! allows 8 N 2^-24 times the largest table value. The backward adds up to a few hundred
+//! contributions per table entry in arbitrary order, each with that weight error: 1e-4 of the
+//! largest gradient. Wrong corners or indices give O(1) errors.
+
+use scatternerf::gpu::{BoundKernel, ContextOptions, Program};
+use scatternerf::kernels::{self, hash_encode as he, hash_encode_backward as heb, PushConstants};
+use scatternerf::model::field_layout::{FieldConfig, HashGridConfig};
+use scatternerf::reference::field;
+use scatternerf::testing::{self, assert_close, max_abs, Lcg, Scratch};
+
+fn run(opts: ContextOptions) {
+    let Some(ctx) = testing::context(opts) else { return };
+    let cfg = FieldConfig {
+        grid: HashGridConfig { levels: 6, features: 2, log2_table: 12, base_resolution: 4, max_resolution: 96 },
+        ..Default::default()
+    };
+    let layout = cfg.layout().unwrap();
+    assert!(layout.levels.iter().any(|l| l.hashed) && layout.levels.iter().any(|l| !l.hashed));
+    let grid_floats = layout.density_offset as usize;
+    let mut rng = Lcg(77);
+    let params: Vec<f32> = (0..grid_floats).map(|_| rng.next_signed() as f32).collect();
+    let mut pos: Vec<[f64; 3]> = (0..300).map(|_| [0.0; 3].map(|_: f64| 0.5 * (rng.next_signed() + 1.0))).collect();
+    pos.extend([[0.0, 0.0, 0.0], [1.0, 1.0, 1.0], [1.0, 0.0, 0.5], [0.25, 0.5, 0.75]]);
+    let pos32: Vec<f32> = pos.iter().flatten().map(|&v| v as f32).collect();
+    let pos: Vec<[f64; 3]> = pos32.chunks(3).map(|c| [f64::from(c[0]), f64::from(c[1]), f64::from(c[2])]).collect();
+    let n = pos.len();
+    let stride = 16usize;
+    let dims = layout.config.grid.output_dims() as usize;
+    let mut sc = Scratch::new(
+        &ctx,
+        &[
+            ("pos", (n * 12) as u64),
+            ("levels", 256),
+            ("params", (grid_floats * 4) as u64),
+            ("enc", (n * stride * 4) as u64),
+            ("grads", (grid_floats * 4) as u64),
+        ],
+    )
+    .unwrap();
+    sc.put_f32("pos", &pos32).unwrap();
+    sc.put_u32("levels", &he::level_table(&layout.levels, 0)).unwrap();
+    sc.put_f32("params", &params).unwrap();
+    sc.put_f32("grads", &vec![0.0; grid_floats]).unwrap();
+    let d_enc: Vec<f32> =
+        (0..n * stride).map(|k| if k % stride < dims { rng.next_signed() as f32 } else { 0.0 }).collect();
+
+    let fwd = BoundKernel::new(
+        &ctx,
+        ctx.pipeline(&he::DECL, &he::spec(&layout)).unwrap(),
+        &he::Bindings {
+            pos: sc.slice("pos"),
+            levels: sc.slice("levels"),
+            params: sc.slice("params"),
+            enc: sc.slice("enc"),
+        }
+        .slices(),
+        "hash_encode",
+    )
+    .unwrap();
+    let groups = [kernels::groups_for(n as u32, he::WG), 1, 1];
+    let mut p = Program::record(&ctx, 1, false, |r| {
+        r.dispatch(&fwd, he::Push { points: n as u32, out_stride: stride as u32 }.bytes(), groups)
+    })
+    .unwrap();
+    p.run().unwrap();
+    let enc = sc.get_f32("enc", n * stride).unwrap();
+    let p64: Vec<f64> = params.iter().map(|&v| f64::from(v)).collect();
+    let mut gpu_enc = Vec::new();
+    let mut ref_enc = Vec::new();
+    for (k, u) in pos.iter().enumerate() {
+        ref_enc.extend(field::hash_encode(&layout, &p64, *u));
+        gpu_enc.extend_from_slice(&enc[k * stride..k * stride + dims]);
+    }
+    let max_res = f64::from(layout.levels.last().unwrap().resolution);
+    let weight_err = 8.0 * max_res * f64::from(f32::EPSILON) / 2.0;
+    assert_close("hash encoding", &gpu_enc, &ref_enc, 1e-5, weight_err * max_abs(&p64));
+
+    sc.put_f32("enc", &d_enc).unwrap();
+    let decl = heb::decl(ctx.caps().float32_atomic_add);
+    let bwd = BoundKernel::new(
+        &ctx,
+        ctx.pipeline(decl, &heb::spec(&layout)).unwrap(),
+        &heb::Bindings {
+            pos: sc.slice("pos"),
+            levels: sc.slice("levels"),
+            d_enc: sc.slice("enc"),
+            grads: sc.slice("grads"),
+        }
+        .slices(),
+        "hash_encode_backward",
+    )
+    .unwrap();
+    let mut p = Program::record(&ctx, 1, false, |r| {
+        r.dispatch(&bwd, heb::Push { points: n as u32, in_stride: stride as u32 }.bytes(), groups)
+    })
+    .unwrap();
+    p.run().unwrap();
+    let g = sc.get_f32("grads", grid_floats).unwrap();
+    let mut want = vec![0.0; grid_floats];
+    for (k, u) in pos.iter().enumerate() {
+        let d: Vec<f64> = d_enc[k * stride..k * stride + dims].iter().map(|&v| f64::from(v)).collect();
+        field::hash_encode_backward(&layout, *u, &d, &mut want);
+    }
+    assert_close(&format!("grid gradients ({})", decl.name), &g, &want, 1e-5, 1e-4 * max_abs(&want));
+    drop(p);
+    drop((fwd, bwd));
+    testing::assert_no_validation_messages(&ctx);
+}
+
+#[test]
+fn hash_encoding_matches_the_reference_with_float_atomics() {
+    run(ContextOptions::default());
+}
+
+#[test]
+fn hash_encoding_matches_the_reference_with_the_compare_and_swap_fallback() {
+    run(ContextOptions { disable_float_atomics: true, ..Default::default() });
+}

@@ -1,0 +1,71 @@
+#version 450
+// hash_encode_backward: scatters d(encoding) into the grid's parameter gradients,
+// grads[vertex feature] += weight * d_enc. Mirrors reference::field::hash_encode_backward.
+// Many points touch the same vertices, so the adds are atomic: float atomics where the device
+// has them (ATOMIC_FLOAT), else a compare-and-swap loop (core Vulkan). The sum order varies
+// between runs: grid gradients are not bit-reproducible.
+//
+// Dispatch: one invocation per point, ceil(points / WG) workgroups.
+// Bindings: 0 positions (read), 1 levels (read), 2 d_encoded (read, rows of in_stride floats),
+//           3 grads (read-write).
+// Specialization: 0 WG, 1 LEVELS, 2 FEATURES. Push: points, in_stride.
+#extension GL_GOOGLE_include_directive : require
+#ifdef ATOMIC_FLOAT
+#extension GL_EXT_shader_atomic_float : require
+#endif
+layout(constant_id = 0) const int WG = 64;
+layout(constant_id = 1) const int LEVELS = 12;
+layout(constant_id = 2) const int FEATURES = 2;
+layout(local_size_x_id = 0) in;
+
+layout(std430, set = 0, binding = 0) readonly buffer Pos { float pos[]; };
+layout(std430, set = 0, binding = 1) readonly buffer Levels { uvec4 levels[]; };
+layout(std430, set = 0, binding = 2) readonly buffer DEnc { float d_enc[]; };
+#ifdef ATOMIC_FLOAT
+layout(std430, set = 0, binding = 3) buffer Grads { float grads[]; };
+#else
+layout(std430, set = 0, binding = 3) buffer Grads { uint grads[]; };
+#endif
+
+layout(push_constant) uniform Push {
+    uint points;
+    uint in_stride;
+} pc;
+
+#include "hash_grid.glsl"
+
+void add(uint index, float value) {
+#ifdef ATOMIC_FLOAT
+    atomicAdd(grads[index], value);
+#else
+    uint old = grads[index];
+    for (;;) {
+        uint seen = atomicCompSwap(grads[index], old, floatBitsToUint(uintBitsToFloat(old) + value));
+        if (seen == old) break;
+        old = seen;
+    }
+#endif
+}
+
+void main() {
+    uint p = gl_GlobalInvocationID.x;
+    if (p >= pc.points) return;
+    vec3 u = vec3(pos[3u * p], pos[3u * p + 1u], pos[3u * p + 2u]);
+    for (int l = 0; l < LEVELS; ++l) {
+        uvec4 level = levels[l];
+        float g[4];
+        bool any = false;
+        for (int f = 0; f < FEATURES; ++f) {
+            g[f] = d_enc[p * pc.in_stride + uint(l * FEATURES + f)];
+            any = any || g[f] != 0.0;
+        }
+        if (!any) continue;
+        for (uint k = 0u; k < 8u; ++k) {
+            uint off;
+            float w;
+            corner(level, uint(FEATURES), u, k, off, w);
+            if (w == 0.0) continue;
+            for (int f = 0; f < FEATURES; ++f) add(off + uint(f), w * g[f]);
+        }
+    }
+}
