@@ -40,6 +40,11 @@ pub const VARIANTS: &[Variant] = &[
     plain("adam", "adam.comp"),
     plain("render_loss", "render_loss.comp"),
     plain("hash_encode", "hash_encode.comp"),
+    plain("sample_rays", "sample_rays.comp"),
+    plain("field_color_input", "field_color_input.comp"),
+    plain("field_color_input_backward", "field_color_input_backward.comp"),
+    plain("field_head", "field_head.comp"),
+    plain("field_head_backward", "field_head_backward.comp"),
     Variant {
         name: "hash_encode_backward_atomic_float",
         source: "hash_encode_backward.comp",

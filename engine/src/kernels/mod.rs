@@ -4,6 +4,10 @@
 
 pub mod adam;
 pub mod empty;
+pub mod field_color_input;
+pub mod field_color_input_backward;
+pub mod field_head;
+pub mod field_head_backward;
 pub mod fp32_peak;
 pub mod grad_norm;
 pub mod hash_encode;
@@ -16,6 +20,7 @@ pub mod mlp_weight_grad;
 pub mod optim_schedule;
 pub mod reduce_partials;
 pub mod render_loss;
+pub mod sample_rays;
 
 use crate::gpu::KernelDecl;
 
@@ -69,6 +74,11 @@ pub fn all() -> Vec<&'static KernelDecl> {
         &hash_encode::DECL,
         &hash_encode_backward::DECL_ATOMIC_FLOAT,
         &hash_encode_backward::DECL_ATOMIC_CAS,
+        &sample_rays::DECL,
+        &field_color_input::DECL,
+        &field_color_input_backward::DECL,
+        &field_head::DECL,
+        &field_head_backward::DECL,
     ]
 }
 

@@ -1,0 +1,64 @@
+//! `field_head.comp`: densities, colours, medium and background from the network outputs.
+
+use crate::gpu::{Access, BindingDecl, BindingKind, BufferSlice, KernelDecl};
+
+/// Workgroup size.
+pub const WG: u32 = 64;
+
+/// The kernel.
+pub static DECL: KernelDecl = KernelDecl {
+    name: "field_head",
+    spirv: super::spv!("field_head"),
+    bindings: &[
+        BindingDecl { name: "d_out", kind: BindingKind::Storage, access: Access::Read },
+        BindingDecl { name: "c_out", kind: BindingKind::Storage, access: Access::Read },
+        BindingDecl { name: "params", kind: BindingKind::Storage, access: Access::Read },
+        BindingDecl { name: "samples", kind: BindingKind::Storage, access: Access::Write },
+        BindingDecl { name: "rays", kind: BindingKind::Storage, access: Access::Write },
+    ],
+    push_size: 20,
+    spec_count: 3,
+};
+
+/// Specialization constants: WG, SAMPLES, MEDIUM (0 none, 1 homogeneous).
+pub fn spec(samples: u32, medium: bool) -> [i32; 3] {
+    [WG as i32, samples as i32, i32::from(medium)]
+}
+
+/// Push constants.
+#[repr(C)]
+#[derive(Debug, Clone, Copy)]
+pub struct Push {
+    /// Samples.
+    pub samples: u32,
+    /// Floats per density-output row.
+    pub d_stride: u32,
+    /// Floats per colour-output row.
+    pub c_stride: u32,
+    /// First float of the medium block in params.
+    pub medium_offset: u32,
+    /// Scale on sigma_p (1 while fitting; k for re-rendering at another density).
+    pub fog_scale: f32,
+}
+super::push_size!(Push, 20);
+
+/// Named buffers.
+pub struct Bindings {
+    /// Density MLP output rows.
+    pub d_out: BufferSlice,
+    /// Colour MLP output rows.
+    pub c_out: BufferSlice,
+    /// Parameters.
+    pub params: BufferSlice,
+    /// render_loss samples.
+    pub samples: BufferSlice,
+    /// render_loss rays.
+    pub rays: BufferSlice,
+}
+
+impl Bindings {
+    /// In binding order.
+    pub fn slices(&self) -> [BufferSlice; 5] {
+        [self.d_out, self.c_out, self.params, self.samples, self.rays]
+    }
+}

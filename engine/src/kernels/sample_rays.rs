@@ -1,0 +1,125 @@
+//! `sample_rays.comp`: training rays from random pixels of the training frames (or every
+//! pixel of one camera when rendering), their metric sample segments and contracted positions.
+
+use crate::data::camera::{Intrinsics, Pose};
+use crate::gpu::{Access, BindingDecl, BindingKind, BufferSlice, KernelDecl};
+
+/// Workgroup size.
+pub const WG: u32 = 64;
+/// Words per camera.
+pub const CAM: usize = 24;
+/// Mode: random training pixels.
+pub const MODE_TRAIN: i32 = 0;
+/// Mode: every pixel of one camera.
+pub const MODE_RENDER: i32 = 1;
+
+/// The kernel.
+pub static DECL: KernelDecl = KernelDecl {
+    name: "sample_rays",
+    spirv: super::spv!("sample_rays"),
+    bindings: &[
+        BindingDecl { name: "cameras", kind: BindingKind::Storage, access: Access::Read },
+        BindingDecl { name: "pixels", kind: BindingKind::Storage, access: Access::Read },
+        BindingDecl { name: "depth", kind: BindingKind::Storage, access: Access::Read },
+        BindingDecl { name: "train_frames", kind: BindingKind::Storage, access: Access::Read },
+        BindingDecl { name: "optim_state", kind: BindingKind::Storage, access: Access::Read },
+        BindingDecl { name: "samples", kind: BindingKind::Storage, access: Access::Write },
+        BindingDecl { name: "rays", kind: BindingKind::Storage, access: Access::Write },
+        BindingDecl { name: "positions", kind: BindingKind::Storage, access: Access::Write },
+        BindingDecl { name: "dirs", kind: BindingKind::Storage, access: Access::Write },
+    ],
+    push_size: 44,
+    spec_count: 4,
+};
+
+/// Specialization constants: WG, SAMPLES, MODE, LINEAR.
+pub fn spec(samples: u32, mode: i32, linear: bool) -> [i32; 4] {
+    [WG as i32, samples as i32, mode, i32::from(linear)]
+}
+
+/// The camera record the kernel reads.
+pub fn camera_words(intr: &Intrinsics, pose: &Pose, first_pixel: u32) -> [f32; CAM] {
+    let mut w = [0.0f32; CAM];
+    for r in 0..3 {
+        for c in 0..4 {
+            w[r * 4 + c] = pose[r][c] as f32;
+        }
+    }
+    let d = intr.distortion.unwrap_or_default();
+    let v = [intr.fx, intr.fy, intr.cx, intr.cy, d.k1, d.k2, d.p1, d.p2];
+    for (i, x) in v.iter().enumerate() {
+        w[12 + i] = *x as f32;
+    }
+    w[20] = f32::from_bits(intr.width);
+    w[21] = f32::from_bits(intr.height);
+    w[22] = f32::from_bits(first_pixel);
+    w
+}
+
+/// Push constants.
+#[repr(C)]
+#[derive(Debug, Clone, Copy)]
+pub struct Push {
+    /// Rays in the batch.
+    pub rays: u32,
+    /// Seed of the pixel choice.
+    pub seed: u32,
+    /// Number of training frames.
+    pub n_train: u32,
+    /// Rendering: camera index.
+    pub frame: u32,
+    /// Rendering: pixel index of ray 0.
+    pub first_ray: u32,
+    /// Nearest sample distance (metric).
+    pub near: f32,
+    /// Farthest sample distance (metric); the tail goes on from here.
+    pub far: f32,
+    /// Contraction radius.
+    pub radius: f32,
+    /// Contraction centre x.
+    pub centre_x: f32,
+    /// Contraction centre y.
+    pub centre_y: f32,
+    /// Contraction centre z.
+    pub centre_z: f32,
+}
+super::push_size!(Push, 44);
+
+/// Named buffers.
+pub struct Bindings {
+    /// CAM words per frame.
+    pub cameras: BufferSlice,
+    /// RGBA8 per pixel.
+    pub pixels: BufferSlice,
+    /// z-depth per pixel.
+    pub depth: BufferSlice,
+    /// Training frame indices.
+    pub train_frames: BufferSlice,
+    /// Optimiser state (step counter).
+    pub optim_state: BufferSlice,
+    /// render_loss samples (t, delta written).
+    pub samples: BufferSlice,
+    /// render_loss rays (count, pixel, depth target written).
+    pub rays: BufferSlice,
+    /// 3 floats per sample.
+    pub positions: BufferSlice,
+    /// 4 floats per ray.
+    pub dirs: BufferSlice,
+}
+
+impl Bindings {
+    /// In binding order.
+    pub fn slices(&self) -> [BufferSlice; 9] {
+        [
+            self.cameras,
+            self.pixels,
+            self.depth,
+            self.train_frames,
+            self.optim_state,
+            self.samples,
+            self.rays,
+            self.positions,
+            self.dirs,
+        ]
+    }
+}

@@ -1,0 +1,64 @@
+#version 450
+// field_head: turns network outputs into what render_loss composites, per sample:
+//   sigma_c = exp(min(raw + DENSITY_SHIFT, 15))           (raw = density MLP output 0)
+//   c_c     = colour MLP output (already sigmoid)
+//   sigma_p = fog_scale * exp(log_sigma_p), c_p = sigmoid(c_p logits)     (MEDIUM 1)
+//   sigma_p = 0, c_p = 0                                                  (MEDIUM 0)
+// and per ray (by the ray's first sample): the infinite tail holding the medium, and the
+// background colour sigmoid(bg logits). Mirrors reference::field::density / sigmoid.
+// Parameters at medium_offset: log sigma_p, c_p logits (3), background logits (3).
+//
+// Dispatch: one invocation per sample. Bindings: 0 density_out (read), 1 color_out (read),
+// 2 params (read), 3 samples (write fields 2..9), 4 rays (write fields 5..12).
+// Specialization: 0 WG, 1 SAMPLES, 2 MEDIUM. Push: samples, d_stride, c_stride,
+// medium_offset, fog_scale.
+layout(constant_id = 0) const int WG = 64;
+layout(constant_id = 1) const int SAMPLES = 32;
+layout(constant_id = 2) const int MEDIUM = 1;
+layout(local_size_x_id = 0) in;
+
+const uint SAMPLE_IN = 10u;
+const uint RAY_IN = 16u;
+const float DENSITY_SHIFT = -4.0;
+const float DENSITY_EXP_MAX = 15.0;
+
+layout(std430, set = 0, binding = 0) readonly buffer DOut { float d_out[]; };
+layout(std430, set = 0, binding = 1) readonly buffer COut { float c_out[]; };
+layout(std430, set = 0, binding = 2) readonly buffer Params { float params[]; };
+layout(std430, set = 0, binding = 3) writeonly buffer Samples { float si[]; };
+layout(std430, set = 0, binding = 4) writeonly buffer Rays { float ri[]; };
+
+layout(push_constant) uniform Push {
+    uint samples;
+    uint d_stride;
+    uint c_stride;
+    uint medium_offset;
+    float fog_scale;
+} pc;
+
+float sigmoid(float x) { return 1.0 / (1.0 + exp(-x)); }
+
+void main() {
+    uint s = gl_GlobalInvocationID.x;
+    if (s >= pc.samples) return;
+    uint m = pc.medium_offset;
+    float sigma_c = exp(min(d_out[s * pc.d_stride] + DENSITY_SHIFT, DENSITY_EXP_MAX));
+    float sigma_p = MEDIUM != 0 ? pc.fog_scale * exp(params[m]) : 0.0;
+    vec3 c_p = MEDIUM != 0 ? vec3(sigmoid(params[m + 1u]), sigmoid(params[m + 2u]), sigmoid(params[m + 3u])) : vec3(0.0);
+    uint b = s * SAMPLE_IN;
+    si[b + 2u] = sigma_c;
+    for (uint c = 0u; c < 3u; ++c) si[b + 3u + c] = c_out[s * pc.c_stride + c];
+    si[b + 6u] = sigma_p;
+    si[b + 7u] = c_p.r;
+    si[b + 8u] = c_p.g;
+    si[b + 9u] = c_p.b;
+    if (s % uint(SAMPLES) == 0u) {
+        uint rb = (s / uint(SAMPLES)) * RAY_IN;
+        ri[rb + 5u] = sigma_p;
+        ri[rb + 6u] = uintBitsToFloat(0x7f800000u);
+        ri[rb + 7u] = c_p.r;
+        ri[rb + 8u] = c_p.g;
+        ri[rb + 9u] = c_p.b;
+        for (uint c = 0u; c < 3u; ++c) ri[rb + 10u + c] = sigmoid(params[m + 4u + c]);
+    }
+}

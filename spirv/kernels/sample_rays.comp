@@ -1,0 +1,179 @@
+#version 450
+// sample_rays: rays and their sample segments for a batch, entirely on the GPU.
+// Training (MODE 0): ray r picks a training frame and a pixel from a PCG hash of (seed, step,
+// r), so every step of a multi-step submit draws new pixels with no host involvement; the
+// pixel's colour (decoded to linear when LINEAR) and depth target go with it. Rendering
+// (MODE 1): ray r is pixel (first_ray + r) of camera `frame`, in row-major order.
+// Rays go through the pinhole + OPENCV model (distortion removed by Newton iterations) in the
+// OpenGL convention (camera looks down -z), as reference data::camera::ray.
+// Samples: SAMPLES contiguous segments between near and far, uniform in the contracted
+// distance g(t) = t / R for t <= R, 2 - R / t beyond (R = radius): linear near the cameras,
+// uniform in disparity far away (mip-NeRF 360); the field is evaluated at a point jittered inside
+// each segment when training, at its midpoint when rendering. Positions are contracted
+// (reference::field::contract) for the encoding only; t and delta stay metric.
+//
+// Dispatch: one invocation per ray, ceil(rays / WG) workgroups.
+// Bindings: 0 cameras (read, CAM words per frame: c2w rows 0..11, fx fy cx cy 12..15,
+//           k1 k2 p1 p2 16..19, then as uint bits: width 20, height 21, first pixel 22),
+//           1 pixels (read, RGBA8 per pixel),
+//           2 depth (read, z-depth per pixel, 0 = none), 3 train_frames (read, uint),
+//           4 optim_state (read: step + skipped seed the hash), 5 samples (write t, delta),
+//           6 rays (write count, pixel, depth target, and frame / x / y in slots 13..15),
+//           7 positions (write, 3 floats per sample), 8 dirs (write, 4 floats per ray).
+// Specialization: 0 WG, 1 SAMPLES, 2 MODE, 3 LINEAR.
+#extension GL_GOOGLE_include_directive : require
+layout(constant_id = 0) const int WG = 64;
+layout(constant_id = 1) const int SAMPLES = 32;
+layout(constant_id = 2) const int MODE = 0;
+layout(constant_id = 3) const int LINEAR = 1;
+layout(local_size_x_id = 0) in;
+
+const uint CAM = 24u;
+const uint SAMPLE_IN = 10u;
+const uint RAY_IN = 16u;
+
+layout(std430, set = 0, binding = 0) readonly buffer Cameras { float cam[]; };
+layout(std430, set = 0, binding = 1) readonly buffer Pixels { uint pixels[]; };
+layout(std430, set = 0, binding = 2) readonly buffer Depth { float depth[]; };
+layout(std430, set = 0, binding = 3) readonly buffer Train { uint train_frames[]; };
+layout(std430, set = 0, binding = 4) readonly buffer State { uint step; uint skipped; } st;
+layout(std430, set = 0, binding = 5) writeonly buffer Samples { float si[]; };
+layout(std430, set = 0, binding = 6) writeonly buffer Rays { float ri[]; };
+layout(std430, set = 0, binding = 7) writeonly buffer Pos { float pos[]; };
+layout(std430, set = 0, binding = 8) writeonly buffer Dirs { float dirs[]; };
+
+layout(push_constant) uniform Push {
+    uint rays;
+    uint seed;
+    uint n_train;
+    uint frame;       // rendering: the camera
+    uint first_ray;   // rendering: pixel index of ray 0
+    float near;
+    float far;
+    float radius;
+    float centre_x;
+    float centre_y;
+    float centre_z;
+} pc;
+
+uint pcg(uint v) {
+    uint state = v * 747796405u + 2891336453u;
+    uint word = ((state >> ((state >> 28u) + 4u)) ^ state) * 277803737u;
+    return (word >> 22u) ^ word;
+}
+
+float unit_float(inout uint h) {
+    h = pcg(h);
+    return float(h >> 8u) * (1.0 / 16777216.0);
+}
+
+float srgb_to_linear(float c) {
+    return c <= 0.04045 ? c / 12.92 : pow((c + 0.055) / 1.055, 2.4);
+}
+
+vec2 distort(vec2 p, vec4 k) {
+    float r2 = dot(p, p);
+    float radial = 1.0 + k.x * r2 + k.y * r2 * r2;
+    return vec2(p.x * radial + 2.0 * k.z * p.x * p.y + k.w * (r2 + 2.0 * p.x * p.x),
+                p.y * radial + k.z * (r2 + 2.0 * p.y * p.y) + 2.0 * k.w * p.x * p.y);
+}
+
+vec2 undistort(vec2 d, vec4 k) {
+    if (k == vec4(0.0)) return d;
+    vec2 p = d;
+    for (int it = 0; it < 10; ++it) {
+        vec2 f = distort(p, k) - d;
+        float h = 1e-4;
+        vec2 jx = (distort(p + vec2(h, 0.0), k) - distort(p - vec2(h, 0.0), k)) / (2.0 * h);
+        vec2 jy = (distort(p + vec2(0.0, h), k) - distort(p - vec2(0.0, h), k)) / (2.0 * h);
+        float det = jx.x * jy.y - jy.x * jx.y;
+        if (abs(det) < 1e-12) break;
+        p -= vec2(jy.y * f.x - jy.x * f.y, -jx.y * f.x + jx.x * f.y) / det;
+    }
+    return p;
+}
+
+vec3 contract(vec3 p) {
+    vec3 q = (p - vec3(pc.centre_x, pc.centre_y, pc.centre_z)) / pc.radius;
+    float n = max(abs(q.x), max(abs(q.y), abs(q.z)));
+    float s = n <= 1.0 ? 1.0 : (2.0 - 1.0 / n) / n;
+    return q * s * 0.25 + 0.5;
+}
+
+float g_of(float t) { return t <= pc.radius ? t / pc.radius : 2.0 - pc.radius / t; }
+float t_of(float s) {
+    float g = mix(g_of(pc.near), g_of(pc.far), s);
+    return g <= 1.0 ? g * pc.radius : pc.radius / (2.0 - g);
+}
+
+void main() {
+    uint r = gl_GlobalInvocationID.x;
+    if (r >= pc.rays) return;
+    uint h = pcg(pc.seed ^ pcg((st.step + st.skipped) * 0x9E3779B9u ^ pcg(r)));
+    uint frame;
+    uint px;
+    uint py;
+    uint c;
+    if (MODE == 0) {
+        frame = train_frames[pcg(h) % pc.n_train];
+        h = pcg(h + 1u);
+        c = frame * CAM;
+        uint w = floatBitsToUint(cam[c + 20u]);
+        uint hh = floatBitsToUint(cam[c + 21u]);
+        uint pick = pcg(h) % (w * hh);
+        px = pick % w;
+        py = pick / w;
+    } else {
+        frame = pc.frame;
+        c = frame * CAM;
+        uint w = floatBitsToUint(cam[c + 20u]);
+        uint p = pc.first_ray + r;
+        px = p % w;
+        py = p / w;
+    }
+    uint w = floatBitsToUint(cam[c + 20u]);
+    uint pixel_index = floatBitsToUint(cam[c + 22u]) + py * w + px;
+
+    vec2 d = vec2((float(px) + 0.5 - cam[c + 14u]) / cam[c + 12u], (float(py) + 0.5 - cam[c + 15u]) / cam[c + 13u]);
+    vec2 u = undistort(d, vec4(cam[c + 16u], cam[c + 17u], cam[c + 18u], cam[c + 19u]));
+    vec3 dc = vec3(u.x, -u.y, -1.0);
+    float z_to_distance = length(dc);
+    dc /= z_to_distance;
+    vec3 dir = vec3(cam[c + 0u] * dc.x + cam[c + 1u] * dc.y + cam[c + 2u] * dc.z,
+                    cam[c + 4u] * dc.x + cam[c + 5u] * dc.y + cam[c + 6u] * dc.z,
+                    cam[c + 8u] * dc.x + cam[c + 9u] * dc.y + cam[c + 10u] * dc.z);
+    vec3 origin = vec3(cam[c + 3u], cam[c + 7u], cam[c + 11u]);
+
+    uint rgba = pixels[pixel_index];
+    vec3 col = vec3(float(rgba & 255u), float((rgba >> 8u) & 255u), float((rgba >> 16u) & 255u)) / 255.0;
+    if (LINEAR != 0) col = vec3(srgb_to_linear(col.r), srgb_to_linear(col.g), srgb_to_linear(col.b));
+    float z = depth[pixel_index];
+
+    uint rb = r * RAY_IN;
+    ri[rb] = float(SAMPLES);
+    ri[rb + 1u] = col.r;
+    ri[rb + 2u] = col.g;
+    ri[rb + 3u] = col.b;
+    ri[rb + 4u] = z > 0.0 ? z * z_to_distance : -1.0;
+    ri[rb + 13u] = float(frame);
+    ri[rb + 14u] = float(px);
+    ri[rb + 15u] = float(py);
+    dirs[4u * r] = dir.x;
+    dirs[4u * r + 1u] = dir.y;
+    dirs[4u * r + 2u] = dir.z;
+    dirs[4u * r + 3u] = 0.0;
+
+    for (int i = 0; i < SAMPLES; ++i) {
+        float t0 = t_of(float(i) / float(SAMPLES));
+        float t1 = t_of(float(i + 1) / float(SAMPLES));
+        float jitter = MODE == 0 ? unit_float(h) : 0.5;
+        float te = t0 + jitter * (t1 - t0);
+        uint s = r * uint(SAMPLES) + uint(i);
+        si[s * SAMPLE_IN] = t0;
+        si[s * SAMPLE_IN + 1u] = t1 - t0;
+        vec3 q = contract(origin + te * dir);
+        pos[3u * s] = q.x;
+        pos[3u * s + 1u] = q.y;
+        pos[3u * s + 2u] = q.z;
+    }
+}
