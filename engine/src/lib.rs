@@ -7,12 +7,14 @@
 pub mod data;
 pub mod dehaze;
 pub mod error;
+pub mod fit;
 pub mod gpu;
 pub mod kernels;
 pub mod metrics;
 pub mod model;
 pub mod network;
 pub mod reference;
+pub mod rng;
 pub mod testing;
 
 pub use error::{Error, Result};

@@ -64,17 +64,7 @@ pub fn assert_close(what: &str, gpu: &[f32], reference: &[f64], rel_tol: f64, ab
     );
 }
 
-/// A small deterministic generator for test inputs (no dependency needed).
-#[derive(Debug, Clone)]
-pub struct Lcg(pub u64);
-
-impl Lcg {
-    /// Uniform in [-1, 1).
-    pub fn next_signed(&mut self) -> f64 {
-        self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-        ((self.0 >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
-    }
-}
+pub use crate::rng::Lcg;
 
 use crate::gpu::{Arena, BufferId, BufferKind, MemoryPlan, Program};
 use crate::kernels::mlp_weight_grad::GradReduce;

@@ -127,7 +127,8 @@ void main() {
         frame = pc.frame;
         c = frame * CAM;
         uint w = floatBitsToUint(cam[c + 20u]);
-        uint p = pc.first_ray + r;
+        uint hh = floatBitsToUint(cam[c + 21u]);
+        uint p = min(pc.first_ray + r, w * hh - 1u);
         px = p % w;
         py = p / w;
     }

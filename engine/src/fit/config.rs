@@ -1,0 +1,73 @@
+//! Fitting configuration: every knob with its unit and default in one typed struct.
+
+use crate::data::color::ColorSpace;
+use crate::model::FieldConfig;
+use crate::network::AdamConfig;
+use crate::reference::render::LossConfig;
+use serde::{Deserialize, Serialize};
+
+/// How to fit a scene.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FitConfig {
+    /// The field (grid, MLPs, medium model).
+    pub field: FieldConfig,
+    /// Rays per step (a multiple of 64). Default 1024.
+    pub rays_per_step: u32,
+    /// Samples per ray. Default 48.
+    pub samples_per_ray: u32,
+    /// Steps to run. Default 600.
+    pub steps: u32,
+    /// Stop after this many seconds of fitting (0: no limit). Default 0.
+    pub time_limit_s: f64,
+    /// Steps recorded into one submit (the loss is read back after each submit). Default 10.
+    pub steps_per_submit: u32,
+    /// Optimiser.
+    pub adam: AdamConfig,
+    /// Loss weights.
+    pub loss: LossConfig,
+    /// Composite in linear radiance (default) or on encoded values.
+    pub color_space: ColorSpace,
+    /// Seed of initialisation and pixel choice. Default 1.
+    pub seed: u64,
+    /// Device memory budget in bytes. Default 512 MiB.
+    pub memory_budget: u64,
+}
+
+impl Default for FitConfig {
+    fn default() -> Self {
+        FitConfig {
+            field: FieldConfig::default(),
+            rays_per_step: 1024,
+            samples_per_ray: 48,
+            steps: 600,
+            time_limit_s: 0.0,
+            steps_per_submit: 10,
+            adam: AdamConfig { lr: 1e-2, lr_final: 1e-3, decay_steps: 600, ..AdamConfig::default() },
+            loss: LossConfig::default(),
+            color_space: ColorSpace::Linear,
+            seed: 1,
+            memory_budget: 512 << 20,
+        }
+    }
+}
+
+impl FitConfig {
+    /// Rejects settings that cannot run, naming the field.
+    pub fn validate(&self) -> crate::Result<()> {
+        let bad = |m: String| Err(crate::Error::Config(m));
+        if self.rays_per_step == 0 || self.rays_per_step % 64 != 0 {
+            return bad(format!("rays_per_step {} must be a positive multiple of 64", self.rays_per_step));
+        }
+        if !(2..=256).contains(&self.samples_per_ray) {
+            return bad(format!("samples_per_ray {} not in 2..=256", self.samples_per_ray));
+        }
+        if self.steps_per_submit == 0 || self.steps_per_submit > 100 {
+            return bad(format!("steps_per_submit {} not in 1..=100", self.steps_per_submit));
+        }
+        if self.time_limit_s.is_nan() || self.time_limit_s < 0.0 {
+            return bad("time_limit_s must be >= 0".into());
+        }
+        self.adam.validate()
+    }
+}

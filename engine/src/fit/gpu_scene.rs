@@ -1,0 +1,618 @@
+//! A scene on the GPU: the one place that declares every buffer of a fit (sized from the
+//! config and the frames, checked against the budget before anything is allocated), binds
+//! every kernel once, and records the training and rendering programs.
+
+use super::config::FitConfig;
+use crate::data::scene::{Scene, Split};
+use crate::error::{Error, Result};
+use crate::gpu::{Arena, BoundKernel, BufferId, BufferKind, BufferSlice, Context, MemoryPlan, Program, Recorder};
+use crate::kernels::mlp_weight_grad::GradReduce;
+use crate::kernels::render_loss::{RAY_GRAD, RAY_IN, RAY_OUT, SAMPLE_GRAD, SAMPLE_IN};
+use crate::kernels::{
+    self, field_color_input as k_cin, field_color_input_backward as k_cinb, field_head as k_head,
+    field_head_backward as k_headb, hash_encode as k_enc, hash_encode_backward as k_encb, optim_schedule,
+    reduce_partials, render_loss as k_rl, sample_rays as k_rays, PushConstants,
+};
+use crate::model::{FieldLayout, MediumKind};
+use crate::network::{Adam, AdamBuffers, Mlp, MlpBuffers};
+use std::sync::Arc;
+
+const F32: u64 = 4;
+
+/// Where the scene sits for the sampler: contraction centre and radius, sample range.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Normalization {
+    /// Contraction centre (scene units).
+    pub centre: [f64; 3],
+    /// Inner radius: linear sampling and encoding inside, contracted outside.
+    pub radius: f64,
+    /// First sample distance.
+    pub near: f64,
+    /// Last sample distance; the medium continues analytically beyond.
+    pub far: f64,
+}
+
+impl Normalization {
+    /// From the camera path and the depth maps: centre = mean camera position; radius = the
+    /// path's half extent plus the median measured ray distance (20 units without depth);
+    /// near = 1% of the radius, far = 20 radii.
+    pub fn of(scene: &Scene) -> Normalization {
+        let n = scene.frames.len().max(1) as f64;
+        let mut centre = [0.0; 3];
+        for f in &scene.frames {
+            for (a, c) in centre.iter_mut().enumerate() {
+                *c += f.pose[a][3] / n;
+            }
+        }
+        let spread = scene
+            .frames
+            .iter()
+            .map(|f| (0..3).map(|a| (f.pose[a][3] - centre[a]).powi(2)).sum::<f64>().sqrt())
+            .fold(0.0, f64::max);
+        let mut depths: Vec<f32> =
+            scene.frames.iter().filter_map(|f| f.depth.as_ref()).flatten().copied().filter(|d| *d > 0.0).collect();
+        let median = if depths.is_empty() {
+            20.0
+        } else {
+            let k = depths.len() / 2;
+            depths.select_nth_unstable_by(k, f32::total_cmp);
+            f64::from(depths[k])
+        };
+        let radius = (spread + median).max(1e-3);
+        Normalization { centre, radius, near: 0.01 * radius, far: 20.0 * radius }
+    }
+}
+
+/// Named buffer ids of a scene.
+struct Ids {
+    cameras: BufferId,
+    pixels: BufferId,
+    depth: BufferId,
+    train_frames: BufferId,
+    samples: BufferId,
+    rays: BufferId,
+    positions: BufferId,
+    dirs: BufferId,
+    sample_grads: BufferId,
+    ray_out: BufferId,
+    ray_grads: BufferId,
+    levels: BufferId,
+    params: BufferId,
+    grads: BufferId,
+    adam_m: BufferId,
+    adam_v: BufferId,
+    norm_partials: BufferId,
+    state: BufferId,
+    head_partials: BufferId,
+    staging: BufferId,
+}
+
+/// Everything of one scene on the GPU. Field order is drop order: programs and kernels first.
+pub struct GpuScene {
+    train: Option<Program>,
+    kernels: Kernels,
+    density: Mlp,
+    color: Mlp,
+    adam: Adam,
+    /// The arena holding every buffer.
+    pub arena: Arena,
+    ids: Ids,
+    ctx: Arc<Context>,
+    /// The parameter layout.
+    pub layout: FieldLayout,
+    /// The configuration.
+    pub config: FitConfig,
+    /// Sampler normalisation.
+    pub norm: Normalization,
+    /// Frame sizes and first pixel, in scene order.
+    pub frames: Vec<(u32, u32, u32)>,
+    n_train: u32,
+    prior: [f64; 3],
+}
+
+struct Kernels {
+    sample_train: BoundKernel,
+    sample_render: BoundKernel,
+    encode: BoundKernel,
+    encode_backward: BoundKernel,
+    color_input: BoundKernel,
+    color_input_backward: BoundKernel,
+    head: BoundKernel,
+    head_backward: BoundKernel,
+    render_loss: BoundKernel,
+    reduce_head: BoundKernel,
+}
+
+impl GpuScene {
+    /// Plans every buffer for `scene` under `config` (no allocation).
+    pub fn plan(scene: &Scene, config: &FitConfig) -> Result<(MemoryPlan, FieldLayout)> {
+        config.validate()?;
+        let layout = config.field.layout()?;
+        let (r, s) = (u64::from(config.rays_per_step), u64::from(config.samples_per_ray));
+        let n = r * s;
+        let pixels: u64 = scene.frames.iter().map(|f| u64::from(f.image.width) * u64::from(f.image.height)).sum();
+        let frames = scene.frames.len() as u64;
+        let p = u64::from(layout.param_floats) * F32;
+        let mut plan = MemoryPlan::new();
+        plan.add("data.cameras", frames * k_rays::CAM as u64 * F32, BufferKind::Storage)?;
+        plan.add("data.pixels", pixels * 4, BufferKind::Storage)?;
+        plan.add("data.depth", pixels * F32, BufferKind::Storage)?;
+        plan.add("data.train_frames", frames * 4, BufferKind::Storage)?;
+        plan.add("batch.samples", n * SAMPLE_IN as u64 * F32, BufferKind::Storage)?;
+        plan.add("batch.rays", r * RAY_IN as u64 * F32, BufferKind::Storage)?;
+        plan.add("batch.positions", n * 3 * F32, BufferKind::Storage)?;
+        plan.add("batch.dirs", r * 4 * F32, BufferKind::Storage)?;
+        plan.add("batch.sample_grads", n * SAMPLE_GRAD as u64 * F32, BufferKind::Storage)?;
+        plan.add("batch.ray_out", r * RAY_OUT as u64 * F32, BufferKind::Storage)?;
+        plan.add("batch.ray_grads", r * RAY_GRAD as u64 * F32, BufferKind::Storage)?;
+        plan.add("field.grid_levels", layout.levels.len() as u64 * 16, BufferKind::Storage)?;
+        plan.add("field.params", p, BufferKind::StorageUniform)?;
+        plan.add("field.grads", p, BufferKind::Storage)?;
+        plan.add("field.adam_m", p, BufferKind::Storage)?;
+        plan.add("field.adam_v", p, BufferKind::Storage)?;
+        plan.add("optim.norm_partials", AdamBuffers::NORM_PARTIALS_BYTES, BufferKind::Storage)?;
+        plan.add("optim.state", optim_schedule::STATE_BYTES, BufferKind::Storage)?;
+        plan.add(
+            "field.head_partials",
+            u64::from(kernels::groups_for(n as u32, k_headb::WG)) * u64::from(k_headb::PARTIAL_FLOATS) * F32,
+            BufferKind::Storage,
+        )?;
+        Mlp::plan(&mut plan, "density", &layout.density, n as u32, GradReduce::Partials)?;
+        Mlp::plan(&mut plan, "color", &layout.color, n as u32, GradReduce::Partials)?;
+        let readback = r * RAY_OUT as u64 * F32 + optim_schedule::STATE_BYTES;
+        plan.add("staging", readback.max(4 << 20), BufferKind::Staging)?;
+        Ok((plan, layout))
+    }
+
+    /// Allocates, uploads the frames and initialises the parameters.
+    pub fn new(
+        ctx: &Arc<Context>,
+        scene: &Scene,
+        config: &FitConfig,
+        init_params: &[f32],
+        airlight_prior: [f64; 3],
+    ) -> Result<GpuScene> {
+        let (plan, layout) = Self::plan(scene, config)?;
+        if init_params.len() != layout.param_floats as usize {
+            return Err(Error::Config(format!("{} initial parameters for {}", init_params.len(), layout.param_floats)));
+        }
+        let mut arena = Arena::new(ctx, plan, config.memory_budget)?;
+        let id = |a: &Arena, n: &str| a.id(n);
+        let ids = Ids {
+            cameras: id(&arena, "data.cameras")?,
+            pixels: id(&arena, "data.pixels")?,
+            depth: id(&arena, "data.depth")?,
+            train_frames: id(&arena, "data.train_frames")?,
+            samples: id(&arena, "batch.samples")?,
+            rays: id(&arena, "batch.rays")?,
+            positions: id(&arena, "batch.positions")?,
+            dirs: id(&arena, "batch.dirs")?,
+            sample_grads: id(&arena, "batch.sample_grads")?,
+            ray_out: id(&arena, "batch.ray_out")?,
+            ray_grads: id(&arena, "batch.ray_grads")?,
+            levels: id(&arena, "field.grid_levels")?,
+            params: id(&arena, "field.params")?,
+            grads: id(&arena, "field.grads")?,
+            adam_m: id(&arena, "field.adam_m")?,
+            adam_v: id(&arena, "field.adam_v")?,
+            norm_partials: id(&arena, "optim.norm_partials")?,
+            state: id(&arena, "optim.state")?,
+            head_partials: id(&arena, "field.head_partials")?,
+            staging: id(&arena, "staging")?,
+        };
+
+        // Frames: cameras, RGBA8 pixels (as loaded: sRGB-encoded), z-depth (0 = none).
+        let mut cams = Vec::new();
+        let mut pixels: Vec<u8> = Vec::new();
+        let mut depth: Vec<f32> = Vec::new();
+        let mut frames = Vec::new();
+        let mut train = Vec::new();
+        for (i, f) in scene.frames.iter().enumerate() {
+            let first = (pixels.len() / 4) as u32;
+            cams.extend_from_slice(&k_rays::camera_words(&f.intrinsics, &f.pose, first));
+            for px in f.image.data.chunks_exact(3) {
+                pixels.extend(px.iter().map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8));
+                pixels.push(255);
+            }
+            match &f.depth {
+                Some(d) => depth.extend(d.iter().map(|&z| if z.is_finite() && z > 0.0 { z } else { 0.0 })),
+                None => depth.extend(std::iter::repeat_n(0.0, f.image.pixels())),
+            }
+            frames.push((f.image.width, f.image.height, first));
+            if f.split == Split::Train {
+                train.push(i as u32);
+            }
+        }
+        if train.is_empty() {
+            return Err(Error::Data {
+                file: scene.root.display().to_string(),
+                field: "split".into(),
+                msg: "no training frames".into(),
+            });
+        }
+        let st = ids.staging;
+        let put = |arena: &mut Arena, id: BufferId, bytes: &[u8]| {
+            let dst = arena.slice(id);
+            arena.upload(st, dst, bytes)
+        };
+        put(&mut arena, ids.cameras, &cams.iter().flat_map(|v| v.to_le_bytes()).collect::<Vec<u8>>())?;
+        put(&mut arena, ids.pixels, &pixels)?;
+        put(&mut arena, ids.depth, &depth.iter().flat_map(|v| v.to_le_bytes()).collect::<Vec<u8>>())?;
+        put(&mut arena, ids.train_frames, &train.iter().flat_map(|v| v.to_le_bytes()).collect::<Vec<u8>>())?;
+        let table = k_enc::level_table(&layout.levels, 0);
+        put(&mut arena, ids.levels, &table.iter().flat_map(|v| v.to_le_bytes()).collect::<Vec<u8>>())?;
+        put(&mut arena, ids.params, &init_params.iter().flat_map(|v| v.to_le_bytes()).collect::<Vec<u8>>())?;
+
+        let (r, s) = (config.rays_per_step, config.samples_per_ray);
+        let n = r * s;
+        let sl = |id: BufferId| arena.slice(id);
+        let mlp_buffers = |name: &str| -> Result<MlpBuffers> {
+            let g = |k: &str| arena.id(&format!("{name}.{k}")).map(|i| arena.slice(i));
+            Ok(MlpBuffers {
+                input: g("input")?,
+                d_input: g("d_input")?,
+                acts: g("acts")?,
+                act_grads: g("act_grads")?,
+                params: sl(ids.params),
+                param_grads: sl(ids.grads),
+                partials: g("wgrad_partials")?,
+            })
+        };
+        let density = Mlp::new(
+            ctx,
+            layout.density.clone(),
+            n,
+            layout.density_offset,
+            GradReduce::Partials,
+            mlp_buffers("density")?,
+        )?;
+        let color =
+            Mlp::new(ctx, layout.color.clone(), n, layout.color_offset, GradReduce::Partials, mlp_buffers("color")?)?;
+        let adam = Adam::new(
+            ctx,
+            config.adam,
+            layout.param_floats,
+            &AdamBuffers {
+                params: sl(ids.params),
+                grads: sl(ids.grads),
+                adam_m: sl(ids.adam_m),
+                adam_v: sl(ids.adam_v),
+                norm_partials: sl(ids.norm_partials),
+                state: sl(ids.state),
+            },
+        )?;
+        let d_out = density
+            .buffers()
+            .acts
+            .sub(density.output_offset() * F32, u64::from(n) * u64::from(layout.density.shape.out_padded()) * F32);
+        let d_grads = density.buffers().act_grads.sub(density.output_offset() * F32, d_out.range);
+        let c_out = color
+            .buffers()
+            .acts
+            .sub(color.output_offset() * F32, u64::from(n) * u64::from(layout.color.shape.out_padded()) * F32);
+        let c_grads = color.buffers().act_grads.sub(color.output_offset() * F32, c_out.range);
+        let linear = config.color_space == crate::data::color::ColorSpace::Linear;
+        let medium = layout.config.medium == MediumKind::Homogeneous;
+        let bind = |decl, spec: &[i32], slices: &[BufferSlice], label| -> Result<BoundKernel> {
+            BoundKernel::new(ctx, ctx.pipeline(decl, spec)?, slices, label)
+        };
+        let ray_bindings = k_rays::Bindings {
+            cameras: sl(ids.cameras),
+            pixels: sl(ids.pixels),
+            depth: sl(ids.depth),
+            train_frames: sl(ids.train_frames),
+            optim_state: sl(ids.state),
+            samples: sl(ids.samples),
+            rays: sl(ids.rays),
+            positions: sl(ids.positions),
+            dirs: sl(ids.dirs),
+        }
+        .slices();
+        let head_bindings =
+            k_head::Bindings { d_out, c_out, params: sl(ids.params), samples: sl(ids.samples), rays: sl(ids.rays) }
+                .slices();
+        let kernels = Kernels {
+            sample_train: bind(
+                &k_rays::DECL,
+                &k_rays::spec(s, k_rays::MODE_TRAIN, linear),
+                &ray_bindings,
+                "sample_rays",
+            )?,
+            sample_render: bind(
+                &k_rays::DECL,
+                &k_rays::spec(s, k_rays::MODE_RENDER, linear),
+                &ray_bindings,
+                "sample_rays",
+            )?,
+            encode: bind(
+                &k_enc::DECL,
+                &k_enc::spec(&layout),
+                &k_enc::Bindings {
+                    pos: sl(ids.positions),
+                    levels: sl(ids.levels),
+                    params: sl(ids.params),
+                    enc: density.buffers().input,
+                }
+                .slices(),
+                "hash_encode",
+            )?,
+            encode_backward: bind(
+                k_encb::decl(ctx.caps().float32_atomic_add),
+                &k_encb::spec(&layout),
+                &k_encb::Bindings {
+                    pos: sl(ids.positions),
+                    levels: sl(ids.levels),
+                    d_enc: density.buffers().d_input,
+                    grads: sl(ids.grads),
+                }
+                .slices(),
+                "hash_encode_backward",
+            )?,
+            color_input: bind(
+                &k_cin::DECL,
+                &k_cin::spec(layout.config.geo_features, s),
+                &k_cin::Bindings { d_out, dirs: sl(ids.dirs), c_in: color.buffers().input }.slices(),
+                "field_color_input",
+            )?,
+            color_input_backward: bind(
+                &k_cinb::DECL,
+                &k_cinb::spec(layout.config.geo_features),
+                &k_cinb::Bindings { c_din: color.buffers().d_input, d_grads }.slices(),
+                "field_color_input_backward",
+            )?,
+            head: bind(&k_head::DECL, &k_head::spec(s, medium), &head_bindings, "field_head")?,
+            head_backward: bind(
+                &k_headb::DECL,
+                &k_headb::spec(s, medium),
+                &k_headb::Bindings {
+                    d_out,
+                    sample_grads: sl(ids.sample_grads),
+                    ray_grads: sl(ids.ray_grads),
+                    params: sl(ids.params),
+                    c_grads,
+                    d_grads,
+                    partials: sl(ids.head_partials),
+                }
+                .slices(),
+                "field_head_backward",
+            )?,
+            render_loss: bind(
+                &k_rl::DECL,
+                &k_rl::spec(s),
+                &k_rl::Bindings {
+                    samples: sl(ids.samples),
+                    rays: sl(ids.rays),
+                    sample_grads: sl(ids.sample_grads),
+                    ray_out: sl(ids.ray_out),
+                    ray_grads: sl(ids.ray_grads),
+                }
+                .slices(),
+                "render_loss",
+            )?,
+            reduce_head: bind(
+                &reduce_partials::DECL,
+                &[reduce_partials::WG as i32],
+                &reduce_partials::Bindings { partials: sl(ids.head_partials), dst: sl(ids.grads) }.slices(),
+                "reduce_partials",
+            )?,
+        };
+        let mut gs = GpuScene {
+            train: None,
+            kernels,
+            density,
+            color,
+            adam,
+            arena,
+            ids,
+            ctx: ctx.clone(),
+            layout,
+            config: *config,
+            norm: Normalization::of(scene),
+            frames,
+            n_train: train.len() as u32,
+            prior: airlight_prior,
+        };
+        gs.clear_optimizer()?;
+        Ok(gs)
+    }
+
+    /// Zeroes gradients, moments and the optimiser state.
+    pub fn clear_optimizer(&mut self) -> Result<()> {
+        let slices: Vec<_> = [self.ids.grads, self.ids.adam_m, self.ids.adam_v, self.ids.state]
+            .iter()
+            .map(|&i| self.arena.slice(i))
+            .collect();
+        let mut p = Program::record(&self.ctx, 8, false, |r| {
+            for s in &slices {
+                r.fill(*s, 0, "clear")?;
+            }
+            Ok(())
+        })?;
+        p.run()
+    }
+
+    fn sampler_push(&self, seed: u32, frame: u32, first_ray: u32) -> k_rays::Push {
+        let n = &self.norm;
+        k_rays::Push {
+            rays: self.config.rays_per_step,
+            seed,
+            n_train: self.n_train,
+            frame,
+            first_ray,
+            near: n.near as f32,
+            far: n.far as f32,
+            radius: n.radius as f32,
+            centre_x: n.centre[0] as f32,
+            centre_y: n.centre[1] as f32,
+            centre_z: n.centre[2] as f32,
+        }
+    }
+
+    fn record_forward(&self, rec: &mut Recorder<'_>, head: &BoundKernel, fog_scale: f32) -> Result<()> {
+        let (r, s) = (self.config.rays_per_step, self.config.samples_per_ray);
+        let n = r * s;
+        let g = |wg| [kernels::groups_for(n, wg), 1, 1];
+        let d_stride = self.layout.density.shape.out_padded();
+        let c_stride = self.layout.color.shape.out_padded();
+        rec.dispatch(
+            &self.kernels.encode,
+            k_enc::Push { points: n, out_stride: self.layout.density.shape.in_padded() }.bytes(),
+            g(k_enc::WG),
+        )?;
+        self.density.record_forward(rec, n)?;
+        rec.dispatch(
+            &self.kernels.color_input,
+            k_cin::Push { samples: n, d_stride, in_stride: self.layout.color.shape.in_padded() }.bytes(),
+            g(k_cin::WG),
+        )?;
+        self.color.record_forward(rec, n)?;
+        let push = k_head::Push { samples: n, d_stride, c_stride, medium_offset: self.layout.medium_offset, fog_scale };
+        rec.dispatch(head, push.bytes(), g(k_head::WG))?;
+        let rl = k_rl::Push::new(r, 1.0 / r as f32, &self.config.loss, self.airlight_prior());
+        rec.dispatch(&self.kernels.render_loss, rl.bytes(), [kernels::groups_for(r, k_rl::WG), 1, 1])
+    }
+
+    /// The global airlight prior c_p0 used by the airlight loss (set by the fit).
+    pub fn airlight_prior(&self) -> [f64; 3] {
+        self.prior
+    }
+
+    fn record_step(&self, rec: &mut Recorder<'_>) -> Result<()> {
+        let (r, s) = (self.config.rays_per_step, self.config.samples_per_ray);
+        let n = r * s;
+        let g = |wg| [kernels::groups_for(n, wg), 1, 1];
+        rec.dispatch(
+            &self.kernels.sample_train,
+            self.sampler_push(self.config.seed as u32, 0, 0).bytes(),
+            [kernels::groups_for(r, k_rays::WG), 1, 1],
+        )?;
+        self.record_forward(rec, &self.kernels.head, 1.0)?;
+        let d_stride = self.layout.density.shape.out_padded();
+        let c_stride = self.layout.color.shape.out_padded();
+        let push = k_headb::Push { samples: n, d_stride, c_stride, medium_offset: self.layout.medium_offset };
+        rec.dispatch(&self.kernels.head_backward, push.bytes(), g(k_headb::WG))?;
+        let groups = kernels::groups_for(n, k_headb::WG);
+        let push = reduce_partials::Push {
+            count: k_headb::PARTIAL_FLOATS,
+            chunks: groups,
+            dst_offset: self.layout.medium_offset,
+        };
+        rec.dispatch(&self.kernels.reduce_head, push.bytes(), [1, 1, 1])?;
+        self.color.record_backward(rec, n, true)?;
+        rec.dispatch(
+            &self.kernels.color_input_backward,
+            k_cinb::Push { samples: n, d_stride, in_stride: self.layout.color.shape.in_padded() }.bytes(),
+            g(k_cinb::WG),
+        )?;
+        self.density.record_backward(rec, n, true)?;
+        rec.dispatch(
+            &self.kernels.encode_backward,
+            k_encb::Push { points: n, in_stride: self.layout.density.shape.in_padded() }.bytes(),
+            g(k_encb::WG),
+        )?;
+        self.adam.record_step(rec)
+    }
+}
+
+/// What one submit of training steps reports (read from mapped memory: no allocation).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepReport {
+    /// Mean weighted loss of the batch of the last step.
+    pub loss: f64,
+    /// Mean foggy photometric MSE of that batch.
+    pub rgb_mse: f64,
+    /// Optimiser state after the submit.
+    pub state: optim_schedule::State,
+}
+
+/// One rendered frame, values in the fit's compositing space.
+#[derive(Debug, Clone)]
+pub struct RenderedFrame {
+    /// Width.
+    pub width: u32,
+    /// Height.
+    pub height: u32,
+    /// Per pixel the RAY_OUT floats of render_loss (foggy, clear, depth, transmission, ...).
+    pub ray_out: Vec<f32>,
+}
+
+impl GpuScene {
+    /// Records the training program: `steps_per_submit` steps, then copies of the last batch's
+    /// ray outputs and the optimiser state to the staging buffer.
+    pub fn prepare_training(&mut self) -> Result<()> {
+        let k = self.config.steps_per_submit;
+        let out = self.arena.slice(self.ids.ray_out);
+        let state = self.arena.slice(self.ids.state).sub(0, optim_schedule::STATE_BYTES);
+        let staging = self.arena.slice(self.ids.staging);
+        let prog = Program::record(&self.ctx, 64 * k + 4, true, |rec| {
+            for _ in 0..k {
+                self.record_step(rec)?;
+            }
+            rec.copy(out, staging.sub(0, out.range), "readback")?;
+            rec.copy(state, staging.sub(out.range, state.range), "readback")
+        })?;
+        self.train = Some(prog);
+        Ok(())
+    }
+
+    /// Runs one submit of training steps and reports. Allocates nothing.
+    pub fn run_steps(&mut self) -> Result<StepReport> {
+        let prog = self.train.as_mut().ok_or_else(|| Error::Config("prepare_training was not called".into()))?;
+        prog.run()?;
+        let r = self.config.rays_per_step as usize;
+        let m = self.arena.mapped(self.ids.staging)?;
+        let f = |i: usize| f32::from_le_bytes([m[4 * i], m[4 * i + 1], m[4 * i + 2], m[4 * i + 3]]);
+        let (mut loss, mut mse) = (0.0f64, 0.0f64);
+        for ray in 0..r {
+            loss += f64::from(f(ray * RAY_OUT + 14));
+            mse += f64::from(f(ray * RAY_OUT + 9));
+        }
+        let sb = r * RAY_OUT * 4;
+        let state = optim_schedule::State::from_bytes(&m[sb..sb + optim_schedule::STATE_BYTES as usize]);
+        Ok(StepReport { loss: loss / r as f64, rgb_mse: mse / r as f64, state })
+    }
+
+    /// Per-kernel GPU time of the last training submit.
+    pub fn training_timings(&self) -> Vec<crate::gpu::KernelTiming> {
+        self.train.as_ref().map(|p| p.timings()).unwrap_or_default()
+    }
+
+    /// Renders every pixel of frame `index` with the medium scaled by `fog_scale`.
+    pub fn render_frame(&mut self, index: usize, fog_scale: f32) -> Result<RenderedFrame> {
+        let (w, h, _) = *self.frames.get(index).ok_or_else(|| Error::Config(format!("no frame {index}")))?;
+        let r = self.config.rays_per_step;
+        let total = w * h;
+        let mut ray_out = vec![0.0f32; total as usize * RAY_OUT];
+        let out = self.arena.slice(self.ids.ray_out);
+        let staging = self.arena.slice(self.ids.staging);
+        let mut first = 0u32;
+        while first < total {
+            let push = self.sampler_push(0, index as u32, first);
+            let mut prog = Program::record(&self.ctx, 32, false, |rec| {
+                rec.dispatch(&self.kernels.sample_render, push.bytes(), [kernels::groups_for(r, k_rays::WG), 1, 1])?;
+                self.record_forward(rec, &self.kernels.head, fog_scale)?;
+                rec.copy(out, staging.sub(0, out.range), "readback")
+            })?;
+            prog.run()?;
+            let m = self.arena.mapped(self.ids.staging)?;
+            let n = (total - first).min(r) as usize;
+            for k in 0..n * RAY_OUT {
+                let i = first as usize * RAY_OUT + k;
+                ray_out[i] = f32::from_le_bytes([m[4 * k], m[4 * k + 1], m[4 * k + 2], m[4 * k + 3]]);
+            }
+            first += r;
+        }
+        Ok(RenderedFrame { width: w, height: h, ray_out })
+    }
+
+    /// Downloads the parameters.
+    pub fn params(&mut self) -> Result<Vec<f32>> {
+        let src = self.arena.slice(self.ids.params);
+        self.arena.download_f32(self.ids.staging, src, self.layout.param_floats as usize)
+    }
+
+    /// The context.
+    pub fn context(&self) -> &Arc<Context> {
+        &self.ctx
+    }
+}

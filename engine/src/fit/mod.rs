@@ -1,0 +1,12 @@
+//! Fitting a scene: initialisation from data (METHOD.md 2b), the loop (many steps per
+//! submit, losses read back once per submit, step/time budget, cancellation, progress
+//! events), and what a fit reports.
+
+pub mod config;
+pub mod gpu_scene;
+
+pub use config::FitConfig;
+pub use gpu_scene::{GpuScene, Normalization, RenderedFrame, StepReport};
+pub mod run;
+
+pub use run::{fit, fog_estimate, Control, FitOutcome, Fitted, FogEstimate, Progress};

@@ -1,0 +1,233 @@
+//! The fitting loop and its initialisation.
+
+use super::config::FitConfig;
+use super::gpu_scene::{GpuScene, StepReport};
+use crate::data::camera::ray;
+use crate::data::color::{linear_to_srgb, ColorSpace};
+use crate::data::scene::{Scene, Split};
+use crate::dehaze;
+use crate::error::Result;
+use crate::gpu::Context;
+use crate::model::field_layout::MEDIUM_FLOATS;
+use crate::model::{FieldLayout, MediumKind};
+use crate::rng::Lcg;
+use serde::Serialize;
+use std::sync::Arc;
+use std::time::Instant;
+
+/// A progress event, sent after every submit.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Progress {
+    /// Steps applied so far (skipped steps not counted).
+    pub step: u32,
+    /// Steps requested.
+    pub steps: u32,
+    /// Mean loss of the last batch.
+    pub loss: f64,
+    /// PSNR (dB) of the last batch's foggy render against its pixels, in compositing space.
+    pub psnr: f64,
+    /// Seconds since the loop started.
+    pub seconds: f64,
+    /// Steps skipped for non-finite gradients so far.
+    pub skipped: u32,
+}
+
+/// What the progress callback wants.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Control {
+    /// Keep going.
+    Continue,
+    /// Stop after this submit.
+    Cancel,
+}
+
+/// The fitted fog, in the input's units and colour encoding.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct FogEstimate {
+    /// Medium model.
+    pub medium: MediumKind,
+    /// Extinction, 1 / scene unit (1/m for metric poses).
+    pub sigma_p: f64,
+    /// Airlight in the input images' encoding.
+    pub airlight: [f64; 3],
+    /// Meteorological visibility 3 / sigma_p (scene units); infinite without fog.
+    pub visibility: f64,
+}
+
+/// How the loop ended.
+#[derive(Debug, Clone, Serialize)]
+pub struct FitOutcome {
+    /// Applied steps.
+    pub steps: u32,
+    /// Skipped (non-finite) steps.
+    pub skipped: u32,
+    /// Wall-clock seconds of the loop.
+    pub seconds: f64,
+    /// Whether the callback cancelled.
+    pub cancelled: bool,
+    /// Whether the time limit stopped it.
+    pub time_limited: bool,
+    /// Last reported progress.
+    pub last: Progress,
+    /// The initial sigma_p from the data (METHOD.md 2b), scene units.
+    pub sigma_init: f64,
+    /// The dark-channel airlight prior c_p0, input encoding.
+    pub airlight_prior: [f64; 3],
+}
+
+/// A fitted scene.
+pub struct Fitted {
+    /// The GPU state (render from it).
+    pub gpu: GpuScene,
+    /// How the fit went.
+    pub outcome: FitOutcome,
+}
+
+/// Dark-channel airlight c_p0 (mean over training frames, in the compositing space) and an
+/// initial sigma_p: the median over training pixels with depth of -ln(t_dcp) / distance, using
+/// pixels whose DCP transmission lies in (0.05, 0.95) and distance above 1% of the scene
+/// radius. The prior runs on the values the fit composites (linearised frames by default), so
+/// its transmission is the one of the fitted model. When no frame has depth, 1 / radius
+/// (visibility of three scene radii).
+pub fn fog_prior(scene: &Scene, radius: f64, color_space: ColorSpace) -> ([f64; 3], f64) {
+    let mut a = [0.0; 3];
+    let mut n = 0.0f64;
+    let mut ratios: Vec<f64> = Vec::new();
+    for f in scene.split(Split::Train) {
+        let d = match color_space {
+            ColorSpace::Linear => dehaze::dehaze(&f.image.to_linear()),
+            ColorSpace::Display => dehaze::dehaze(&f.image),
+        };
+        for (ac, dc) in a.iter_mut().zip(d.airlight) {
+            *ac += dc;
+        }
+        n += 1.0;
+        if let Some(depth) = &f.depth {
+            let w = f.image.width;
+            for (i, (&t, &z)) in d.transmission.iter().zip(depth).enumerate() {
+                if z > 0.0 && t > 0.05 && t < 0.95 {
+                    let (x, y) = (i as u32 % w, i as u32 / w);
+                    let dist = f64::from(z)
+                        * ray(&f.intrinsics, &f.pose, f64::from(x) + 0.5, f64::from(y) + 0.5).z_to_distance;
+                    if dist > 0.01 * radius {
+                        ratios.push(-t.ln() / dist);
+                    }
+                }
+            }
+        }
+    }
+    let a = a.map(|v| v / n.max(1.0));
+    let sigma = if ratios.is_empty() {
+        1.0 / radius
+    } else {
+        let k = ratios.len() / 2;
+        ratios.select_nth_unstable_by(k, f64::total_cmp);
+        ratios[k]
+    };
+    (a, sigma)
+}
+
+fn logit(p: f64) -> f64 {
+    let p = p.clamp(1e-4, 1.0 - 1e-4);
+    (p / (1.0 - p)).ln()
+}
+
+/// Initial parameters: grid entries uniform in +-1e-4 (instant-ngp), MLP weights He-uniform,
+/// biases 0, medium sigma_p and airlight from the data, background = airlight.
+pub fn initial_params(layout: &FieldLayout, seed: u64, sigma_p: f64, airlight: [f64; 3]) -> Vec<f32> {
+    let mut rng = Lcg(seed ^ 0x5eed);
+    let mut p = vec![0.0f32; layout.param_floats as usize];
+    for v in &mut p[..layout.density_offset as usize] {
+        *v = (1e-4 * rng.next_signed()) as f32;
+    }
+    for (base, mlp) in [(layout.density_offset, &layout.density), (layout.color_offset, &layout.color)] {
+        for l in &mlp.layers {
+            let scale = (6.0 / f64::from(l.n_in)).sqrt();
+            for k in l.weight_offset..l.bias_offset {
+                if !mlp.is_padding(k) {
+                    p[(base + k) as usize] = (scale * rng.next_signed()) as f32;
+                }
+            }
+        }
+    }
+    let m = layout.medium_offset as usize;
+    p[m] = sigma_p.max(1e-8).ln() as f32;
+    for c in 0..3 {
+        p[m + 1 + c] = logit(airlight[c]) as f32;
+        p[m + 4 + c] = logit(airlight[c]) as f32;
+    }
+    const { assert!(MEDIUM_FLOATS >= 7) };
+    p
+}
+
+/// Reads the fog estimate from fitted parameters.
+pub fn fog_estimate(layout: &FieldLayout, params: &[f32], color_space: ColorSpace) -> FogEstimate {
+    let m = layout.medium_offset as usize;
+    let sig = |x: f32| 1.0 / (1.0 + (-f64::from(x)).exp());
+    let medium = layout.config.medium;
+    let sigma_p = if medium == MediumKind::None { 0.0 } else { f64::from(params[m]).exp() };
+    let mut airlight = [sig(params[m + 1]), sig(params[m + 2]), sig(params[m + 3])];
+    if color_space == ColorSpace::Linear {
+        airlight = airlight.map(linear_to_srgb);
+    }
+    FogEstimate { medium, sigma_p, airlight, visibility: if sigma_p > 0.0 { 3.0 / sigma_p } else { f64::INFINITY } }
+}
+
+/// Fits `scene`. `progress` is called after every submit and may cancel.
+pub fn fit(
+    ctx: &Arc<Context>,
+    scene: &Scene,
+    config: &FitConfig,
+    progress: &mut dyn FnMut(&Progress) -> Control,
+) -> Result<Fitted> {
+    config.validate()?;
+    let layout = config.field.layout()?;
+    let norm = super::Normalization::of(scene);
+    let (a_space, sigma_init) = fog_prior(scene, norm.radius, config.color_space);
+    let a_enc = match config.color_space {
+        ColorSpace::Linear => a_space.map(linear_to_srgb),
+        ColorSpace::Display => a_space,
+    };
+    let params = initial_params(&layout, config.seed, sigma_init, a_space);
+    let mut gpu = GpuScene::new(ctx, scene, config, &params, a_space)?;
+    gpu.prepare_training()?;
+    let start = Instant::now();
+    let mut last = Progress { step: 0, steps: config.steps, loss: f64::NAN, psnr: f64::NAN, seconds: 0.0, skipped: 0 };
+    let (mut cancelled, mut time_limited) = (false, false);
+    while last.step < config.steps {
+        let StepReport { loss, rgb_mse, state } = gpu.run_steps()?;
+        last = Progress {
+            step: state.step,
+            steps: config.steps,
+            loss,
+            psnr: -10.0 * rgb_mse.max(1e-12).log10(),
+            seconds: start.elapsed().as_secs_f64(),
+            skipped: state.skipped,
+        };
+        if progress(&last) == Control::Cancel {
+            cancelled = true;
+            break;
+        }
+        if config.time_limit_s > 0.0 && last.seconds >= config.time_limit_s {
+            time_limited = true;
+            break;
+        }
+        if state.step == 0 && state.skipped >= 3 * config.steps_per_submit {
+            return Err(crate::Error::Config(format!(
+                "every step so far had non-finite gradients ({} skipped): lower the learning rate",
+                state.skipped
+            )));
+        }
+    }
+    let outcome = FitOutcome {
+        steps: last.step,
+        skipped: last.skipped,
+        seconds: start.elapsed().as_secs_f64(),
+        cancelled,
+        time_limited,
+        last,
+        sigma_init,
+        airlight_prior: a_enc,
+    };
+    Ok(Fitted { gpu, outcome })
+}
