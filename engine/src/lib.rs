@@ -14,6 +14,9 @@ pub mod metrics;
 pub mod model;
 pub mod network;
 pub mod reference;
+pub mod render;
+#[cfg(feature = "io")]
+pub mod report;
 pub mod rng;
 pub mod testing;
 

@@ -1,0 +1,203 @@
+//! What a fit writes: every frame's renders in a fixed layout, the contact sheet,
+//! `fog_estimate.json` and `report.json` with the fog, the medium model, capacity, memory,
+//! time, and (where ground truth exists) the quality of the fit against it, next to the dark
+//! channel prior baseline and the unprocessed foggy input.
+//!
+//! Layout under `<out>/`: `frames/<stem>_foggy.png`, `_dehazed.png`, `_depth.png` (16-bit,
+//! value x depth_unit_scale = z-depth; 0 = nothing; out-of-range saturates), `_depth_color.png`,
+//! `_transmission.png`; `contact_sheet.png`; `fog_estimate.json`; `report.json`.
+//! Metrics: PSNR/SSIM on the held-out test frames (all frames when there are none), on the
+//! 8-bit encoded images; depth MAE over pixels with ground-truth depth.
+
+use crate::data::image::RgbImage;
+use crate::data::image_io::{save_gray16, save_rgb8};
+use crate::data::scene::{Scene, Split};
+use crate::dehaze;
+use crate::error::{Error, Result};
+use crate::fit::{fog_estimate, FitOutcome, FogEstimate, GpuScene};
+use crate::metrics::{depth_mae, psnr, ssim};
+use crate::render::{contact_sheet, depth_color, gray, render_frame};
+use serde::Serialize;
+use std::path::Path;
+
+/// PSNR and SSIM of a set of images, averaged over frames.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct Quality {
+    /// Mean PSNR, dB.
+    pub psnr: f64,
+    /// Mean SSIM.
+    pub ssim: f64,
+}
+
+/// The evaluation against ground truth.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct Evaluation {
+    /// Stems of the frames evaluated.
+    pub frames: Vec<String>,
+    /// Whether these are held-out test frames (false: no test split, all frames).
+    pub held_out: bool,
+    /// Foggy render vs the input frame.
+    pub foggy: Option<Quality>,
+    /// Dehazed render vs the clear ground truth.
+    pub dehazed: Option<Quality>,
+    /// Dark-channel-prior dehaze of the input vs the clear ground truth.
+    pub dcp_baseline: Option<Quality>,
+    /// The unprocessed foggy input vs the clear ground truth.
+    pub foggy_input: Option<Quality>,
+    /// Mean absolute z-depth error (scene units) over pixels with ground-truth depth.
+    pub depth_mae: Option<f64>,
+    /// |sigma_p - truth| / truth (absolute when the truth is 0).
+    pub sigma_p_error: Option<f64>,
+    /// Largest per-channel |airlight - truth|, input encoding.
+    pub airlight_error: Option<f64>,
+}
+
+/// The whole report.
+#[derive(Debug, Clone, Serialize)]
+pub struct Report {
+    /// Engine version.
+    pub version: &'static str,
+    /// The device that ran the fit.
+    pub device: String,
+    /// Scene folder.
+    pub scene: String,
+    /// Training and test frame counts.
+    pub frames_train: usize,
+    /// Test frames.
+    pub frames_test: usize,
+    /// Which values were composited.
+    pub color_space: crate::data::color::ColorSpace,
+    /// The fitted fog.
+    pub fog: FogEstimate,
+    /// Why this medium model.
+    pub medium_reason: String,
+    /// The fit configuration (capacity, steps, losses, optimiser).
+    pub config: crate::fit::FitConfig,
+    /// Device memory planned, bytes.
+    pub memory_bytes: u64,
+    /// Itemised device memory.
+    pub memory: Vec<(String, u64)>,
+    /// How the fit went (steps, seconds, skipped steps, initial fog).
+    pub fit: FitOutcome,
+    /// Quality against ground truth, where there is any.
+    pub evaluation: Evaluation,
+}
+
+fn quality(pairs: &[(RgbImage, RgbImage)]) -> Option<Quality> {
+    if pairs.is_empty() {
+        return None;
+    }
+    let n = pairs.len() as f64;
+    let q8 = |i: &RgbImage| RgbImage {
+        data: i.data.iter().map(|v| (v.clamp(0.0, 1.0) * 255.0).round() / 255.0).collect(),
+        ..*i
+    };
+    let (mut p, mut s) = (0.0, 0.0);
+    for (a, b) in pairs {
+        let (a, b) = (q8(a), q8(b));
+        p += psnr(&a, &b).min(100.0);
+        s += ssim(&a, &b);
+    }
+    Some(Quality { psnr: p / n, ssim: s / n })
+}
+
+fn io_error(path: &Path, e: std::io::Error) -> Error {
+    Error::Data { file: path.display().to_string(), field: "(output)".into(), msg: e.to_string() }
+}
+
+/// Renders every frame, writes the outputs and the report, and returns the report.
+pub fn write_outputs(
+    gpu: &mut GpuScene,
+    scene: &Scene,
+    outcome: &FitOutcome,
+    medium_reason: &str,
+    out: &Path,
+) -> Result<Report> {
+    let frames_dir = out.join("frames");
+    std::fs::create_dir_all(&frames_dir).map_err(|e| io_error(&frames_dir, e))?;
+    let params = gpu.params()?;
+    let fog = fog_estimate(&gpu.layout, &params, gpu.config.color_space);
+    let has_test = scene.split(Split::Test).next().is_some();
+    let mut eval = Evaluation { held_out: has_test, ..Default::default() };
+    let (mut foggy_pairs, mut dehazed_pairs, mut dcp_pairs, mut input_pairs) = (vec![], vec![], vec![], vec![]);
+    let (mut depth_err_sum, mut depth_n) = (0.0, 0usize);
+    let mut sheet_rows = Vec::new();
+    for (i, f) in scene.frames.iter().enumerate() {
+        let r = render_frame(gpu, f, i, 1.0)?;
+        let (w, h) = (f.image.width, f.image.height);
+        let stem = &f.stem;
+        save_rgb8(&frames_dir.join(format!("{stem}_foggy.png")), &r.foggy)?;
+        save_rgb8(&frames_dir.join(format!("{stem}_dehazed.png")), &r.dehazed)?;
+        let scale = scene.depth_unit_scale;
+        let raw: Vec<u16> = r
+            .depth
+            .iter()
+            .map(|&z| if z > 0.0 { (f64::from(z) / scale).round().min(65535.0) as u16 } else { 0 })
+            .collect();
+        save_gray16(&frames_dir.join(format!("{stem}_depth.png")), w, h, &raw)?;
+        let dc = depth_color(&r.depth, w, h);
+        save_rgb8(&frames_dir.join(format!("{stem}_depth_color.png")), &dc)?;
+        let tr = gray(&r.transmission, w, h);
+        save_rgb8(&frames_dir.join(format!("{stem}_transmission.png")), &tr)?;
+        let evaluated = f.split == Split::Test || !has_test;
+        if !evaluated {
+            continue;
+        }
+        eval.frames.push(stem.clone());
+        foggy_pairs.push((r.foggy.clone(), f.image.clone()));
+        let mut row = vec![f.image.clone(), r.dehazed.clone()];
+        if let Some(clear) = &f.clear {
+            dehazed_pairs.push((r.dehazed.clone(), clear.clone()));
+            let baseline = dehaze::dehaze(&f.image).image;
+            dcp_pairs.push((baseline.clone(), clear.clone()));
+            input_pairs.push((f.image.clone(), clear.clone()));
+            row.push(baseline);
+            row.push(clear.clone());
+        }
+        row.push(dc);
+        row.push(tr);
+        if sheet_rows.len() < 6 {
+            sheet_rows.push(row);
+        }
+        if let Some(gt) = &f.depth {
+            let (mae, n) = depth_mae(&r.depth, gt);
+            if n > 0 {
+                depth_err_sum += mae * n as f64;
+                depth_n += n;
+            }
+        }
+    }
+    save_rgb8(&out.join("contact_sheet.png"), &contact_sheet(&sheet_rows))?;
+    eval.foggy = quality(&foggy_pairs);
+    eval.dehazed = quality(&dehazed_pairs);
+    eval.dcp_baseline = quality(&dcp_pairs);
+    eval.foggy_input = quality(&input_pairs);
+    eval.depth_mae = (depth_n > 0).then(|| depth_err_sum / depth_n as f64);
+    if let Some(t) = &scene.fog_truth {
+        eval.sigma_p_error =
+            Some(if t.sigma_p > 0.0 { (fog.sigma_p - t.sigma_p).abs() / t.sigma_p } else { fog.sigma_p });
+        eval.airlight_error = Some((0..3).map(|c| (fog.airlight[c] - t.airlight[c]).abs()).fold(0.0, f64::max));
+    }
+    let fog_json = serde_json::json!({ "sigma_p": fog.sigma_p, "airlight": fog.airlight });
+    let p = out.join("fog_estimate.json");
+    std::fs::write(&p, serde_json::to_string_pretty(&fog_json).unwrap_or_default()).map_err(|e| io_error(&p, e))?;
+    let plan = gpu.arena.plan();
+    let report = Report {
+        version: env!("CARGO_PKG_VERSION"),
+        device: gpu.context().info().name.clone(),
+        scene: scene.root.display().to_string(),
+        frames_train: scene.split(Split::Train).count(),
+        frames_test: scene.split(Split::Test).count(),
+        color_space: gpu.config.color_space,
+        fog,
+        medium_reason: medium_reason.to_string(),
+        config: gpu.config,
+        memory_bytes: plan.total_bytes(),
+        memory: plan.items().iter().map(|b| (b.name.clone(), b.size)).collect(),
+        fit: outcome.clone(),
+        evaluation: eval,
+    };
+    let p = out.join("report.json");
+    std::fs::write(&p, serde_json::to_string_pretty(&report).unwrap_or_default()).map_err(|e| io_error(&p, e))?;
+    Ok(report)
+}
