@@ -1,4 +1,5 @@
 #version 450
+#extension GL_GOOGLE_include_directive : require
 // field_head: turns network outputs into what render_loss composites, per sample:
 //   sigma_c = exp(min(raw + DENSITY_SHIFT, 15))           (raw = density MLP output 0)
 //   c_c     = colour MLP output (already sigmoid)
@@ -19,8 +20,7 @@ layout(local_size_x_id = 0) in;
 
 const uint SAMPLE_IN = 10u;
 const uint RAY_IN = 16u;
-const float DENSITY_SHIFT = -4.0;
-const float DENSITY_EXP_MAX = 15.0;
+#include "field_head.glsl"
 
 layout(std430, set = 0, binding = 0) readonly buffer DOut { float d_out[]; };
 layout(std430, set = 0, binding = 1) readonly buffer COut { float c_out[]; };

@@ -1,4 +1,5 @@
 #version 450
+#extension GL_GOOGLE_include_directive : require
 // field_head_backward: gradients through field_head. Per sample: d raw density
 // = d sigma_c * sigma_c (zero above the exponent clamp) into column 0 of the density MLP's
 // output gradients, d c_c into the colour MLP's output gradients. The medium and background
@@ -16,8 +17,7 @@ layout(constant_id = 1) const int SAMPLES = 32;
 layout(constant_id = 2) const int MEDIUM = 1;
 layout(local_size_x_id = 0) in;
 
-const float DENSITY_SHIFT = -4.0;
-const float DENSITY_EXP_MAX = 15.0;
+#include "field_head.glsl"
 
 layout(std430, set = 0, binding = 0) readonly buffer DOut { float d_out[]; };
 layout(std430, set = 0, binding = 1) readonly buffer SGrads { float sg[]; };

@@ -105,7 +105,8 @@ pub fn spherical_harmonics(d: [f64; 3]) -> [f64; 16] {
 }
 
 /// Raw density is shifted so that a freshly initialised network (raw ~ 0) starts almost
-/// transparent: sigma_c = exp(raw + DENSITY_SHIFT), 0.018 per unit at raw = 0.
+/// transparent: sigma_c = exp(raw + DENSITY_SHIFT), 0.018 per unit at raw = 0. Mirrors
+/// `spirv/kernels/field_head.glsl`.
 pub const DENSITY_SHIFT: f64 = -4.0;
 /// The exponent is clamped here (sigma_c <= 3.3e6 per unit); the gradient is that of the
 /// clamped function (zero above the clamp).
