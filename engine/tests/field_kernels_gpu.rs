@@ -1,0 +1,358 @@
+//! The field glue kernels against the reference: `sample_rays` (camera model with distortion,
+//! pixel choice, segments, contraction), `field_head` / `field_head_backward` (density and
+//! colour heads, medium and background parameters with their summed gradients) and the colour
+//! input builder with its backward.
+
+use scatternerf::data::camera::{ray, Distortion, Intrinsics, Pose};
+use scatternerf::data::color::srgb_to_linear;
+use scatternerf::gpu::{BoundKernel, ContextOptions, Program};
+use scatternerf::kernels::{
+    self, field_color_input as cin, field_color_input_backward as cinb, field_head as head,
+    field_head_backward as headb, sample_rays as sr, PushConstants,
+};
+use scatternerf::reference::field::{contract, density, sigmoid, spherical_harmonics};
+use scatternerf::testing::{self, assert_close, max_abs, Lcg, Scratch};
+
+fn cameras() -> Vec<(Intrinsics, Pose)> {
+    let a = Intrinsics { width: 24, height: 16, fx: 20.0, fy: 21.0, cx: 12.5, cy: 7.5, distortion: None };
+    let b = Intrinsics {
+        width: 20,
+        height: 12,
+        fx: 15.0,
+        fy: 15.0,
+        cx: 10.0,
+        cy: 6.0,
+        distortion: Some(Distortion { k1: 0.05, k2: -0.02, p1: 0.001, p2: -0.002 }),
+    };
+    let (c, s) = (0.3f64.cos(), 0.3f64.sin());
+    let p0: Pose = [[1.0, 0.0, 0.0, 0.5], [0.0, 1.0, 0.0, 1.5], [0.0, 0.0, 1.0, -2.0], [0.0, 0.0, 0.0, 1.0]];
+    let p1: Pose = [[c, 0.0, s, -1.0], [0.0, 1.0, 0.0, 1.4], [-s, 0.0, c, -5.0], [0.0, 0.0, 0.0, 1.0]];
+    vec![(a, p0), (b, p1)]
+}
+
+#[test]
+fn sample_rays_matches_the_camera_model_and_the_contraction() {
+    let Some(ctx) = testing::context(ContextOptions::default()) else { return };
+    let cams = cameras();
+    let samples = 8u32;
+    let rays = 256u32;
+    let pixels: u32 = cams.iter().map(|(i, _)| i.width * i.height).sum();
+    let mut words = Vec::new();
+    let mut first = 0;
+    for (i, p) in &cams {
+        words.extend_from_slice(&sr::camera_words(i, p, first));
+        first += i.width * i.height;
+    }
+    let mut rng = Lcg(5);
+    let rgba: Vec<u32> = (0..pixels).map(|_| (rng.next_signed().abs() * 16_777_215.0) as u32 | 0xff00_0000).collect();
+    let depth: Vec<f32> = (0..pixels).map(|k| if k % 3 == 0 { 0.0 } else { 2.0 + k as f32 * 0.01 }).collect();
+    let n = (rays * samples) as u64;
+    let mut sc = Scratch::new(
+        &ctx,
+        &[
+            ("cameras", words.len() as u64 * 4),
+            ("pixels", u64::from(pixels) * 4),
+            ("depth", u64::from(pixels) * 4),
+            ("train", 8),
+            ("state", 64),
+            ("samples", n * 40),
+            ("rays", u64::from(rays) * 64),
+            ("pos", n * 12),
+            ("dirs", u64::from(rays) * 16),
+        ],
+    )
+    .unwrap();
+    sc.put_f32("cameras", &words).unwrap();
+    sc.put_u32("pixels", &rgba).unwrap();
+    sc.put_f32("depth", &depth).unwrap();
+    sc.put_u32("train", &[1, 0]).unwrap();
+    sc.put_u32("state", &[7, 0, 0, 0]).unwrap();
+    let b = sr::Bindings {
+        cameras: sc.slice("cameras"),
+        pixels: sc.slice("pixels"),
+        depth: sc.slice("depth"),
+        train_frames: sc.slice("train"),
+        optim_state: sc.slice("state"),
+        samples: sc.slice("samples"),
+        rays: sc.slice("rays"),
+        positions: sc.slice("pos"),
+        dirs: sc.slice("dirs"),
+    };
+    let (centre, radius, near, far) = ([0.0, 1.0, -3.0], 4.0, 0.1, 60.0);
+    let push = |seed, frame, first_ray| sr::Push {
+        rays,
+        seed,
+        n_train: 1,
+        frame,
+        first_ray,
+        near,
+        far,
+        radius,
+        centre_x: centre[0],
+        centre_y: centre[1],
+        centre_z: centre[2],
+    };
+    for (mode, frame) in [(sr::MODE_RENDER, 1u32), (sr::MODE_TRAIN, 0)] {
+        let k = BoundKernel::new(
+            &ctx,
+            ctx.pipeline(&sr::DECL, &sr::spec(samples, mode, true)).unwrap(),
+            &b.slices(),
+            "sample_rays",
+        )
+        .unwrap();
+        let mut p = Program::record(&ctx, 1, false, |r| {
+            r.dispatch(&k, push(99, frame, 3).bytes(), [kernels::groups_for(rays, sr::WG), 1, 1])
+        })
+        .unwrap();
+        p.run().unwrap();
+        let ri = sc.get_f32("rays", rays as usize * 16).unwrap();
+        let dirs = sc.get_f32("dirs", rays as usize * 4).unwrap();
+        let si = sc.get_f32("samples", n as usize * 10).unwrap();
+        let pos = sc.get_f32("pos", n as usize * 3).unwrap();
+        let (mut gpu, mut want) = (Vec::new(), Vec::new());
+        let mut seen = std::collections::HashSet::new();
+        for r in 0..rays as usize {
+            let (f, x, y) = (ri[r * 16 + 13] as usize, ri[r * 16 + 14] as u32, ri[r * 16 + 15] as u32);
+            let (intr, pose) = &cams[f];
+            if mode == sr::MODE_RENDER {
+                let p = (3 + r as u32).min(intr.width * intr.height - 1);
+                assert_eq!((f, x, y), (1, p % intr.width, p / intr.width), "render mode visits pixels in order");
+            } else {
+                assert_eq!(f, 1, "only the training frame is drawn");
+                seen.insert((x, y));
+            }
+            let reference = ray(intr, pose, f64::from(x) + 0.5, f64::from(y) + 0.5);
+            let first: u32 = cams[..f].iter().map(|(i, _)| i.width * i.height).sum();
+            let pi = (first + y * intr.width + x) as usize;
+            let rgb = [rgba[pi] & 255, (rgba[pi] >> 8) & 255, (rgba[pi] >> 16) & 255]
+                .map(|v| srgb_to_linear(f64::from(v) / 255.0));
+            let z = f64::from(depth[pi]);
+            let target = if z > 0.0 { z * reference.z_to_distance } else { -1.0 };
+            gpu.extend_from_slice(&dirs[r * 4..r * 4 + 3]);
+            want.extend_from_slice(&reference.dir);
+            gpu.extend_from_slice(&ri[r * 16 + 1..r * 16 + 5]);
+            want.extend_from_slice(&[rgb[0], rgb[1], rgb[2], target]);
+            let mut t_end: Option<f64> = None;
+            for i in 0..samples as usize {
+                let s = r * samples as usize + i;
+                let (t, d) = (f64::from(si[s * 10]), f64::from(si[s * 10 + 1]));
+                if let Some(e) = t_end {
+                    assert!((t - e).abs() < 1e-4 * e, "segments are contiguous");
+                } else {
+                    assert!((t - f64::from(near)).abs() < 1e-6);
+                }
+                t_end = Some(t + d);
+                if mode == sr::MODE_RENDER {
+                    let te = t + 0.5 * d;
+                    let p = [0, 1, 2].map(|a| reference.origin[a] + te * reference.dir[a]);
+                    let q = contract(p, centre.map(f64::from), f64::from(radius));
+                    gpu.extend_from_slice(&pos[s * 3..s * 3 + 3]);
+                    want.extend_from_slice(&q);
+                }
+            }
+            assert!((t_end.unwrap() - f64::from(far)).abs() < 1e-3 * f64::from(far), "last segment ends at far");
+        }
+        assert_close(&format!("sample_rays mode {mode}"), &gpu, &want, 1e-4, 2e-5);
+        if mode == sr::MODE_TRAIN {
+            assert!(seen.len() > 100, "pixels are drawn spread over the frame ({} distinct)", seen.len());
+        }
+    }
+    testing::assert_no_validation_messages(&ctx);
+}
+
+#[test]
+fn field_head_and_colour_input_match_the_reference_forward_and_backward() {
+    let Some(ctx) = testing::context(ContextOptions::default()) else { return };
+    let (samples_per_ray, rays) = (4u32, 50u32);
+    let n = samples_per_ray * rays;
+    let (d_stride, c_stride, in_stride, geo) = (16usize, 4usize, 32usize, 15u32);
+    let m = 64u32;
+    let mut rng = Lcg(9);
+    let d_out: Vec<f32> = (0..n as usize * d_stride)
+        .map(|k| if k % d_stride == 0 { (3.0 * rng.next_signed() + 4.0) as f32 } else { rng.next_signed() as f32 })
+        .collect();
+    let c_out: Vec<f32> = (0..n as usize * c_stride).map(|_| (0.5 + 0.5 * rng.next_signed()) as f32).collect();
+    let mut params = vec![0.0f32; 128];
+    for v in &mut params[m as usize..m as usize + 7] {
+        *v = rng.next_signed() as f32;
+    }
+    params[m as usize] = -3.0;
+    let dirs: Vec<f32> = (0..rays)
+        .flat_map(|_| {
+            let v = [rng.next_signed(), rng.next_signed(), rng.next_signed()];
+            let l = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+            [(v[0] / l) as f32, (v[1] / l) as f32, (v[2] / l) as f32, 0.0]
+        })
+        .collect();
+    let sg: Vec<f32> = (0..n as usize * 8).map(|_| rng.next_signed() as f32).collect();
+    let rg: Vec<f32> = (0..rays as usize * 8).map(|_| rng.next_signed() as f32).collect();
+    let c_din: Vec<f32> = (0..n as usize * in_stride).map(|_| rng.next_signed() as f32).collect();
+    let groups = kernels::groups_for(n, headb::WG);
+    let mut sc = Scratch::new(
+        &ctx,
+        &[
+            ("d_out", (d_out.len() * 4) as u64),
+            ("c_out", (c_out.len() * 4) as u64),
+            ("params", 512),
+            ("samples", u64::from(n) * 40),
+            ("rays", u64::from(rays) * 64),
+            ("dirs", (dirs.len() * 4) as u64),
+            ("c_in", u64::from(n) * in_stride as u64 * 4),
+            ("sg", (sg.len() * 4) as u64),
+            ("rg", (rg.len() * 4) as u64),
+            ("c_grads", (c_out.len() * 4) as u64),
+            ("d_grads", (d_out.len() * 4) as u64),
+            ("partials", u64::from(groups) * 32),
+            ("c_din", (c_din.len() * 4) as u64),
+        ],
+    )
+    .unwrap();
+    for (name, data) in [
+        ("d_out", &d_out),
+        ("c_out", &c_out),
+        ("params", &params),
+        ("dirs", &dirs),
+        ("sg", &sg),
+        ("rg", &rg),
+        ("c_din", &c_din),
+    ] {
+        sc.put_f32(name, data).unwrap();
+    }
+    let s = |name| sc.slice(name);
+    let bind = |decl, spec: &[i32], slices: &[scatternerf::gpu::BufferSlice]| {
+        BoundKernel::new(&ctx, ctx.pipeline(decl, spec).unwrap(), slices, "k").unwrap()
+    };
+    let k_head = bind(
+        &head::DECL,
+        &head::spec(samples_per_ray, true),
+        &head::Bindings {
+            d_out: s("d_out"),
+            c_out: s("c_out"),
+            params: s("params"),
+            samples: s("samples"),
+            rays: s("rays"),
+        }
+        .slices(),
+    );
+    let k_headb = bind(
+        &headb::DECL,
+        &headb::spec(samples_per_ray, true),
+        &headb::Bindings {
+            d_out: s("d_out"),
+            sample_grads: s("sg"),
+            ray_grads: s("rg"),
+            params: s("params"),
+            c_grads: s("c_grads"),
+            d_grads: s("d_grads"),
+            partials: s("partials"),
+        }
+        .slices(),
+    );
+    let k_cin = bind(
+        &cin::DECL,
+        &cin::spec(geo, samples_per_ray),
+        &cin::Bindings { d_out: s("d_out"), dirs: s("dirs"), c_in: s("c_in") }.slices(),
+    );
+    let k_cinb =
+        bind(&cinb::DECL, &cinb::spec(geo), &cinb::Bindings { c_din: s("c_din"), d_grads: s("d_grads") }.slices());
+    let g = [kernels::groups_for(n, 64), 1, 1];
+    let mut p = Program::record(&ctx, 8, false, |r| {
+        r.dispatch(
+            &k_head,
+            head::Push {
+                samples: n,
+                d_stride: d_stride as u32,
+                c_stride: c_stride as u32,
+                medium_offset: m,
+                fog_scale: 0.5,
+            }
+            .bytes(),
+            g,
+        )?;
+        r.dispatch(
+            &k_cin,
+            cin::Push { samples: n, d_stride: d_stride as u32, in_stride: in_stride as u32 }.bytes(),
+            g,
+        )?;
+        r.dispatch(
+            &k_headb,
+            headb::Push { samples: n, d_stride: d_stride as u32, c_stride: c_stride as u32, medium_offset: m }.bytes(),
+            g,
+        )?;
+        r.dispatch(
+            &k_cinb,
+            cinb::Push { samples: n, d_stride: d_stride as u32, in_stride: in_stride as u32 }.bytes(),
+            g,
+        )
+    })
+    .unwrap();
+    p.run().unwrap();
+    let samples = sc.get_f32("samples", n as usize * 10).unwrap();
+    let ray_in = sc.get_f32("rays", rays as usize * 16).unwrap();
+    let c_in = sc.get_f32("c_in", n as usize * in_stride).unwrap();
+    let c_grads = sc.get_f32("c_grads", n as usize * c_stride).unwrap();
+    let d_grads = sc.get_f32("d_grads", n as usize * d_stride).unwrap();
+    let partials = sc.get_f32("partials", groups as usize * 8).unwrap();
+
+    let pm = |k: usize| f64::from(params[m as usize + k]);
+    let sigma_p = pm(0).exp();
+    let cp = [sigmoid(pm(1)), sigmoid(pm(2)), sigmoid(pm(3))];
+    let bg = [sigmoid(pm(4)), sigmoid(pm(5)), sigmoid(pm(6))];
+    let (mut gpu, mut want) = (Vec::new(), Vec::new());
+    let (mut gpu_b, mut want_b) = (Vec::new(), Vec::new());
+    let mut sums = [0.0f64; 8];
+    for si in 0..n as usize {
+        let r = si / samples_per_ray as usize;
+        let (sc_, dsc) = density(f64::from(d_out[si * d_stride]));
+        gpu.extend_from_slice(&samples[si * 10 + 2..si * 10 + 10]);
+        let c = &c_out[si * c_stride..si * c_stride + 3];
+        want.extend_from_slice(&[
+            sc_,
+            f64::from(c[0]),
+            f64::from(c[1]),
+            f64::from(c[2]),
+            0.5 * sigma_p,
+            cp[0],
+            cp[1],
+            cp[2],
+        ]);
+        let sh = spherical_harmonics([f64::from(dirs[r * 4]), f64::from(dirs[r * 4 + 1]), f64::from(dirs[r * 4 + 2])]);
+        gpu.extend_from_slice(&c_in[si * in_stride..(si + 1) * in_stride]);
+        want.extend((0..geo as usize).map(|k| f64::from(d_out[si * d_stride + 1 + k])));
+        want.extend_from_slice(&sh);
+        want.push(0.0);
+        let g = &sg[si * 8..si * 8 + 8];
+        gpu_b.push(d_grads[si * d_stride]);
+        want_b.push(f64::from(g[0]) * dsc);
+        gpu_b.extend_from_slice(&d_grads[si * d_stride + 1..(si + 1) * d_stride]);
+        want_b.extend((0..geo as usize).map(|k| f64::from(c_din[si * in_stride + k])));
+        gpu_b.extend_from_slice(&c_grads[si * c_stride..(si + 1) * c_stride]);
+        want_b.extend_from_slice(&[f64::from(g[1]), f64::from(g[2]), f64::from(g[3]), 0.0]);
+        let mut d_sigma = f64::from(g[4]);
+        let mut d_cp = [f64::from(g[5]), f64::from(g[6]), f64::from(g[7])];
+        if si % samples_per_ray as usize == 0 {
+            let rgr = &rg[r * 8..r * 8 + 8];
+            d_sigma += f64::from(rgr[0]);
+            for c in 0..3 {
+                d_cp[c] += f64::from(rgr[1 + c]);
+                sums[4 + c] += f64::from(rgr[4 + c]) * bg[c] * (1.0 - bg[c]);
+            }
+            gpu.extend_from_slice(&ray_in[r * 16 + 5..r * 16 + 13]);
+            want.extend_from_slice(&[0.5 * sigma_p, f64::INFINITY, cp[0], cp[1], cp[2], bg[0], bg[1], bg[2]]);
+        }
+        sums[0] += d_sigma * sigma_p;
+        for c in 0..3 {
+            sums[1 + c] += d_cp[c] * cp[c] * (1.0 - cp[c]);
+        }
+    }
+    // The tail length is +inf on both sides; compare the rest.
+    let (gpu, want): (Vec<f32>, Vec<f64>) =
+        gpu.iter().zip(&want).filter(|(_, w)| w.is_finite()).map(|(a, b)| (*a, *b)).unzip();
+    assert_close("field_head and colour input forward", &gpu, &want, 1e-5, 1e-6 * max_abs(&want));
+    assert_close("field_head and colour input backward", &gpu_b, &want_b, 1e-5, 1e-6 * max_abs(&want_b));
+    let total: Vec<f32> = (0..8).map(|k| (0..groups as usize).map(|w| partials[w * 8 + k]).sum()).collect();
+    assert_close("medium and background gradient sums", &total, &sums, 1e-4, 1e-5 * max_abs(&sums));
+    drop(p);
+    drop((k_head, k_headb, k_cin, k_cinb));
+    testing::assert_no_validation_messages(&ctx);
+}
