@@ -69,8 +69,13 @@ pub struct FitOutcome {
     pub time_limited: bool,
     /// Last reported progress.
     pub last: Progress,
-    /// The initial sigma_p from the data (METHOD.md 2b), scene units.
+    /// The initial sigma_p from the data (METHOD.md 2b), scene units: the multi-view
+    /// estimate where depth and parallax allow, else the dark-channel one.
     pub sigma_init: f64,
+    /// The multi-view Koschmieder estimate, if the scene allowed one.
+    pub sigma_multiview: Option<f64>,
+    /// The dark-channel estimate (median of -ln t / distance).
+    pub sigma_dcp: f64,
     /// The dark-channel airlight prior c_p0, input encoding.
     pub airlight_prior: [f64; 3],
 }
@@ -125,6 +130,78 @@ pub fn fog_prior(scene: &Scene, radius: f64, color_space: ColorSpace) -> ([f64; 
         ratios[k]
     };
     (a, sigma)
+}
+
+/// Multi-view Koschmieder estimate of a homogeneous sigma_p (METHOD.md 2b): the same surface
+/// point seen from two distances D_i, D_j obeys (C_i - A) = exp(-sigma (D_i - D_j)) (C_j - A)
+/// in the compositing space. Points come from the depth maps of training frames, are
+/// projected into the neighbouring frames (up to 4 apart), kept when that frame's depth agrees
+/// within 2% (not occluded) and the distances differ by more than 5% of the scene radius; per
+/// channel with |C_j - A| > 0.05 the ratio gives one sigma. Returns the median of at least 200
+/// such estimates (clamped to >= 1e-6), or None when the scene lacks depth or parallax.
+pub fn multiview_sigma(scene: &Scene, color_space: ColorSpace, airlight: [f64; 3], radius: f64) -> Option<f64> {
+    let frames: Vec<_> = scene.split(Split::Train).filter(|f| f.depth.is_some()).collect();
+    let value = |f: &crate::data::Frame, i: usize, c: usize| {
+        let v = f64::from(f.image.data[i * 3 + c]);
+        if color_space == ColorSpace::Linear {
+            crate::data::color::srgb_to_linear(v)
+        } else {
+            v
+        }
+    };
+    let mut estimates = Vec::new();
+    for (a, fi) in frames.iter().enumerate() {
+        let di = fi.depth.as_ref()?;
+        let (w, h) = (fi.image.width, fi.image.height);
+        for fj in frames.iter().skip(a + 1).take(4) {
+            let dj = fj.depth.as_ref()?;
+            let pj = &fj.pose;
+            let oj = [pj[0][3], pj[1][3], pj[2][3]];
+            for y in (0..h).step_by(2) {
+                for x in (0..w).step_by(2) {
+                    let i = (y * w + x) as usize;
+                    if di[i] <= 0.0 {
+                        continue;
+                    }
+                    let r = ray(&fi.intrinsics, &fi.pose, f64::from(x) + 0.5, f64::from(y) + 0.5);
+                    let d_i = f64::from(di[i]) * r.z_to_distance;
+                    let p = [0, 1, 2].map(|k| r.origin[k] + d_i * r.dir[k]);
+                    // World to camera j: R^T (p - o).
+                    let q = [0, 1, 2].map(|k| p[k] - oj[k]);
+                    let cam = [0, 1, 2].map(|c| (0..3).map(|k| pj[k][c] * q[k]).sum::<f64>());
+                    if cam[2] >= -1e-6 {
+                        continue;
+                    }
+                    let (xn, yn) = (cam[0] / -cam[2], -cam[1] / -cam[2]);
+                    let (xd, yd) = fj.intrinsics.distortion.map(|d| d.apply(xn, yn)).unwrap_or((xn, yn));
+                    let (u, v) = (fj.intrinsics.fx * xd + fj.intrinsics.cx, fj.intrinsics.fy * yd + fj.intrinsics.cy);
+                    if u < 0.0 || v < 0.0 || u >= f64::from(fj.image.width) || v >= f64::from(fj.image.height) {
+                        continue;
+                    }
+                    let j = (v as u32 * fj.image.width + u as u32) as usize;
+                    if dj[j] <= 0.0 || (f64::from(dj[j]) - -cam[2]).abs() > 0.02 * -cam[2] {
+                        continue;
+                    }
+                    let d_j = (q[0] * q[0] + q[1] * q[1] + q[2] * q[2]).sqrt();
+                    if (d_i - d_j).abs() < 0.05 * radius {
+                        continue;
+                    }
+                    for c in 0..3 {
+                        let (ei, ej) = (value(fi, i, c) - airlight[c], value(fj, j, c) - airlight[c]);
+                        if ej.abs() > 0.05 && ei * ej > 0.0 {
+                            estimates.push(-(ei / ej).ln() / (d_i - d_j));
+                        }
+                    }
+                }
+            }
+        }
+    }
+    if estimates.len() < 200 {
+        return None;
+    }
+    let k = estimates.len() / 2;
+    estimates.select_nth_unstable_by(k, f64::total_cmp);
+    Some(estimates[k].max(1e-6))
 }
 
 fn logit(p: f64) -> f64 {
@@ -183,7 +260,9 @@ pub fn fit(
     config.validate()?;
     let layout = config.field.layout()?;
     let norm = super::Normalization::of(scene);
-    let (a_space, sigma_init) = fog_prior(scene, norm.radius, config.color_space);
+    let (a_space, sigma_dcp) = fog_prior(scene, norm.radius, config.color_space);
+    let sigma_multiview = multiview_sigma(scene, config.color_space, a_space, norm.radius);
+    let sigma_init = sigma_multiview.unwrap_or(sigma_dcp);
     let a_enc = match config.color_space {
         ColorSpace::Linear => a_space.map(linear_to_srgb),
         ColorSpace::Display => a_space,
@@ -227,6 +306,8 @@ pub fn fit(
         time_limited,
         last,
         sigma_init,
+        sigma_multiview,
+        sigma_dcp,
         airlight_prior: a_enc,
     };
     Ok(Fitted { gpu, outcome })

@@ -1,0 +1,127 @@
+//! Short fits of the built-in synthetic street on lavapipe, through the same entry points the
+//! command line uses, with asserted quality floors. Sized to run in well under a minute each
+//! (64x40 frames, 256 rays x 32 samples per step); the floors are what such a short fit must
+//! reach, far below what the demo reaches, and each would fail if a piece were broken (no fog
+//! learned, medium collapsed, dehazing making things worse, NaN).
+
+use scatternerf::data::synthetic::{self, FogModel, SyntheticConfig};
+use scatternerf::data::Split;
+use scatternerf::fit::{fit, fog_estimate, Control, FitConfig};
+use scatternerf::gpu::ContextOptions;
+use scatternerf::metrics::psnr;
+use scatternerf::model::{FieldConfig, HashGridConfig};
+use scatternerf::render::render_frame;
+use scatternerf::testing;
+
+fn small_fit(steps: u32, seed: u64) -> FitConfig {
+    FitConfig {
+        field: FieldConfig {
+            grid: HashGridConfig { levels: 8, features: 2, log2_table: 14, base_resolution: 16, max_resolution: 256 },
+            width: 32,
+            ..Default::default()
+        },
+        rays_per_step: 256,
+        samples_per_ray: 32,
+        steps,
+        steps_per_submit: 10,
+        seed,
+        adam: scatternerf::network::AdamConfig { lr: 1e-2, lr_final: 1e-3, decay_steps: steps, ..Default::default() },
+        ..Default::default()
+    }
+}
+
+fn scene(fog: FogModel) -> scatternerf::data::Scene {
+    synthetic::generate(&SyntheticConfig { width: 64, height: 40, frames: 8, fog, ..Default::default() })
+}
+
+#[test]
+fn homogeneous_fog_is_recovered_and_dehazing_beats_the_foggy_input() {
+    let Some(ctx) = testing::context(ContextOptions::default()) else { return };
+    let fog = FogModel::Homogeneous { sigma_p: 0.04 };
+    let scene = scene(fog);
+    let config = small_fit(200, 1);
+    let mut first_loss = None;
+    let mut events = 0;
+    let fitted = fit(&ctx, &scene, &config, &mut |p| {
+        first_loss.get_or_insert(p.loss);
+        events += 1;
+        assert!(p.loss.is_finite(), "non-finite loss at step {}", p.step);
+        Control::Continue
+    })
+    .unwrap();
+    let mut gpu = fitted.gpu;
+    assert_eq!(fitted.outcome.steps, 200);
+    assert_eq!(events, 20, "one progress event per submit");
+    assert!(
+        fitted.outcome.last.loss < first_loss.unwrap() / 3.0,
+        "loss {} -> {}",
+        first_loss.unwrap(),
+        fitted.outcome.last.loss
+    );
+    let params = gpu.params().unwrap();
+    assert!(params.iter().all(|v| v.is_finite()));
+    let est = fog_estimate(&gpu.layout, &params, config.color_space);
+    let truth = scene.fog_truth.clone().unwrap();
+    assert!((est.sigma_p - truth.sigma_p).abs() < 0.3 * truth.sigma_p, "sigma_p {} vs {}", est.sigma_p, truth.sigma_p);
+    for c in 0..3 {
+        assert!(
+            (est.airlight[c] - truth.airlight[c]).abs() < 0.1,
+            "airlight {:?} vs {:?}",
+            est.airlight,
+            truth.airlight
+        );
+    }
+    let (mut dehazed, mut input, mut foggy) = (0.0, 0.0, 0.0);
+    let test: Vec<usize> = (0..scene.frames.len()).filter(|&i| scene.frames[i].split == Split::Test).collect();
+    assert!(!test.is_empty());
+    for &i in &test {
+        let f = &scene.frames[i];
+        let r = render_frame(&mut gpu, f, i, 1.0).unwrap();
+        assert!(r.dehazed.is_finite() && r.foggy.is_finite());
+        assert!(r.transmission.iter().all(|t| (0.0..=1.0 + 1e-5).contains(t)));
+        let clear = f.clear.as_ref().unwrap();
+        dehazed += psnr(&r.dehazed, clear);
+        input += psnr(&f.image, clear);
+        foggy += psnr(&r.foggy, &f.image);
+    }
+    let n = test.len() as f64;
+    let (dehazed, input, foggy) = (dehazed / n, input / n, foggy / n);
+    eprintln!(
+        "short fit: foggy re-render {foggy:.2} dB, dehazed {dehazed:.2} dB vs input {input:.2} dB, sigma_p {}",
+        est.sigma_p
+    );
+    assert!(foggy > 20.0, "foggy re-render of held-out views {foggy:.2} dB");
+    assert!(
+        dehazed > input + 1.0,
+        "dehazed {dehazed:.2} dB is not closer to the clear frames than the input {input:.2} dB"
+    );
+    drop(gpu);
+    testing::assert_no_validation_messages(&ctx);
+}
+
+#[test]
+fn a_clear_scene_learns_almost_no_fog() {
+    let Some(ctx) = testing::context(ContextOptions::default()) else { return };
+    let scene = scene(FogModel::None);
+    let config = small_fit(200, 2);
+    let fitted = fit(&ctx, &scene, &config, &mut |_| Control::Continue).unwrap();
+    let mut gpu = fitted.gpu;
+    let params = gpu.params().unwrap();
+    let est = fog_estimate(&gpu.layout, &params, config.color_space);
+    eprintln!("clear scene: sigma_p init {} -> {}", fitted.outcome.sigma_init, est.sigma_p);
+    // Visibility above 300 m where the scene is 60 m deep: no fog to speak of.
+    assert!(est.sigma_p < 0.01, "sigma_p {} on a clear scene", est.sigma_p);
+    drop(gpu);
+    testing::assert_no_validation_messages(&ctx);
+}
+
+#[test]
+fn cancellation_stops_after_the_current_submit() {
+    let Some(ctx) = testing::context(ContextOptions::default()) else { return };
+    let scene = scene(FogModel::Homogeneous { sigma_p: 0.04 });
+    let config = small_fit(1000, 3);
+    let fitted =
+        fit(&ctx, &scene, &config, &mut |p| if p.step >= 20 { Control::Cancel } else { Control::Continue }).unwrap();
+    assert!(fitted.outcome.cancelled);
+    assert_eq!(fitted.outcome.steps, 20);
+}
