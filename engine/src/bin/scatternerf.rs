@@ -3,7 +3,7 @@
 use scatternerf::data::color::ColorSpace;
 use scatternerf::data::synthetic::{self, FogModel, SyntheticConfig};
 use scatternerf::data::transforms;
-use scatternerf::fit::{fit, Control, FitConfig, GpuScene, Progress};
+use scatternerf::fit::{choose_medium, fit, Control, FitConfig, GpuScene, Progress};
 use scatternerf::gpu::{Context, ContextOptions, DeviceSelector};
 use scatternerf::model::MediumKind;
 use scatternerf::report::{write_outputs, Report};
@@ -13,10 +13,10 @@ use std::path::{Path, PathBuf};
 const USAGE: &str = "scatternerf: fit a foggy multi-view clip, render it dehazed, report the fog
 
 usage:
-  scatternerf demo [--out DIR] [--steps N] [--time S] [--seed S] [--device D]
+  scatternerf demo [--out DIR] [--medium auto|none|homogeneous] [--steps N] [--time S] [--seed S] [--device D]
       generate the built-in foggy street (DIR/scene), fit it, write outputs and the report
       to DIR (default out/demo) and print the table of what it reached
-  scatternerf fit SCENE_DIR --out DIR [--medium none|homogeneous] [--steps N] [--time S]
+  scatternerf fit SCENE_DIR --out DIR [--medium auto|none|homogeneous] [--steps N] [--time S]
                   [--memory-budget MiB] [--color-space linear|display] [--seed S] [--device D]
       fit a scene in the instant-ngp / nerfstudio transforms.json layout
   scatternerf generate DIR [--fog none|homogeneous|height] [--sigma X] [--height-scale M]
@@ -99,9 +99,19 @@ fn run_fit(
     out: &Path,
     config: &FitConfig,
     device: Option<String>,
-    reason: &str,
+    auto: bool,
 ) -> Result<Report, String> {
     let scene = transforms::load(scene_dir).map_err(|e| e.to_string())?;
+    let mut config = *config;
+    let reason = if auto {
+        let (m, why) = choose_medium(&scene, config.color_space);
+        config.field.medium = m;
+        eprintln!("{why}");
+        why
+    } else {
+        format!("requested: {:?}", config.field.medium)
+    };
+    let config = &config;
     let ctx = context(device)?;
     let (plan, _) = GpuScene::plan(&scene, config).map_err(|e| e.to_string())?;
     eprintln!(
@@ -114,7 +124,7 @@ fn run_fit(
     eprintln!();
     let mut gpu = fitted.gpu;
     eprintln!("rendering {} frames and writing {}", scene.frames.len(), out.display());
-    write_outputs(&mut gpu, &scene, &fitted.outcome, reason, out).map_err(|e| e.to_string())
+    write_outputs(&mut gpu, &scene, &fitted.outcome, &reason, out).map_err(|e| e.to_string())
 }
 
 fn print_table(r: &Report) {
@@ -149,7 +159,8 @@ fn print_table(r: &Report) {
     );
 }
 
-fn fit_config(a: &mut Args, mut c: FitConfig) -> Result<FitConfig, String> {
+/// The config and whether the medium is to be chosen automatically.
+fn fit_config(a: &mut Args, mut c: FitConfig) -> Result<(FitConfig, bool), String> {
     if let Some(s) = a.num::<u32>("steps")? {
         c.steps = s;
         c.adam.decay_steps = s;
@@ -164,14 +175,20 @@ fn fit_config(a: &mut Args, mut c: FitConfig) -> Result<FitConfig, String> {
         c.memory_budget = m << 20;
     }
     c.color_space = color_space(a.take("color-space"))?;
-    match a.take("medium").as_deref() {
-        None | Some("homogeneous") => c.field.medium = MediumKind::Homogeneous,
-        Some("none") => c.field.medium = MediumKind::None,
-        Some(o) => {
-            return Err(format!("--medium {o:?}: expected none or homogeneous (auto and field are not built yet)"))
+    let auto = match a.take("medium").as_deref() {
+        None | Some("auto") => true,
+        Some("homogeneous") => {
+            c.field.medium = MediumKind::Homogeneous;
+            false
         }
-    }
-    Ok(c)
+        Some("none") => {
+            c.field.medium = MediumKind::None;
+            false
+        }
+        Some("field") => return Err("--medium field: the spatially varying medium is not built yet".into()),
+        Some(o) => return Err(format!("--medium {o:?}: expected auto, none or homogeneous")),
+    };
+    Ok((c, auto))
 }
 
 fn main() {
@@ -187,14 +204,11 @@ fn main() {
             "demo" => {
                 let out = PathBuf::from(a.take("out").unwrap_or_else(|| "out/demo".into()));
                 let device = a.take("device");
-                let defaults = FitConfig { steps: 400, time_limit_s: 150.0, ..FitConfig::default() };
-                let config = fit_config(
-                    &mut a,
-                    FitConfig {
-                        adam: scatternerf::network::AdamConfig { decay_steps: 400, ..defaults.adam },
-                        ..defaults
-                    },
-                )?;
+                // Sized for the 3-minute budget on a 2-core machine with lavapipe: ~600 steps.
+                let d = FitConfig::default();
+                let adam = scatternerf::network::AdamConfig { decay_steps: 600, ..d.adam };
+                let defaults = FitConfig { steps: 600, time_limit_s: 150.0, adam, ..d };
+                let (config, auto) = fit_config(&mut a, defaults)?;
                 a.finish()?;
                 let scene_dir = out.join("scene");
                 let t = std::time::Instant::now();
@@ -205,7 +219,7 @@ fn main() {
                     scene_dir.display(),
                     t.elapsed().as_secs_f64()
                 );
-                let r = run_fit(&scene_dir, &out, &config, device, "requested (demo default: homogeneous)")?;
+                let r = run_fit(&scene_dir, &out, &config, device, auto)?;
                 print_table(&r);
                 println!("total {:.1} s; outputs in {}", t.elapsed().as_secs_f64(), out.display());
                 Ok(())
@@ -214,9 +228,9 @@ fn main() {
                 let scene = a.positional.first().cloned().ok_or("fit needs a SCENE_DIR")?;
                 let out = a.take("out").ok_or("fit needs --out DIR")?;
                 let device = a.take("device");
-                let config = fit_config(&mut a, FitConfig::default())?;
+                let (config, auto) = fit_config(&mut a, FitConfig::default())?;
                 a.finish()?;
-                let r = run_fit(Path::new(&scene), Path::new(&out), &config, device, "requested")?;
+                let r = run_fit(Path::new(&scene), Path::new(&out), &config, device, auto)?;
                 print_table(&r);
                 Ok(())
             }

@@ -9,4 +9,4 @@ pub use config::FitConfig;
 pub use gpu_scene::{GpuScene, Normalization, RenderedFrame, StepReport};
 pub mod run;
 
-pub use run::{fit, fog_estimate, Control, FitOutcome, Fitted, FogEstimate, Progress};
+pub use run::{choose_medium, fit, fog_estimate, Control, FitOutcome, Fitted, FogEstimate, Progress};

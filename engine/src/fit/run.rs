@@ -312,3 +312,75 @@ pub fn fit(
     };
     Ok(Fitted { gpu, outcome })
 }
+
+/// Optical depth across the scene radius below which fog is not worth modelling (it changes
+/// contrast by less than 2% inside the scene).
+pub const AUTO_NONE_OPTICAL_DEPTH: f64 = 0.02;
+
+/// `auto` medium choice, from the data rather than extra fits: the multi-view Koschmieder
+/// estimate of sigma_p (needs depth and parallax) decides between `none` (optical depth across
+/// the scene radius below [`AUTO_NONE_OPTICAL_DEPTH`]) and `homogeneous`. Without depth, fog
+/// cannot be ruled out and `homogeneous` is chosen. The spatially varying `field` model is not
+/// built yet, so it is never chosen. Returns the choice and the reason, with the numbers.
+pub fn choose_medium(scene: &Scene, color_space: ColorSpace) -> (MediumKind, String) {
+    let norm = super::Normalization::of(scene);
+    let (a, _) = fog_prior(scene, norm.radius, color_space);
+    match multiview_sigma(scene, color_space, a, norm.radius) {
+        Some(s) if s * norm.radius < AUTO_NONE_OPTICAL_DEPTH => (
+            MediumKind::None,
+            format!(
+                "auto: multi-view sigma_p {s:.2e}/unit gives optical depth {:.4} across the scene radius {:.1} (< {AUTO_NONE_OPTICAL_DEPTH}): no fog to model",
+                s * norm.radius,
+                norm.radius
+            ),
+        ),
+        Some(s) => (
+            MediumKind::Homogeneous,
+            format!(
+                "auto: multi-view sigma_p {s:.4}/unit gives optical depth {:.3} across the scene radius {:.1}: homogeneous fog (spatially varying model not available yet)",
+                s * norm.radius,
+                norm.radius
+            ),
+        ),
+        None => (
+            MediumKind::Homogeneous,
+            "auto: no depth or parallax for a multi-view fog estimate; homogeneous fog assumed".into(),
+        ),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::data::synthetic::{generate, FogModel, SyntheticConfig};
+
+    fn scene(fog: FogModel, cs: ColorSpace) -> Scene {
+        generate(&SyntheticConfig { width: 64, height: 40, frames: 6, fog, color_space: cs, ..Default::default() })
+    }
+
+    #[test]
+    fn multiview_estimate_recovers_the_generated_fog_in_both_colour_spaces() {
+        for cs in [ColorSpace::Linear, ColorSpace::Display] {
+            for sigma in [0.02, 0.08] {
+                let s = scene(FogModel::Homogeneous { sigma_p: sigma }, cs);
+                let r = super::super::Normalization::of(&s).radius;
+                let (a, _) = fog_prior(&s, r, cs);
+                let est = multiview_sigma(&s, cs, a, r).expect("the synthetic street has depth and parallax");
+                assert!((est - sigma).abs() < 0.1 * sigma, "{cs:?}: {est} vs {sigma}");
+            }
+        }
+    }
+
+    #[test]
+    fn auto_models_only_what_the_scene_needs() {
+        let (m, why) = choose_medium(&scene(FogModel::None, ColorSpace::Linear), ColorSpace::Linear);
+        assert_eq!(m, MediumKind::None, "{why}");
+        let (m, why) =
+            choose_medium(&scene(FogModel::Homogeneous { sigma_p: 0.04 }, ColorSpace::Linear), ColorSpace::Linear);
+        assert_eq!(m, MediumKind::Homogeneous, "{why}");
+        let mut no_depth = scene(FogModel::Homogeneous { sigma_p: 0.04 }, ColorSpace::Linear);
+        no_depth.frames.iter_mut().for_each(|f| f.depth = None);
+        let (m, why) = choose_medium(&no_depth, ColorSpace::Linear);
+        assert!(m == MediumKind::Homogeneous && why.contains("no depth"), "{why}");
+    }
+}
