@@ -1,9 +1,10 @@
 //! The `scatternerf` command line: `demo`, `fit`, `generate`. Run `scatternerf help`.
 
 use scatternerf::data::color::ColorSpace;
+use scatternerf::data::image_io::{save_gray16, save_rgb8};
 use scatternerf::data::synthetic::{self, FogModel, SyntheticConfig};
 use scatternerf::data::transforms;
-use scatternerf::fit::{choose_medium, fit, Control, FitConfig, GpuScene, Progress};
+use scatternerf::fit::{choose_medium, fit, Control, FitConfig, GpuScene, Progress, SavedCamera, SavedScene};
 use scatternerf::gpu::{Context, ContextOptions, DeviceSelector};
 use scatternerf::model::MediumKind;
 use scatternerf::report::{write_outputs, Report};
@@ -19,6 +20,11 @@ usage:
   scatternerf fit SCENE_DIR --out DIR [--medium auto|none|homogeneous] [--steps N] [--time S]
                   [--memory-budget MiB] [--color-space linear|display] [--seed S] [--device D]
       fit a scene in the instant-ngp / nerfstudio transforms.json layout
+      writes DIR/scene.snf too (the fitted scene, for render)
+  scatternerf render FITTED.snf --out DIR [--frame N] [--pose M00,...,M33]
+                  [--intrinsics FX,FY,CX,CY,W,H] [--fog-scale K] [--device D]
+      render fitted frames (all by default) or a new camera-to-world pose (row-major, OpenGL
+      convention) at fog scale K (0: dehazed, 1: as fitted, 2: twice as dense)
   scatternerf generate DIR [--fog none|homogeneous|height] [--sigma X] [--height-scale M]
                   [--frames N] [--width W] [--height H] [--seed S] [--color-space linear|display]
       write the built-in synthetic scene (frames, clear frames, depth, transforms.json)
@@ -124,7 +130,101 @@ fn run_fit(
     eprintln!();
     let mut gpu = fitted.gpu;
     eprintln!("rendering {} frames and writing {}", scene.frames.len(), out.display());
-    write_outputs(&mut gpu, &scene, &fitted.outcome, &reason, out).map_err(|e| e.to_string())
+    let report = write_outputs(&mut gpu, &scene, &fitted.outcome, &reason, out).map_err(|e| e.to_string())?;
+    let saved = out.join("scene.snf");
+    SavedScene::from_fit(&mut gpu, &scene).and_then(|s| s.save(&saved)).map_err(|e| e.to_string())?;
+    eprintln!("saved the fitted scene to {} (scatternerf render {} --out DIR ...)", saved.display(), saved.display());
+    Ok(report)
+}
+
+fn parse_floats(text: &str, n: usize, what: &str) -> Result<Vec<f64>, String> {
+    let v: Vec<f64> = text
+        .split(|c: char| c == ',' || c.is_whitespace())
+        .filter(|s| !s.is_empty())
+        .map(|s| s.parse::<f64>().map_err(|_| format!("{what}: {s:?} is not a number")))
+        .collect::<Result<_, _>>()?;
+    if v.len() != n {
+        return Err(format!("{what}: expected {n} numbers, got {}", v.len()));
+    }
+    Ok(v)
+}
+
+fn render_cmd(a: &mut Args) -> Result<(), String> {
+    let file = a.positional.first().cloned().ok_or("render needs a FITTED.snf file")?;
+    let out = PathBuf::from(a.take("out").ok_or("render needs --out DIR")?);
+    let k: f32 = a.num("fog-scale")?.unwrap_or(1.0);
+    if !(k.is_finite() && k >= 0.0) {
+        return Err("--fog-scale must be >= 0".into());
+    }
+    let device = a.take("device");
+    let frame: Option<usize> = a.num("frame")?;
+    let pose = a.take("pose");
+    let intr = a.take("intrinsics");
+    a.finish()?;
+    let saved = SavedScene::load(Path::new(&file)).map_err(|e| e.to_string())?;
+    let mut extra = Vec::new();
+    if let Some(p) = pose {
+        let m = parse_floats(&p, 16, "--pose (camera-to-world, row-major, OpenGL convention)")?;
+        let pose = [
+            [m[0], m[1], m[2], m[3]],
+            [m[4], m[5], m[6], m[7]],
+            [m[8], m[9], m[10], m[11]],
+            [m[12], m[13], m[14], m[15]],
+        ];
+        scatternerf::data::camera::check_pose(&pose).map_err(|e| format!("--pose: {e}"))?;
+        let intrinsics = match intr {
+            Some(t) => {
+                let v = parse_floats(&t, 6, "--intrinsics (fx,fy,cx,cy,width,height)")?;
+                if v[0] <= 0.0 || v[1] <= 0.0 || v[4] < 1.0 || v[5] < 1.0 {
+                    return Err("--intrinsics: focal lengths and sizes must be positive".into());
+                }
+                scatternerf::data::camera::Intrinsics {
+                    width: v[4] as u32,
+                    height: v[5] as u32,
+                    fx: v[0],
+                    fy: v[1],
+                    cx: v[2],
+                    cy: v[3],
+                    distortion: None,
+                }
+            }
+            None => saved.header.cameras.first().ok_or("the saved scene has no camera")?.intrinsics,
+        };
+        extra.push(SavedCamera { stem: "pose".into(), intrinsics, pose });
+    } else if intr.is_some() {
+        return Err("--intrinsics needs --pose".into());
+    }
+    let ctx = context(device)?;
+    let (mut gpu, cams) = saved.to_gpu(&ctx, &extra).map_err(|e| e.to_string())?;
+    let indices: Vec<usize> = match (frame, extra.is_empty()) {
+        (Some(i), _) if i >= saved.header.cameras.len() => {
+            return Err(format!("--frame {i}: the scene has {} frames", saved.header.cameras.len()))
+        }
+        (Some(i), true) => vec![i],
+        (Some(i), false) => vec![i, cams.frames.len() - 1],
+        (None, false) => vec![cams.frames.len() - 1],
+        (None, true) => (0..saved.header.cameras.len()).collect(),
+    };
+    std::fs::create_dir_all(&out).map_err(|e| format!("{}: {e}", out.display()))?;
+    for i in indices {
+        let f = &cams.frames[i];
+        let r = scatternerf::render::render_frame(&mut gpu, f, i, k).map_err(|e| e.to_string())?;
+        let stem = &f.stem;
+        let err = |e: scatternerf::Error| e.to_string();
+        save_rgb8(&out.join(format!("{stem}_foggy_k{k}.png")), &r.foggy).map_err(err)?;
+        save_rgb8(&out.join(format!("{stem}_dehazed.png")), &r.dehazed).map_err(err)?;
+        let scale = saved.header.depth_unit_scale;
+        let raw: Vec<u16> = r
+            .depth
+            .iter()
+            .map(|&z| if z > 0.0 { (f64::from(z) / scale).round().min(65535.0) as u16 } else { 0 })
+            .collect();
+        save_gray16(&out.join(format!("{stem}_depth.png")), f.image.width, f.image.height, &raw).map_err(err)?;
+        let tr = scatternerf::render::gray(&r.transmission, f.image.width, f.image.height);
+        save_rgb8(&out.join(format!("{stem}_transmission.png")), &tr).map_err(err)?;
+        println!("rendered {stem} (fog scale {k}) to {}", out.display());
+    }
+    Ok(())
 }
 
 fn print_table(r: &Report) {
@@ -234,6 +334,7 @@ fn main() {
                 print_table(&r);
                 Ok(())
             }
+            "render" => render_cmd(&mut a),
             "generate" => {
                 let dir = a.positional.first().cloned().ok_or("generate needs a DIR")?;
                 let mut c = SyntheticConfig::default();

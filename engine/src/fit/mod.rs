@@ -10,3 +10,7 @@ pub use gpu_scene::{GpuScene, Normalization, RenderedFrame, StepReport};
 pub mod run;
 
 pub use run::{choose_medium, fit, fog_estimate, Control, FitOutcome, Fitted, FogEstimate, Progress};
+pub mod saved;
+
+pub use gpu_scene::Snapshot;
+pub use saved::{SavedCamera, SavedHeader, SavedScene};
