@@ -31,6 +31,9 @@ usage:
 
 --device takes an index or part of a device name (also SNF_DEVICE).";
 
+/// Pixels fitted at most (all frames together); larger captures are downscaled.
+const MAX_PIXELS: u64 = 8 << 20;
+
 struct Args {
     positional: Vec<String>,
     flags: Vec<(String, String)>,
@@ -108,6 +111,22 @@ fn run_fit(
     auto: bool,
 ) -> Result<Report, String> {
     let scene = transforms::load(scene_dir).map_err(|e| e.to_string())?;
+    // Frames live on the GPU at the resolution fitted: shrink large captures by the smallest
+    // integer factor that brings them to MAX_PIXELS (and within a storage-buffer binding).
+    let mut factor = 1;
+    while scene.pixel_count() / u64::from(factor * factor) > MAX_PIXELS {
+        factor += 1;
+    }
+    let scene = if factor > 1 {
+        eprintln!(
+            "{} pixels in all: fitting at 1/{factor} resolution ({} pixels)",
+            scene.pixel_count(),
+            scene.pixel_count() / u64::from(factor * factor)
+        );
+        scene.downscaled(factor)
+    } else {
+        scene
+    };
     let mut config = *config;
     let reason = if auto {
         let (m, why) = choose_medium(&scene, config.color_space);

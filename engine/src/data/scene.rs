@@ -67,3 +67,105 @@ impl Scene {
         self.frames.iter().filter(move |f| f.split == s)
     }
 }
+
+impl Scene {
+    /// Total pixels over all frames.
+    pub fn pixel_count(&self) -> u64 {
+        self.frames.iter().map(|f| u64::from(f.image.width) * u64::from(f.image.height)).sum()
+    }
+
+    /// The scene with every image, clear image and depth map shrunk by an integer `factor`
+    /// (box filter over factor x factor blocks; depth averages only measured pixels) and the
+    /// intrinsics scaled to match. Factor 1 is a copy.
+    pub fn downscaled(&self, factor: u32) -> Scene {
+        let factor = factor.max(1);
+        let mut out = self.clone();
+        if factor == 1 {
+            return out;
+        }
+        for f in &mut out.frames {
+            let (w, h) = (f.image.width / factor, f.image.height / factor);
+            let (w, h) = (w.max(1), h.max(1));
+            let shrink = |img: &RgbImage| {
+                let mut o = RgbImage::new(w, h);
+                for y in 0..h {
+                    for x in 0..w {
+                        let mut acc = [0.0f32; 3];
+                        for dy in 0..factor {
+                            for dx in 0..factor {
+                                let p = img
+                                    .get((x * factor + dx).min(img.width - 1), (y * factor + dy).min(img.height - 1));
+                                for c in 0..3 {
+                                    acc[c] += p[c];
+                                }
+                            }
+                        }
+                        let n = (factor * factor) as f32;
+                        o.set(x, y, acc.map(|v| v / n));
+                    }
+                }
+                o
+            };
+            let src_w = f.image.width;
+            let src_h = f.image.height;
+            f.image = shrink(&f.image);
+            f.clear = f.clear.as_ref().map(shrink);
+            f.depth = f.depth.as_ref().map(|d| {
+                let mut o = vec![0.0f32; (w * h) as usize];
+                for y in 0..h {
+                    for x in 0..w {
+                        let (mut s, mut n) = (0.0f32, 0.0f32);
+                        for dy in 0..factor {
+                            for dx in 0..factor {
+                                let (sx, sy) = ((x * factor + dx).min(src_w - 1), (y * factor + dy).min(src_h - 1));
+                                let z = d[(sy * src_w + sx) as usize];
+                                if z > 0.0 {
+                                    s += z;
+                                    n += 1.0;
+                                }
+                            }
+                        }
+                        o[(y * w + x) as usize] = if n > 0.0 { s / n } else { 0.0 };
+                    }
+                }
+                o
+            });
+            let k = f64::from(factor);
+            let i = &mut f.intrinsics;
+            i.width = w;
+            i.height = h;
+            i.fx /= k;
+            i.fy /= k;
+            i.cx /= k;
+            i.cy /= k;
+        }
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::data::synthetic::{generate, SyntheticConfig};
+
+    #[test]
+    fn downscaling_keeps_the_rays_through_block_centres() {
+        let s = generate(&SyntheticConfig { width: 40, height: 24, frames: 2, ..Default::default() });
+        let d = s.downscaled(4);
+        let (a, b) = (&s.frames[0], &d.frames[0]);
+        assert_eq!((b.image.width, b.image.height), (10, 6));
+        assert_eq!(d.pixel_count(), 120);
+        // The centre of low-res pixel (2, 1) is the centre of the 4x4 block starting at (8, 4).
+        let r_lo = crate::data::camera::ray(&b.intrinsics, &b.pose, 2.5, 1.5);
+        let r_hi = crate::data::camera::ray(&a.intrinsics, &a.pose, 10.0, 6.0);
+        for k in 0..3 {
+            assert!((r_lo.dir[k] - r_hi.dir[k]).abs() < 1e-12);
+        }
+        let mean: f32 = (0..4)
+            .flat_map(|dy| (0..4).map(move |dx| (dx, dy)))
+            .map(|(dx, dy)| a.image.get(8 + dx, 4 + dy)[1])
+            .sum::<f32>()
+            / 16.0;
+        assert!((b.image.get(2, 1)[1] - mean).abs() < 1e-6);
+        assert!(b.depth.as_ref().unwrap().iter().all(|z| z.is_finite()));
+    }
+}

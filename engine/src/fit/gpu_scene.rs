@@ -34,8 +34,9 @@ pub struct Normalization {
 
 impl Normalization {
     /// From the camera path and the depth maps: centre = mean camera position; radius = the
-    /// path's half extent plus the median measured ray distance (20 units without depth);
-    /// near = 1% of the radius, far = 20 radii.
+    /// path's half extent plus the median measured ray distance; without depth, three times the
+    /// path's half extent (scenes in arbitrary units, e.g. COLMAP's, then still get a radius of
+    /// their own scale). near = 1% of the radius, far = 20 radii.
     pub fn of(scene: &Scene) -> Normalization {
         let n = scene.frames.len().max(1) as f64;
         let mut centre = [0.0; 3];
@@ -52,7 +53,12 @@ impl Normalization {
         let mut depths: Vec<f32> =
             scene.frames.iter().filter_map(|f| f.depth.as_ref()).flatten().copied().filter(|d| *d > 0.0).collect();
         let median = if depths.is_empty() {
-            20.0
+            // A single camera (or cameras at one spot) gives no scale at all: one unit.
+            if spread > 0.0 {
+                2.0 * spread
+            } else {
+                1.0
+            }
         } else {
             let k = depths.len() / 2;
             depths.select_nth_unstable_by(k, f32::total_cmp);
