@@ -19,7 +19,8 @@ usage:
       to DIR (default out/demo) and print the table of what it reached
   scatternerf fit SCENE_DIR --out DIR [--medium auto|none|homogeneous] [--steps N] [--time S]
                   [--memory-budget MiB] [--color-space linear|display] [--seed S] [--device D]
-      fit a scene in the instant-ngp / nerfstudio transforms.json layout
+      fit a scene in the instant-ngp / nerfstudio transforms.json layout; --config FILE.json
+      sets any FitConfig field (capacity, rays, samples, losses, optimiser; see report.json)
       writes DIR/scene.snf too (the fitted scene, for render)
   scatternerf render FITTED.snf --out DIR [--frame N] [--pose M00,...,M33]
                   [--intrinsics FX,FY,CX,CY,W,H] [--fog-scale K] [--device D]
@@ -280,6 +281,10 @@ fn print_table(r: &Report) {
 
 /// The config and whether the medium is to be chosen automatically.
 fn fit_config(a: &mut Args, mut c: FitConfig) -> Result<(FitConfig, bool), String> {
+    if let Some(path) = a.take("config") {
+        let text = std::fs::read_to_string(&path).map_err(|e| format!("--config {path}: {e}"))?;
+        c = serde_json::from_str(&text).map_err(|e| format!("--config {path}: {e}"))?;
+    }
     if let Some(s) = a.num::<u32>("steps")? {
         c.steps = s;
         c.adam.decay_steps = s;
