@@ -51,27 +51,26 @@ fn median(mut v: Vec<f64>) -> f64 {
     v[v.len() / 2]
 }
 
-/// Median milliseconds of `prog` (GPU timestamps, else wall clock) after one warm-up run.
-fn time_ms(prog: &mut Program, repeats: usize) -> scatternerf::Result<f64> {
+/// Median milliseconds of `prog` after one warm-up run: GPU time from timestamps (when the
+/// program has them and `wall` is false), else wall-clock time including the submit.
+fn median_ms(prog: &mut Program, repeats: usize, wall: bool) -> scatternerf::Result<f64> {
     prog.run()?;
     let mut t = Vec::with_capacity(repeats);
     for _ in 0..repeats {
         let start = Instant::now();
         prog.run()?;
-        t.push(prog.gpu_ms().unwrap_or_else(|| start.elapsed().as_secs_f64() * 1e3));
+        let elapsed = start.elapsed().as_secs_f64() * 1e3;
+        t.push(if wall { elapsed } else { prog.gpu_ms().unwrap_or(elapsed) });
     }
     Ok(median(t))
 }
 
+fn time_ms(prog: &mut Program, repeats: usize) -> scatternerf::Result<f64> {
+    median_ms(prog, repeats, false)
+}
+
 fn wall_ms(prog: &mut Program, repeats: usize) -> scatternerf::Result<f64> {
-    prog.run()?;
-    let mut t = Vec::with_capacity(repeats);
-    for _ in 0..repeats {
-        let start = Instant::now();
-        prog.run()?;
-        t.push(start.elapsed().as_secs_f64() * 1e3);
-    }
-    Ok(median(t))
+    median_ms(prog, repeats, true)
 }
 
 struct Row {

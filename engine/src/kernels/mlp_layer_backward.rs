@@ -2,12 +2,9 @@
 //! into `dz = dy * act'(y)` in place and writes `dx = W^T dz`.
 
 use crate::gpu::{Access, BindingDecl, BindingKind, BufferSlice, KernelDecl};
-use crate::model::LayerLayout;
 
-/// Workgroup size (invocations).
-pub const WG: u32 = 64;
-/// Rows computed by one invocation.
-pub const ROWS_PER_INVOCATION: u32 = 2;
+// Same workgroup, rows per invocation and specialization constants as the forward kernel.
+pub use super::mlp_layer_forward::{spec, ROWS_PER_INVOCATION, WG};
 
 /// The kernel.
 pub static DECL: KernelDecl = KernelDecl {
@@ -22,11 +19,6 @@ pub static DECL: KernelDecl = KernelDecl {
     push_size: 8,
     spec_count: 4,
 };
-
-/// Specialization constants: WG, IN4, OUT, ACT.
-pub fn spec(layer: &LayerLayout) -> [i32; 4] {
-    [WG as i32, (layer.n_in / 4) as i32, layer.n_out as i32, layer.act as i32]
-}
 
 /// Push constants.
 #[repr(C)]
