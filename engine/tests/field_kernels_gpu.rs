@@ -10,7 +10,10 @@ use scatternerf::kernels::{
     self, field_color_input as cin, field_color_input_backward as cinb, field_head as head,
     field_head_backward as headb, sample_rays as sr, PushConstants,
 };
-use scatternerf::reference::field::{contract, density, sigmoid, spherical_harmonics};
+use scatternerf::model::MediumKind;
+use scatternerf::reference::field::{
+    contract, density, medium_grid_corner, medium_log_sigma, sigmoid, spherical_harmonics,
+};
 use scatternerf::testing::{self, assert_close, max_abs, Lcg, Scratch};
 
 fn cameras() -> Vec<(Intrinsics, Pose)> {
@@ -188,9 +191,12 @@ fn field_head_and_colour_input_match_the_reference_forward_and_backward() {
     let rg: Vec<f32> = (0..rays as usize * 8).map(|_| rng.next_signed() as f32).collect();
     let c_din: Vec<f32> = (0..n as usize * in_stride).map(|_| rng.next_signed() as f32).collect();
     let groups = kernels::groups_for(n, headb::WG);
+    let pos: Vec<f32> = (0..n * 3).map(|_| (0.5 + 0.5 * rng.next_signed()) as f32).collect();
     let mut sc = Scratch::new(
         &ctx,
         &[
+            ("pos", u64::from(n) * 12),
+            ("grads", 512),
             ("d_out", (d_out.len() * 4) as u64),
             ("c_out", (c_out.len() * 4) as u64),
             ("params", 512),
@@ -207,7 +213,10 @@ fn field_head_and_colour_input_match_the_reference_forward_and_backward() {
         ],
     )
     .unwrap();
+    let zeros = vec![0.0f32; 128];
     for (name, data) in [
+        ("pos", &pos),
+        ("grads", &zeros),
         ("d_out", &d_out),
         ("c_out", &c_out),
         ("params", &params),
@@ -224,19 +233,20 @@ fn field_head_and_colour_input_match_the_reference_forward_and_backward() {
     };
     let k_head = bind(
         &head::DECL,
-        &head::spec(samples_per_ray, true),
+        &head::spec(samples_per_ray, MediumKind::Homogeneous),
         &head::Bindings {
             d_out: s("d_out"),
             c_out: s("c_out"),
             params: s("params"),
             samples: s("samples"),
             rays: s("rays"),
+            pos: s("pos"),
         }
         .slices(),
     );
     let k_headb = bind(
-        &headb::DECL,
-        &headb::spec(samples_per_ray, true),
+        headb::decl(ctx.caps().float32_atomic_add),
+        &headb::spec(samples_per_ray, MediumKind::Homogeneous),
         &headb::Bindings {
             d_out: s("d_out"),
             sample_grads: s("sg"),
@@ -245,6 +255,8 @@ fn field_head_and_colour_input_match_the_reference_forward_and_backward() {
             c_grads: s("c_grads"),
             d_grads: s("d_grads"),
             partials: s("partials"),
+            pos: s("pos"),
+            grads: s("grads"),
         }
         .slices(),
     );
@@ -265,6 +277,8 @@ fn field_head_and_colour_input_match_the_reference_forward_and_backward() {
                 c_stride: c_stride as u32,
                 medium_offset: m,
                 fog_scale: 0.5,
+                grid_offset: 0,
+                grid: 2,
             }
             .bytes(),
             g,
@@ -276,7 +290,15 @@ fn field_head_and_colour_input_match_the_reference_forward_and_backward() {
         )?;
         r.dispatch(
             &k_headb,
-            headb::Push { samples: n, d_stride: d_stride as u32, c_stride: c_stride as u32, medium_offset: m }.bytes(),
+            headb::Push {
+                samples: n,
+                d_stride: d_stride as u32,
+                c_stride: c_stride as u32,
+                medium_offset: m,
+                grid_offset: 0,
+                grid: 2,
+            }
+            .bytes(),
             g,
         )?;
         r.dispatch(
@@ -330,7 +352,7 @@ fn field_head_and_colour_input_match_the_reference_forward_and_backward() {
         want_b.extend_from_slice(&[f64::from(g[1]), f64::from(g[2]), f64::from(g[3]), 0.0]);
         let mut d_sigma = f64::from(g[4]);
         let mut d_cp = [f64::from(g[5]), f64::from(g[6]), f64::from(g[7])];
-        if si % samples_per_ray as usize == 0 {
+        if si % samples_per_ray as usize == samples_per_ray as usize - 1 {
             let rgr = &rg[r * 8..r * 8 + 8];
             d_sigma += f64::from(rgr[0]);
             for c in 0..3 {
@@ -355,4 +377,141 @@ fn field_head_and_colour_input_match_the_reference_forward_and_backward() {
     drop(p);
     drop((k_head, k_headb, k_cin, k_cinb));
     testing::assert_no_validation_messages(&ctx);
+}
+
+#[test]
+fn the_field_medium_grid_matches_the_reference_forward_and_backward() {
+    for opts in [ContextOptions::default(), ContextOptions { disable_float_atomics: true, ..Default::default() }] {
+        let Some(ctx) = testing::context(opts) else { return };
+        let (spr, rays, grid) = (4u32, 40u32, 5u32);
+        let n = spr * rays;
+        let (go, m) = (128u32, 64u32);
+        let mut rng = Lcg(17);
+        let mut params = vec![0.0f32; 256];
+        for v in &mut params[go as usize..(go + grid * grid * grid) as usize] {
+            *v = (-3.0 + 0.5 * rng.next_signed()) as f32;
+        }
+        let d_out: Vec<f32> = (0..n as usize * 16).map(|_| rng.next_signed() as f32).collect();
+        let c_out = vec![0.5f32; n as usize * 4];
+        let mut pos: Vec<f32> = (0..n * 3).map(|_| (0.5 + 0.5 * rng.next_signed()) as f32).collect();
+        pos[0..3].copy_from_slice(&[1.0, 0.0, 1.0]);
+        let sg: Vec<f32> = (0..n as usize * 8).map(|_| rng.next_signed() as f32).collect();
+        let rg: Vec<f32> = (0..rays as usize * 8).map(|_| rng.next_signed() as f32).collect();
+        let groups = kernels::groups_for(n, headb::WG);
+        let mut sc = Scratch::new(
+            &ctx,
+            &[
+                ("pos", u64::from(n) * 12),
+                ("grads", 1024),
+                ("params", 1024),
+                ("d_out", (d_out.len() * 4) as u64),
+                ("c_out", (c_out.len() * 4) as u64),
+                ("samples", u64::from(n) * 40),
+                ("rays", u64::from(rays) * 64),
+                ("sg", (sg.len() * 4) as u64),
+                ("rg", (rg.len() * 4) as u64),
+                ("c_grads", (c_out.len() * 4) as u64),
+                ("d_grads", (d_out.len() * 4) as u64),
+                ("partials", u64::from(groups) * 32),
+            ],
+        )
+        .unwrap();
+        for (name, data) in [
+            ("pos", &pos),
+            ("grads", &vec![0.0; 256]),
+            ("params", &params),
+            ("d_out", &d_out),
+            ("c_out", &c_out),
+            ("sg", &sg),
+            ("rg", &rg),
+        ] {
+            sc.put_f32(name, data).unwrap();
+        }
+        let s = |name| sc.slice(name);
+        let kh = BoundKernel::new(
+            &ctx,
+            ctx.pipeline(&head::DECL, &head::spec(spr, MediumKind::Field)).unwrap(),
+            &head::Bindings {
+                d_out: s("d_out"),
+                c_out: s("c_out"),
+                params: s("params"),
+                samples: s("samples"),
+                rays: s("rays"),
+                pos: s("pos"),
+            }
+            .slices(),
+            "h",
+        )
+        .unwrap();
+        let kb = BoundKernel::new(
+            &ctx,
+            ctx.pipeline(headb::decl(ctx.caps().float32_atomic_add), &headb::spec(spr, MediumKind::Field)).unwrap(),
+            &headb::Bindings {
+                d_out: s("d_out"),
+                sample_grads: s("sg"),
+                ray_grads: s("rg"),
+                params: s("params"),
+                c_grads: s("c_grads"),
+                d_grads: s("d_grads"),
+                partials: s("partials"),
+                pos: s("pos"),
+                grads: s("grads"),
+            }
+            .slices(),
+            "b",
+        )
+        .unwrap();
+        let g = [kernels::groups_for(n, 64), 1, 1];
+        let mut p = Program::record(&ctx, 4, false, |r| {
+            r.dispatch(
+                &kh,
+                head::Push {
+                    samples: n,
+                    d_stride: 16,
+                    c_stride: 4,
+                    medium_offset: m,
+                    fog_scale: 1.0,
+                    grid_offset: go,
+                    grid,
+                }
+                .bytes(),
+                g,
+            )?;
+            r.dispatch(
+                &kb,
+                headb::Push { samples: n, d_stride: 16, c_stride: 4, medium_offset: m, grid_offset: go, grid }.bytes(),
+                g,
+            )
+        })
+        .unwrap();
+        p.run().unwrap();
+        let samples = sc.get_f32("samples", n as usize * 10).unwrap();
+        let ray_in = sc.get_f32("rays", rays as usize * 16).unwrap();
+        let grads = sc.get_f32("grads", 256).unwrap();
+        let values: Vec<f64> = params[go as usize..].iter().map(|&v| f64::from(v)).collect();
+        let (mut gpu, mut want) = (Vec::new(), Vec::new());
+        let mut want_grads = vec![0.0f64; 256];
+        for si in 0..n as usize {
+            let u = [0, 1, 2].map(|a| f64::from(pos[si * 3 + a]));
+            let sigma = medium_log_sigma(grid, &values, u).exp();
+            gpu.push(samples[si * 10 + 6]);
+            want.push(sigma);
+            let mut d = f64::from(sg[si * 8 + 4]);
+            if si % spr as usize == spr as usize - 1 {
+                let r = si / spr as usize;
+                gpu.push(ray_in[r * 16 + 5]);
+                want.push(sigma);
+                d += f64::from(rg[r * 8]);
+            }
+            for k in 0..8 {
+                let (idx, w) = medium_grid_corner(grid, u, k);
+                want_grads[(go + idx) as usize] += w * d * sigma;
+            }
+        }
+        assert_close("field medium sigma_p", &gpu, &want, 1e-5, 1e-9);
+        assert_close("field medium grid gradients", &grads, &want_grads, 1e-4, 1e-5 * max_abs(&want_grads));
+        drop(p);
+        drop((kh, kb));
+        testing::assert_no_validation_messages(&ctx);
+    }
 }

@@ -4,15 +4,18 @@
 //   sigma_c = exp(min(raw + DENSITY_SHIFT, 15))           (raw = density MLP output 0)
 //   c_c     = colour MLP output (already sigmoid)
 //   sigma_p = fog_scale * exp(log_sigma_p), c_p = sigmoid(c_p logits)     (MEDIUM 1)
+//   sigma_p = fog_scale * exp(trilinear log sigma_p grid at the sample)   (MEDIUM 2)
 //   sigma_p = 0, c_p = 0                                                  (MEDIUM 0)
-// and per ray (by the ray's first sample): the infinite tail holding the medium, and the
+// and per ray (by the ray's last sample): the infinite tail holding the medium (for MEDIUM 2
+// with the last sample's sigma_p), and the
 // background colour sigmoid(bg logits). Mirrors reference::field::density / sigmoid.
 // Parameters at medium_offset: log sigma_p, c_p logits (3), background logits (3).
 //
 // Dispatch: one invocation per sample. Bindings: 0 density_out (read), 1 color_out (read),
-// 2 params (read), 3 samples (write fields 2..9), 4 rays (write fields 5..12).
+// 2 params (read), 3 samples (write fields 2..9), 4 rays (write fields 5..12),
+// 5 positions (read, contracted, 3 floats per sample).
 // Specialization: 0 WG, 1 SAMPLES, 2 MEDIUM. Push: samples, d_stride, c_stride,
-// medium_offset, fog_scale.
+// medium_offset, fog_scale, grid_offset, grid.
 layout(constant_id = 0) const int WG = 64;
 layout(constant_id = 1) const int SAMPLES = 32;
 layout(constant_id = 2) const int MEDIUM = 1;
@@ -27,6 +30,7 @@ layout(std430, set = 0, binding = 1) readonly buffer COut { float c_out[]; };
 layout(std430, set = 0, binding = 2) readonly buffer Params { float params[]; };
 layout(std430, set = 0, binding = 3) writeonly buffer Samples { float si[]; };
 layout(std430, set = 0, binding = 4) writeonly buffer Rays { float ri[]; };
+layout(std430, set = 0, binding = 5) readonly buffer Pos { float pos[]; };
 
 layout(push_constant) uniform Push {
     uint samples;
@@ -34,6 +38,8 @@ layout(push_constant) uniform Push {
     uint c_stride;
     uint medium_offset;
     float fog_scale;
+    uint grid_offset;
+    uint grid;
 } pc;
 
 float sigmoid(float x) { return 1.0 / (1.0 + exp(-x)); }
@@ -43,7 +49,19 @@ void main() {
     if (s >= pc.samples) return;
     uint m = pc.medium_offset;
     float sigma_c = exp(min(d_out[s * pc.d_stride] + DENSITY_SHIFT, DENSITY_EXP_MAX));
-    float sigma_p = MEDIUM != 0 ? pc.fog_scale * exp(params[m]) : 0.0;
+    float sigma_p = 0.0;
+    if (MEDIUM == 1) sigma_p = pc.fog_scale * exp(params[m]);
+    if (MEDIUM == 2) {
+        vec3 u = vec3(pos[3u * s], pos[3u * s + 1u], pos[3u * s + 2u]);
+        float log_sigma = 0.0;
+        for (uint k = 0u; k < 8u; ++k) {
+            uint idx;
+            float w;
+            medium_corner(pc.grid, u, k, idx, w);
+            log_sigma += w * params[pc.grid_offset + idx];
+        }
+        sigma_p = pc.fog_scale * exp(log_sigma);
+    }
     vec3 c_p = MEDIUM != 0 ? vec3(sigmoid(params[m + 1u]), sigmoid(params[m + 2u]), sigmoid(params[m + 3u])) : vec3(0.0);
     uint b = s * SAMPLE_IN;
     si[b + 2u] = sigma_c;
@@ -52,7 +70,7 @@ void main() {
     si[b + 7u] = c_p.r;
     si[b + 8u] = c_p.g;
     si[b + 9u] = c_p.b;
-    if (s % uint(SAMPLES) == 0u) {
+    if (s % uint(SAMPLES) == uint(SAMPLES - 1)) {
         uint rb = (s / uint(SAMPLES)) * RAY_IN;
         ri[rb + 5u] = sigma_p;
         ri[rb + 6u] = uintBitsToFloat(0x7f800000u);

@@ -1,5 +1,8 @@
 #version 450
 #extension GL_GOOGLE_include_directive : require
+#ifdef ATOMIC_FLOAT
+#extension GL_EXT_shader_atomic_float : require
+#endif
 // field_head_backward: gradients through field_head. Per sample: d raw density
 // = d sigma_c * sigma_c (zero above the exponent clamp) into column 0 of the density MLP's
 // output gradients, d c_c into the colour MLP's output gradients. The medium and background
@@ -7,11 +10,15 @@
 // (shared-memory tree, fixed order) into partials[workgroup][8]; reduce_partials adds them:
 //   d log sigma_p += d sigma_p * sigma_p (samples and tails), d c_p logit += d c_p c_p (1 - c_p),
 //   d bg logit += d c_bg bg (1 - bg).
+// MEDIUM 2: d log sigma_p of each sample (and of the tail, by the ray's last sample) is spread
+// over its 8 grid vertices with atomic adds into grads (ATOMIC_FLOAT, else compare-and-swap);
+// partials slot 0 stays 0.
 //
 // Dispatch: one invocation per sample. Bindings: 0 density_out (read), 1 sample_grads (read),
 // 2 ray_grads (read), 3 params (read), 4 color_out_grads (write), 5 density_out_grads
-// (write, column 0), 6 partials (write). Specialization: 0 WG, 1 SAMPLES, 2 MEDIUM.
-// Push: samples, d_stride, c_stride, medium_offset.
+// (write, column 0), 6 partials (write), 7 positions (read), 8 grads (read-write).
+// Specialization: 0 WG, 1 SAMPLES, 2 MEDIUM.
+// Push: samples, d_stride, c_stride, medium_offset, grid_offset, grid.
 layout(constant_id = 0) const int WG = 64;
 layout(constant_id = 1) const int SAMPLES = 32;
 layout(constant_id = 2) const int MEDIUM = 1;
@@ -26,17 +33,38 @@ layout(std430, set = 0, binding = 3) readonly buffer Params { float params[]; };
 layout(std430, set = 0, binding = 4) writeonly buffer CGrads { float c_grads[]; };
 layout(std430, set = 0, binding = 5) writeonly buffer DGrads { float d_grads[]; };
 layout(std430, set = 0, binding = 6) writeonly buffer Partials { float partials[]; };
+layout(std430, set = 0, binding = 7) readonly buffer Pos { float pos[]; };
+#ifdef ATOMIC_FLOAT
+layout(std430, set = 0, binding = 8) buffer Grads { float grads[]; };
+#else
+layout(std430, set = 0, binding = 8) buffer Grads { uint grads[]; };
+#endif
 
 layout(push_constant) uniform Push {
     uint samples;
     uint d_stride;
     uint c_stride;
     uint medium_offset;
+    uint grid_offset;
+    uint grid;
 } pc;
 
 shared float part[8][WG];
 
 float sigmoid(float x) { return 1.0 / (1.0 + exp(-x)); }
+
+void add(uint index, float value) {
+#ifdef ATOMIC_FLOAT
+    atomicAdd(grads[index], value);
+#else
+    uint old = grads[index];
+    for (;;) {
+        uint seen = atomicCompSwap(grads[index], old, floatBitsToUint(uintBitsToFloat(old) + value));
+        if (seen == old) break;
+        old = seen;
+    }
+#endif
+}
 
 void main() {
     uint s = gl_GlobalInvocationID.x;
@@ -49,24 +77,43 @@ void main() {
         d_grads[s * pc.d_stride] = x < DENSITY_EXP_MAX ? sg[g] * exp(x) : 0.0;
         for (uint c = 0u; c < 3u; ++c) c_grads[s * pc.c_stride + c] = sg[g + 1u + c];
         for (uint c = 3u; c < pc.c_stride; ++c) c_grads[s * pc.c_stride + c] = 0.0;
+        bool last = s % uint(SAMPLES) == uint(SAMPLES - 1);
+        uint rb = (s / uint(SAMPLES)) * 8u;
         if (MEDIUM != 0) {
-            float sigma_p = exp(params[m]);
             vec3 cp = vec3(sigmoid(params[m + 1u]), sigmoid(params[m + 2u]), sigmoid(params[m + 3u]));
             float d_sigma = sg[g + 4u];
             vec3 d_cp = vec3(sg[g + 5u], sg[g + 6u], sg[g + 7u]);
-            if (s % uint(SAMPLES) == 0u) {
-                uint rb = (s / uint(SAMPLES)) * 8u;
+            if (last) {
                 d_sigma += rg[rb];
                 d_cp += vec3(rg[rb + 1u], rg[rb + 2u], rg[rb + 3u]);
             }
-            acc[0] = d_sigma * sigma_p;
             vec3 dl = d_cp * cp * (1.0 - cp);
             acc[1] = dl.r;
             acc[2] = dl.g;
             acc[3] = dl.b;
+            if (MEDIUM == 1) {
+                acc[0] = d_sigma * exp(params[m]);
+            } else {
+                vec3 u = vec3(pos[3u * s], pos[3u * s + 1u], pos[3u * s + 2u]);
+                float log_sigma = 0.0;
+                for (uint k = 0u; k < 8u; ++k) {
+                    uint idx;
+                    float w;
+                    medium_corner(pc.grid, u, k, idx, w);
+                    log_sigma += w * params[pc.grid_offset + idx];
+                }
+                float d_log = d_sigma * exp(log_sigma);
+                if (d_log != 0.0) {
+                    for (uint k = 0u; k < 8u; ++k) {
+                        uint idx;
+                        float w;
+                        medium_corner(pc.grid, u, k, idx, w);
+                        if (w != 0.0) add(pc.grid_offset + idx, w * d_log);
+                    }
+                }
+            }
         }
-        if (s % uint(SAMPLES) == 0u) {
-            uint rb = (s / uint(SAMPLES)) * 8u;
+        if (last) {
             for (uint c = 0u; c < 3u; ++c) {
                 float bg = sigmoid(params[m + 4u + c]);
                 acc[4u + c] = rg[rb + 4u + c] * bg * (1.0 - bg);

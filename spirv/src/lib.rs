@@ -44,7 +44,12 @@ pub const VARIANTS: &[Variant] = &[
     plain("field_color_input", "field_color_input.comp"),
     plain("field_color_input_backward", "field_color_input_backward.comp"),
     plain("field_head", "field_head.comp"),
-    plain("field_head_backward", "field_head_backward.comp"),
+    Variant { name: "field_head_backward", source: "field_head_backward.comp", defines: &["ATOMIC_CAS"] },
+    Variant {
+        name: "field_head_backward_atomic_float",
+        source: "field_head_backward.comp",
+        defines: &["ATOMIC_FLOAT"],
+    },
     Variant {
         name: "hash_encode_backward_atomic_float",
         source: "hash_encode_backward.comp",

@@ -14,10 +14,10 @@ use std::path::{Path, PathBuf};
 const USAGE: &str = "scatternerf: fit a foggy multi-view clip, render it dehazed, report the fog
 
 usage:
-  scatternerf demo [--out DIR] [--medium auto|none|homogeneous] [--steps N] [--time S] [--seed S] [--device D]
+  scatternerf demo [--out DIR] [--medium auto|none|homogeneous|field] [--steps N] [--time S] [--seed S] [--device D]
       generate the built-in foggy street (DIR/scene), fit it, write outputs and the report
       to DIR (default out/demo) and print the table of what it reached
-  scatternerf fit SCENE_DIR --out DIR [--medium auto|none|homogeneous] [--steps N] [--time S]
+  scatternerf fit SCENE_DIR --out DIR [--medium auto|none|homogeneous|field] [--steps N] [--time S]
                   [--memory-budget MiB] [--color-space linear|display] [--seed S] [--device D]
       fit a scene in the instant-ngp / nerfstudio transforms.json layout; --config FILE.json
       sets any FitConfig field (capacity, rays, samples, losses, optimiser; see report.json)
@@ -309,8 +309,11 @@ fn fit_config(a: &mut Args, mut c: FitConfig) -> Result<(FitConfig, bool), Strin
             c.field.medium = MediumKind::None;
             false
         }
-        Some("field") => return Err("--medium field: the spatially varying medium is not built yet".into()),
-        Some(o) => return Err(format!("--medium {o:?}: expected auto, none or homogeneous")),
+        Some("field") => {
+            c.field.medium = MediumKind::Field;
+            false
+        }
+        Some(o) => return Err(format!("--medium {o:?}: expected auto, none, homogeneous or field")),
     };
     Ok((c, auto))
 }

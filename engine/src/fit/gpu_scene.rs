@@ -13,7 +13,7 @@ use crate::kernels::{
     field_head_backward as k_headb, hash_encode as k_enc, hash_encode_backward as k_encb, optim_schedule,
     reduce_partials, render_loss as k_rl, sample_rays as k_rays, PushConstants,
 };
-use crate::model::{FieldLayout, MediumKind};
+use crate::model::FieldLayout;
 use crate::network::{Adam, AdamBuffers, Mlp, MlpBuffers};
 use std::sync::Arc;
 
@@ -298,7 +298,7 @@ impl GpuScene {
             .sub(color.output_offset() * F32, u64::from(n) * u64::from(layout.color.shape.out_padded()) * F32);
         let c_grads = color.buffers().act_grads.sub(color.output_offset() * F32, c_out.range);
         let linear = config.color_space == crate::data::color::ColorSpace::Linear;
-        let medium = layout.config.medium == MediumKind::Homogeneous;
+        let medium = layout.config.medium;
         let bind = |decl, spec: &[i32], slices: &[BufferSlice], label| -> Result<BoundKernel> {
             BoundKernel::new(ctx, ctx.pipeline(decl, spec)?, slices, label)
         };
@@ -314,9 +314,15 @@ impl GpuScene {
             dirs: sl(ids.dirs),
         }
         .slices();
-        let head_bindings =
-            k_head::Bindings { d_out, c_out, params: sl(ids.params), samples: sl(ids.samples), rays: sl(ids.rays) }
-                .slices();
+        let head_bindings = k_head::Bindings {
+            d_out,
+            c_out,
+            params: sl(ids.params),
+            samples: sl(ids.samples),
+            rays: sl(ids.rays),
+            pos: sl(ids.positions),
+        }
+        .slices();
         let kernels = Kernels {
             sample_train: bind(
                 &k_rays::DECL,
@@ -368,7 +374,7 @@ impl GpuScene {
             )?,
             head: bind(&k_head::DECL, &k_head::spec(s, medium), &head_bindings, "field_head")?,
             head_backward: bind(
-                &k_headb::DECL,
+                k_headb::decl(ctx.caps().float32_atomic_add),
                 &k_headb::spec(s, medium),
                 &k_headb::Bindings {
                     d_out,
@@ -378,6 +384,8 @@ impl GpuScene {
                     c_grads,
                     d_grads,
                     partials: sl(ids.head_partials),
+                    pos: sl(ids.positions),
+                    grads: sl(ids.grads),
                 }
                 .slices(),
                 "field_head_backward",
@@ -472,7 +480,15 @@ impl GpuScene {
             g(k_cin::WG),
         )?;
         self.color.record_forward(rec, n)?;
-        let push = k_head::Push { samples: n, d_stride, c_stride, medium_offset: self.layout.medium_offset, fog_scale };
+        let push = k_head::Push {
+            samples: n,
+            d_stride,
+            c_stride,
+            medium_offset: self.layout.medium_offset,
+            fog_scale,
+            grid_offset: self.layout.medium_grid_offset,
+            grid: self.layout.config.medium_grid,
+        };
         rec.dispatch(head, push.bytes(), g(k_head::WG))?;
         let rl = k_rl::Push::new(r, 1.0 / r as f32, &self.config.loss, self.airlight_prior());
         rec.dispatch(&self.kernels.render_loss, rl.bytes(), [kernels::groups_for(r, k_rl::WG), 1, 1])
@@ -495,7 +511,14 @@ impl GpuScene {
         self.record_forward(rec, &self.kernels.head, 1.0)?;
         let d_stride = self.layout.density.shape.out_padded();
         let c_stride = self.layout.color.shape.out_padded();
-        let push = k_headb::Push { samples: n, d_stride, c_stride, medium_offset: self.layout.medium_offset };
+        let push = k_headb::Push {
+            samples: n,
+            d_stride,
+            c_stride,
+            medium_offset: self.layout.medium_offset,
+            grid_offset: self.layout.medium_grid_offset,
+            grid: self.layout.config.medium_grid,
+        };
         rec.dispatch(&self.kernels.head_backward, push.bytes(), g(k_headb::WG))?;
         let groups = kernels::groups_for(n, k_headb::WG);
         let push = reduce_partials::Push {

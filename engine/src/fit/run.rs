@@ -46,7 +46,8 @@ pub enum Control {
 pub struct FogEstimate {
     /// Medium model.
     pub medium: MediumKind,
-    /// Extinction, 1 / scene unit (1/m for metric poses).
+    /// Extinction, 1 / scene unit (1/m for metric poses); for the `field` medium, its value at
+    /// the scene centre.
     pub sigma_p: f64,
     /// Airlight in the input images' encoding.
     pub airlight: [f64; 3],
@@ -140,7 +141,26 @@ pub fn fog_prior(scene: &Scene, radius: f64, color_space: ColorSpace) -> ([f64; 
 /// channel with |C_j - A| > 0.05 the ratio gives one sigma. Returns the median of at least 200
 /// such estimates (clamped to >= 1e-6), or None when the scene lacks depth or parallax.
 pub fn multiview_sigma(scene: &Scene, color_space: ColorSpace, airlight: [f64; 3], radius: f64) -> Option<f64> {
+    let mut estimates: Vec<f64> =
+        multiview_estimates(scene, color_space, airlight, radius).iter().map(|e| e.0).collect();
+    if estimates.len() < 200 {
+        return None;
+    }
+    let k = estimates.len() / 2;
+    estimates.select_nth_unstable_by(k, f64::total_cmp);
+    Some(estimates[k].max(1e-6))
+}
+
+/// The individual estimates behind [`multiview_sigma`]: (sigma, midpoint of the two viewing
+/// positions' surface point and cameras, world coordinates).
+pub fn multiview_estimates(
+    scene: &Scene,
+    color_space: ColorSpace,
+    airlight: [f64; 3],
+    radius: f64,
+) -> Vec<(f64, [f64; 3])> {
     let frames: Vec<_> = scene.split(Split::Train).filter(|f| f.depth.is_some()).collect();
+    let mut estimates = Vec::new();
     let value = |f: &crate::data::Frame, i: usize, c: usize| {
         let v = f64::from(f.image.data[i * 3 + c]);
         if color_space == ColorSpace::Linear {
@@ -149,12 +169,11 @@ pub fn multiview_sigma(scene: &Scene, color_space: ColorSpace, airlight: [f64; 3
             v
         }
     };
-    let mut estimates = Vec::new();
     for (a, fi) in frames.iter().enumerate() {
-        let di = fi.depth.as_ref()?;
+        let Some(di) = fi.depth.as_ref() else { continue };
         let (w, h) = (fi.image.width, fi.image.height);
         for fj in frames.iter().skip(a + 1).take(4) {
-            let dj = fj.depth.as_ref()?;
+            let Some(dj) = fj.depth.as_ref() else { continue };
             let pj = &fj.pose;
             let oj = [pj[0][3], pj[1][3], pj[2][3]];
             for y in (0..h).step_by(2) {
@@ -186,22 +205,19 @@ pub fn multiview_sigma(scene: &Scene, color_space: ColorSpace, airlight: [f64; 3
                     if (d_i - d_j).abs() < 0.05 * radius {
                         continue;
                     }
+                    // The light travels from p to each camera: the midpoint of the two paths.
+                    let mid = [0, 1, 2].map(|k| 0.5 * p[k] + 0.25 * (r.origin[k] + oj[k]));
                     for c in 0..3 {
                         let (ei, ej) = (value(fi, i, c) - airlight[c], value(fj, j, c) - airlight[c]);
                         if ej.abs() > 0.05 && ei * ej > 0.0 {
-                            estimates.push(-(ei / ej).ln() / (d_i - d_j));
+                            estimates.push((-(ei / ej).ln() / (d_i - d_j), mid));
                         }
                     }
                 }
             }
         }
     }
-    if estimates.len() < 200 {
-        return None;
-    }
-    let k = estimates.len() / 2;
-    estimates.select_nth_unstable_by(k, f64::total_cmp);
-    Some(estimates[k].max(1e-6))
+    estimates
 }
 
 fn logit(p: f64) -> f64 {
@@ -229,6 +245,12 @@ pub fn initial_params(layout: &FieldLayout, seed: u64, sigma_p: f64, airlight: [
     }
     let m = layout.medium_offset as usize;
     p[m] = sigma_p.max(1e-8).ln() as f32;
+    if layout.config.medium == MediumKind::Field {
+        let g = layout.medium_grid_offset as usize;
+        for v in &mut p[g..g + layout.config.medium_grid.pow(3) as usize] {
+            *v = sigma_p.max(1e-8).ln() as f32;
+        }
+    }
     for c in 0..3 {
         p[m + 1 + c] = logit(airlight[c]) as f32;
         p[m + 4 + c] = logit(airlight[c]) as f32;
@@ -242,7 +264,17 @@ pub fn fog_estimate(layout: &FieldLayout, params: &[f32], color_space: ColorSpac
     let m = layout.medium_offset as usize;
     let sig = |x: f32| 1.0 / (1.0 + (-f64::from(x)).exp());
     let medium = layout.config.medium;
-    let sigma_p = if medium == MediumKind::None { 0.0 } else { f64::from(params[m]).exp() };
+    let sigma_p = match medium {
+        MediumKind::None => 0.0,
+        MediumKind::Homogeneous => f64::from(params[m]).exp(),
+        // Spatially varying: the value at the centre of the scene (the cameras' mean position).
+        MediumKind::Field => {
+            let g = layout.medium_grid_offset as usize;
+            let n = layout.config.medium_grid as usize;
+            let values: Vec<f64> = params[g..g + n * n * n].iter().map(|&v| f64::from(v)).collect();
+            crate::reference::field::medium_log_sigma(layout.config.medium_grid, &values, [0.5; 3]).exp()
+        }
+    };
     let mut airlight = [sig(params[m + 1]), sig(params[m + 2]), sig(params[m + 3])];
     if color_space == ColorSpace::Linear {
         airlight = airlight.map(linear_to_srgb);
@@ -317,35 +349,71 @@ pub fn fit(
 /// contrast by less than 2% inside the scene).
 pub const AUTO_NONE_OPTICAL_DEPTH: f64 = 0.02;
 
+/// Ratio between the fog estimated over the lower and the upper half of the scene (along the
+/// cameras' mean up axis) above which the medium is modelled as spatially varying.
+pub const AUTO_FIELD_RATIO: f64 = 1.5;
+
 /// `auto` medium choice, from the data rather than extra fits: the multi-view Koschmieder
-/// estimate of sigma_p (needs depth and parallax) decides between `none` (optical depth across
-/// the scene radius below [`AUTO_NONE_OPTICAL_DEPTH`]) and `homogeneous`. Without depth, fog
-/// cannot be ruled out and `homogeneous` is chosen. The spatially varying `field` model is not
-/// built yet, so it is never chosen. Returns the choice and the reason, with the numbers.
+/// estimates of sigma_p (need depth and parallax) decide. `none` when the optical depth across
+/// the scene radius is below [`AUTO_NONE_OPTICAL_DEPTH`]; `field` when the median estimate over
+/// the lower half of the scene (heights along the cameras' mean up axis) and over the upper half
+/// differ by more than [`AUTO_FIELD_RATIO`] (ground fog, fog banks); else `homogeneous`. Without
+/// depth, fog cannot be ruled out and `homogeneous` is chosen. Returns the reason with numbers.
 pub fn choose_medium(scene: &Scene, color_space: ColorSpace) -> (MediumKind, String) {
     let norm = super::Normalization::of(scene);
     let (a, _) = fog_prior(scene, norm.radius, color_space);
-    match multiview_sigma(scene, color_space, a, norm.radius) {
-        Some(s) if s * norm.radius < AUTO_NONE_OPTICAL_DEPTH => (
+    let est = multiview_estimates(scene, color_space, a, norm.radius);
+    if est.len() < 200 {
+        return (
+            MediumKind::Homogeneous,
+            "auto: no depth or parallax for a multi-view fog estimate; homogeneous fog assumed".into(),
+        );
+    }
+    let median = |mut v: Vec<f64>| {
+        let k = v.len() / 2;
+        v.select_nth_unstable_by(k, f64::total_cmp);
+        v[k]
+    };
+    let s = median(est.iter().map(|e| e.0).collect()).max(1e-6);
+    if s * norm.radius < AUTO_NONE_OPTICAL_DEPTH {
+        return (
             MediumKind::None,
             format!(
                 "auto: multi-view sigma_p {s:.2e}/unit gives optical depth {:.4} across the scene radius {:.1} (< {AUTO_NONE_OPTICAL_DEPTH}): no fog to model",
                 s * norm.radius,
                 norm.radius
             ),
-        ),
-        Some(s) => (
+        );
+    }
+    let mut up = [0.0; 3];
+    for f in &scene.frames {
+        for k in 0..3 {
+            up[k] += f.pose[k][1];
+        }
+    }
+    let l = (up[0] * up[0] + up[1] * up[1] + up[2] * up[2]).sqrt().max(1e-12);
+    let height = |p: &[f64; 3]| (p[0] * up[0] + p[1] * up[1] + p[2] * up[2]) / l;
+    let h_mid = median(est.iter().map(|e| height(&e.1)).collect());
+    let low: Vec<f64> = est.iter().filter(|e| height(&e.1) <= h_mid).map(|e| e.0).collect();
+    let high: Vec<f64> = est.iter().filter(|e| height(&e.1) > h_mid).map(|e| e.0).collect();
+    let (sl, sh) = (median(low).max(1e-6), median(high).max(1e-6));
+    let ratio = sl.max(sh) / sl.min(sh);
+    if ratio > AUTO_FIELD_RATIO {
+        (
+            MediumKind::Field,
+            format!(
+                "auto: multi-view sigma_p {sl:.4}/unit in the lower half of the scene vs {sh:.4} in the upper half (ratio {ratio:.2} > {AUTO_FIELD_RATIO}): spatially varying fog"
+            ),
+        )
+    } else {
+        (
             MediumKind::Homogeneous,
             format!(
-                "auto: multi-view sigma_p {s:.4}/unit gives optical depth {:.3} across the scene radius {:.1}: homogeneous fog (spatially varying model not available yet)",
+                "auto: multi-view sigma_p {s:.4}/unit, optical depth {:.3} across the scene radius {:.1}, lower/upper half ratio {ratio:.2} (<= {AUTO_FIELD_RATIO}): homogeneous fog",
                 s * norm.radius,
                 norm.radius
             ),
-        ),
-        None => (
-            MediumKind::Homogeneous,
-            "auto: no depth or parallax for a multi-view fog estimate; homogeneous fog assumed".into(),
-        ),
+        )
     }
 }
 

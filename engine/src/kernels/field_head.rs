@@ -15,14 +15,20 @@ pub static DECL: KernelDecl = KernelDecl {
         BindingDecl { name: "params", kind: BindingKind::Storage, access: Access::Read },
         BindingDecl { name: "samples", kind: BindingKind::Storage, access: Access::Write },
         BindingDecl { name: "rays", kind: BindingKind::Storage, access: Access::Write },
+        BindingDecl { name: "pos", kind: BindingKind::Storage, access: Access::Read },
     ],
-    push_size: 20,
+    push_size: 28,
     spec_count: 3,
 };
 
-/// Specialization constants: WG, SAMPLES, MEDIUM (0 none, 1 homogeneous).
-pub fn spec(samples: u32, medium: bool) -> [i32; 3] {
-    [WG as i32, samples as i32, i32::from(medium)]
+/// Specialization constants: WG, SAMPLES, MEDIUM (0 none, 1 homogeneous, 2 grid field).
+pub fn spec(samples: u32, medium: crate::model::MediumKind) -> [i32; 3] {
+    let m = match medium {
+        crate::model::MediumKind::None => 0,
+        crate::model::MediumKind::Homogeneous => 1,
+        crate::model::MediumKind::Field => 2,
+    };
+    [WG as i32, samples as i32, m]
 }
 
 /// Push constants.
@@ -39,8 +45,12 @@ pub struct Push {
     pub medium_offset: u32,
     /// Scale on sigma_p (1 while fitting; k for re-rendering at another density).
     pub fog_scale: f32,
+    /// First float of the medium grid (MEDIUM 2).
+    pub grid_offset: u32,
+    /// Grid vertices per axis (MEDIUM 2).
+    pub grid: u32,
 }
-super::push_size!(Push, 20);
+super::push_size!(Push, 28);
 
 /// Named buffers.
 pub struct Bindings {
@@ -54,11 +64,13 @@ pub struct Bindings {
     pub samples: BufferSlice,
     /// render_loss rays.
     pub rays: BufferSlice,
+    /// Contracted sample positions.
+    pub pos: BufferSlice,
 }
 
 impl Bindings {
     /// In binding order.
-    pub fn slices(&self) -> [BufferSlice; 5] {
-        [self.d_out, self.c_out, self.params, self.samples, self.rays]
+    pub fn slices(&self) -> [BufferSlice; 6] {
+        [self.d_out, self.c_out, self.params, self.samples, self.rays, self.pos]
     }
 }

@@ -8,22 +8,44 @@ pub const WG: u32 = 64;
 /// Floats of partial sums per workgroup.
 pub const PARTIAL_FLOATS: u32 = 8;
 
-/// The kernel.
+const BINDINGS: &[BindingDecl] = &[
+    BindingDecl { name: "d_out", kind: BindingKind::Storage, access: Access::Read },
+    BindingDecl { name: "sg", kind: BindingKind::Storage, access: Access::Read },
+    BindingDecl { name: "rg", kind: BindingKind::Storage, access: Access::Read },
+    BindingDecl { name: "params", kind: BindingKind::Storage, access: Access::Read },
+    BindingDecl { name: "c_grads", kind: BindingKind::Storage, access: Access::Write },
+    BindingDecl { name: "d_grads", kind: BindingKind::Storage, access: Access::Write },
+    BindingDecl { name: "partials", kind: BindingKind::Storage, access: Access::Write },
+    BindingDecl { name: "pos", kind: BindingKind::Storage, access: Access::Read },
+    BindingDecl { name: "grads", kind: BindingKind::Storage, access: Access::ReadWrite },
+];
+
+/// Compare-and-swap variant (core Vulkan).
 pub static DECL: KernelDecl = KernelDecl {
     name: "field_head_backward",
     spirv: super::spv!("field_head_backward"),
-    bindings: &[
-        BindingDecl { name: "d_out", kind: BindingKind::Storage, access: Access::Read },
-        BindingDecl { name: "sg", kind: BindingKind::Storage, access: Access::Read },
-        BindingDecl { name: "rg", kind: BindingKind::Storage, access: Access::Read },
-        BindingDecl { name: "params", kind: BindingKind::Storage, access: Access::Read },
-        BindingDecl { name: "c_grads", kind: BindingKind::Storage, access: Access::Write },
-        BindingDecl { name: "d_grads", kind: BindingKind::Storage, access: Access::Write },
-        BindingDecl { name: "partials", kind: BindingKind::Storage, access: Access::Write },
-    ],
-    push_size: 16,
+    bindings: BINDINGS,
+    push_size: 24,
     spec_count: 3,
 };
+
+/// Float-atomic variant.
+pub static DECL_ATOMIC_FLOAT: KernelDecl = KernelDecl {
+    name: "field_head_backward_atomic_float",
+    spirv: super::spv!("field_head_backward_atomic_float"),
+    bindings: BINDINGS,
+    push_size: 24,
+    spec_count: 3,
+};
+
+/// The variant for a device.
+pub fn decl(float_atomics: bool) -> &'static KernelDecl {
+    if float_atomics {
+        &DECL_ATOMIC_FLOAT
+    } else {
+        &DECL
+    }
+}
 
 pub use super::field_head::spec;
 
@@ -39,8 +61,12 @@ pub struct Push {
     pub c_stride: u32,
     /// First float of the medium block in params.
     pub medium_offset: u32,
+    /// First float of the medium grid (MEDIUM 2).
+    pub grid_offset: u32,
+    /// Grid vertices per axis (MEDIUM 2).
+    pub grid: u32,
 }
-super::push_size!(Push, 16);
+super::push_size!(Push, 24);
 
 /// Named buffers.
 pub struct Bindings {
@@ -58,11 +84,25 @@ pub struct Bindings {
     pub d_grads: BufferSlice,
     /// Workgroup partial sums.
     pub partials: BufferSlice,
+    /// Contracted sample positions.
+    pub pos: BufferSlice,
+    /// Parameter gradients (the medium grid's are added atomically).
+    pub grads: BufferSlice,
 }
 
 impl Bindings {
     /// In binding order.
-    pub fn slices(&self) -> [BufferSlice; 7] {
-        [self.d_out, self.sample_grads, self.ray_grads, self.params, self.c_grads, self.d_grads, self.partials]
+    pub fn slices(&self) -> [BufferSlice; 9] {
+        [
+            self.d_out,
+            self.sample_grads,
+            self.ray_grads,
+            self.params,
+            self.c_grads,
+            self.d_grads,
+            self.partials,
+            self.pos,
+            self.grads,
+        ]
     }
 }

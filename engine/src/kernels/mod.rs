@@ -79,6 +79,7 @@ pub fn all() -> Vec<&'static KernelDecl> {
         &field_color_input_backward::DECL,
         &field_head::DECL,
         &field_head_backward::DECL,
+        &field_head_backward::DECL_ATOMIC_FLOAT,
     ]
 }
 

@@ -99,6 +99,9 @@ pub enum MediumKind {
     None,
     /// Global sigma_p and airlight (Koschmieder).
     Homogeneous,
+    /// Spatially varying sigma_p(x) on a coarse grid over the contracted scene (fog banks,
+    /// ground fog), global airlight.
+    Field,
 }
 
 /// The whole field.
@@ -117,6 +120,8 @@ pub struct FieldConfig {
     pub geo_features: u32,
     /// Medium model. Default homogeneous.
     pub medium: MediumKind,
+    /// Vertices per axis of the `field` medium's log sigma_p grid. Default 12.
+    pub medium_grid: u32,
 }
 
 impl Default for FieldConfig {
@@ -128,6 +133,7 @@ impl Default for FieldConfig {
             color_hidden: 2,
             geo_features: 15,
             medium: MediumKind::Homogeneous,
+            medium_grid: 12,
         }
     }
 }
@@ -156,6 +162,8 @@ pub struct FieldLayout {
     pub color_offset: u32,
     /// First float of the medium/background block.
     pub medium_offset: u32,
+    /// First float of the `field` medium grid (medium_grid^3 floats; absent otherwise).
+    pub medium_grid_offset: u32,
     /// Total floats.
     pub param_floats: u32,
 }
@@ -186,6 +194,11 @@ impl FieldConfig {
         let density_offset = grid_end;
         let color_offset = density_offset + density.param_floats;
         let medium_offset = color_offset + color.param_floats;
+        if self.medium == MediumKind::Field && !(2..=64).contains(&self.medium_grid) {
+            return Err(Error::Config(format!("medium_grid {} not in 2..=64", self.medium_grid)));
+        }
+        let medium_grid_offset = medium_offset + 64;
+        let grid_floats = if self.medium == MediumKind::Field { self.medium_grid.pow(3).div_ceil(64) * 64 } else { 0 };
         Ok(FieldLayout {
             config: *self,
             levels,
@@ -194,7 +207,8 @@ impl FieldConfig {
             color,
             color_offset,
             medium_offset,
-            param_floats: medium_offset + 64,
+            medium_grid_offset,
+            param_floats: medium_grid_offset + grid_floats,
         })
     }
 }

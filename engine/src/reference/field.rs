@@ -123,6 +123,28 @@ pub fn density(raw: f64) -> (f64, f64) {
     }
 }
 
+/// Vertex k (0..7) of the `field` medium grid cell containing u: (vertex index, weight). The
+/// grid has `grid`^3 vertices, vertex (x, y, z) at (x, y, z) / (grid - 1).
+pub fn medium_grid_corner(grid: u32, u: [f64; 3], k: usize) -> (u32, f64) {
+    let n = f64::from(grid - 1);
+    let mut w = 1.0;
+    let mut v = [0u32; 3];
+    for a in 0..3 {
+        let s = u[a].clamp(0.0, 1.0) * n;
+        let c = s.floor().clamp(0.0, n - 1.0);
+        let f = s - c;
+        let b = (k >> a) & 1;
+        w *= if b == 1 { f } else { 1.0 - f };
+        v[a] = c as u32 + b as u32;
+    }
+    (v[0] + v[1] * grid + v[2] * grid * grid, w)
+}
+
+/// log sigma_p of the `field` medium at u (trilinear over the grid values).
+pub fn medium_log_sigma(grid: u32, values: &[f64], u: [f64; 3]) -> f64 {
+    (0..8).map(|k| medium_grid_corner(grid, u, k)).map(|(i, w)| w * values[i as usize]).sum()
+}
+
 /// Logistic function.
 pub fn sigmoid(x: f64) -> f64 {
     1.0 / (1.0 + (-x).exp())
