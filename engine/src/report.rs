@@ -46,7 +46,8 @@ pub struct Evaluation {
     pub foggy_input: Option<Quality>,
     /// Mean absolute z-depth error (scene units) over pixels with ground-truth depth.
     pub depth_mae: Option<f64>,
-    /// |sigma_p - truth| / truth (absolute when the truth is 0).
+    /// |sigma_p - truth| / truth (absolute when the truth is 0); for height fog the truth is
+    /// taken at the height of the scene centre, where the estimate is reported.
     pub sigma_p_error: Option<f64>,
     /// Largest per-channel |airlight - truth|, input encoding.
     pub airlight_error: Option<f64>,
@@ -174,8 +175,12 @@ pub fn write_outputs(
     eval.foggy_input = quality(&input_pairs);
     eval.depth_mae = (depth_n > 0).then(|| depth_err_sum / depth_n as f64);
     if let Some(t) = &scene.fog_truth {
-        eval.sigma_p_error =
-            Some(if t.sigma_p > 0.0 { (fog.sigma_p - t.sigma_p).abs() / t.sigma_p } else { fog.sigma_p });
+        // Height fog's truth is given at height 0; the estimate is reported at the scene centre.
+        let truth = match (t.kind.as_deref(), t.height_scale) {
+            (Some("height"), Some(h)) if h > 0.0 => t.sigma_p * (-gpu.norm.centre[1] / h).exp(),
+            _ => t.sigma_p,
+        };
+        eval.sigma_p_error = Some(if truth > 0.0 { (fog.sigma_p - truth).abs() / truth } else { fog.sigma_p });
         eval.airlight_error = Some((0..3).map(|c| (fog.airlight[c] - t.airlight[c]).abs()).fold(0.0, f64::max));
     }
     let fog_json = serde_json::json!({ "sigma_p": fog.sigma_p, "airlight": fog.airlight });

@@ -259,6 +259,35 @@ pub fn initial_params(layout: &FieldLayout, seed: u64, sigma_p: f64, airlight: [
     p
 }
 
+/// Initial sigma_p of every vertex of the `field` medium grid: the median of the multi-view
+/// estimates whose path midpoint (contracted like the samples) is nearest to that vertex, where
+/// at least 20 fall there; `fallback` (the global estimate) elsewhere.
+pub fn field_initial_grid(
+    estimates: &[(f64, [f64; 3])],
+    norm: &super::Normalization,
+    grid: u32,
+    fallback: f64,
+) -> Vec<f64> {
+    let n = grid as usize;
+    let mut buckets: Vec<Vec<f64>> = vec![Vec::new(); n * n * n];
+    for (s, mid) in estimates {
+        let u = crate::reference::field::contract(*mid, norm.centre, norm.radius);
+        let v = u.map(|x| ((x.clamp(0.0, 1.0) * (n - 1) as f64).round() as usize).min(n - 1));
+        buckets[v[0] + v[1] * n + v[2] * n * n].push(*s);
+    }
+    buckets
+        .into_iter()
+        .map(|mut b| {
+            if b.len() < 20 {
+                return fallback;
+            }
+            let k = b.len() / 2;
+            b.select_nth_unstable_by(k, f64::total_cmp);
+            b[k].max(1e-6)
+        })
+        .collect()
+}
+
 /// Reads the fog estimate from fitted parameters.
 pub fn fog_estimate(layout: &FieldLayout, params: &[f32], color_space: ColorSpace) -> FogEstimate {
     let m = layout.medium_offset as usize;
@@ -299,7 +328,15 @@ pub fn fit(
         ColorSpace::Linear => a_space.map(linear_to_srgb),
         ColorSpace::Display => a_space,
     };
-    let params = initial_params(&layout, config.seed, sigma_init, a_space);
+    let mut params = initial_params(&layout, config.seed, sigma_init, a_space);
+    if layout.config.medium == MediumKind::Field {
+        let est = multiview_estimates(scene, config.color_space, a_space, norm.radius);
+        let grid = field_initial_grid(&est, &norm, layout.config.medium_grid, sigma_init);
+        let g = layout.medium_grid_offset as usize;
+        for (v, s) in params[g..g + grid.len()].iter_mut().zip(&grid) {
+            *v = s.max(1e-8).ln() as f32;
+        }
+    }
     let mut gpu = GpuScene::new(ctx, scene, config, &params, a_space)?;
     gpu.prepare_training()?;
     let start = Instant::now();
