@@ -80,6 +80,8 @@ pub struct Report {
     pub memory: Vec<(String, u64)>,
     /// How the fit went (steps, seconds, skipped steps, initial fog).
     pub fit: FitOutcome,
+    /// GPU milliseconds per kernel over the last training submit (steps_per_submit steps).
+    pub kernel_ms: Vec<(String, f64)>,
     /// Quality against ground truth, where there is any.
     pub evaluation: Evaluation,
 }
@@ -200,6 +202,7 @@ pub fn write_outputs(
         memory_bytes: plan.total_bytes(),
         memory: plan.items().iter().map(|b| (b.name.clone(), b.size)).collect(),
         fit: outcome.clone(),
+        kernel_ms: gpu.training_timings().iter().map(|t| (t.label.to_string(), t.ms)).collect(),
         evaluation: eval,
     };
     let p = out.join("report.json");
