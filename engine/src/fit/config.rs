@@ -32,6 +32,9 @@ pub struct FitConfig {
     pub seed: u64,
     /// Device memory budget in bytes. Default 512 MiB.
     pub memory_budget: u64,
+    /// Initial sigma_p (1/unit) instead of the one estimated from the data; for scenes whose
+    /// depth is unreliable, and for experiments. Default none.
+    pub sigma_p_init: Option<f64>,
 }
 
 impl Default for FitConfig {
@@ -48,6 +51,7 @@ impl Default for FitConfig {
             color_space: ColorSpace::Linear,
             seed: 1,
             memory_budget: 512 << 20,
+            sigma_p_init: None,
         }
     }
 }
@@ -67,6 +71,11 @@ impl FitConfig {
         }
         if self.time_limit_s.is_nan() || self.time_limit_s < 0.0 {
             return bad("time_limit_s must be >= 0".into());
+        }
+        if let Some(s) = self.sigma_p_init {
+            if !(s.is_finite() && s > 0.0) {
+                return bad(format!("sigma_p_init {s} must be > 0"));
+            }
         }
         self.adam.validate()
     }

@@ -323,7 +323,7 @@ pub fn fit(
     let norm = super::Normalization::of(scene);
     let (a_space, sigma_dcp) = fog_prior(scene, norm.radius, config.color_space);
     let sigma_multiview = multiview_sigma(scene, config.color_space, a_space, norm.radius);
-    let sigma_init = sigma_multiview.unwrap_or(sigma_dcp);
+    let sigma_init = config.sigma_p_init.or(sigma_multiview).unwrap_or(sigma_dcp);
     let a_enc = match config.color_space {
         ColorSpace::Linear => a_space.map(linear_to_srgb),
         ColorSpace::Display => a_space,
