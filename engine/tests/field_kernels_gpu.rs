@@ -262,7 +262,7 @@ fn field_head_and_colour_input_match_the_reference_forward_and_backward() {
     );
     let k_cin = bind(
         &cin::DECL,
-        &cin::spec(geo, samples_per_ray),
+        &cin::spec(geo, samples_per_ray, true),
         &cin::Bindings { d_out: s("d_out"), dirs: s("dirs"), c_in: s("c_in") }.slices(),
     );
     let k_cinb =

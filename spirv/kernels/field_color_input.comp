@@ -5,10 +5,12 @@
 //
 // Dispatch: one invocation per sample. Bindings: 0 density_out (read, rows of d_stride),
 // 1 dirs (read, 4 floats per ray), 2 color_in (write, rows of in_stride).
-// Specialization: 0 WG, 1 GEO, 2 SAMPLES (per ray). Push: samples, d_stride, in_stride.
+// Specialization: 0 WG, 1 GEO, 2 SAMPLES (per ray), 3 VIEW_DEPENDENT (0: the SH inputs are
+// zero, so a surface has one colour from every direction). Push: samples, d_stride, in_stride.
 layout(constant_id = 0) const int WG = 64;
 layout(constant_id = 1) const int GEO = 15;
 layout(constant_id = 2) const int SAMPLES = 32;
+layout(constant_id = 3) const int VIEW_DEPENDENT = 1;
 layout(local_size_x_id = 0) in;
 
 layout(std430, set = 0, binding = 0) readonly buffer DOut { float d_out[]; };
@@ -46,6 +48,6 @@ void main() {
         0.45704579946446572 * x * (1.0 - 5.0 * zz),
         1.4453057213202769 * z * (xx - yy),
         0.59004358992664352 * x * (-xx + 3.0 * yy));
-    for (int k = 0; k < 16; ++k) c_in[o + uint(GEO + k)] = sh[k];
+    for (int k = 0; k < 16; ++k) c_in[o + uint(GEO + k)] = VIEW_DEPENDENT != 0 ? sh[k] : 0.0;
     for (uint k = uint(GEO + 16); k < pc.in_stride; ++k) c_in[o + k] = 0.0;
 }

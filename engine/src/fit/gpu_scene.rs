@@ -362,7 +362,7 @@ impl GpuScene {
             )?,
             color_input: bind(
                 &k_cin::DECL,
-                &k_cin::spec(layout.config.geo_features, s),
+                &k_cin::spec(layout.config.geo_features, s, layout.config.view_dependent),
                 &k_cin::Bindings { d_out, dirs: sl(ids.dirs), c_in: color.buffers().input }.slices(),
                 "field_color_input",
             )?,

@@ -15,12 +15,12 @@ pub static DECL: KernelDecl = KernelDecl {
         BindingDecl { name: "c_in", kind: BindingKind::Storage, access: Access::Write },
     ],
     push_size: 12,
-    spec_count: 3,
+    spec_count: 4,
 };
 
-/// Specialization constants: WG, GEO, SAMPLES.
-pub fn spec(geo: u32, samples: u32) -> [i32; 3] {
-    [WG as i32, geo as i32, samples as i32]
+/// Specialization constants: WG, GEO, SAMPLES, VIEW_DEPENDENT.
+pub fn spec(geo: u32, samples: u32, view_dependent: bool) -> [i32; 4] {
+    [WG as i32, geo as i32, samples as i32, i32::from(view_dependent)]
 }
 
 /// Push constants.

@@ -122,6 +122,8 @@ pub struct FieldConfig {
     pub medium: MediumKind,
     /// Vertices per axis of the `field` medium's log sigma_p grid. Default 12.
     pub medium_grid: u32,
+    /// Colour depends on the view direction (SH inputs). Default true.
+    pub view_dependent: bool,
 }
 
 impl Default for FieldConfig {
@@ -134,6 +136,7 @@ impl Default for FieldConfig {
             geo_features: 15,
             medium: MediumKind::Homogeneous,
             medium_grid: 12,
+            view_dependent: true,
         }
     }
 }
