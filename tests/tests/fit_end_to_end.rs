@@ -125,3 +125,56 @@ fn cancellation_stops_after_the_current_submit() {
     assert!(fitted.outcome.cancelled);
     assert_eq!(fitted.outcome.steps, 20);
 }
+
+/// Fog recovered by a fit, as (sigma_p relative error, largest airlight channel error).
+fn fog_errors(scene: &scatternerf::data::Scene, config: &FitConfig) -> (f64, f64) {
+    let ctx = testing::context(ContextOptions::default()).expect("checked by the caller");
+    let fitted = fit(&ctx, scene, config, &mut |_| Control::Continue).unwrap();
+    let mut gpu = fitted.gpu;
+    let params = gpu.params().unwrap();
+    let est = fog_estimate(&gpu.layout, &params, config.color_space);
+    let t = scene.fog_truth.clone().unwrap();
+    let a = (0..3).map(|c| (est.airlight[c] - t.airlight[c]).abs()).fold(0.0, f64::max);
+    ((est.sigma_p - t.sigma_p).abs() / t.sigma_p, a)
+}
+
+#[test]
+fn each_compositing_space_recovers_the_fog_of_data_made_that_way() {
+    if testing::context(ContextOptions::default()).is_none() {
+        return;
+    }
+    use scatternerf::data::color::ColorSpace;
+    for cs in [ColorSpace::Linear, ColorSpace::Display] {
+        let fog = FogModel::Homogeneous { sigma_p: 0.05 };
+        let scene = synthetic::generate(&SyntheticConfig {
+            width: 64,
+            height: 40,
+            frames: 8,
+            fog,
+            color_space: cs,
+            ..Default::default()
+        });
+        let config = FitConfig { color_space: cs, ..small_fit(100, 4) };
+        let (s, a) = fog_errors(&scene, &config);
+        eprintln!("{cs:?}: sigma_p error {:.1}%, airlight error {a:.3}", 100.0 * s);
+        assert!(s < 0.2 && a < 0.08, "{cs:?} data fitted in {cs:?}: sigma_p error {s}, airlight error {a}");
+    }
+}
+
+#[test]
+fn the_physical_airlight_weighting_recovers_the_airlight_better_than_the_printed_one() {
+    if testing::context(ContextOptions::default()).is_none() {
+        return;
+    }
+    use scatternerf::reference::render::{AirlightWeighting, LossConfig};
+    let scene = scene(FogModel::Homogeneous { sigma_p: 0.04 });
+    let mut errors = Vec::new();
+    for w in [AirlightWeighting::Physical, AirlightWeighting::Printed] {
+        // A strong airlight term, so that its target decides where c_p goes.
+        let loss = LossConfig { airlight: 1.0, airlight_weighting: w, ..LossConfig::default() };
+        let (_, a) = fog_errors(&scene, &FitConfig { loss, ..small_fit(100, 5) });
+        eprintln!("{w:?}: airlight error {a:.4}");
+        errors.push(a);
+    }
+    assert!(errors[0] < errors[1], "physical {} vs printed {}", errors[0], errors[1]);
+}
