@@ -62,6 +62,7 @@ fn sample_rays_matches_the_camera_model_and_the_contraction() {
             ("rays", u64::from(rays) * 64),
             ("pos", n * 12),
             ("dirs", u64::from(rays) * 16),
+            ("render_params", 16),
         ],
     )
     .unwrap();
@@ -80,14 +81,13 @@ fn sample_rays_matches_the_camera_model_and_the_contraction() {
         rays: sc.slice("rays"),
         positions: sc.slice("pos"),
         dirs: sc.slice("dirs"),
+        render_params: sc.slice("render_params"),
     };
     let (centre, radius, near, far) = ([0.0, 1.0, -3.0], 4.0, 0.1, 60.0);
-    let push = |seed, frame, first_ray| sr::Push {
+    let push = |seed| sr::Push {
         rays,
         seed,
         n_train: 1,
-        frame,
-        first_ray,
         near,
         far,
         radius,
@@ -96,6 +96,7 @@ fn sample_rays_matches_the_camera_model_and_the_contraction() {
         centre_z: centre[2],
     };
     for (mode, frame) in [(sr::MODE_RENDER, 1u32), (sr::MODE_TRAIN, 0)] {
+        sc.put_u32("render_params", &[frame, 3, 0, 0]).unwrap();
         let k = BoundKernel::new(
             &ctx,
             ctx.pipeline(&sr::DECL, &sr::spec(samples, mode, true)).unwrap(),
@@ -104,7 +105,7 @@ fn sample_rays_matches_the_camera_model_and_the_contraction() {
         )
         .unwrap();
         let mut p = Program::record(&ctx, 1, false, |r| {
-            r.dispatch(&k, push(99, frame, 3).bytes(), [kernels::groups_for(rays, sr::WG), 1, 1])
+            r.dispatch(&k, push(99).bytes(), [kernels::groups_for(rays, sr::WG), 1, 1])
         })
         .unwrap();
         p.run().unwrap();

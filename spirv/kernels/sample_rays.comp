@@ -3,7 +3,8 @@
 // Training (MODE 0): ray r picks a training frame and a pixel from a PCG hash of (seed, step,
 // r), so every step of a multi-step submit draws new pixels with no host involvement; the
 // pixel's colour (decoded to linear when LINEAR) and depth target go with it. Rendering
-// (MODE 1): ray r is pixel (first_ray + r) of camera `frame`, in row-major order.
+// (MODE 1): ray r is pixel (first_ray + r) of camera `frame`, in row-major order; both come from
+// the render_params buffer so that one recorded program serves every chunk and frame.
 // Rays go through the pinhole + OPENCV model (distortion removed by Newton iterations) in the
 // OpenGL convention (camera looks down -z), as reference data::camera::ray.
 // Samples: SAMPLES contiguous segments between near and far, uniform in the contracted
@@ -19,7 +20,8 @@
 //           2 depth (read, z-depth per pixel, 0 = none), 3 train_frames (read, uint),
 //           4 optim_state (read: step + skipped seed the hash), 5 samples (write t, delta),
 //           6 rays (write count, pixel, depth target, and frame / x / y in slots 13..15),
-//           7 positions (write, 3 floats per sample), 8 dirs (write, 4 floats per ray).
+//           7 positions (write, 3 floats per sample), 8 dirs (write, 4 floats per ray),
+//           9 render_params (read: frame, first_ray).
 // Specialization: 0 WG, 1 SAMPLES, 2 MODE, 3 LINEAR.
 #extension GL_GOOGLE_include_directive : require
 layout(constant_id = 0) const int WG = 64;
@@ -41,13 +43,12 @@ layout(std430, set = 0, binding = 5) writeonly buffer Samples { float si[]; };
 layout(std430, set = 0, binding = 6) writeonly buffer Rays { float ri[]; };
 layout(std430, set = 0, binding = 7) writeonly buffer Pos { float pos[]; };
 layout(std430, set = 0, binding = 8) writeonly buffer Dirs { float dirs[]; };
+layout(std430, set = 0, binding = 9) readonly buffer RenderParams { uint frame; uint first_ray; } rp;
 
 layout(push_constant) uniform Push {
     uint rays;
     uint seed;
     uint n_train;
-    uint frame;       // rendering: the camera
-    uint first_ray;   // rendering: pixel index of ray 0
     float near;
     float far;
     float radius;
@@ -124,11 +125,11 @@ void main() {
         px = pick % w;
         py = pick / w;
     } else {
-        frame = pc.frame;
+        frame = rp.frame;
         c = frame * CAM;
         uint w = floatBitsToUint(cam[c + 20u]);
         uint hh = floatBitsToUint(cam[c + 21u]);
-        uint p = min(pc.first_ray + r, w * hh - 1u);
+        uint p = min(rp.first_ray + r, w * hh - 1u);
         px = p % w;
         py = p / w;
     }

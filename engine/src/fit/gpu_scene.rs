@@ -90,12 +90,16 @@ struct Ids {
     norm_partials: BufferId,
     state: BufferId,
     head_partials: BufferId,
+    render_params: BufferId,
     staging: BufferId,
 }
 
 /// Everything of one scene on the GPU. Field order is drop order: programs and kernels first.
 pub struct GpuScene {
     train: Option<Program>,
+    /// Render programs, recorded on first use of a fog scale (keyed by its bits) and reused for
+    /// every chunk and frame after that.
+    render: Vec<(u32, Program)>,
     kernels: Kernels,
     density: Mlp,
     color: Mlp,
@@ -151,6 +155,7 @@ impl GpuScene {
         plan.add("batch.sample_grads", n * SAMPLE_GRAD as u64 * F32, BufferKind::Storage)?;
         plan.add("batch.ray_out", r * RAY_OUT as u64 * F32, BufferKind::Storage)?;
         plan.add("batch.ray_grads", r * RAY_GRAD as u64 * F32, BufferKind::Storage)?;
+        plan.add("batch.render_params", k_rays::RENDER_PARAMS_BYTES, BufferKind::Storage)?;
         plan.add("field.grid_levels", layout.levels.len() as u64 * 16, BufferKind::Storage)?;
         plan.add("field.params", p, BufferKind::StorageUniform)?;
         plan.add("field.grads", p, BufferKind::Storage)?;
@@ -204,6 +209,7 @@ impl GpuScene {
             norm_partials: id(&arena, "optim.norm_partials")?,
             state: id(&arena, "optim.state")?,
             head_partials: id(&arena, "field.head_partials")?,
+            render_params: id(&arena, "batch.render_params")?,
             staging: id(&arena, "staging")?,
         };
 
@@ -312,6 +318,7 @@ impl GpuScene {
             rays: sl(ids.rays),
             positions: sl(ids.positions),
             dirs: sl(ids.dirs),
+            render_params: sl(ids.render_params),
         }
         .slices();
         let head_bindings = k_head::Bindings {
@@ -412,6 +419,7 @@ impl GpuScene {
         };
         let mut gs = GpuScene {
             train: None,
+            render: Vec::new(),
             kernels,
             density,
             color,
@@ -445,14 +453,12 @@ impl GpuScene {
         p.run()
     }
 
-    fn sampler_push(&self, seed: u32, frame: u32, first_ray: u32) -> k_rays::Push {
+    fn sampler_push(&self, seed: u32) -> k_rays::Push {
         let n = &self.norm;
         k_rays::Push {
             rays: self.config.rays_per_step,
             seed,
             n_train: self.n_train,
-            frame,
-            first_ray,
             near: n.near as f32,
             far: n.far as f32,
             radius: n.radius as f32,
@@ -505,7 +511,7 @@ impl GpuScene {
         let g = |wg| [kernels::groups_for(n, wg), 1, 1];
         rec.dispatch(
             &self.kernels.sample_train,
-            self.sampler_push(self.config.seed as u32, 0, 0).bytes(),
+            self.sampler_push(self.config.seed as u32).bytes(),
             [kernels::groups_for(r, k_rays::WG), 1, 1],
         )?;
         self.record_forward(rec, &self.kernels.head, 1.0)?;
@@ -606,23 +612,37 @@ impl GpuScene {
         self.train.as_ref().map(|p| p.timings()).unwrap_or_default()
     }
 
-    /// Renders every pixel of frame `index` with the medium scaled by `fog_scale`.
+    /// Renders every pixel of frame `index` with the medium scaled by `fog_scale`. The first
+    /// render at a fog scale records its program; later chunks and frames reuse it, writing only
+    /// the chunk's frame and first ray into mapped memory.
     pub fn render_frame(&mut self, index: usize, fog_scale: f32) -> Result<RenderedFrame> {
         let (w, h, _) = *self.frames.get(index).ok_or_else(|| Error::Config(format!("no frame {index}")))?;
         let r = self.config.rays_per_step;
         let total = w * h;
-        let mut ray_out = vec![0.0f32; total as usize * RAY_OUT];
         let out = self.arena.slice(self.ids.ray_out);
         let staging = self.arena.slice(self.ids.staging);
-        let mut first = 0u32;
-        while first < total {
-            let push = self.sampler_push(0, index as u32, first);
-            let mut prog = Program::record(&self.ctx, 32, false, |rec| {
+        // The chunk's render parameters sit in the staging buffer after the readback region.
+        let params_at = (out.range + optim_schedule::STATE_BYTES).div_ceil(256) * 256;
+        let key = fog_scale.to_bits();
+        if !self.render.iter().any(|(k, _)| *k == key) {
+            let params = self.arena.slice(self.ids.render_params);
+            let push = self.sampler_push(0);
+            let prog = Program::record(&self.ctx, 32, false, |rec| {
+                rec.copy(staging.sub(params_at, params.range), params, "render_params")?;
                 rec.dispatch(&self.kernels.sample_render, push.bytes(), [kernels::groups_for(r, k_rays::WG), 1, 1])?;
                 self.record_forward(rec, &self.kernels.head, fog_scale)?;
                 rec.copy(out, staging.sub(0, out.range), "readback")
             })?;
-            prog.run()?;
+            self.render.push((key, prog));
+        }
+        let slot = self.render.iter().position(|(k, _)| *k == key).unwrap_or(0);
+        let mut ray_out = vec![0.0f32; total as usize * RAY_OUT];
+        let mut first = 0u32;
+        while first < total {
+            let p = params_at as usize;
+            self.arena.mapped_mut(self.ids.staging)?[p..p + 16]
+                .copy_from_slice(&k_rays::render_params(index as u32, first));
+            self.render[slot].1.run()?;
             let m = self.arena.mapped(self.ids.staging)?;
             let n = (total - first).min(r) as usize;
             for k in 0..n * RAY_OUT {

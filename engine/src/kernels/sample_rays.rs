@@ -27,8 +27,9 @@ pub static DECL: KernelDecl = KernelDecl {
         BindingDecl { name: "rays", kind: BindingKind::Storage, access: Access::Write },
         BindingDecl { name: "positions", kind: BindingKind::Storage, access: Access::Write },
         BindingDecl { name: "dirs", kind: BindingKind::Storage, access: Access::Write },
+        BindingDecl { name: "render_params", kind: BindingKind::Storage, access: Access::Read },
     ],
-    push_size: 44,
+    push_size: 36,
     spec_count: 4,
 };
 
@@ -66,10 +67,6 @@ pub struct Push {
     pub seed: u32,
     /// Number of training frames.
     pub n_train: u32,
-    /// Rendering: camera index.
-    pub frame: u32,
-    /// Rendering: pixel index of ray 0.
-    pub first_ray: u32,
     /// Nearest sample distance (metric).
     pub near: f32,
     /// Farthest sample distance (metric); the tail goes on from here.
@@ -83,7 +80,7 @@ pub struct Push {
     /// Contraction centre z.
     pub centre_z: f32,
 }
-super::push_size!(Push, 44);
+super::push_size!(Push, 36);
 
 /// Named buffers.
 pub struct Bindings {
@@ -105,11 +102,24 @@ pub struct Bindings {
     pub positions: BufferSlice,
     /// 4 floats per ray.
     pub dirs: BufferSlice,
+    /// Rendering: [frame, first_ray] as u32 (see [`render_params`]).
+    pub render_params: BufferSlice,
+}
+
+/// Bytes of the render-parameter record.
+pub const RENDER_PARAMS_BYTES: u64 = 16;
+
+/// The render-parameter record: camera index and pixel index of ray 0.
+pub fn render_params(frame: u32, first_ray: u32) -> [u8; 16] {
+    let mut b = [0u8; 16];
+    b[..4].copy_from_slice(&frame.to_le_bytes());
+    b[4..8].copy_from_slice(&first_ray.to_le_bytes());
+    b
 }
 
 impl Bindings {
     /// In binding order.
-    pub fn slices(&self) -> [BufferSlice; 9] {
+    pub fn slices(&self) -> [BufferSlice; 10] {
         [
             self.cameras,
             self.pixels,
@@ -120,6 +130,7 @@ impl Bindings {
             self.rays,
             self.positions,
             self.dirs,
+            self.render_params,
         ]
     }
 }
