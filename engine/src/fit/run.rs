@@ -141,8 +141,12 @@ pub fn fog_prior(scene: &Scene, radius: f64, color_space: ColorSpace) -> ([f64; 
 /// channel with |C_j - A| > 0.05 the ratio gives one sigma. Returns the median of at least 200
 /// such estimates (clamped to >= 1e-6), or None when the scene lacks depth or parallax.
 pub fn multiview_sigma(scene: &Scene, color_space: ColorSpace, airlight: [f64; 3], radius: f64) -> Option<f64> {
-    let mut estimates: Vec<f64> =
-        multiview_estimates(scene, color_space, airlight, radius).iter().map(|e| e.0).collect();
+    median_sigma(&multiview_estimates(scene, color_space, airlight, radius))
+}
+
+/// The median of multi-view estimates (clamped to >= 1e-6), or None with fewer than 200.
+fn median_sigma(estimates: &[(f64, [f64; 3])]) -> Option<f64> {
+    let mut estimates: Vec<f64> = estimates.iter().map(|e| e.0).collect();
     if estimates.len() < 200 {
         return None;
     }
@@ -322,7 +326,9 @@ pub fn fit(
     let layout = config.field.layout()?;
     let norm = super::Normalization::of(scene);
     let (a_space, sigma_dcp) = fog_prior(scene, norm.radius, config.color_space);
-    let sigma_multiview = multiview_sigma(scene, config.color_space, a_space, norm.radius);
+    // Computed once: the global estimate and, for the field medium, its per-vertex start.
+    let estimates = multiview_estimates(scene, config.color_space, a_space, norm.radius);
+    let sigma_multiview = median_sigma(&estimates);
     let sigma_init = config.sigma_p_init.or(sigma_multiview).unwrap_or(sigma_dcp);
     let a_enc = match config.color_space {
         ColorSpace::Linear => a_space.map(linear_to_srgb),
@@ -330,8 +336,7 @@ pub fn fit(
     };
     let mut params = initial_params(&layout, config.seed, sigma_init, a_space);
     if layout.config.medium == MediumKind::Field {
-        let est = multiview_estimates(scene, config.color_space, a_space, norm.radius);
-        let grid = field_initial_grid(&est, &norm, layout.config.medium_grid, sigma_init);
+        let grid = field_initial_grid(&estimates, &norm, layout.config.medium_grid, sigma_init);
         let g = layout.medium_grid_offset as usize;
         for (v, s) in params[g..g + grid.len()].iter_mut().zip(&grid) {
             *v = s.max(1e-8).ln() as f32;
@@ -400,18 +405,17 @@ pub fn choose_medium(scene: &Scene, color_space: ColorSpace) -> (MediumKind, Str
     let norm = super::Normalization::of(scene);
     let (a, _) = fog_prior(scene, norm.radius, color_space);
     let est = multiview_estimates(scene, color_space, a, norm.radius);
-    if est.len() < 200 {
+    let Some(s) = median_sigma(&est) else {
         return (
             MediumKind::Homogeneous,
             "auto: no depth or parallax for a multi-view fog estimate; homogeneous fog assumed".into(),
         );
-    }
+    };
     let median = |mut v: Vec<f64>| {
         let k = v.len() / 2;
         v.select_nth_unstable_by(k, f64::total_cmp);
         v[k]
     };
-    let s = median(est.iter().map(|e| e.0).collect()).max(1e-6);
     if s * norm.radius < AUTO_NONE_OPTICAL_DEPTH {
         return (
             MediumKind::None,
