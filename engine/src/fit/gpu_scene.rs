@@ -69,6 +69,32 @@ impl Normalization {
     }
 }
 
+/// How many frames and pixels a scene's buffers hold: the fixed size a scene is created with.
+/// One camera slot more than `frames` is reserved for rendering new poses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Capacity {
+    /// Frames.
+    pub frames: u32,
+    /// Pixels of all frames together.
+    pub pixels: u64,
+    /// Largest width and height of one frame (and of a rendered new camera).
+    pub max_size: (u32, u32),
+}
+
+impl Capacity {
+    /// Exactly what `scene` needs.
+    pub fn of(scene: &Scene) -> Capacity {
+        let w = scene.frames.iter().map(|f| f.image.width).max().unwrap_or(1);
+        let h = scene.frames.iter().map(|f| f.image.height).max().unwrap_or(1);
+        Capacity { frames: scene.frames.len() as u32, pixels: scene.pixel_count(), max_size: (w, h) }
+    }
+
+    /// `frames` frames of at most `width` x `height` pixels.
+    pub fn frames_of(frames: u32, width: u32, height: u32) -> Capacity {
+        Capacity { frames, pixels: u64::from(frames) * u64::from(width) * u64::from(height), max_size: (width, height) }
+    }
+}
+
 /// Named buffer ids of a scene.
 struct Ids {
     cameras: BufferId,
@@ -118,6 +144,13 @@ pub struct GpuScene {
     pub frames: Vec<(u32, u32, u32)>,
     n_train: u32,
     prior: [f64; 3],
+    capacity: Capacity,
+    /// Size of the camera in the new-camera slot, once set.
+    new_camera: Option<(u32, u32)>,
+    /// Parameters the buffers hold (the layout may use fewer: see [`GpuScene::set_medium`]).
+    param_capacity: u32,
+    /// The optimiser's step counter as last read back.
+    steps_done: u32,
 }
 
 struct Kernels {
@@ -136,15 +169,23 @@ struct Kernels {
 impl GpuScene {
     /// Plans every buffer for `scene` under `config` (no allocation).
     pub fn plan(scene: &Scene, config: &FitConfig) -> Result<(MemoryPlan, FieldLayout)> {
+        Self::plan_capacity(Capacity::of(scene), config)
+    }
+
+    /// Plans every buffer for a scene of `cap` under `config` (no allocation).
+    pub fn plan_capacity(cap: Capacity, config: &FitConfig) -> Result<(MemoryPlan, FieldLayout)> {
         config.validate()?;
+        if cap.frames == 0 || cap.pixels == 0 {
+            return Err(Error::Config("a scene needs room for at least one frame of one pixel".into()));
+        }
         let layout = config.field.layout()?;
         let (r, s) = (u64::from(config.rays_per_step), u64::from(config.samples_per_ray));
         let n = r * s;
-        let pixels: u64 = scene.frames.iter().map(|f| u64::from(f.image.width) * u64::from(f.image.height)).sum();
-        let frames = scene.frames.len() as u64;
+        let pixels = cap.pixels;
+        let frames = u64::from(cap.frames);
         let p = u64::from(layout.param_floats) * F32;
         let mut plan = MemoryPlan::new();
-        plan.add("data.cameras", frames * k_rays::CAM as u64 * F32, BufferKind::Storage)?;
+        plan.add("data.cameras", (frames + 1) * k_rays::CAM as u64 * F32, BufferKind::Storage)?;
         plan.add("data.pixels", pixels * 4, BufferKind::Storage)?;
         plan.add("data.depth", pixels * F32, BufferKind::Storage)?;
         plan.add("data.train_frames", frames * 4, BufferKind::Storage)?;
@@ -183,11 +224,17 @@ impl GpuScene {
         init_params: &[f32],
         airlight_prior: [f64; 3],
     ) -> Result<GpuScene> {
-        let (plan, layout) = Self::plan(scene, config)?;
-        if init_params.len() != layout.param_floats as usize {
-            return Err(Error::Config(format!("{} initial parameters for {}", init_params.len(), layout.param_floats)));
-        }
-        let mut arena = Arena::new(ctx, plan, config.memory_budget)?;
+        let mut gs = Self::create(ctx, Capacity::of(scene), config)?;
+        gs.set_frames(scene)?;
+        gs.set_params(init_params, airlight_prior)?;
+        Ok(gs)
+    }
+
+    /// Allocates every buffer of a scene of `cap` and binds every kernel; no frames yet. Nothing
+    /// is allocated on the device after this.
+    pub fn create(ctx: &Arc<Context>, cap: Capacity, config: &FitConfig) -> Result<GpuScene> {
+        let (plan, layout) = Self::plan_capacity(cap, config)?;
+        let arena = Arena::new(ctx, plan, config.memory_budget)?;
         let id = |a: &Arena, n: &str| a.id(n);
         let ids = Ids {
             cameras: id(&arena, "data.cameras")?,
@@ -212,48 +259,6 @@ impl GpuScene {
             render_params: id(&arena, "batch.render_params")?,
             staging: id(&arena, "staging")?,
         };
-
-        // Frames: cameras, RGBA8 pixels (as loaded: sRGB-encoded), z-depth (0 = none).
-        let mut cams = Vec::new();
-        let mut pixels: Vec<u8> = Vec::new();
-        let mut depth: Vec<f32> = Vec::new();
-        let mut frames = Vec::new();
-        let mut train = Vec::new();
-        for (i, f) in scene.frames.iter().enumerate() {
-            let first = (pixels.len() / 4) as u32;
-            cams.extend_from_slice(&k_rays::camera_words(&f.intrinsics, &f.pose, first));
-            for px in f.image.data.chunks_exact(3) {
-                pixels.extend(px.iter().map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8));
-                pixels.push(255);
-            }
-            match &f.depth {
-                Some(d) => depth.extend(d.iter().map(|&z| if z.is_finite() && z > 0.0 { z } else { 0.0 })),
-                None => depth.extend(std::iter::repeat_n(0.0, f.image.pixels())),
-            }
-            frames.push((f.image.width, f.image.height, first));
-            if f.split == Split::Train {
-                train.push(i as u32);
-            }
-        }
-        if train.is_empty() {
-            return Err(Error::Data {
-                file: scene.root.display().to_string(),
-                field: "split".into(),
-                msg: "no training frames".into(),
-            });
-        }
-        let st = ids.staging;
-        let put = |arena: &mut Arena, id: BufferId, bytes: &[u8]| {
-            let dst = arena.slice(id);
-            arena.upload(st, dst, bytes)
-        };
-        put(&mut arena, ids.cameras, &cams.iter().flat_map(|v| v.to_le_bytes()).collect::<Vec<u8>>())?;
-        put(&mut arena, ids.pixels, &pixels)?;
-        put(&mut arena, ids.depth, &depth.iter().flat_map(|v| v.to_le_bytes()).collect::<Vec<u8>>())?;
-        put(&mut arena, ids.train_frames, &train.iter().flat_map(|v| v.to_le_bytes()).collect::<Vec<u8>>())?;
-        let table = k_enc::level_table(&layout.levels, 0);
-        put(&mut arena, ids.levels, &table.iter().flat_map(|v| v.to_le_bytes()).collect::<Vec<u8>>())?;
-        put(&mut arena, ids.params, &init_params.iter().flat_map(|v| v.to_le_bytes()).collect::<Vec<u8>>())?;
 
         let (r, s) = (config.rays_per_step, config.samples_per_ray);
         let n = r * s;
@@ -417,6 +422,7 @@ impl GpuScene {
                 "reduce_partials",
             )?,
         };
+        let param_capacity = layout.param_floats;
         let mut gs = GpuScene {
             train: None,
             render: Vec::new(),
@@ -429,13 +435,149 @@ impl GpuScene {
             ctx: ctx.clone(),
             layout,
             config: *config,
-            norm: Normalization::of(scene),
-            frames,
-            n_train: train.len() as u32,
-            prior: airlight_prior,
+            norm: Normalization { centre: [0.0; 3], radius: 1.0, near: 0.01, far: 20.0 },
+            frames: Vec::new(),
+            n_train: 0,
+            prior: [0.0; 3],
+            capacity: cap,
+            new_camera: None,
+            param_capacity,
+            steps_done: 0,
         };
+        let table = k_enc::level_table(&gs.layout.levels, 0);
+        gs.upload(gs.ids.levels, &table.iter().flat_map(|v| v.to_le_bytes()).collect::<Vec<u8>>())?;
         gs.clear_optimizer()?;
         Ok(gs)
+    }
+
+    fn upload(&mut self, id: BufferId, bytes: &[u8]) -> Result<()> {
+        let dst = self.arena.slice(id).sub(0, bytes.len() as u64);
+        self.arena.upload(self.ids.staging, dst, bytes)
+    }
+
+    /// What the buffers were sized for.
+    pub fn capacity(&self) -> Capacity {
+        self.capacity
+    }
+
+    /// Uploads the frames of `scene` (cameras, pixels, depth, the training list) and sets the
+    /// sampler's normalisation from them. Recorded programs are dropped (they carry the
+    /// normalisation) and recorded again on next use.
+    pub fn set_frames(&mut self, scene: &Scene) -> Result<()> {
+        let cap = self.capacity;
+        let bad = |m: String| Err(Error::Config(m));
+        if scene.frames.len() as u64 > u64::from(cap.frames) || scene.pixel_count() > cap.pixels {
+            return bad(format!(
+                "{} frames of {} pixels do not fit a scene made for {} frames of {} pixels",
+                scene.frames.len(),
+                scene.pixel_count(),
+                cap.frames,
+                cap.pixels
+            ));
+        }
+        if let Some(f) = scene.frames.iter().find(|f| f.image.width > cap.max_size.0 || f.image.height > cap.max_size.1)
+        {
+            return bad(format!(
+                "frame {} is {}x{}, larger than the scene's maximum {}x{}",
+                f.stem, f.image.width, f.image.height, cap.max_size.0, cap.max_size.1
+            ));
+        }
+        // Frames: cameras, RGBA8 pixels (as loaded: sRGB-encoded), z-depth (0 = none).
+        let mut cams = Vec::new();
+        let mut pixels: Vec<u8> = Vec::new();
+        let mut depth: Vec<f32> = Vec::new();
+        let mut frames = Vec::new();
+        let mut train = Vec::new();
+        for (i, f) in scene.frames.iter().enumerate() {
+            let first = (pixels.len() / 4) as u32;
+            cams.extend_from_slice(&k_rays::camera_words(&f.intrinsics, &f.pose, first));
+            for px in f.image.data.chunks_exact(3) {
+                pixels.extend(px.iter().map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8));
+                pixels.push(255);
+            }
+            match &f.depth {
+                Some(d) => depth.extend(d.iter().map(|&z| if z.is_finite() && z > 0.0 { z } else { 0.0 })),
+                None => depth.extend(std::iter::repeat_n(0.0, f.image.pixels())),
+            }
+            frames.push((f.image.width, f.image.height, first));
+            if f.split == Split::Train {
+                train.push(i as u32);
+            }
+        }
+        if train.is_empty() {
+            return Err(Error::Data {
+                file: scene.root.display().to_string(),
+                field: "split".into(),
+                msg: "no training frames".into(),
+            });
+        }
+        self.upload(self.ids.cameras, &cams.iter().flat_map(|v| v.to_le_bytes()).collect::<Vec<u8>>())?;
+        self.upload(self.ids.pixels, &pixels)?;
+        self.upload(self.ids.depth, &depth.iter().flat_map(|v| v.to_le_bytes()).collect::<Vec<u8>>())?;
+        self.upload(self.ids.train_frames, &train.iter().flat_map(|v| v.to_le_bytes()).collect::<Vec<u8>>())?;
+        self.norm = Normalization::of(scene);
+        self.frames = frames;
+        self.n_train = train.len() as u32;
+        self.train = None;
+        self.render.clear();
+        Ok(())
+    }
+
+    /// Uploads parameters (for the current layout), sets the airlight prior and clears the
+    /// optimiser.
+    pub fn set_params(&mut self, params: &[f32], airlight_prior: [f64; 3]) -> Result<()> {
+        if params.len() != self.layout.param_floats as usize {
+            return Err(Error::Config(format!("{} parameters for {}", params.len(), self.layout.param_floats)));
+        }
+        self.upload(self.ids.params, &params.iter().flat_map(|v| v.to_le_bytes()).collect::<Vec<u8>>())?;
+        self.prior = airlight_prior;
+        self.train = None;
+        self.render.clear();
+        self.clear_optimizer()
+    }
+
+    /// Switches the medium model on buffers planned for a larger one (the `field` layout holds
+    /// every other): re-binds the medium kernels and the optimiser, allocates no memory.
+    pub fn set_medium(&mut self, medium: crate::model::MediumKind) -> Result<()> {
+        let mut field = self.config.field;
+        field.medium = medium;
+        let layout = field.layout()?;
+        if layout.param_floats > self.param_capacity {
+            return Err(Error::Config(format!(
+                "the {medium:?} medium needs {} parameters; this scene was made for {}",
+                layout.param_floats, self.param_capacity
+            )));
+        }
+        let ctx = self.ctx.clone();
+        let s = self.config.samples_per_ray;
+        let head = self.kernels.head.slices.clone();
+        let head_backward = self.kernels.head_backward.slices.clone();
+        self.kernels.head =
+            BoundKernel::new(&ctx, ctx.pipeline(&k_head::DECL, &k_head::spec(s, medium))?, &head, "field_head")?;
+        self.kernels.head_backward = BoundKernel::new(
+            &ctx,
+            ctx.pipeline(k_headb::decl(ctx.caps().float32_atomic_add), &k_headb::spec(s, medium))?,
+            &head_backward,
+            "field_head_backward",
+        )?;
+        self.adam = Adam::new(&ctx, self.config.adam, layout.param_floats, &self.adam_buffers())?;
+        self.config.field = field;
+        self.layout = layout;
+        self.train = None;
+        self.render.clear();
+        Ok(())
+    }
+
+    fn adam_buffers(&self) -> AdamBuffers {
+        let sl = |id: BufferId| self.arena.slice(id);
+        AdamBuffers {
+            params: sl(self.ids.params),
+            grads: sl(self.ids.grads),
+            adam_m: sl(self.ids.adam_m),
+            adam_v: sl(self.ids.adam_v),
+            norm_partials: sl(self.ids.norm_partials),
+            state: sl(self.ids.state),
+        }
     }
 
     /// Zeroes gradients, moments and the optimiser state.
@@ -450,7 +592,14 @@ impl GpuScene {
             }
             Ok(())
         })?;
-        p.run()
+        p.run()?;
+        self.steps_done = 0;
+        Ok(())
+    }
+
+    /// Optimiser steps applied so far (as of the last submit, clear or restore).
+    pub fn steps_done(&self) -> u32 {
+        self.steps_done
     }
 
     fn sampler_push(&self, seed: u32) -> k_rays::Push {
@@ -604,6 +753,7 @@ impl GpuScene {
         }
         let sb = r * RAY_OUT * 4;
         let state = optim_schedule::State::from_bytes(&m[sb..sb + optim_schedule::STATE_BYTES as usize]);
+        self.steps_done = state.step;
         Ok(StepReport { loss: loss / r as f64, rgb_mse: mse / r as f64, state })
     }
 
@@ -617,6 +767,54 @@ impl GpuScene {
     /// the chunk's frame and first ray into mapped memory.
     pub fn render_frame(&mut self, index: usize, fog_scale: f32) -> Result<RenderedFrame> {
         let (w, h, _) = *self.frames.get(index).ok_or_else(|| Error::Config(format!("no frame {index}")))?;
+        let mut ray_out = vec![0.0f32; (w * h) as usize * RAY_OUT];
+        self.render_into(index as u32, fog_scale, &mut |p, o| {
+            ray_out[p * RAY_OUT..(p + 1) * RAY_OUT].copy_from_slice(o);
+        })?;
+        Ok(RenderedFrame { width: w, height: h, ray_out })
+    }
+
+    /// Places a new camera in the slot reserved for it (after the frames' slots); render it with
+    /// [`GpuScene::render_into`] at index [`GpuScene::new_camera_slot`].
+    pub fn set_new_camera(
+        &mut self,
+        intr: &crate::data::camera::Intrinsics,
+        pose: &crate::data::camera::Pose,
+    ) -> Result<()> {
+        let (mw, mh) = self.capacity.max_size;
+        if intr.width == 0 || intr.height == 0 || intr.width > mw || intr.height > mh {
+            return Err(Error::Config(format!(
+                "a new camera of {}x{} does not fit the scene's maximum {mw}x{mh}",
+                intr.width, intr.height
+            )));
+        }
+        crate::data::camera::check_pose(pose).map_err(Error::Config)?;
+        // The renderer reads (and ignores) a pixel per ray: point it at the first frame's.
+        let words = k_rays::camera_words(intr, pose, 0);
+        let at = u64::from(self.new_camera_slot()) * k_rays::CAM as u64 * F32;
+        let dst = self.arena.slice(self.ids.cameras).sub(at, k_rays::CAM as u64 * F32);
+        let bytes: Vec<u8> = words.iter().flat_map(|v| v.to_le_bytes()).collect();
+        self.arena.upload(self.ids.staging, dst, &bytes)?;
+        self.new_camera = Some((intr.width, intr.height));
+        Ok(())
+    }
+
+    /// Camera index of the new-camera slot.
+    pub fn new_camera_slot(&self) -> u32 {
+        self.capacity.frames
+    }
+
+    /// Renders every pixel of camera `index` (a frame, or [`GpuScene::new_camera_slot`]) with
+    /// the medium scaled by `fog_scale`, handing `sink` each pixel's index and its RAY_OUT
+    /// floats straight from mapped memory (nothing allocated per chunk).
+    pub fn render_into(&mut self, index: u32, fog_scale: f32, sink: &mut dyn FnMut(usize, &[f32])) -> Result<()> {
+        let (w, h) = if index == self.new_camera_slot() {
+            self.new_camera.ok_or_else(|| Error::Config("no new camera was set".into()))?
+        } else {
+            let (w, h, _) =
+                *self.frames.get(index as usize).ok_or_else(|| Error::Config(format!("no frame {index}")))?;
+            (w, h)
+        };
         let r = self.config.rays_per_step;
         let total = w * h;
         let out = self.arena.slice(self.ids.ray_out);
@@ -636,22 +834,24 @@ impl GpuScene {
             self.render.push((key, prog));
         }
         let slot = self.render.iter().position(|(k, _)| *k == key).unwrap_or(0);
-        let mut ray_out = vec![0.0f32; total as usize * RAY_OUT];
         let mut first = 0u32;
+        let mut px = [0.0f32; RAY_OUT];
         while first < total {
             let p = params_at as usize;
-            self.arena.mapped_mut(self.ids.staging)?[p..p + 16]
-                .copy_from_slice(&k_rays::render_params(index as u32, first));
+            self.arena.mapped_mut(self.ids.staging)?[p..p + 16].copy_from_slice(&k_rays::render_params(index, first));
             self.render[slot].1.run()?;
             let m = self.arena.mapped(self.ids.staging)?;
             let n = (total - first).min(r) as usize;
-            for k in 0..n * RAY_OUT {
-                let i = first as usize * RAY_OUT + k;
-                ray_out[i] = f32::from_le_bytes([m[4 * k], m[4 * k + 1], m[4 * k + 2], m[4 * k + 3]]);
+            for ray in 0..n {
+                for (k, v) in px.iter_mut().enumerate() {
+                    let b = 4 * (ray * RAY_OUT + k);
+                    *v = f32::from_le_bytes([m[b], m[b + 1], m[b + 2], m[b + 3]]);
+                }
+                sink(first as usize + ray, &px);
             }
             first += r;
         }
-        Ok(RenderedFrame { width: w, height: h, ray_out })
+        Ok(())
     }
 
     /// Downloads the parameters.
@@ -713,6 +913,8 @@ impl GpuScene {
             self.arena.upload_f32(st, dst, v)?;
         }
         let dst = self.arena.slice(self.ids.state).sub(0, optim_schedule::STATE_BYTES);
-        self.arena.upload(st, dst, &s.state)
+        self.arena.upload(st, dst, &s.state)?;
+        self.steps_done = optim_schedule::State::from_bytes(&s.state).step;
+        Ok(())
     }
 }

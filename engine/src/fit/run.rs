@@ -322,8 +322,62 @@ pub fn fit(
     config: &FitConfig,
     progress: &mut dyn FnMut(&Progress) -> Control,
 ) -> Result<Fitted> {
-    config.validate()?;
-    let layout = config.field.layout()?;
+    let mut gpu = GpuScene::create(ctx, super::gpu_scene::Capacity::of(scene), config)?;
+    let init = initialise(&mut gpu, scene)?;
+    let end = train(&mut gpu, config.steps, config.time_limit_s, progress)?;
+    Ok(Fitted { gpu, outcome: FitOutcome::new(end, init) })
+}
+
+/// What [`initialise`] estimated from the data.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Initialisation {
+    /// Initial sigma_p (scene units).
+    pub sigma_init: f64,
+    /// The multi-view estimate, if the scene allowed one.
+    pub sigma_multiview: Option<f64>,
+    /// The dark-channel estimate.
+    pub sigma_dcp: f64,
+    /// The airlight prior, input encoding.
+    pub airlight_prior: [f64; 3],
+}
+
+/// How a [`train`] call ended.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrainEnd {
+    /// Last progress.
+    pub last: Progress,
+    /// Seconds of the call.
+    pub seconds: f64,
+    /// The callback cancelled.
+    pub cancelled: bool,
+    /// The time limit stopped it.
+    pub time_limited: bool,
+}
+
+impl FitOutcome {
+    /// From a training run and the initialisation it started from.
+    pub fn new(end: TrainEnd, init: Initialisation) -> FitOutcome {
+        FitOutcome {
+            steps: end.last.step,
+            skipped: end.last.skipped,
+            seconds: end.seconds,
+            cancelled: end.cancelled,
+            time_limited: end.time_limited,
+            last: end.last,
+            sigma_init: init.sigma_init,
+            sigma_multiview: init.sigma_multiview,
+            sigma_dcp: init.sigma_dcp,
+            airlight_prior: init.airlight_prior,
+        }
+    }
+}
+
+/// Uploads `scene`'s frames to `gpu` and starts its parameters from the data (METHOD.md 2b):
+/// the dark-channel airlight, the multi-view sigma_p and, for the field medium, its per-vertex
+/// estimates. Clears the optimiser. Allocates no device memory.
+pub fn initialise(gpu: &mut GpuScene, scene: &Scene) -> Result<Initialisation> {
+    let config = gpu.config;
+    let layout = gpu.layout.clone();
     let norm = super::Normalization::of(scene);
     let (a_space, sigma_dcp) = fog_prior(scene, norm.radius, config.color_space);
     // Computed once: the global estimate and, for the field medium, its per-vertex start.
@@ -342,16 +396,32 @@ pub fn fit(
             *v = s.max(1e-8).ln() as f32;
         }
     }
-    let mut gpu = GpuScene::new(ctx, scene, config, &params, a_space)?;
+    gpu.set_frames(scene)?;
+    gpu.set_params(&params, a_space)?;
+    Ok(Initialisation { sigma_init, sigma_multiview, sigma_dcp, airlight_prior: a_enc })
+}
+
+/// Trains until the optimiser has applied `until_step` steps in all (or `time_limit_s` seconds
+/// pass, 0 = none, or `progress` cancels). Calling it again continues where it stopped. The
+/// loop allocates nothing.
+pub fn train(
+    gpu: &mut GpuScene,
+    until_step: u32,
+    time_limit_s: f64,
+    progress: &mut dyn FnMut(&Progress) -> Control,
+) -> Result<TrainEnd> {
     gpu.prepare_training()?;
+    let per_submit = gpu.config.steps_per_submit;
     let start = Instant::now();
-    let mut last = Progress { step: 0, steps: config.steps, loss: f64::NAN, psnr: f64::NAN, seconds: 0.0, skipped: 0 };
+    let first = gpu.steps_done();
+    let mut last =
+        Progress { step: first, steps: until_step, loss: f64::NAN, psnr: f64::NAN, seconds: 0.0, skipped: 0 };
     let (mut cancelled, mut time_limited) = (false, false);
-    while last.step < config.steps {
+    while last.step < until_step {
         let StepReport { loss, rgb_mse, state } = gpu.run_steps()?;
         last = Progress {
             step: state.step,
-            steps: config.steps,
+            steps: until_step,
             loss,
             psnr: -10.0 * rgb_mse.max(1e-12).log10(),
             seconds: start.elapsed().as_secs_f64(),
@@ -361,30 +431,18 @@ pub fn fit(
             cancelled = true;
             break;
         }
-        if config.time_limit_s > 0.0 && last.seconds >= config.time_limit_s {
+        if time_limit_s > 0.0 && last.seconds >= time_limit_s {
             time_limited = true;
             break;
         }
-        if state.step == 0 && state.skipped >= 3 * config.steps_per_submit {
+        if state.step == first && state.skipped >= 3 * per_submit {
             return Err(crate::Error::Config(format!(
                 "every step so far had non-finite gradients ({} skipped): lower the learning rate",
                 state.skipped
             )));
         }
     }
-    let outcome = FitOutcome {
-        steps: last.step,
-        skipped: last.skipped,
-        seconds: start.elapsed().as_secs_f64(),
-        cancelled,
-        time_limited,
-        last,
-        sigma_init,
-        sigma_multiview,
-        sigma_dcp,
-        airlight_prior: a_enc,
-    };
-    Ok(Fitted { gpu, outcome })
+    Ok(TrainEnd { last, seconds: start.elapsed().as_secs_f64(), cancelled, time_limited })
 }
 
 /// Optical depth across the scene radius below which fog is not worth modelling (it changes

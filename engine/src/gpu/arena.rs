@@ -32,6 +32,13 @@ pub struct BufferDesc {
     pub kind: BufferKind,
 }
 
+impl BufferDesc {
+    /// Bytes as allocated (rounded up to 256).
+    pub fn allocated(&self) -> u64 {
+        aligned(self.size)
+    }
+}
+
 /// The itemised list of buffers a scene needs. Pure data: computed from a config on the CPU,
 /// checked before any allocation.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
@@ -190,6 +197,7 @@ impl Arena {
         // SAFETY: valid device and create info.
         let buffer = unsafe { dev.create_buffer(&info, None) }.vk("vkCreateBuffer")?;
         count_object();
+        super::count_buffer();
         // SAFETY: buffer was just created on this device.
         let requirements = unsafe { dev.get_buffer_memory_requirements(buffer) };
         let mut guard = self.allocator.lock().map_err(|_| Error::Config("allocator mutex poisoned".into()))?;

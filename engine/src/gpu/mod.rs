@@ -67,3 +67,15 @@ pub fn objects_created() -> u64 {
 pub(crate) fn count_object() {
     OBJECTS_CREATED.fetch_add(1, Ordering::Relaxed);
 }
+
+static BUFFERS_ALLOCATED: AtomicU64 = AtomicU64::new(0);
+
+/// Device buffers allocated so far (by arenas, at creation), process-wide: unchanged by
+/// anything a scene does after it was created.
+pub fn buffers_allocated() -> u64 {
+    BUFFERS_ALLOCATED.load(Ordering::Relaxed)
+}
+
+pub(crate) fn count_buffer() {
+    BUFFERS_ALLOCATED.fetch_add(1, Ordering::Relaxed);
+}

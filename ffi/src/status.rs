@@ -1,0 +1,178 @@
+//! Status codes, the thread-local last error and the boundary guard every entry point runs in.
+
+use std::cell::RefCell;
+use std::ffi::{c_char, CString};
+use std::panic::{catch_unwind, AssertUnwindSafe};
+
+/// Result of a call (`snf_status` in the header).
+pub type SnfStatus = i32;
+
+/// Success.
+pub const SNF_OK: SnfStatus = 0;
+/// The progress callback cancelled.
+pub const SNF_CANCELLED: SnfStatus = 1;
+/// Null pointer, wrong struct_size, out-of-range value.
+pub const SNF_ERROR_INVALID_ARGUMENT: SnfStatus = -1;
+/// Footprint over the budget or the device's limits.
+pub const SNF_ERROR_OUT_OF_BUDGET: SnfStatus = -2;
+/// An output buffer is too small.
+pub const SNF_ERROR_BUFFER_TOO_SMALL: SnfStatus = -3;
+/// Input data cannot be used.
+pub const SNF_ERROR_DATA: SnfStatus = -4;
+/// File input or output failed.
+pub const SNF_ERROR_IO: SnfStatus = -5;
+/// A Vulkan call failed or a feature is missing.
+pub const SNF_ERROR_DEVICE: SnfStatus = -6;
+/// The device was lost.
+pub const SNF_ERROR_DEVICE_LOST: SnfStatus = -7;
+/// No loader or no matching device.
+pub const SNF_ERROR_NO_DEVICE: SnfStatus = -8;
+/// A caught panic.
+pub const SNF_ERROR_INTERNAL: SnfStatus = -9;
+
+/// Every status with its name, in header order.
+pub const NAMES: [(SnfStatus, &str); 11] = [
+    (SNF_OK, "SNF_OK"),
+    (SNF_CANCELLED, "SNF_CANCELLED"),
+    (SNF_ERROR_INVALID_ARGUMENT, "SNF_ERROR_INVALID_ARGUMENT"),
+    (SNF_ERROR_OUT_OF_BUDGET, "SNF_ERROR_OUT_OF_BUDGET"),
+    (SNF_ERROR_BUFFER_TOO_SMALL, "SNF_ERROR_BUFFER_TOO_SMALL"),
+    (SNF_ERROR_DATA, "SNF_ERROR_DATA"),
+    (SNF_ERROR_IO, "SNF_ERROR_IO"),
+    (SNF_ERROR_DEVICE, "SNF_ERROR_DEVICE"),
+    (SNF_ERROR_DEVICE_LOST, "SNF_ERROR_DEVICE_LOST"),
+    (SNF_ERROR_NO_DEVICE, "SNF_ERROR_NO_DEVICE"),
+    (SNF_ERROR_INTERNAL, "SNF_ERROR_INTERNAL"),
+];
+
+/// A failed call: its status and message.
+#[derive(Debug)]
+pub struct Failure {
+    /// Negative status.
+    pub status: SnfStatus,
+    /// What went wrong, naming the argument or field.
+    pub message: String,
+}
+
+/// Shorthand for the results of the entry points' bodies.
+pub type Outcome<T = SnfStatus> = Result<T, Failure>;
+
+/// An invalid-argument failure.
+pub fn invalid(message: impl Into<String>) -> Failure {
+    Failure { status: SNF_ERROR_INVALID_ARGUMENT, message: message.into() }
+}
+
+impl From<scatternerf::Error> for Failure {
+    fn from(e: scatternerf::Error) -> Self {
+        use scatternerf::Error as E;
+        let status = match &e {
+            E::Loader(_) | E::NoDevice(_) => SNF_ERROR_NO_DEVICE,
+            E::DeviceLost { .. } => SNF_ERROR_DEVICE_LOST,
+            E::Vulkan { .. } | E::Unsupported(_) | E::Allocation { .. } => SNF_ERROR_DEVICE,
+            E::OverBudget { .. } | E::BufferLimit { .. } => SNF_ERROR_OUT_OF_BUDGET,
+            E::Data { .. } => SNF_ERROR_DATA,
+            E::Config(_) => SNF_ERROR_INVALID_ARGUMENT,
+            E::UnknownBuffer(_) => SNF_ERROR_INTERNAL,
+        };
+        Failure { status, message: e.to_string() }
+    }
+}
+
+thread_local! {
+    static LAST_ERROR: RefCell<CString> = RefCell::new(CString::default());
+}
+
+fn set_last_error(message: &str) {
+    let c = CString::new(message.replace('\0', " ")).unwrap_or_default();
+    LAST_ERROR.with(|e| *e.borrow_mut() = c);
+}
+
+/// The calling thread's last error message (valid until its next call into the library).
+pub fn last_error_ptr() -> *const c_char {
+    LAST_ERROR.with(|e| e.borrow().as_ptr())
+}
+
+/// Runs an entry point's body: records its error message, turns a panic into
+/// `SNF_ERROR_INTERNAL`, so that nothing unwinds into the caller.
+pub fn guard(body: impl FnOnce() -> Outcome) -> SnfStatus {
+    match catch_unwind(AssertUnwindSafe(body)) {
+        Ok(Ok(status)) => {
+            set_last_error("");
+            status
+        }
+        Ok(Err(f)) => {
+            set_last_error(&f.message);
+            f.status
+        }
+        Err(panic) => {
+            let what = panic
+                .downcast_ref::<&str>()
+                .map(|s| s.to_string())
+                .or_else(|| panic.downcast_ref::<String>().cloned())
+                .unwrap_or_else(|| "unknown panic".into());
+            set_last_error(&format!("internal error (please report): {what}"));
+            SNF_ERROR_INTERNAL
+        }
+    }
+}
+
+/// Checks a pointer to a struct that begins with `struct_size` and returns the struct.
+///
+/// # Safety
+/// `ptr` is null or points to at least 4 readable bytes, and to a `T` when its first word is
+/// `size_of::<T>()`.
+pub unsafe fn sized_ref<'a, T>(ptr: *const T, what: &str) -> Outcome<&'a T> {
+    if ptr.is_null() {
+        return Err(invalid(format!("{what} is NULL")));
+    }
+    // SAFETY: non-null; the caller promises the leading word is readable.
+    let size = unsafe { ptr.cast::<u32>().read_unaligned() };
+    if size as usize != std::mem::size_of::<T>() {
+        return Err(invalid(format!(
+            "{what}->struct_size is {size}, expected {} (rebuild against this scatternerf.h)",
+            std::mem::size_of::<T>()
+        )));
+    }
+    if ptr.align_offset(std::mem::align_of::<T>()) != 0 {
+        return Err(invalid(format!("{what} is not aligned")));
+    }
+    // SAFETY: the size matches the struct, so the caller's object is a T.
+    Ok(unsafe { &*ptr })
+}
+
+/// As [`sized_ref`], for an output struct.
+///
+/// # Safety
+/// As [`sized_ref`], and the `T` is writable.
+pub unsafe fn sized_mut<'a, T>(ptr: *mut T, what: &str) -> Outcome<&'a mut T> {
+    // SAFETY: forwarded contract.
+    unsafe { sized_ref(ptr.cast_const(), what)? };
+    // SAFETY: checked above; the caller promises it is writable.
+    Ok(unsafe { &mut *ptr })
+}
+
+/// A non-null output pointer.
+///
+/// # Safety
+/// `ptr` is null or points to a writable `T`.
+pub unsafe fn out_ptr<'a, T>(ptr: *mut T, what: &str) -> Outcome<&'a mut T> {
+    if ptr.is_null() {
+        return Err(invalid(format!("{what} is NULL")));
+    }
+    if ptr.align_offset(std::mem::align_of::<T>()) != 0 {
+        return Err(invalid(format!("{what} is not aligned")));
+    }
+    // SAFETY: non-null and aligned; the C contract is that output pointers are writable.
+    Ok(unsafe { &mut *ptr })
+}
+
+/// Copies `s` into a fixed C char array, truncated and NUL-terminated.
+pub fn write_c_string(dst: &mut [c_char], s: &str) {
+    let n = s.len().min(dst.len().saturating_sub(1));
+    for (d, b) in dst.iter_mut().zip(s.as_bytes()[..n].iter()) {
+        *d = *b as c_char;
+    }
+    if let Some(end) = dst.get_mut(n) {
+        *end = 0;
+    }
+}

@@ -1,0 +1,321 @@
+//! The `repr(C)` structs of `include/scatternerf.h`, field for field (a test compiles the
+//! header and compares every size and offset).
+#![allow(non_camel_case_types)]
+
+use std::ffi::{c_char, c_int, c_void};
+
+/// `snf_counters`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy)]
+pub struct snf_counters {
+    /// sizeof.
+    pub struct_size: u32,
+    /// Zero.
+    pub reserved: u32,
+    /// Vulkan objects and device allocations created by the process.
+    pub vulkan_objects: u64,
+    /// Device buffers allocated by the process.
+    pub device_buffers: u64,
+}
+
+/// `snf_device_info`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy)]
+pub struct snf_device_info {
+    /// sizeof.
+    pub struct_size: u32,
+    /// SNF_DEVICE_*.
+    pub kind: u32,
+    /// NUL-terminated name.
+    pub name: [c_char; 256],
+}
+
+/// `snf_engine_config`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy)]
+pub struct snf_engine_config {
+    /// sizeof.
+    pub struct_size: u32,
+    /// Device index or -1.
+    pub device_index: i32,
+    /// Device name substring or NULL.
+    pub device_name: *const c_char,
+    /// SNF_ENGINE_* bits.
+    pub flags: u32,
+    /// Zero.
+    pub reserved: u32,
+}
+
+/// `snf_scene_config`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy)]
+pub struct snf_scene_config {
+    /// sizeof.
+    pub struct_size: u32,
+    /// Frames the scene can hold.
+    pub max_frames: u32,
+    /// Largest width.
+    pub max_width: u32,
+    /// Largest height.
+    pub max_height: u32,
+    /// Bytes (0: default).
+    pub memory_budget: u64,
+    /// SNF_MEDIUM_*.
+    pub medium: u32,
+    /// SNF_COMPOSITE_*.
+    pub composite: u32,
+    /// Rays per step (0: default).
+    pub rays_per_step: u32,
+    /// Samples per ray (0: default).
+    pub samples_per_ray: u32,
+    /// Learning-rate decay steps (0: default).
+    pub lr_decay_steps: u32,
+    /// Hash-grid levels (0: default).
+    pub grid_levels: u32,
+    /// log2 table size (0: default).
+    pub grid_log2_table: u32,
+    /// Finest resolution (0: default).
+    pub grid_max_resolution: u32,
+    /// MLP width (0: default).
+    pub mlp_width: u32,
+    /// Zero.
+    pub reserved: u32,
+    /// Seed (0: 1).
+    pub seed: u64,
+}
+
+/// Most footprint items.
+pub const SNF_FOOTPRINT_MAX_ITEMS: usize = 48;
+
+/// `snf_footprint_item`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy)]
+pub struct snf_footprint_item {
+    /// NUL-terminated buffer name.
+    pub name: [c_char; 40],
+    /// Bytes.
+    pub bytes: u64,
+}
+
+/// `snf_footprint`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy)]
+pub struct snf_footprint {
+    /// sizeof.
+    pub struct_size: u32,
+    /// Items filled.
+    pub item_count: u32,
+    /// Sum of the items.
+    pub total_bytes: u64,
+    /// Budget checked against.
+    pub budget_bytes: u64,
+    /// The buffers.
+    pub items: [snf_footprint_item; SNF_FOOTPRINT_MAX_ITEMS],
+}
+
+/// `snf_image`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy)]
+pub struct snf_image {
+    /// SNF_FORMAT_*.
+    pub format: u32,
+    /// Pixels.
+    pub width: u32,
+    /// Pixels.
+    pub height: u32,
+    /// Zero.
+    pub reserved: u32,
+    /// Bytes per row (0: packed).
+    pub row_stride: usize,
+    /// First pixel or NULL.
+    pub data: *mut c_void,
+}
+
+/// `snf_camera`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy)]
+pub struct snf_camera {
+    /// sizeof.
+    pub struct_size: u32,
+    /// Pixels.
+    pub width: u32,
+    /// Pixels.
+    pub height: u32,
+    /// Zero.
+    pub reserved: u32,
+    /// Focal length x.
+    pub fx: f64,
+    /// Focal length y.
+    pub fy: f64,
+    /// Principal point x.
+    pub cx: f64,
+    /// Principal point y.
+    pub cy: f64,
+    /// Radial 1.
+    pub k1: f64,
+    /// Radial 2.
+    pub k2: f64,
+    /// Tangential 1.
+    pub p1: f64,
+    /// Tangential 2.
+    pub p2: f64,
+    /// Camera-to-world, row-major, OpenGL.
+    pub pose: [f64; 16],
+}
+
+/// `snf_frame`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy)]
+pub struct snf_frame {
+    /// sizeof.
+    pub struct_size: u32,
+    /// SNF_FRAME_* bits.
+    pub flags: u32,
+    /// Camera.
+    pub camera: snf_camera,
+    /// Colour.
+    pub image: snf_image,
+    /// Optional depth.
+    pub depth: snf_image,
+}
+
+/// `snf_progress`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy)]
+pub struct snf_progress {
+    /// Steps applied.
+    pub step: u32,
+    /// Step the call runs to.
+    pub steps: u32,
+    /// Batch loss.
+    pub loss: f64,
+    /// Batch PSNR.
+    pub psnr: f64,
+    /// Seconds.
+    pub seconds: f64,
+    /// Skipped steps.
+    pub skipped: u32,
+    /// Zero.
+    pub reserved: u32,
+}
+
+/// `snf_progress_fn`.
+pub type snf_progress_fn = Option<unsafe extern "C" fn(*const snf_progress, *mut c_void) -> c_int>;
+
+/// `snf_fit_options`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy)]
+pub struct snf_fit_options {
+    /// sizeof.
+    pub struct_size: u32,
+    /// Steps in this call.
+    pub steps: u32,
+    /// Seconds (0: none).
+    pub time_limit_s: f64,
+    /// Callback or NULL.
+    pub progress: snf_progress_fn,
+    /// Callback argument.
+    pub user_data: *mut c_void,
+}
+
+/// `snf_fit_result`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy)]
+pub struct snf_fit_result {
+    /// sizeof.
+    pub struct_size: u32,
+    /// Steps in all.
+    pub steps: u32,
+    /// Skipped in all.
+    pub skipped: u32,
+    /// 1 when cancelled.
+    pub cancelled: u32,
+    /// Seconds of the call.
+    pub seconds: f64,
+    /// Last loss.
+    pub loss: f64,
+    /// Last PSNR.
+    pub psnr: f64,
+}
+
+/// `snf_render_request`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy)]
+pub struct snf_render_request {
+    /// sizeof.
+    pub struct_size: u32,
+    /// Frame index or -1.
+    pub frame: i32,
+    /// New camera when frame is -1.
+    pub camera: *const snf_camera,
+    /// Medium scale.
+    pub fog_scale: f32,
+    /// Zero.
+    pub reserved: u32,
+}
+
+/// `snf_render_output`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy)]
+pub struct snf_render_output {
+    /// sizeof.
+    pub struct_size: u32,
+    /// Zero.
+    pub reserved: u32,
+    /// Clear scene.
+    pub dehazed: snf_image,
+    /// Foggy at fog_scale.
+    pub foggy: snf_image,
+    /// z-depth.
+    pub depth: snf_image,
+    /// Transmission.
+    pub transmission: snf_image,
+}
+
+/// `snf_fog_estimate`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy)]
+pub struct snf_fog_estimate {
+    /// sizeof.
+    pub struct_size: u32,
+    /// SNF_MEDIUM_*.
+    pub medium: u32,
+    /// Extinction.
+    pub sigma_p: f64,
+    /// sRGB airlight.
+    pub airlight: [f64; 3],
+    /// 3 / sigma_p.
+    pub visibility: f64,
+}
+
+/// Every struct's size and field offsets, as the layout test compares them with the header's.
+pub fn layout_table() -> Vec<(String, usize)> {
+    use std::mem::{offset_of, size_of};
+    macro_rules! rows {
+        ($($t:ident { $($f:ident),* })*) => {{
+            let mut v = Vec::new();
+            $(
+                v.push((format!("sizeof {}", stringify!($t)), size_of::<$t>()));
+                $( v.push((format!("{}.{}", stringify!($t), stringify!($f)), offset_of!($t, $f))); )*
+            )*
+            v
+        }};
+    }
+    rows! {
+        snf_counters { vulkan_objects, device_buffers }
+        snf_device_info { kind, name }
+        snf_engine_config { device_index, device_name, flags }
+        snf_scene_config { max_frames, max_width, max_height, memory_budget, medium, composite, rays_per_step, samples_per_ray, lr_decay_steps, grid_levels, grid_log2_table, grid_max_resolution, mlp_width, seed }
+        snf_footprint_item { name, bytes }
+        snf_footprint { item_count, total_bytes, budget_bytes, items }
+        snf_image { format, width, height, row_stride, data }
+        snf_camera { width, height, fx, fy, cx, cy, k1, k2, p1, p2, pose }
+        snf_frame { flags, camera, image, depth }
+        snf_progress { step, steps, loss, psnr, seconds, skipped }
+        snf_fit_options { steps, time_limit_s, progress, user_data }
+        snf_fit_result { steps, skipped, cancelled, seconds, loss, psnr }
+        snf_render_request { frame, camera, fog_scale }
+        snf_render_output { dehazed, foggy, depth, transmission }
+        snf_fog_estimate { medium, sigma_p, airlight, visibility }
+    }
+}

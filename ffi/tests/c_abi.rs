@@ -1,0 +1,176 @@
+//! The C ABI as C and C++ callers see it: programs in `tests/c/` are compiled with the system
+//! `cc` / `c++` against `include/scatternerf.h` and the static library, then run on generated
+//! foggy frames (with asserted quality floors), and the C program again under valgrind
+//! (memcheck: zero errors, no definite leaks).
+
+use scatternerf::data::synthetic::{self, FogModel, SyntheticConfig};
+use scatternerf::data::{Scene, Split};
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+/// Libraries the Rust static library needs (`rustc --print native-static-libs`).
+const NATIVE_LIBS: [&str; 6] = ["-ldl", "-lgcc_s", "-lutil", "-lrt", "-lpthread", "-lm"];
+
+fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf()
+}
+
+/// The static library cargo built for this test run (beside the test binary).
+fn static_lib() -> PathBuf {
+    let exe = std::env::current_exe().unwrap();
+    let deps = exe.parent().unwrap();
+    [deps.join("libscatternerf.a"), deps.parent().unwrap().join("libscatternerf.a")]
+        .into_iter()
+        .find(|p| p.is_file())
+        .expect("libscatternerf.a next to the test binary")
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("snf-c-abi-{}-{name}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// Writes the scene in the raw layout `tests/c/scene_file.h` reads.
+fn write_scene_file(scene: &Scene, path: &Path) {
+    let f0 = &scene.frames[0];
+    let (w, h) = (f0.image.width, f0.image.height);
+    let truth = scene.fog_truth.as_ref().unwrap();
+    let mut b: Vec<u8> = b"SNFT".to_vec();
+    for v in [1u32, scene.frames.len() as u32, w, h, 0] {
+        b.extend(v.to_ne_bytes());
+    }
+    for v in [truth.sigma_p, truth.airlight[0], truth.airlight[1], truth.airlight[2]] {
+        b.extend(v.to_ne_bytes());
+    }
+    let q = |v: &f32| (v.clamp(0.0, 1.0) * 255.0).round() as u8;
+    for f in &scene.frames {
+        let i = &f.intrinsics;
+        for v in [i.fx, i.fy, i.cx, i.cy] {
+            b.extend(v.to_ne_bytes());
+        }
+        for row in &f.pose {
+            for v in row {
+                b.extend(v.to_ne_bytes());
+            }
+        }
+        b.extend(u32::from(f.split == Split::Test).to_ne_bytes());
+        b.extend(0u32.to_ne_bytes());
+        b.extend(f.image.data.iter().map(q));
+        b.extend(f.clear.as_ref().unwrap().data.iter().map(q));
+        for z in f.depth.as_ref().unwrap() {
+            b.extend(z.to_ne_bytes());
+        }
+    }
+    std::fs::write(path, b).unwrap();
+}
+
+fn compile(compiler: &str, std: &str, source: &str, out: &Path) {
+    let lib = static_lib();
+    let status = Command::new(compiler)
+        .args([std, "-Wall", "-Wextra", "-Werror", "-pedantic", "-g", "-O1"])
+        .arg("-I")
+        .arg(root().join("include"))
+        .arg("-I")
+        .arg(root().join("tests/c"))
+        .arg(root().join("tests/c").join(source))
+        .arg(&lib)
+        .args(NATIVE_LIBS)
+        .arg("-o")
+        .arg(out)
+        .status()
+        .unwrap_or_else(|e| panic!("cannot run {compiler}: {e}"));
+    assert!(status.success(), "{compiler} {source} failed");
+}
+
+fn run(cmd: &mut Command, what: &str) -> String {
+    let out = cmd.output().unwrap_or_else(|e| panic!("cannot run {what}: {e}"));
+    let text = format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    println!("{what}:\n{text}");
+    assert!(out.status.success(), "{what} failed ({}):\n{text}", out.status);
+    text
+}
+
+fn scene_file(dir: &Path, width: u32, height: u32, frames: u32) -> PathBuf {
+    let scene = synthetic::generate(&SyntheticConfig {
+        width,
+        height,
+        frames,
+        fog: FogModel::Homogeneous { sigma_p: 0.04 },
+        ..Default::default()
+    });
+    let p = dir.join("scene.bin");
+    write_scene_file(&scene, &p);
+    p
+}
+
+fn have_device() -> bool {
+    // The programs need a Vulkan device; without one (and without SNF_REQUIRE_GPU) skip.
+    let ok = scatternerf::gpu::list_devices().map(|d| !d.is_empty()).unwrap_or(false);
+    if !ok && std::env::var("SNF_REQUIRE_GPU").is_ok_and(|v| v == "1") {
+        panic!("SNF_REQUIRE_GPU=1 but no Vulkan device");
+    }
+    ok
+}
+
+#[test]
+fn c_program_fits_renders_saves_and_rejects_bad_input() {
+    if !have_device() {
+        return;
+    }
+    let dir = scratch("c");
+    let scene = scene_file(&dir, 64, 40, 8);
+    let exe = dir.join("abi_test_c");
+    compile("cc", "-std=c99", "abi_test.c", &exe);
+    let text = run(Command::new(&exe).arg(&scene).arg(&dir).arg("200").arg("--floors"), "abi_test (C)");
+    assert!(text.contains("all C ABI checks passed"));
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn cpp_program_uses_the_header_from_cpp17() {
+    if !have_device() {
+        return;
+    }
+    let dir = scratch("cpp");
+    let scene = scene_file(&dir, 48, 32, 6);
+    let exe = dir.join("abi_test_cpp");
+    compile("c++", "-std=c++17", "abi_test.cpp", &exe);
+    let text = run(Command::new(&exe).arg(&scene).arg(&dir), "abi_test (C++)");
+    assert!(text.contains("all C++ checks passed"));
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn c_program_is_clean_under_valgrind() {
+    if !have_device() {
+        return;
+    }
+    if Command::new("valgrind").arg("--version").output().is_err() {
+        assert!(std::env::var("SNF_REQUIRE_GPU").is_err(), "valgrind is not installed (.ci/setup installs it)");
+        return;
+    }
+    let dir = scratch("valgrind");
+    let scene = scene_file(&dir, 24, 16, 4);
+    let exe = dir.join("abi_test_c");
+    compile("cc", "-std=c99", "abi_test.c", &exe);
+    let log = dir.join("memcheck.log");
+    let text = run(
+        Command::new("valgrind")
+            .args(["--tool=memcheck", "--error-exitcode=99", "--leak-check=full", "--errors-for-leak-kinds=definite"])
+            .arg(format!("--suppressions={}", root().join("tests/c/valgrind.supp").display()))
+            .arg(format!("--log-file={}", log.display()))
+            .arg(&exe)
+            .arg(&scene)
+            .arg(&dir)
+            .arg("10")
+            .env("LP_NUM_THREADS", "0"),
+        "abi_test (C) under valgrind",
+    );
+    let report = std::fs::read_to_string(&log).unwrap_or_default();
+    println!("{report}");
+    assert!(text.contains("all C ABI checks passed"));
+    assert!(report.contains("ERROR SUMMARY: 0 errors"), "memcheck reported errors:\n{report}");
+    assert!(report.contains("definitely lost: 0 bytes") || report.contains("no leaks are possible"), "{report}");
+    std::fs::remove_dir_all(&dir).ok();
+}

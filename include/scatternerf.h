@@ -1,0 +1,371 @@
+/**
+ * @file scatternerf.h
+ * @brief C ABI of scatternerf: fit a foggy multi-view clip, render it dehazed, read the fog.
+ *
+ * C99 and C++ compatible. Link `libscatternerf.a` (plus `-lpthread -ldl -lm`) or
+ * `libscatternerf.so`; the only run-time dependency is the Vulkan loader (libvulkan.so.1),
+ * opened when the first engine is created.
+ *
+ * Conventions
+ * - Every function that can fail returns an ::snf_status; on failure snf_last_error() holds a
+ *   message naming the argument or field. Nothing is written to outputs on failure unless said.
+ * - Structs passed in or out begin with `struct_size`: set it to `sizeof(the struct)`. A wrong
+ *   size is ::SNF_ERROR_INVALID_ARGUMENT (so a library never reads past a caller's struct).
+ * - Null handles or pointers, out-of-range values and mismatched sizes are
+ *   ::SNF_ERROR_INVALID_ARGUMENT, never undefined behaviour. A Rust panic inside the library is
+ *   caught at the boundary and returned as ::SNF_ERROR_INTERNAL.
+ * - Units: pose translations and depth are in one unit (metres for metric captures); sigma_p is
+ *   per that unit and visibility in it. Colours are sRGB-encoded values, as image files hold them.
+ *
+ * Memory
+ * - A scene's device memory is all allocated by snf_scene_create(), sized from its config
+ *   (maximum frame count and resolution); snf_scene_plan() itemises it before anything is
+ *   allocated. Fitting and rendering allocate no device memory, and the fitting loop creates no
+ *   Vulkan object (see snf_counters_get()).
+ * - Frames added are copied (host memory: 12 bytes per pixel, 4 more with depth), so the
+ *   caller's buffers may be freed after snf_scene_add_frame() returns.
+ *
+ * Thread safety
+ * - snf_version(), snf_version_string(), snf_status_name(), snf_pose_from_opencv(),
+ *   snf_counters_get(), snf_device_count() and snf_device_get_info(): any thread, any time.
+ * - An ::snf_engine may be shared by threads: creating scenes on it and using different scenes
+ *   of it from different threads at the same time is safe (its queue and pipeline cache are
+ *   locked inside).
+ * - An ::snf_scene is used by one thread at a time (it may move between threads). Do not call
+ *   into the scene being fitted from its own progress callback.
+ * - snf_last_error() is per thread.
+ */
+#ifndef SCATTERNERF_H
+#define SCATTERNERF_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+/** @name Version (of this header; compare with snf_version() at run time) */
+/**@{*/
+#define SNF_VERSION_MAJOR 0
+#define SNF_VERSION_MINOR 1
+#define SNF_VERSION_PATCH 0
+/** Packed as (major << 16) | (minor << 8) | patch. */
+#define SNF_VERSION ((SNF_VERSION_MAJOR << 16) | (SNF_VERSION_MINOR << 8) | SNF_VERSION_PATCH)
+/**@}*/
+
+/** Result of a call: ::SNF_OK, ::SNF_CANCELLED, or a negative error. */
+typedef int32_t snf_status;
+
+/** @name Status codes */
+/**@{*/
+#define SNF_OK 0                          /**< Success. */
+#define SNF_CANCELLED 1                   /**< The progress callback cancelled; the scene holds the state reached and can render. */
+#define SNF_ERROR_INVALID_ARGUMENT (-1)   /**< Null pointer, wrong struct_size, out-of-range value, bad pose, wrong image size. */
+#define SNF_ERROR_OUT_OF_BUDGET (-2)      /**< The scene's footprint exceeds its memory budget (or the device's limits). */
+#define SNF_ERROR_BUFFER_TOO_SMALL (-3)   /**< An output buffer is too small; the size needed is reported. */
+#define SNF_ERROR_DATA (-4)               /**< Input data cannot be used (e.g. a corrupt saved scene, no training frame). */
+#define SNF_ERROR_IO (-5)                 /**< A file could not be read or written. */
+#define SNF_ERROR_DEVICE (-6)             /**< A Vulkan call failed, or the device lacks something required. */
+#define SNF_ERROR_DEVICE_LOST (-7)        /**< The device was lost; destroy the scene and engine. */
+#define SNF_ERROR_NO_DEVICE (-8)          /**< No Vulkan loader or no matching device. */
+#define SNF_ERROR_INTERNAL (-9)           /**< A bug in the library (a caught panic); the message says where. */
+/**@}*/
+
+/** @name Library */
+/**@{*/
+/** Version of the library, packed as ::SNF_VERSION. */
+uint32_t snf_version(void);
+/** Version of the library as "major.minor.patch" (static storage). */
+const char *snf_version_string(void);
+/** The last error message of the calling thread ("" when the last call succeeded). Valid until
+ *  the thread's next call into the library. */
+const char *snf_last_error(void);
+/** Name of a status code, e.g. "SNF_ERROR_INVALID_ARGUMENT" (static storage). */
+const char *snf_status_name(snf_status status);
+
+/** Process-wide counters, for proving that a phase allocates nothing. */
+typedef struct snf_counters {
+    uint32_t struct_size;    /**< sizeof(snf_counters). */
+    uint32_t reserved;       /**< Zero. */
+    uint64_t vulkan_objects; /**< Vulkan objects and device memory allocations created so far. */
+    uint64_t device_buffers; /**< Device buffers allocated so far (only scene creation adds to it). */
+} snf_counters;
+/** Reads the process-wide counters. */
+snf_status snf_counters_get(snf_counters *out);
+/**@}*/
+
+/** @name Devices and engines */
+/**@{*/
+/** Device type, as Vulkan reports it. */
+#define SNF_DEVICE_OTHER 0
+#define SNF_DEVICE_INTEGRATED_GPU 1
+#define SNF_DEVICE_DISCRETE_GPU 2
+#define SNF_DEVICE_VIRTUAL_GPU 3
+#define SNF_DEVICE_CPU 4
+
+/** One Vulkan device. */
+typedef struct snf_device_info {
+    uint32_t struct_size; /**< sizeof(snf_device_info). */
+    uint32_t kind;        /**< SNF_DEVICE_*. */
+    char name[256];       /**< NUL-terminated device name. */
+} snf_device_info;
+
+/** Number of Vulkan devices the loader reports. */
+snf_status snf_device_count(uint32_t *count);
+/** Describes device `index` (0 .. count-1). */
+snf_status snf_device_get_info(uint32_t index, snf_device_info *info);
+
+/** Opaque engine: a Vulkan device and its compiled kernels. */
+typedef struct snf_engine snf_engine;
+
+/** Enable the Khronos validation layer and count its messages (for tests; slow). */
+#define SNF_ENGINE_VALIDATION 1u
+/** Print nothing (the engine otherwise logs its device on stderr once). */
+#define SNF_ENGINE_QUIET 2u
+
+/** How to create an engine. */
+typedef struct snf_engine_config {
+    uint32_t struct_size;    /**< sizeof(snf_engine_config). */
+    int32_t device_index;    /**< Device to use, or -1: discrete > integrated > virtual > CPU. */
+    const char *device_name; /**< Or NULL; else the first device whose name contains this. */
+    uint32_t flags;          /**< SNF_ENGINE_* bits. */
+    uint32_t reserved;       /**< Zero. */
+} snf_engine_config;
+
+/** Creates an engine. `config` may be NULL (best device, no flags). The environment variable
+ *  SNF_DEVICE (index or name) overrides the choice when device_index is -1 and device_name
+ *  NULL. */
+snf_status snf_engine_create(const snf_engine_config *config, snf_engine **engine);
+/** The engine's device name and type. */
+snf_status snf_engine_get_device(const snf_engine *engine, snf_device_info *info);
+/** Messages counted by the validation layer so far (zero without ::SNF_ENGINE_VALIDATION). */
+snf_status snf_engine_validation_messages(const snf_engine *engine, uint32_t *errors, uint32_t *warnings);
+/** Destroys an engine; every scene made on it must be destroyed first. NULL is ignored. */
+void snf_engine_destroy(snf_engine *engine);
+/**@}*/
+
+/** @name Scenes: creation and footprint */
+/**@{*/
+/** Medium model. */
+#define SNF_MEDIUM_AUTO 0        /**< Chosen from the frames at the first fit (see snf_fog_estimate::medium). */
+#define SNF_MEDIUM_NONE 1        /**< Plain NeRF, no fog. */
+#define SNF_MEDIUM_HOMOGENEOUS 2 /**< One sigma_p and airlight (Koschmieder). */
+#define SNF_MEDIUM_FIELD 3       /**< Spatially varying sigma_p (coarse grid), global airlight. */
+
+/** Compositing space. */
+#define SNF_COMPOSITE_LINEAR 0  /**< Decode sRGB, composite radiance (physically right; default). */
+#define SNF_COMPOSITE_DISPLAY 1 /**< Composite encoded values (as the paper's code). */
+
+/** How to create a scene. Zero fields take the default written beside them. */
+typedef struct snf_scene_config {
+    uint32_t struct_size;     /**< sizeof(snf_scene_config). */
+    uint32_t max_frames;      /**< Frames the scene can hold (required, >= 1). */
+    uint32_t max_width;       /**< Largest frame width, pixels (required). */
+    uint32_t max_height;      /**< Largest frame height, pixels (required). */
+    uint64_t memory_budget;   /**< Device memory budget, bytes (0: 512 MiB). */
+    uint32_t medium;          /**< SNF_MEDIUM_* (0: auto). */
+    uint32_t composite;       /**< SNF_COMPOSITE_* (0: linear). */
+    uint32_t rays_per_step;   /**< Rays per step, a multiple of 64 (0: 1024). */
+    uint32_t samples_per_ray; /**< Samples per ray, 2..256 (0: 48). */
+    uint32_t lr_decay_steps;  /**< Steps over which the learning rate decays 1e-2 -> 1e-3 (0: 600). */
+    uint32_t grid_levels;     /**< Hash-grid levels, 1..16 (0: 12). */
+    uint32_t grid_log2_table; /**< log2 of each level's table size, 10..22 (0: 15). */
+    uint32_t grid_max_resolution; /**< Finest grid resolution, cells per axis (0: 512). */
+    uint32_t mlp_width;       /**< Hidden width of the MLPs: 16, 32, 64 or 128 (0: 32). */
+    uint32_t reserved;        /**< Zero. */
+    uint64_t seed;            /**< Seed of initialisation and pixel choice (0: 1). */
+} snf_scene_config;
+
+/** Most items an itemised footprint lists. */
+#define SNF_FOOTPRINT_MAX_ITEMS 48
+
+/** One device buffer of a scene. */
+typedef struct snf_footprint_item {
+    char name[40];  /**< NUL-terminated, e.g. "data.pixels". */
+    uint64_t bytes; /**< Size as allocated (rounded up to 256). */
+} snf_footprint_item;
+
+/** The itemised device-memory footprint of a scene. */
+typedef struct snf_footprint {
+    uint32_t struct_size;  /**< sizeof(snf_footprint). */
+    uint32_t item_count;   /**< Items filled (all of them; at most ::SNF_FOOTPRINT_MAX_ITEMS). */
+    uint64_t total_bytes;  /**< Sum of the items. */
+    uint64_t budget_bytes; /**< The budget it was checked against. */
+    snf_footprint_item items[SNF_FOOTPRINT_MAX_ITEMS]; /**< The buffers. */
+} snf_footprint;
+
+/** Opaque scene: frames, the fitted fields and their device memory. */
+typedef struct snf_scene snf_scene;
+
+/** Itemises the device memory a scene of `config` would take, allocating nothing. Returns
+ *  ::SNF_ERROR_OUT_OF_BUDGET (with `footprint` filled) when it does not fit the budget or the
+ *  device's limits. */
+snf_status snf_scene_plan(const snf_engine *engine, const snf_scene_config *config, snf_footprint *footprint);
+/** Creates a scene, allocating all of its device memory. `footprint` may be NULL; else it is
+ *  filled (also on ::SNF_ERROR_OUT_OF_BUDGET). */
+snf_status snf_scene_create(snf_engine *engine, const snf_scene_config *config, snf_footprint *footprint,
+                            snf_scene **scene);
+/** Destroys a scene. NULL is ignored. */
+void snf_scene_destroy(snf_scene *scene);
+/** Frames added (or cameras of a loaded scene). */
+snf_status snf_scene_frame_count(const snf_scene *scene, uint32_t *count);
+/**@}*/
+
+/** @name Frames */
+/**@{*/
+/** Pixel formats. Colour formats are sRGB-encoded; RGB_F32 holds encoded values in [0, 1]. */
+#define SNF_FORMAT_RGB8 1
+#define SNF_FORMAT_RGBA8 2 /**< Alpha ignored on input, 255 on output. */
+#define SNF_FORMAT_BGR8 3
+#define SNF_FORMAT_RGB_F32 4
+/** One float per pixel: depth in scene units (metres) or transmission in [0, 1]. On input,
+ *  depth <= 0 or non-finite marks a hole (no depth there). */
+#define SNF_FORMAT_F32 16
+/** Depth in millimetres, uint16; 0 marks a hole on input, out-of-range saturates on output. */
+#define SNF_FORMAT_U16_MM 17
+
+/** A view of caller memory holding one image. */
+typedef struct snf_image {
+    uint32_t format;   /**< SNF_FORMAT_*. */
+    uint32_t width;    /**< Pixels. */
+    uint32_t height;   /**< Pixels. */
+    uint32_t reserved; /**< Zero. */
+    size_t row_stride; /**< Bytes from one row to the next (0: tightly packed). */
+    void *data;        /**< First pixel of the top row; NULL = none / not wanted. */
+} snf_image;
+
+/** A pinhole camera with optional OPENCV distortion (k1, k2, p1, p2; zeros = none). */
+typedef struct snf_camera {
+    uint32_t struct_size; /**< sizeof(snf_camera). */
+    uint32_t width;       /**< Image width, pixels. */
+    uint32_t height;      /**< Image height, pixels. */
+    uint32_t reserved;    /**< Zero. */
+    double fx, fy;        /**< Focal lengths, pixels. */
+    double cx, cy;        /**< Principal point, pixels (pixel centres at +0.5). */
+    double k1, k2, p1, p2; /**< OPENCV distortion. */
+    /** Camera-to-world, row-major 4x4, OpenGL convention (x right, y up, looking down -z),
+     *  rigid (orthonormal rotation), last row 0 0 0 1. See snf_pose_from_opencv(). */
+    double pose[16];
+} snf_camera;
+
+/** Converts a camera-to-world pose in the OpenCV convention (x right, y down, looking down +z)
+ *  to the OpenGL one this library takes: flips the camera's y and z axes. In place is fine. */
+snf_status snf_pose_from_opencv(const double opencv_c2w[16], double opengl_c2w[16]);
+
+/** The frame is held out: not fitted, rendered for evaluation. */
+#define SNF_FRAME_HOLDOUT 1u
+
+/** One frame to add. */
+typedef struct snf_frame {
+    uint32_t struct_size; /**< sizeof(snf_frame). */
+    uint32_t flags;       /**< SNF_FRAME_* bits. */
+    snf_camera camera;    /**< Its camera (camera.struct_size set too). */
+    snf_image image;      /**< Colour: RGB8, RGBA8, BGR8 or RGB_F32, camera-sized. */
+    snf_image depth;      /**< Optional z-depth (along the camera axis): F32 or U16_MM; data NULL = none. */
+} snf_frame;
+
+/** Adds a frame (copied). Non-finite colours are ::SNF_ERROR_INVALID_ARGUMENT naming the pixel;
+ *  non-finite or non-positive depth values are holes. Adding frames after a fit restarts the
+ *  next fit from a fresh initialisation. */
+snf_status snf_scene_add_frame(snf_scene *scene, const snf_frame *frame);
+/**@}*/
+
+/** @name Fitting */
+/**@{*/
+/** Progress of a fit, after every submit of steps. */
+typedef struct snf_progress {
+    uint32_t step;  /**< Optimiser steps applied in all. */
+    uint32_t steps; /**< Step the call runs to (UINT32_MAX: time-limited only). */
+    double loss;    /**< Mean loss of the last batch. */
+    double psnr;    /**< PSNR (dB) of the last batch's foggy render against its pixels. */
+    double seconds; /**< Seconds since the call started. */
+    uint32_t skipped; /**< Steps skipped for non-finite gradients. */
+    uint32_t reserved;
+} snf_progress;
+
+/** Called after every submit; return nonzero to cancel. Must not throw or longjmp. */
+typedef int (*snf_progress_fn)(const snf_progress *progress, void *user_data);
+
+/** How long to fit. At least one of steps and time_limit_s must be nonzero. */
+typedef struct snf_fit_options {
+    uint32_t struct_size;     /**< sizeof(snf_fit_options). */
+    uint32_t steps;           /**< Steps to run in this call (0: until the time limit). */
+    double time_limit_s;      /**< Stop after this many seconds (0: none). */
+    snf_progress_fn progress; /**< Or NULL. */
+    void *user_data;          /**< Passed to progress. */
+} snf_fit_options;
+
+/** What a fit call did. */
+typedef struct snf_fit_result {
+    uint32_t struct_size;  /**< sizeof(snf_fit_result). */
+    uint32_t steps;        /**< Optimiser steps applied in all. */
+    uint32_t skipped;      /**< Non-finite steps skipped (and not applied) in all. */
+    uint32_t cancelled;    /**< 1 when the callback cancelled. */
+    double seconds;        /**< Seconds of this call. */
+    double loss;           /**< Last batch loss. */
+    double psnr;           /**< Last batch PSNR, dB. */
+} snf_fit_result;
+
+/** Fits the scene to its frames (the first call initialises from the data: dark-channel
+ *  airlight, multi-view fog estimate; later calls continue). Returns ::SNF_CANCELLED when the
+ *  callback cancelled. `result` may be NULL. */
+snf_status snf_scene_fit(snf_scene *scene, const snf_fit_options *options, snf_fit_result *result);
+/**@}*/
+
+/** @name Rendering and the fog */
+/**@{*/
+/** What to render. */
+typedef struct snf_render_request {
+    uint32_t struct_size;     /**< sizeof(snf_render_request). */
+    int32_t frame;            /**< Index of an added (or loaded) frame, or -1 to use `camera`. */
+    const snf_camera *camera; /**< A new camera (at most the scene's maximum size) when frame is -1. */
+    float fog_scale;          /**< Medium scale for `foggy`: 1 = as fitted, 0 = none, 2 = twice as dense. */
+    uint32_t reserved;        /**< Zero. */
+} snf_render_request;
+
+/** Where to render: any image with data NULL is skipped. Each must be camera-sized. */
+typedef struct snf_render_output {
+    uint32_t struct_size;   /**< sizeof(snf_render_output). */
+    uint32_t reserved;      /**< Zero. */
+    snf_image dehazed;      /**< The clear scene: a colour format. */
+    snf_image foggy;        /**< The scene in fog at fog_scale: a colour format. */
+    snf_image depth;        /**< z-depth: F32 (scene units) or U16_MM. */
+    snf_image transmission; /**< Transmission of the medium to the surface: F32. */
+} snf_render_output;
+
+/** Renders into caller buffers. */
+snf_status snf_scene_render(snf_scene *scene, const snf_render_request *request, snf_render_output *output);
+
+/** The fitted fog, in the input's units and colour encoding. */
+typedef struct snf_fog_estimate {
+    uint32_t struct_size; /**< sizeof(snf_fog_estimate). */
+    uint32_t medium;      /**< SNF_MEDIUM_* fitted (never AUTO). */
+    double sigma_p;       /**< Extinction, 1/unit (for FIELD: at the centre of the cameras). */
+    double airlight[3];   /**< Airlight, sRGB-encoded RGB in [0, 1]. */
+    double visibility;    /**< Meteorological visibility 3 / sigma_p, units (INFINITY without fog). */
+} snf_fog_estimate;
+
+/** Reads the fog estimate (::SNF_ERROR_INVALID_ARGUMENT before any fit). */
+snf_status snf_scene_fog_estimate(snf_scene *scene, snf_fog_estimate *fog);
+/**@}*/
+
+/** @name Saving and loading (versioned, checksummed format; corrupt input is an error) */
+/**@{*/
+/** Saves the fitted scene to a file. */
+snf_status snf_scene_save(snf_scene *scene, const char *path);
+/** Saves to caller memory. With buffer NULL or capacity too small, returns
+ *  ::SNF_ERROR_BUFFER_TOO_SMALL (buffer NULL: ::SNF_OK) and sets *size to the bytes needed. */
+snf_status snf_scene_save_to_memory(snf_scene *scene, void *buffer, size_t capacity, size_t *size);
+/** Loads a saved scene (memory-mapped while reading). It renders its cameras (by index) and
+ *  new ones, and reports its fog; it holds no frames, so it cannot be fitted further. */
+snf_status snf_scene_load(snf_engine *engine, const char *path, snf_scene **scene);
+/** Loads a saved scene from memory (the buffer may be freed after the call). */
+snf_status snf_scene_load_from_memory(snf_engine *engine, const void *data, size_t size, snf_scene **scene);
+/**@}*/
+
+#ifdef __cplusplus
+} /* extern "C" */
+#endif
+
+#endif /* SCATTERNERF_H */
