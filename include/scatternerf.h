@@ -141,7 +141,8 @@ snf_status snf_engine_create(const snf_engine_config *config, snf_engine **engin
 snf_status snf_engine_get_device(const snf_engine *engine, snf_device_info *info);
 /** Messages counted by the validation layer so far (zero without ::SNF_ENGINE_VALIDATION). */
 snf_status snf_engine_validation_messages(const snf_engine *engine, uint32_t *errors, uint32_t *warnings);
-/** Destroys an engine; every scene made on it must be destroyed first. NULL is ignored. */
+/** Releases the caller's engine handle. Scenes made on it keep the device alive until they are
+ *  destroyed, so the order of destruction does not matter. NULL is ignored. */
 void snf_engine_destroy(snf_engine *engine);
 /**@}*/
 

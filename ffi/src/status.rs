@@ -176,3 +176,53 @@ pub fn write_c_string(dst: &mut [c_char], s: &str) {
         *end = 0;
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::ffi::CStr;
+
+    fn last() -> String {
+        // SAFETY: the pointer is this thread's message, valid until the next call.
+        unsafe { CStr::from_ptr(last_error_ptr()) }.to_string_lossy().into_owned()
+    }
+
+    #[test]
+    fn a_panic_becomes_internal_with_its_message_and_success_clears_it() {
+        let prev = std::panic::take_hook();
+        std::panic::set_hook(Box::new(|_| {}));
+        let st = guard(|| panic!("index 7 out of range"));
+        std::panic::set_hook(prev);
+        assert_eq!(st, SNF_ERROR_INTERNAL);
+        assert!(last().contains("index 7 out of range"), "{}", last());
+        assert_eq!(guard(|| Err(invalid("frame is NULL"))), SNF_ERROR_INVALID_ARGUMENT);
+        assert_eq!(last(), "frame is NULL");
+        assert_eq!(guard(|| Ok(SNF_CANCELLED)), SNF_CANCELLED);
+        assert_eq!(last(), "");
+    }
+
+    #[test]
+    fn struct_size_is_checked_before_the_struct_is_read() {
+        #[repr(C)]
+        struct S {
+            struct_size: u32,
+            x: u64,
+        }
+        let good = S { struct_size: std::mem::size_of::<S>() as u32, x: 5 };
+        // SAFETY: valid pointers to S.
+        unsafe {
+            assert_eq!(sized_ref(&good, "s").unwrap().x, 5);
+            let bad = S { struct_size: 8, x: 5 };
+            let e = sized_ref(&bad, "s").unwrap_err();
+            assert!(e.message.contains("s->struct_size is 8, expected 16"), "{}", e.message);
+            assert_eq!(sized_ref::<S>(std::ptr::null(), "s").unwrap_err().status, SNF_ERROR_INVALID_ARGUMENT);
+        }
+    }
+
+    #[test]
+    fn c_strings_are_truncated_and_terminated() {
+        let mut buf = [1 as c_char; 4];
+        write_c_string(&mut buf, "abcdef");
+        assert_eq!(buf, [b'a' as c_char, b'b' as c_char, b'c' as c_char, 0]);
+    }
+}

@@ -319,3 +319,104 @@ pub fn layout_table() -> Vec<(String, usize)> {
         snf_fog_estimate { medium, sigma_p, airlight, visibility }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use std::collections::BTreeSet;
+    use std::path::Path;
+
+    fn root() -> &'static Path {
+        Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap()
+    }
+
+    /// The header compiled by the system C compiler agrees with these structs on every size
+    /// and field offset (a drifted header would make callers write the wrong bytes).
+    #[test]
+    fn header_layout_matches_the_rust_structs() {
+        let rows = super::layout_table();
+        let mut c =
+            String::from("#include <stddef.h>\n#include <stdio.h>\n#include \"scatternerf.h\"\nint main(void) {\n");
+        for (name, _) in &rows {
+            let expr = match name.strip_prefix("sizeof ") {
+                Some(t) => format!("sizeof({t})"),
+                None => {
+                    let (t, f) = name.split_once('.').unwrap();
+                    format!("offsetof({t}, {f})")
+                }
+            };
+            c.push_str(&format!("    printf(\"{name} %zu\\n\", (size_t){expr});\n"));
+        }
+        c.push_str("    return 0;\n}\n");
+        let dir = std::env::temp_dir().join(format!("snf-layout-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let (src, exe) = (dir.join("layout.c"), dir.join("layout"));
+        std::fs::write(&src, c).unwrap();
+        let ok = std::process::Command::new("cc")
+            .args(["-std=c99", "-Wall", "-Werror", "-pedantic", "-I"])
+            .arg(root().join("include"))
+            .arg(&src)
+            .arg("-o")
+            .arg(&exe)
+            .status()
+            .expect("cc");
+        assert!(ok.success(), "the header does not compile as C99");
+        let out = std::process::Command::new(&exe).output().unwrap();
+        let text = String::from_utf8(out.stdout).unwrap();
+        let c_rows: Vec<(String, usize)> = text
+            .lines()
+            .map(|l| {
+                let (n, v) = l.rsplit_once(' ').unwrap();
+                (n.to_string(), v.parse().unwrap())
+            })
+            .collect();
+        for ((name, rust), (_, c)) in rows.iter().zip(&c_rows) {
+            assert_eq!(rust, c, "{name}: Rust {rust}, C {c}");
+        }
+        assert_eq!(rows.len(), c_rows.len());
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    fn names_after(text: &str, marker: &str) -> BTreeSet<String> {
+        text.match_indices(marker)
+            .map(|(i, _)| {
+                text[i + marker.len()..].chars().take_while(|c| c.is_alphanumeric() || *c == '_').collect::<String>()
+            })
+            .map(|n| format!("snf_{n}"))
+            .collect()
+    }
+
+    /// Every function the header declares is exported, and every export is declared.
+    #[test]
+    fn header_declares_exactly_the_exported_functions() {
+        let raw = std::fs::read_to_string(root().join("include/scatternerf.h")).unwrap();
+        // Comments out, preprocessor lines out.
+        let mut header = String::new();
+        let mut rest = raw.as_str();
+        while let Some(i) = rest.find("/*") {
+            header.push_str(&rest[..i]);
+            rest = rest[i..].find("*/").map_or("", |j| &rest[i + j + 2..]);
+        }
+        header.push_str(rest);
+        let header: String =
+            header.lines().filter(|l| !l.trim_start().starts_with('#')).map(|l| format!("{l}\n")).collect();
+        // Declarations: a return type, the name, "(" ... ");" (macros and typedefs excluded).
+        let declared: BTreeSet<String> = header
+            .split(';')
+            .filter_map(|decl| {
+                let decl = decl.trim();
+                let name_end = decl.find('(')?;
+                let head = decl[..name_end].trim_end();
+                let name = head.rsplit(|c: char| !(c.is_alphanumeric() || c == '_')).next()?;
+                let is_decl = name.starts_with("snf_") && !head.contains("typedef") && !head.contains("#define");
+                is_decl.then(|| name.to_string())
+            })
+            .collect();
+        let mut exported = BTreeSet::new();
+        for f in std::fs::read_dir(root().join("ffi/src")).unwrap() {
+            let text = std::fs::read_to_string(f.unwrap().path()).unwrap();
+            exported.extend(names_after(&text, "extern \"C\" fn snf_"));
+        }
+        assert!(exported.len() > 20, "{exported:?}");
+        assert_eq!(declared, exported, "header declarations vs #[no_mangle] exports");
+    }
+}

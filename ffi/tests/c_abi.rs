@@ -83,6 +83,45 @@ fn compile(compiler: &str, std: &str, source: &str, out: &Path) {
     assert!(status.success(), "{compiler} {source} failed");
 }
 
+/// Compiles against the shared library, with the flags `pkg-config scatternerf` gives for the
+/// committed `ffi/scatternerf.pc` pointed at this build (rpath set, so it runs in place).
+fn compile_with_pkg_config(compiler: &str, std: &str, source: &str, out: &Path) {
+    let libdir = static_lib().parent().unwrap().to_path_buf();
+    assert!(libdir.join("libscatternerf.so").is_file(), "libscatternerf.so beside the static library");
+    let flags = Command::new("pkg-config")
+        .env("PKG_CONFIG_PATH", root().join("ffi"))
+        .arg(format!("--define-variable=libdir={}", libdir.display()))
+        .arg(format!("--define-variable=includedir={}", root().join("include").display()))
+        .args(["--cflags", "--libs", "scatternerf"])
+        .output()
+        .expect("pkg-config (.ci/setup installs it)");
+    assert!(flags.status.success(), "pkg-config: {}", String::from_utf8_lossy(&flags.stderr));
+    let flags = String::from_utf8(flags.stdout).unwrap();
+    let status = Command::new(compiler)
+        .args([std, "-Wall", "-Wextra", "-Werror", "-pedantic", "-g", "-O1"])
+        .arg("-I")
+        .arg(root().join("tests/c"))
+        .arg(root().join("tests/c").join(source))
+        .args(flags.split_whitespace())
+        .arg(format!("-Wl,-rpath,{}", libdir.display()))
+        .arg("-o")
+        .arg(out)
+        .status()
+        .unwrap_or_else(|e| panic!("cannot run {compiler}: {e}"));
+    assert!(status.success(), "{compiler} {source} (pkg-config flags: {flags}) failed");
+}
+
+#[test]
+fn pkg_config_file_carries_the_crate_version() {
+    let pc = std::fs::read_to_string(root().join("ffi/scatternerf.pc")).unwrap();
+    assert!(pc.lines().any(|l| l == format!("Version: {}", env!("CARGO_PKG_VERSION"))), "{pc}");
+    let header = std::fs::read_to_string(root().join("include/scatternerf.h")).unwrap();
+    let v: Vec<&str> = env!("CARGO_PKG_VERSION").split('.').collect();
+    for (name, value) in ["MAJOR", "MINOR", "PATCH"].iter().zip(&v) {
+        assert!(header.contains(&format!("#define SNF_VERSION_{name} {value}\n")), "SNF_VERSION_{name} != {value}");
+    }
+}
+
 fn run(cmd: &mut Command, what: &str) -> String {
     let out = cmd.output().unwrap_or_else(|e| panic!("cannot run {what}: {e}"));
     let text = format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
@@ -128,14 +167,14 @@ fn c_program_fits_renders_saves_and_rejects_bad_input() {
 }
 
 #[test]
-fn cpp_program_uses_the_header_from_cpp17() {
+fn cpp_program_links_the_shared_library_found_by_pkg_config() {
     if !have_device() {
         return;
     }
     let dir = scratch("cpp");
     let scene = scene_file(&dir, 48, 32, 6);
     let exe = dir.join("abi_test_cpp");
-    compile("c++", "-std=c++17", "abi_test.cpp", &exe);
+    compile_with_pkg_config("c++", "-std=c++17", "abi_test.cpp", &exe);
     let text = run(Command::new(&exe).arg(&scene).arg(&dir), "abi_test (C++)");
     assert!(text.contains("all C++ checks passed"));
     std::fs::remove_dir_all(&dir).ok();
@@ -164,7 +203,9 @@ fn c_program_is_clean_under_valgrind() {
             .arg(&scene)
             .arg(&dir)
             .arg("10")
-            .env("LP_NUM_THREADS", "0"),
+            .env("LP_NUM_THREADS", "0")
+            // Validation layers under memcheck would take many minutes; the other two programs run with them.
+            .env_remove("SNF_VALIDATION"),
         "abi_test (C) under valgrind",
     );
     let report = std::fs::read_to_string(&log).unwrap_or_default();
