@@ -11,6 +11,7 @@
 #include <memory>
 #include <stdexcept>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include "scene_file.h"
@@ -183,6 +184,45 @@ int main(int argc, char **argv) {
         ro2.dehazed = snf_image{SNF_FORMAT_RGBA8, ts.width, ts.height, 0, 0, rgba2.data()};
         snf::check(snf_scene_render(copy.get(), &rq, &ro2), "render copy");
         EXPECT(rgba == rgba2);
+
+        // One engine shared by two threads, each fitting and rendering its own scene at once.
+        std::vector<snf_status> results(2, SNF_ERROR_INTERNAL);
+        std::vector<std::thread> threads;
+        for (int t = 0; t < 2; ++t) {
+            threads.emplace_back([&, t] {
+                snf_scene *own = nullptr;
+                snf_status st = snf_scene_create(engine.get(), &sc, nullptr, &own);
+                for (uint32_t i = 0; st == SNF_OK && i < ts.frames; ++i) {
+                    auto f = snf::sized<snf_frame>();
+                    f.camera = snf::sized<snf_camera>();
+                    f.camera.width = ts.width;
+                    f.camera.height = ts.height;
+                    f.camera.fx = ts.frame[i].fx;
+                    f.camera.fy = ts.frame[i].fy;
+                    f.camera.cx = ts.frame[i].cx;
+                    f.camera.cy = ts.frame[i].cy;
+                    std::memcpy(f.camera.pose, ts.frame[i].pose, sizeof f.camera.pose);
+                    f.image = snf_image{SNF_FORMAT_RGB8, ts.width, ts.height, 0, 0, ts.frame[i].foggy};
+                    st = snf_scene_add_frame(own, &f);
+                }
+                auto o = snf::sized<snf_fit_options>();
+                o.steps = 20;
+                if (st == SNF_OK) st = snf_scene_fit(own, &o, nullptr);
+                std::vector<uint8_t> out(px * 3);
+                auto r = snf::sized<snf_render_output>();
+                r.dehazed = snf_image{SNF_FORMAT_RGB8, ts.width, ts.height, 0, 0, out.data()};
+                if (st == SNF_OK) st = snf_scene_render(own, &rq, &r);
+                if (st != SNF_OK) std::fprintf(stderr, "thread %d: %s\n", t, snf_last_error());
+                snf_scene_destroy(own);
+                results[t] = st;
+            });
+        }
+        for (auto &th : threads) th.join();
+        EXPECT(results[0] == SNF_OK && results[1] == SNF_OK);
+        uint32_t errors = 1, warnings = 1;
+        snf::check(snf_engine_validation_messages(engine.get(), &errors, &warnings), "validation messages");
+        std::printf("validation: %u errors, %u warnings\n", errors, warnings);
+        EXPECT(errors == 0 && warnings == 0);
     } catch (const std::exception &e) {
         std::fprintf(stderr, "exception: %s\n", e.what());
         free_test_scene(&ts);
