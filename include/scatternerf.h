@@ -316,20 +316,27 @@ snf_status snf_scene_fit(snf_scene *scene, const snf_fit_options *options, snf_f
 
 /** @name Rendering and the fog */
 /**@{*/
+/** Render flag: `dehazed` is the fitted clear scene alone, even for an added frame. */
+#define SNF_RENDER_CLEAR_SCENE_ONLY 1u
+
 /** What to render. */
 typedef struct snf_render_request {
     uint32_t struct_size;     /**< sizeof(snf_render_request). */
     int32_t frame;            /**< Index of an added (or loaded) frame, or -1 to use `camera`. */
     const snf_camera *camera; /**< A new camera (at most the scene's maximum size) when frame is -1. */
     float fog_scale;          /**< Medium scale for `foggy`: 1 = as fitted, 0 = none, 2 = twice as dense. */
-    uint32_t reserved;        /**< Zero. */
+    uint32_t flags;           /**< SNF_RENDER_* bits. */
 } snf_render_request;
 
 /** Where to render: any image with data NULL is skipped. Each must be camera-sized. */
 typedef struct snf_render_output {
     uint32_t struct_size;   /**< sizeof(snf_render_output). */
     uint32_t reserved;      /**< Zero. */
-    snf_image dehazed;      /**< The clear scene: a colour format. */
+    /** The clear scene, a colour format. For an added frame: the frame itself seen through the
+     *  fitted fog and depth (the fog inverted where it lets the surface through, the fitted clear
+     *  scene where it hides it); for a new camera or a loaded scene, or with
+     *  ::SNF_RENDER_CLEAR_SCENE_ONLY: the fitted clear scene rendered alone. */
+    snf_image dehazed;
     snf_image foggy;        /**< The scene in fog at fog_scale: a colour format. */
     snf_image depth;        /**< z-depth: F32 (scene units) or U16_MM. */
     snf_image transmission; /**< Transmission of the medium to the surface: F32. */

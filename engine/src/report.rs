@@ -3,7 +3,8 @@
 //! time, and (where ground truth exists) the quality of the fit against it, next to the dark
 //! channel prior baseline and the unprocessed foggy input.
 //!
-//! Layout under `<out>/`: `frames/<stem>_foggy.png`, `_dehazed.png`, `_depth.png` (16-bit,
+//! Layout under `<out>/`: `frames/<stem>_foggy.png`, `_dehazed.png` (the frame through the
+//! fitted fog), `_clear_render.png` (the fitted clear scene alone), `_depth.png` (16-bit,
 //! value x depth_unit_scale = z-depth; 0 = nothing; out-of-range saturates), `_depth_color.png`,
 //! `_transmission.png`; `contact_sheet.png`; `fog_estimate.json`; `report.json`.
 //! Metrics: PSNR/SSIM on the held-out test frames (all frames when there are none), on the
@@ -16,7 +17,7 @@ use crate::dehaze;
 use crate::error::{Error, Result};
 use crate::fit::{fog_estimate, FitOutcome, FogEstimate, GpuScene};
 use crate::metrics::{depth_mae, psnr, ssim};
-use crate::render::{contact_sheet, depth_color, gray, render_frame};
+use crate::render::{contact_sheet, dehaze_observed, depth_color, gray, render_frame, OBSERVATION_TAU};
 use serde::Serialize;
 use std::path::Path;
 
@@ -38,8 +39,12 @@ pub struct Evaluation {
     pub held_out: bool,
     /// Foggy render vs the input frame.
     pub foggy: Option<Quality>,
-    /// Dehazed render vs the clear ground truth.
+    /// Dehazed frame (the observed frame through the fitted fog and geometry,
+    /// [`crate::render::dehaze_observed`]) vs the clear ground truth.
     pub dehazed: Option<Quality>,
+    /// The fitted clear scene rendered alone (no observation; what a new pose gets) vs the clear
+    /// ground truth.
+    pub clear_render: Option<Quality>,
     /// Dark-channel-prior dehaze of the input vs the clear ground truth.
     pub dcp_baseline: Option<Quality>,
     /// The unprocessed foggy input vs the clear ground truth.
@@ -123,14 +128,17 @@ pub fn write_outputs(
     let has_test = scene.split(Split::Test).next().is_some();
     let mut eval = Evaluation { held_out: has_test, ..Default::default() };
     let (mut foggy_pairs, mut dehazed_pairs, mut dcp_pairs, mut input_pairs) = (vec![], vec![], vec![], vec![]);
+    let mut render_pairs = vec![];
     let (mut depth_err_sum, mut depth_n) = (0.0, 0usize);
     let mut sheet_rows = Vec::new();
     for (i, f) in scene.frames.iter().enumerate() {
         let r = render_frame(gpu, f, i, 1.0)?;
+        let dehazed = dehaze_observed(&f.image, &r, fog.airlight, gpu.config.color_space, OBSERVATION_TAU);
         let (w, h) = (f.image.width, f.image.height);
         let stem = &f.stem;
         save_rgb8(&frames_dir.join(format!("{stem}_foggy.png")), &r.foggy)?;
-        save_rgb8(&frames_dir.join(format!("{stem}_dehazed.png")), &r.dehazed)?;
+        save_rgb8(&frames_dir.join(format!("{stem}_dehazed.png")), &dehazed)?;
+        save_rgb8(&frames_dir.join(format!("{stem}_clear_render.png")), &r.dehazed)?;
         let scale = scene.depth_unit_scale;
         let raw: Vec<u16> = r
             .depth
@@ -148,9 +156,11 @@ pub fn write_outputs(
         }
         eval.frames.push(stem.clone());
         foggy_pairs.push((r.foggy.clone(), f.image.clone()));
-        let mut row = vec![f.image.clone(), r.dehazed.clone()];
+        let mut row = vec![f.image.clone(), dehazed.clone()];
         if let Some(clear) = &f.clear {
-            dehazed_pairs.push((r.dehazed.clone(), clear.clone()));
+            dehazed_pairs.push((dehazed.clone(), clear.clone()));
+            render_pairs.push((r.dehazed.clone(), clear.clone()));
+
             let baseline = dehaze::dehaze(&f.image).image;
             dcp_pairs.push((baseline.clone(), clear.clone()));
             input_pairs.push((f.image.clone(), clear.clone()));
@@ -173,6 +183,7 @@ pub fn write_outputs(
     save_rgb8(&out.join("contact_sheet.png"), &contact_sheet(&sheet_rows))?;
     eval.foggy = quality(&foggy_pairs);
     eval.dehazed = quality(&dehazed_pairs);
+    eval.clear_render = quality(&render_pairs);
     eval.dcp_baseline = quality(&dcp_pairs);
     eval.foggy_input = quality(&input_pairs);
     eval.depth_mae = (depth_n > 0).then(|| depth_err_sum / depth_n as f64);

@@ -14,6 +14,7 @@ use scatternerf::fit::{choose_medium, fog_estimate, Control, FitConfig, GpuScene
 use scatternerf::gpu::{Context, MemoryPlan};
 use scatternerf::kernels::render_loss::RAY_OUT;
 use scatternerf::model::MediumKind;
+use scatternerf::render::{blend_observation, codec, OBSERVATION_TAU};
 use std::ffi::{c_char, c_void, CStr};
 use std::sync::Arc;
 
@@ -27,6 +28,8 @@ pub const SNF_MEDIUM_HOMOGENEOUS: u32 = 2;
 pub const SNF_MEDIUM_FIELD: u32 = 3;
 /// Frame flag: held out.
 pub const SNF_FRAME_HOLDOUT: u32 = 1;
+/// Render flag: the clear scene alone.
+pub const SNF_RENDER_CLEAR_SCENE_ONLY: u32 = 1;
 
 fn medium_code(m: MediumKind) -> u32 {
     match m {
@@ -419,6 +422,9 @@ pub unsafe extern "C" fn snf_scene_render(
         if s.init.is_none() {
             return Err(invalid("the scene is not fitted yet: call snf_scene_fit first"));
         }
+        if r.flags & !SNF_RENDER_CLEAR_SCENE_ONLY != 0 {
+            return Err(invalid(format!("request->flags {:#x} has unknown bits", r.flags)));
+        }
         if !(r.fog_scale.is_finite() && r.fog_scale >= 0.0) {
             return Err(invalid(format!("request->fog_scale {} must be finite and >= 0", r.fog_scale)));
         }
@@ -444,23 +450,33 @@ pub unsafe extern "C" fn snf_scene_render(
         let mut foggy = Writer::new(&o.foggy, "output->foggy", &COLOR_FORMATS, size)?;
         let mut depth = Writer::new(&o.depth, "output->depth", &[SNF_FORMAT_F32, SNF_FORMAT_U16_MM], size)?;
         let mut trans = Writer::new(&o.transmission, "output->transmission", &[SNF_FORMAT_F32], size)?;
-        let linear = s.gpu.config.color_space == ColorSpace::Linear;
-        let encode = |c: &[f32]| -> [f32; 3] {
-            let c = [c[0], c[1], c[2]];
-            if linear {
-                c.map(|v| scatternerf::data::color::linear_to_srgb(f64::from(v)) as f32)
-            } else {
-                c
-            }
+        let (dec, enc) = codec(s.gpu.config.color_space);
+        let encode = |c: [f64; 3]| c.map(|v| enc(v) as f32);
+        // Added frames are dehazed through their own pixels (render::blend_observation).
+        let observed = (r.frame >= 0 && !s.loaded && r.flags & SNF_RENDER_CLEAR_SCENE_ONLY == 0)
+            .then(|| &s.scene.frames[r.frame as usize].image);
+        let airlight = if observed.is_some() {
+            let params = s.gpu.params()?;
+            fog_estimate(&s.gpu.layout, &params, s.gpu.config.color_space).airlight.map(dec)
+        } else {
+            [0.0; 3]
         };
         let w = intr.width as usize;
         s.gpu.render_into(index, r.fog_scale, &mut |p, out: &[f32]| {
             debug_assert_eq!(out.len(), RAY_OUT);
+            let rgb = |k: usize| [0, 1, 2].map(|c| f64::from(out[k + c]));
             if let Some(wr) = foggy.as_mut() {
-                wr.color(p, encode(&out[0..3]));
+                wr.color(p, encode(rgb(0)));
             }
             if let Some(wr) = dehazed.as_mut() {
-                wr.color(p, encode(&out[3..6]));
+                let clear = match observed {
+                    Some(img) => {
+                        let obs = [0, 1, 2].map(|c| dec(f64::from(img.data[p * 3 + c])));
+                        blend_observation(obs, rgb(3), f64::from(out[7]), airlight, OBSERVATION_TAU)
+                    }
+                    None => rgb(3),
+                };
+                wr.color(p, encode(clear));
             }
             if let Some(wr) = depth.as_mut() {
                 let (x, y) = ((p % w) as f64 + 0.5, (p / w) as f64 + 0.5);

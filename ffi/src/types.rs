@@ -250,8 +250,8 @@ pub struct snf_render_request {
     pub camera: *const snf_camera,
     /// Medium scale.
     pub fog_scale: f32,
-    /// Zero.
-    pub reserved: u32,
+    /// SNF_RENDER_* bits.
+    pub flags: u32,
 }
 
 /// `snf_render_output`.
@@ -314,7 +314,7 @@ pub fn layout_table() -> Vec<(String, usize)> {
         snf_progress { step, steps, loss, psnr, seconds, skipped }
         snf_fit_options { steps, time_limit_s, progress, user_data }
         snf_fit_result { steps, skipped, cancelled, seconds, loss, psnr }
-        snf_render_request { frame, camera, fog_scale }
+        snf_render_request { frame, camera, fog_scale, flags }
         snf_render_output { dehazed, foggy, depth, transmission }
         snf_fog_estimate { medium, sigma_p, airlight, visibility }
     }

@@ -203,7 +203,7 @@ int main(int argc, char **argv) {
     uint32_t steps, i, n_test = 0, errors = 1, warnings = 0, count = 0;
     size_t px, saved_size = 0;
     uint8_t *img, *img2, *saved;
-    double psnr_dehazed = 0.0, psnr_input = 0.0;
+    double psnr_dehazed = 0.0, psnr_input = 0.0, psnr_render = 0.0;
     int floors, quick;
     char path[4096];
 
@@ -386,11 +386,17 @@ int main(int argc, char **argv) {
         for (k = 0; k < px; ++k) finite &= isfinite(depth[k]) && trans[k] >= 0.0f && trans[k] <= 1.0f;
         CHECK(finite, "depth finite, transmission in [0, 1]");
         psnr_dehazed += psnr_rgb8(img, s.frame[i].clear, px * 3) / n_test;
+        rq.flags = SNF_RENDER_CLEAR_SCENE_ONLY;
+        ro.depth.data = NULL;
+        ro.transmission.data = NULL;
+        REQUIRE_OK(snf_scene_render(scene, &rq, &ro));
+        psnr_render += psnr_rgb8(img, s.frame[i].clear, px * 3) / n_test;
         psnr_input += psnr_rgb8(s.frame[i].foggy, s.frame[i].clear, px * 3) / n_test;
         free(depth);
         free(trans);
     }
-    printf("held-out PSNR vs clear: dehazed %.2f dB, foggy input %.2f dB\n", psnr_dehazed, psnr_input);
+    printf("held-out PSNR vs clear: dehazed %.2f dB, clear scene alone %.2f dB, foggy input %.2f dB\n", psnr_dehazed,
+           psnr_render, psnr_input);
     if (floors) CHECK(psnr_dehazed > psnr_input + 1.0, "dehazed %.2f vs input %.2f", psnr_dehazed, psnr_input);
 
     /* Render errors; a new camera equal to frame 0's renders frame 0 exactly. */
@@ -409,7 +415,14 @@ int main(int argc, char **argv) {
         rq.frame = 0;
         EXPECT_STATUS(snf_scene_render(scene, &rq, &ro), SNF_ERROR_INVALID_ARGUMENT);
         rq = request_frame(0, 1.0f);
+        rq.flags = 0x80;
+        EXPECT_STATUS(snf_scene_render(scene, &rq, &ro), SNF_ERROR_INVALID_ARGUMENT);
+        rq.flags = 0;
         REQUIRE_OK(snf_scene_render(scene, &rq, &ro));
+        memcpy(img2, img, px * 3);
+        rq.flags = SNF_RENDER_CLEAR_SCENE_ONLY;
+        REQUIRE_OK(snf_scene_render(scene, &rq, &ro));
+        CHECK(memcmp(img, img2, px * 3) != 0, "an added frame is dehazed through its own pixels by default");
         rq.frame = -1;
         rq.camera = &cam;
         ro = output_dehazed(img2, s.width, s.height);

@@ -256,7 +256,8 @@ fn print_table(r: &Report) {
     println!("\n| {} frames ({}) | PSNR / SSIM |", e.frames.len(), if e.held_out { "held out" } else { "all" });
     println!("|---|---|");
     println!("| foggy re-render vs input | {} |", q(&e.foggy));
-    println!("| dehazed vs clear ground truth | {} |", q(&e.dehazed));
+    println!("| dehazed (frame through the fitted fog) vs clear | {} |", q(&e.dehazed));
+    println!("| fitted clear scene rendered alone vs clear | {} |", q(&e.clear_render));
     println!("| dark channel prior vs clear | {} |", q(&e.dcp_baseline));
     println!("| foggy input vs clear | {} |", q(&e.foggy_input));
     let f = &r.fog;

@@ -97,3 +97,85 @@ pub fn contact_sheet(rows: &[Vec<RgbImage>]) -> RgbImage {
     }
     sheet
 }
+
+/// Default `tau` of [`dehaze_observed`]: the observation is trusted over the fitted clear render
+/// while the fog passes more than about a tenth of the surface's light (w = 0.5 at l = 0.1).
+pub const OBSERVATION_TAU: f64 = 0.1;
+
+/// Dehazes an observed frame through the fitted fog and geometry: per pixel
+/// [`blend_observation`] of the frame and the fitted clear render, in the compositing space;
+/// `airlight` in the input encoding (as [`crate::fit::FogEstimate`] reports it).
+pub fn dehaze_observed(
+    observed: &RgbImage,
+    render: &FrameRender,
+    airlight: [f64; 3],
+    color_space: ColorSpace,
+    tau: f64,
+) -> RgbImage {
+    let (dec, enc) = codec(color_space);
+    let a = airlight.map(dec);
+    let mut out = RgbImage::new(observed.width, observed.height);
+    for (i, &l) in render.transmission.iter().enumerate() {
+        let px = |img: &RgbImage| [0, 1, 2].map(|c| dec(f64::from(img.data[i * 3 + c])));
+        let j = blend_observation(px(observed), px(&render.dehazed), f64::from(l), a, tau);
+        for c in 0..3 {
+            out.data[i * 3 + c] = enc(j[c]) as f32;
+        }
+    }
+    out
+}
+
+/// Decoding into and encoding out of a compositing space.
+pub fn codec(color_space: ColorSpace) -> (fn(f64) -> f64, fn(f64) -> f64) {
+    use crate::data::color::{linear_to_srgb, srgb_to_linear};
+    match color_space {
+        ColorSpace::Linear => (srgb_to_linear, linear_to_srgb),
+        ColorSpace::Display => (|v| v, |v| v),
+    }
+}
+
+/// One pixel of a dehazed frame, in the compositing space: inverts the observation
+/// I = J l + A (1 - l) (l: the fitted medium transmission to the surface, A: the fitted
+/// airlight), and where the fog hides the scene, so that the inversion amplifies the
+/// observation's error by 1 / l, leans on the fitted clear render J_fit instead:
+/// J = w J_inverted + (1 - w) J_fit with w = l^2 / (l^2 + tau^2), the inverse-variance blend for
+/// an observation error tau times the render's. Clamped to [0, 1].
+pub fn blend_observation(observed: [f64; 3], fitted: [f64; 3], l: f64, airlight: [f64; 3], tau: f64) -> [f64; 3] {
+    let l = if l.is_finite() { l.clamp(0.0, 1.0) } else { 0.0 };
+    let w = if l > 0.0 { l * l / (l * l + tau * tau) } else { 0.0 };
+    [0, 1, 2].map(|c| {
+        let inverted = if w > 0.0 { (observed[c] - airlight[c] * (1.0 - l)) / l } else { fitted[c] };
+        (w * inverted + (1.0 - w) * fitted[c]).clamp(0.0, 1.0)
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::blend_observation;
+
+    #[test]
+    fn observation_blend_inverts_the_fog_and_falls_back_where_it_hides_the_scene() {
+        let (j, a) = ([0.2, 0.5, 0.9], [0.7, 0.75, 0.8]);
+        let fog = |l: f64| [0, 1, 2].map(|c| j[c] * l + a[c] * (1.0 - l));
+        // No fog: the observation, with weight 1 / (1 + tau^2), whatever the render says.
+        let got = blend_observation(j, [0.0; 3], 1.0, a, 0.1);
+        assert!(got.iter().zip(&j).all(|(g, w)| (g - w / 1.01).abs() < 1e-12), "{got:?}");
+        // Light fog, a render that agrees: the exact clear colour.
+        for l in [0.9, 0.5, 0.2] {
+            let got = blend_observation(fog(l), j, l, a, 0.1);
+            for c in 0..3 {
+                assert!((got[c] - j[c]).abs() < 1e-12, "l = {l}: {got:?} vs {j:?}");
+            }
+        }
+        // Light fog, a wrong render: mostly the inverted observation (w = 0.81 / 0.82).
+        let got = blend_observation(fog(0.9), [0.0; 3], 0.9, a, 0.1);
+        assert!((got[2] - 0.9 * 0.81 / 0.82).abs() < 1e-9, "{got:?}");
+        // Dense fog: the observation says nothing; the render is used; no NaN anywhere.
+        assert_eq!(blend_observation(fog(0.0), j, 0.0, a, 0.1), j);
+        assert_eq!(blend_observation([0.5; 3], j, f64::NAN, a, 0.1), j);
+        let deep = blend_observation([1.0; 3], j, 1e-9, a, 0.1);
+        assert!(deep.iter().zip(&j).all(|(g, w)| (g - w).abs() < 1e-6), "{deep:?}");
+        // Out-of-range inversions are clamped.
+        assert!(blend_observation([1.0; 3], [1.0; 3], 0.5, [0.0; 3], 0.1).iter().all(|v| *v <= 1.0));
+    }
+}
