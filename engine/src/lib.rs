@@ -4,6 +4,7 @@
 //! the parameter layouts ([`model`]), the GPU networks and optimiser built from the kernels
 //! ([`network`]) and the f64 reference that specifies every kernel ([`reference`]).
 
+pub mod bench;
 pub mod data;
 pub mod dehaze;
 pub mod error;
@@ -13,6 +14,7 @@ pub mod kernels;
 pub mod metrics;
 pub mod model;
 pub mod network;
+pub mod plot;
 pub mod reference;
 pub mod render;
 #[cfg(feature = "io")]

@@ -12,12 +12,12 @@
 
 use crate::data::image::RgbImage;
 use crate::data::image_io::{save_gray16, save_rgb8};
-use crate::data::scene::{Scene, Split};
+use crate::data::scene::{Frame, Scene, Split};
 use crate::dehaze;
 use crate::error::{Error, Result};
 use crate::fit::{fog_estimate, FitOutcome, FogEstimate, GpuScene};
 use crate::metrics::{depth_mae, psnr, ssim};
-use crate::render::{contact_sheet, dehaze_observed, depth_color, gray, render_frame, OBSERVATION_TAU};
+use crate::render::{contact_sheet, dehaze_observed, depth_color, gray, render_frame, FrameRender, OBSERVATION_TAU};
 use serde::Serialize;
 use std::path::Path;
 
@@ -113,6 +113,91 @@ fn io_error(path: &Path, e: std::io::Error) -> Error {
     Error::Data { file: path.display().to_string(), field: "(output)".into(), msg: e.to_string() }
 }
 
+/// Accumulates the evaluation frame by frame: the renders of the evaluated frames against their
+/// input and clear ground truth, next to the DCP baseline and the unprocessed input.
+#[derive(Default)]
+pub struct Evaluator {
+    eval: Evaluation,
+    foggy: Vec<(RgbImage, RgbImage)>,
+    dehazed: Vec<(RgbImage, RgbImage)>,
+    render: Vec<(RgbImage, RgbImage)>,
+    dcp: Vec<(RgbImage, RgbImage)>,
+    input: Vec<(RgbImage, RgbImage)>,
+    depth_err_sum: f64,
+    depth_n: usize,
+}
+
+impl Evaluator {
+    /// Evaluates held-out test frames, or all frames when `scene` has none.
+    pub fn new(scene: &Scene) -> Self {
+        let held_out = scene.split(Split::Test).next().is_some();
+        Evaluator { eval: Evaluation { held_out, ..Default::default() }, ..Default::default() }
+    }
+
+    /// Whether `f` is one of the evaluated frames.
+    pub fn evaluates(&self, f: &Frame) -> bool {
+        f.split == Split::Test || !self.eval.held_out
+    }
+
+    /// Adds an evaluated frame: its renders and dehazed frame. Returns the DCP baseline image
+    /// when the frame has a clear ground truth.
+    pub fn add(&mut self, f: &Frame, r: &FrameRender, dehazed: &RgbImage) -> Option<RgbImage> {
+        self.eval.frames.push(f.stem.clone());
+        self.foggy.push((r.foggy.clone(), f.image.clone()));
+        if let Some(gt) = &f.depth {
+            let (mae, n) = depth_mae(&r.depth, gt);
+            if n > 0 {
+                self.depth_err_sum += mae * n as f64;
+                self.depth_n += n;
+            }
+        }
+        let clear = f.clear.as_ref()?;
+        self.dehazed.push((dehazed.clone(), clear.clone()));
+        self.render.push((r.dehazed.clone(), clear.clone()));
+        let baseline = dehaze::dehaze(&f.image).image;
+        self.dcp.push((baseline.clone(), clear.clone()));
+        self.input.push((f.image.clone(), clear.clone()));
+        Some(baseline)
+    }
+
+    /// The evaluation, with the fog error when the scene has a fog ground truth (`centre_height`:
+    /// height of the scene centre, where a height fog's estimate is reported).
+    pub fn finish(self, scene: &Scene, fog: &FogEstimate, centre_height: f64) -> Evaluation {
+        let mut eval = self.eval;
+        eval.foggy = quality(&self.foggy);
+        eval.dehazed = quality(&self.dehazed);
+        eval.clear_render = quality(&self.render);
+        eval.dcp_baseline = quality(&self.dcp);
+        eval.foggy_input = quality(&self.input);
+        eval.depth_mae = (self.depth_n > 0).then(|| self.depth_err_sum / self.depth_n as f64);
+        if let Some(t) = &scene.fog_truth {
+            // Height fog's truth is given at height 0; the estimate is reported at the scene centre.
+            let truth = match (t.kind.as_deref(), t.height_scale) {
+                (Some("height"), Some(h)) if h > 0.0 => t.sigma_p * (-centre_height / h).exp(),
+                _ => t.sigma_p,
+            };
+            eval.sigma_p_error = Some(if truth > 0.0 { (fog.sigma_p - truth).abs() / truth } else { fog.sigma_p });
+            eval.airlight_error = Some((0..3).map(|c| (fog.airlight[c] - t.airlight[c]).abs()).fold(0.0, f64::max));
+        }
+        eval
+    }
+}
+
+/// Renders the evaluated frames of `scene` and evaluates them (no files written).
+pub fn evaluate(gpu: &mut GpuScene, scene: &Scene) -> Result<(Evaluation, FogEstimate)> {
+    let params = gpu.params()?;
+    let fog = fog_estimate(&gpu.layout, &params, gpu.config.color_space);
+    let mut ev = Evaluator::new(scene);
+    for (i, f) in scene.frames.iter().enumerate() {
+        if ev.evaluates(f) {
+            let r = render_frame(gpu, f, i, 1.0)?;
+            let dehazed = dehaze_observed(&f.image, &r, fog.airlight, gpu.config.color_space, OBSERVATION_TAU);
+            ev.add(f, &r, &dehazed);
+        }
+    }
+    Ok((ev.finish(scene, &fog, gpu.norm.centre[1]), fog))
+}
+
 /// Renders every frame, writes the outputs and the report, and returns the report.
 pub fn write_outputs(
     gpu: &mut GpuScene,
@@ -125,11 +210,7 @@ pub fn write_outputs(
     std::fs::create_dir_all(&frames_dir).map_err(|e| io_error(&frames_dir, e))?;
     let params = gpu.params()?;
     let fog = fog_estimate(&gpu.layout, &params, gpu.config.color_space);
-    let has_test = scene.split(Split::Test).next().is_some();
-    let mut eval = Evaluation { held_out: has_test, ..Default::default() };
-    let (mut foggy_pairs, mut dehazed_pairs, mut dcp_pairs, mut input_pairs) = (vec![], vec![], vec![], vec![]);
-    let mut render_pairs = vec![];
-    let (mut depth_err_sum, mut depth_n) = (0.0, 0usize);
+    let mut ev = Evaluator::new(scene);
     let mut sheet_rows = Vec::new();
     for (i, f) in scene.frames.iter().enumerate() {
         let r = render_frame(gpu, f, i, 1.0)?;
@@ -150,52 +231,22 @@ pub fn write_outputs(
         save_rgb8(&frames_dir.join(format!("{stem}_depth_color.png")), &dc)?;
         let tr = gray(&r.transmission, w, h);
         save_rgb8(&frames_dir.join(format!("{stem}_transmission.png")), &tr)?;
-        let evaluated = f.split == Split::Test || !has_test;
-        if !evaluated {
+        if !ev.evaluates(f) {
             continue;
         }
-        eval.frames.push(stem.clone());
-        foggy_pairs.push((r.foggy.clone(), f.image.clone()));
         let mut row = vec![f.image.clone(), dehazed.clone()];
-        if let Some(clear) = &f.clear {
-            dehazed_pairs.push((dehazed.clone(), clear.clone()));
-            render_pairs.push((r.dehazed.clone(), clear.clone()));
-
-            let baseline = dehaze::dehaze(&f.image).image;
-            dcp_pairs.push((baseline.clone(), clear.clone()));
-            input_pairs.push((f.image.clone(), clear.clone()));
+        if let Some(baseline) = ev.add(f, &r, &dehazed) {
             row.push(baseline);
-            row.push(clear.clone());
+            row.extend(f.clear.clone());
         }
         row.push(dc);
         row.push(tr);
         if sheet_rows.len() < 6 {
             sheet_rows.push(row);
         }
-        if let Some(gt) = &f.depth {
-            let (mae, n) = depth_mae(&r.depth, gt);
-            if n > 0 {
-                depth_err_sum += mae * n as f64;
-                depth_n += n;
-            }
-        }
     }
     save_rgb8(&out.join("contact_sheet.png"), &contact_sheet(&sheet_rows))?;
-    eval.foggy = quality(&foggy_pairs);
-    eval.dehazed = quality(&dehazed_pairs);
-    eval.clear_render = quality(&render_pairs);
-    eval.dcp_baseline = quality(&dcp_pairs);
-    eval.foggy_input = quality(&input_pairs);
-    eval.depth_mae = (depth_n > 0).then(|| depth_err_sum / depth_n as f64);
-    if let Some(t) = &scene.fog_truth {
-        // Height fog's truth is given at height 0; the estimate is reported at the scene centre.
-        let truth = match (t.kind.as_deref(), t.height_scale) {
-            (Some("height"), Some(h)) if h > 0.0 => t.sigma_p * (-gpu.norm.centre[1] / h).exp(),
-            _ => t.sigma_p,
-        };
-        eval.sigma_p_error = Some(if truth > 0.0 { (fog.sigma_p - truth).abs() / truth } else { fog.sigma_p });
-        eval.airlight_error = Some((0..3).map(|c| (fog.airlight[c] - t.airlight[c]).abs()).fold(0.0, f64::max));
-    }
+    let eval = ev.finish(scene, &fog, gpu.norm.centre[1]);
     let fog_json = serde_json::json!({ "sigma_p": fog.sigma_p, "airlight": fog.airlight });
     let p = out.join("fog_estimate.json");
     std::fs::write(&p, serde_json::to_string_pretty(&fog_json).unwrap_or_default()).map_err(|e| io_error(&p, e))?;

@@ -1,4 +1,5 @@
 //! The field glue kernels against the reference: `sample_rays` (camera model with distortion,
+//! uniform and cleared (occupancy-grid) sample placement,
 //! pixel choice, segments, contraction), `field_head` / `field_head_backward` (density and
 //! colour heads, medium and background parameters with their summed gradients) and the colour
 //! input builder with its backward.
@@ -14,6 +15,7 @@ use scatternerf::model::MediumKind;
 use scatternerf::reference::field::{
     contract, density, medium_grid_corner, medium_log_sigma, sigmoid, spherical_harmonics,
 };
+use scatternerf::reference::sampling;
 use scatternerf::testing::{self, assert_close, max_abs, Lcg, Scratch};
 
 fn cameras() -> Vec<(Intrinsics, Pose)> {
@@ -63,6 +65,7 @@ fn sample_rays_matches_the_camera_model_and_the_contraction() {
             ("pos", n * 12),
             ("dirs", u64::from(rays) * 16),
             ("render_params", 16),
+            ("occupancy", 8 * 8 * 8 * 4),
         ],
     )
     .unwrap();
@@ -82,7 +85,15 @@ fn sample_rays_matches_the_camera_model_and_the_contraction() {
         positions: sc.slice("pos"),
         dirs: sc.slice("dirs"),
         render_params: sc.slice("render_params"),
+        occupancy: sc.slice("occupancy"),
     };
+    // A random occupancy grid: a third of the cells dense, the rest empty.
+    let occ_res = 8u32;
+    let grid: Vec<f32> = (0..occ_res.pow(3))
+        .map(|_| if rng.next_signed() > 0.33 { 0.0 } else { 5.0 * rng.next_signed().abs() as f32 })
+        .collect();
+    sc.put_f32("occupancy", &grid).unwrap();
+    let empty = [0.0f32];
     let (centre, radius, near, far) = ([0.0, 1.0, -3.0], 4.0, 0.1, 60.0);
     let push = |seed| sr::Push {
         rays,
@@ -95,11 +106,27 @@ fn sample_rays_matches_the_camera_model_and_the_contraction() {
         centre_y: centre[1],
         centre_z: centre[2],
     };
-    for (mode, frame) in [(sr::MODE_RENDER, 1u32), (sr::MODE_TRAIN, 0)] {
+    let range = sampling::Range {
+        near: f64::from(near),
+        far: f64::from(far),
+        radius: f64::from(radius),
+        centre: centre.map(f64::from),
+    };
+    for (res, mode, frame) in [
+        (0, sr::MODE_RENDER, 1u32),
+        (0, sr::MODE_TRAIN, 0),
+        (occ_res, sr::MODE_RENDER, 1),
+        (occ_res, sr::MODE_TRAIN, 0),
+    ] {
+        let occ = if res == 0 {
+            sampling::Occupancy { res: 1, sigma: &empty }
+        } else {
+            sampling::Occupancy { res, sigma: &grid }
+        };
         sc.put_u32("render_params", &[frame, 3, 0, 0]).unwrap();
         let k = BoundKernel::new(
             &ctx,
-            ctx.pipeline(&sr::DECL, &sr::spec(samples, mode, true)).unwrap(),
+            ctx.pipeline(&sr::DECL, &sr::spec(samples, mode, true, res)).unwrap(),
             &b.slices(),
             "sample_rays",
         )
@@ -136,10 +163,23 @@ fn sample_rays_matches_the_camera_model_and_the_contraction() {
             want.extend_from_slice(&reference.dir);
             gpu.extend_from_slice(&ri[r * 16 + 1..r * 16 + 5]);
             want.extend_from_slice(&[rgb[0], rgb[1], rgb[2], target]);
+            let bounds = sampling::boundaries(
+                &occ,
+                &range,
+                reference.origin,
+                reference.dir,
+                samples as usize,
+                (sr::CANDIDATES_PER_SAMPLE * samples) as usize,
+            );
             let mut t_end: Option<f64> = None;
             for i in 0..samples as usize {
                 let s = r * samples as usize + i;
                 let (t, d) = (f64::from(si[s * 10]), f64::from(si[s * 10 + 1]));
+                let t_ref = range.t_of(bounds[i]);
+                assert!(
+                    (t - t_ref).abs() < 1e-3 * t_ref,
+                    "grid {res}: ray {r} sample {i} starts at {t}, reference {t_ref}"
+                );
                 if let Some(e) = t_end {
                     assert!((t - e).abs() < 1e-4 * e, "segments are contiguous");
                 } else {
@@ -156,7 +196,7 @@ fn sample_rays_matches_the_camera_model_and_the_contraction() {
             }
             assert!((t_end.unwrap() - f64::from(far)).abs() < 1e-3 * f64::from(far), "last segment ends at far");
         }
-        assert_close(&format!("sample_rays mode {mode}"), &gpu, &want, 1e-4, 2e-5);
+        assert_close(&format!("sample_rays mode {mode} grid {res}"), &gpu, &want, 1e-4, 2e-5);
         if mode == sr::MODE_TRAIN {
             assert!(seen.len() > 100, "pixels are drawn spread over the frame ({} distinct)", seen.len());
         }
@@ -515,4 +555,71 @@ fn the_field_medium_grid_matches_the_reference_forward_and_backward() {
         drop((kh, kb));
         testing::assert_no_validation_messages(&ctx);
     }
+}
+
+#[test]
+fn occupancy_update_places_a_point_in_every_cell_and_folds_density_into_the_grid() {
+    use scatternerf::kernels::occupancy_update as occ;
+    let Some(ctx) = testing::context(ContextOptions::default()) else { return };
+    let res = 6u32;
+    let cells = res.pow(3) as usize;
+    let d_stride = 4u32;
+    let mut sc = Scratch::new(
+        &ctx,
+        &[
+            ("positions", cells as u64 * 12),
+            ("density_out", cells as u64 * u64::from(d_stride) * 4),
+            ("grid", cells as u64 * 4),
+            ("state", 64),
+        ],
+    )
+    .unwrap();
+    let mut rng = Lcg(17);
+    let raw: Vec<f32> = (0..cells * d_stride as usize).map(|_| 12.0 * rng.next_signed() as f32).collect();
+    let old: Vec<f32> = (0..cells).map(|_| 40.0 * rng.next_signed().abs() as f32).collect();
+    sc.put_f32("density_out", &raw).unwrap();
+    let b = occ::Bindings {
+        positions: sc.slice("positions"),
+        density_out: sc.slice("density_out"),
+        grid: sc.slice("grid"),
+        optim_state: sc.slice("state"),
+    };
+    let push = occ::Push { d_stride, warmup: 100, decay: occ::DECAY };
+    let run = |sc: &mut Scratch, mode| {
+        let k = BoundKernel::new(&ctx, ctx.pipeline(&occ::DECL, &occ::spec(res, mode)).unwrap(), &b.slices(), "occ")
+            .unwrap();
+        let mut p = Program::record(&ctx, 1, false, |r| {
+            r.dispatch(&k, push.bytes(), [kernels::groups_for(cells as u32, occ::WG), 1, 1])
+        })
+        .unwrap();
+        p.run().unwrap();
+        let _ = sc;
+    };
+    for (step, filled) in [(99u32, false), (100, true)] {
+        sc.put_u32("state", &[step, 0, 0, 0]).unwrap();
+        sc.put_f32("grid", &old).unwrap();
+        run(&mut sc, occ::MODE_POINTS);
+        let pos = sc.get_f32("positions", cells * 3).unwrap();
+        for c in 0..cells {
+            let v = [c % 6, (c / 6) % 6, c / 36];
+            for a in 0..3 {
+                let cell = (f64::from(pos[c * 3 + a]) * f64::from(res)).floor() as usize;
+                assert_eq!(cell, v[a], "cell {c} axis {a}: point {} outside its cell", pos[c * 3 + a]);
+            }
+        }
+        run(&mut sc, occ::MODE_UPDATE);
+        let grid = sc.get_f32("grid", cells).unwrap();
+        let want: Vec<f64> = (0..cells)
+            .map(|c| {
+                let decayed = f64::from(occ::DECAY) * f64::from(old[c]);
+                if filled {
+                    decayed.max(density(f64::from(raw[c * d_stride as usize])).0)
+                } else {
+                    f64::from(old[c])
+                }
+            })
+            .collect();
+        assert_close(&format!("occupancy grid at step {step}"), &grid, &want, 1e-5, 1e-6);
+    }
+    testing::assert_no_validation_messages(&ctx);
 }

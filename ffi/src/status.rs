@@ -204,6 +204,7 @@ mod tests {
     #[test]
     fn struct_size_is_checked_before_the_struct_is_read() {
         #[repr(C)]
+        #[derive(Debug)]
         struct S {
             struct_size: u32,
             x: u64,

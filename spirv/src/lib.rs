@@ -41,6 +41,7 @@ pub const VARIANTS: &[Variant] = &[
     plain("render_loss", "render_loss.comp"),
     plain("hash_encode", "hash_encode.comp"),
     plain("sample_rays", "sample_rays.comp"),
+    plain("occupancy_update", "occupancy_update.comp"),
     plain("field_color_input", "field_color_input.comp"),
     plain("field_color_input_backward", "field_color_input_backward.comp"),
     plain("field_head", "field_head.comp"),

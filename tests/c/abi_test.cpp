@@ -161,6 +161,7 @@ int main(int argc, char **argv) {
         auto rq = snf::sized<snf_render_request>();
         rq.frame = 0;
         rq.fog_scale = 2.0f;
+        rq.flags = SNF_RENDER_CLEAR_SCENE_ONLY; // a loaded scene has no frames: compare like with like
         auto ro = snf::sized<snf_render_output>();
         ro.dehazed = snf_image{SNF_FORMAT_RGBA8, ts.width, ts.height, 0, 0, rgba.data()};
         ro.foggy = snf_image{SNF_FORMAT_RGB_F32, ts.width, ts.height, 0, 0, foggy.data()};

@@ -1,11 +1,19 @@
-//! Micro-benchmark of the compute core on the chosen device (not a test): measured FP32 peak,
-//! copy bandwidth, dispatch and submit overhead, and both MLP paths' forward and backward
-//! throughput in GFLOP/s and as a fraction of the measured peak, plus a full training step.
+//! The benchmark suite (not a test). Modes:
+//! - `micro` (default): measured FP32 peak, copy bandwidth, dispatch and submit overhead, and
+//!   both MLP paths' forward and backward throughput in GFLOP/s and as a fraction of the
+//!   measured peak, plus a full training step. Every figure is a median over R timed runs after
+//!   a warm-up run, from GPU timestamps where the device has them; every MLP figure is printed
+//!   with its maximum error against the f64 reference on a sample of rows, measured in the same
+//!   run.
+//! - `fits`: speed against error: the built-in scenes fitted under several configurations for
+//!   a wall-clock budget, evaluated at regular intervals; writes `fits.csv`, `fits.md` and PNG
+//!   plots of error against time.
+//! - `ablation`: the paper's Tab. 3 in our terms, each row with its time (`ablation.md`).
+//! - `scaling`: ms per step and memory as frames, resolution and fog density grow (`scaling.md`).
+//! - `all`: the four in turn.
 //!
-//! `cargo run --release --bin bench [-- --rows N --repeats R --csv PATH]`; pick the device with
-//! `SNF_DEVICE`. Every figure is a median over R timed runs after a warm-up run, from GPU
-//! timestamps where the device has them; every MLP figure is printed with its maximum error
-//! against the f64 reference on a sample of rows, measured in the same run.
+//! `cargo run --release --bin bench -- [MODE] [--rows N --repeats R --csv PATH] [--seconds S
+//! --every S --out DIR]`; pick the device with `SNF_DEVICE`.
 
 use scatternerf::gpu::{Arena, BoundKernel, BufferKind, Context, ContextOptions, MemoryPlan, Program};
 use scatternerf::kernels::mlp_weight_grad::GradReduce;
@@ -19,29 +27,58 @@ use std::sync::Arc;
 use std::time::Instant;
 
 struct Args {
+    mode: String,
     rows: u32,
     repeats: usize,
     csv: Option<String>,
+    seconds: f64,
+    every: f64,
+    out: std::path::PathBuf,
 }
 
+const USAGE: &str = "usage: bench [micro|fits|ablation|scaling|all]
+  micro:    [--rows N (65536)] [--repeats R (5)] [--csv PATH]
+  fits, ablation, scaling: [--seconds S (60): fit budget] [--every S (10): evaluation interval]
+            [--out DIR (out/bench)]";
+
 fn parse_args() -> Result<Args, String> {
-    let mut a = Args { rows: 65536, repeats: 5, csv: None };
-    let mut it = std::env::args().skip(1);
+    let mut a = Args {
+        mode: "micro".into(),
+        rows: 65536,
+        repeats: 5,
+        csv: None,
+        seconds: 60.0,
+        every: 10.0,
+        out: "out/bench".into(),
+    };
+    let mut it = std::env::args().skip(1).peekable();
+    if let Some(m) = it.next_if(|m| !m.starts_with('-')) {
+        a.mode = m;
+    }
     while let Some(k) = it.next() {
         let mut val = || it.next().ok_or_else(|| format!("{k} needs a value"));
         match k.as_str() {
             "--rows" => a.rows = val()?.parse().map_err(|e| format!("--rows: {e}"))?,
             "--repeats" => a.repeats = val()?.parse().map_err(|e| format!("--repeats: {e}"))?,
             "--csv" => a.csv = Some(val()?),
+            "--seconds" => a.seconds = val()?.parse().map_err(|e| format!("--seconds: {e}"))?,
+            "--every" => a.every = val()?.parse().map_err(|e| format!("--every: {e}"))?,
+            "--out" => a.out = val()?.into(),
             "-h" | "--help" => {
-                println!("usage: bench [--rows N (65536)] [--repeats R (5)] [--csv PATH]");
+                println!("{USAGE}");
                 std::process::exit(0);
             }
-            other => return Err(format!("unknown argument {other} (try --help)")),
+            other => return Err(format!("unknown argument {other}\n{USAGE}")),
         }
     }
     if a.rows == 0 || a.repeats == 0 {
         return Err("--rows and --repeats must be > 0".into());
+    }
+    if !(a.seconds > 0.0 && a.every > 0.0) {
+        return Err("--seconds and --every must be > 0".into());
+    }
+    if !["micro", "fits", "ablation", "scaling", "all"].contains(&a.mode.as_str()) {
+        return Err(format!("unknown mode {}\n{USAGE}", a.mode));
     }
     Ok(a)
 }
@@ -88,14 +125,128 @@ fn main() {
             std::process::exit(2);
         }
     };
-    if let Err(e) = run(&args) {
+    let result = Context::new(&ContextOptions::default()).and_then(|ctx| {
+        let m = args.mode.as_str();
+        if m == "micro" || m == "all" {
+            run(&ctx, &args)?;
+        }
+        if m == "fits" || m == "all" {
+            suite::fits(&ctx, &args)?;
+        }
+        if m == "ablation" || m == "all" {
+            suite::ablation(&ctx, &args)?;
+        }
+        if m == "scaling" || m == "all" {
+            suite::scaling(&ctx, &args)?;
+        }
+        Ok(())
+    });
+    if let Err(e) = result {
         eprintln!("error: {e}");
         std::process::exit(1);
     }
 }
 
-fn run(args: &Args) -> scatternerf::Result<()> {
-    let ctx = Context::new(&ContextOptions::default())?;
+/// The fit-level benchmarks: run, print, write files.
+mod suite {
+    use super::Args;
+    use scatternerf::bench::{self, curves};
+    use scatternerf::gpu::Context;
+    use scatternerf::{Error, Result};
+    use std::sync::Arc;
+
+    fn write(args: &Args, name: &str, text: &str) -> Result<()> {
+        std::fs::create_dir_all(&args.out).map_err(|e| Error::Config(format!("{}: {e}", args.out.display())))?;
+        let p = args.out.join(name);
+        std::fs::write(&p, text).map_err(|e| Error::Config(format!("{}: {e}", p.display())))?;
+        println!("wrote {}", p.display());
+        Ok(())
+    }
+
+    fn header(ctx: &Context, what: &str, args: &Args) {
+        println!(
+            "\n# {what}\ndevice: {}\nfit budget {} s, evaluated every {} s\n",
+            ctx.describe(),
+            args.seconds,
+            args.every
+        );
+    }
+
+    pub fn fits(ctx: &Arc<Context>, args: &Args) -> Result<()> {
+        header(ctx, "speed against error", args);
+        let main = bench::scene("homogeneous", 1).expect("built-in scene");
+        let mut runs: Vec<(String, scatternerf::data::Scene, curves::Named)> = Vec::new();
+        for named in curves::configurations() {
+            runs.push(("homogeneous".into(), main.clone(), named));
+        }
+        let auto = curves::configurations()[0];
+        for name in ["light", "dense", "extreme", "height", "clear"] {
+            runs.push((name.into(), bench::scene(name, 1).expect("built-in scene"), auto));
+        }
+        // Cleared sampling where fog takes the most of a ray: extreme fog.
+        let cleared = *curves::configurations().iter().find(|n| n.name == "cleared").expect("configuration");
+        runs.push(("extreme".into(), bench::scene("extreme", 1).expect("built-in scene"), cleared));
+        let mut all = Vec::new();
+        for (scene_name, scene, named) in &runs {
+            let c = curves::fit_curve(ctx, scene, scene_name, named, args.seconds, args.every, &mut |p| {
+                let q = p.eval.dehazed.map_or("n/a".into(), |q| format!("{:.2} dB / {:.3}", q.psnr, q.ssim));
+                println!(
+                    "  {scene_name:>11} {:>11}  {:6.1} s  step {:5}  {:7.0} rays/s  dehazed {q}",
+                    named.name, p.seconds, p.steps, p.rays_per_s
+                );
+            })?;
+            all.push(c);
+        }
+        let same_scene: Vec<_> = all.iter().filter(|c| c.scene == "homogeneous").cloned().collect();
+        let scenes: Vec<_> = all.iter().filter(|c| c.config == "auto").cloned().collect();
+        let others: Vec<_> = all.iter().filter(|c| c.scene != "homogeneous").cloned().collect();
+        let large = same_scene.iter().find(|c| c.config == "large");
+        let md = format!(
+            "{}\n{}",
+            curves::markdown(&same_scene, large),
+            curves::markdown(&others, None).lines().skip(2).collect::<Vec<_>>().join("\n")
+        );
+        println!("\n{md}");
+        write(args, "fits.md", &md)?;
+        write(args, "fits.csv", &curves::csv(&all))?;
+        let dehazed_psnr: fn(&curves::Point) -> Option<f64> = |p| p.eval.dehazed.map(|q| q.psnr);
+        let dehazed_ssim: fn(&curves::Point) -> Option<f64> = |p| p.eval.dehazed.map(|q| q.ssim);
+        for (curves_, file, what) in [
+            (&same_scene, "fits_configs", "homogeneous fog 0.04: configurations"),
+            (&scenes, "fits_scenes", "auto on each scene"),
+        ] {
+            for (metric, m, label) in
+                [(dehazed_psnr, "psnr", "dehazed psnr db"), (dehazed_ssim, "ssim", "dehazed ssim")]
+            {
+                let img = curves::plot(curves_, what, label, metric).render(760, 420);
+                let p = args.out.join(format!("{file}_{m}.png"));
+                scatternerf::data::image_io::save_rgb8(&p, &img)?;
+                println!("wrote {}", p.display());
+            }
+        }
+        Ok(())
+    }
+
+    pub fn ablation(ctx: &Arc<Context>, args: &Args) -> Result<()> {
+        header(ctx, "ablation (paper Tab. 3) on the homogeneous-fog street", args);
+        let scene = bench::scene("homogeneous", 1).expect("built-in scene");
+        let rows = bench::ablation::run(ctx, &scene, &scatternerf::fit::FitConfig::default(), args.seconds)?;
+        let md = bench::ablation::markdown(&rows);
+        println!("{md}");
+        write(args, "ablation.md", &md)
+    }
+
+    pub fn scaling(ctx: &Arc<Context>, args: &Args) -> Result<()> {
+        header(ctx, "scaling", args);
+        let rows = bench::scaling::run(ctx, &scatternerf::fit::FitConfig::default(), 30)?;
+        let md = bench::scaling::markdown(&rows);
+        println!("{md}");
+        write(args, "scaling.md", &md)
+    }
+}
+
+fn run(ctx: &Arc<Context>, args: &Args) -> scatternerf::Result<()> {
+    let ctx = ctx.clone();
     println!("# scatternerf micro-benchmark");
     println!("device: {}", ctx.describe());
     println!("rows per MLP pass: {}, median of {} runs after a warm-up\n", args.rows, args.repeats);

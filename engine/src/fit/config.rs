@@ -35,6 +35,17 @@ pub struct FitConfig {
     /// Initial sigma_p (1/unit) instead of the one estimated from the data; for scenes whose
     /// depth is unreliable, and for experiments. Default none.
     pub sigma_p_init: Option<f64>,
+    /// Cleared sampling (ScatterNeRF Sec. 3.4): samples placed by an occupancy grid of the
+    /// clear-scene density (reference::sampling); off: uniform in contracted distance.
+    /// Default off: on the built-in street (everything within 20 m, 48 samples per ray) it
+    /// measured no better than uniform sampling (`bench ablation`, README).
+    pub cleared_sampling: bool,
+    /// Occupancy grid cells per axis (capped so that the grid fits one batch of samples).
+    /// Default 32.
+    pub occupancy_grid: u32,
+    /// Steps before the occupancy grid is first filled (the sampler is uniform until then).
+    /// Default 100.
+    pub occupancy_warmup: u32,
 }
 
 impl Default for FitConfig {
@@ -52,11 +63,29 @@ impl Default for FitConfig {
             seed: 1,
             memory_budget: 512 << 20,
             sigma_p_init: None,
+            cleared_sampling: false,
+            occupancy_grid: 32,
+            occupancy_warmup: 100,
         }
     }
 }
 
 impl FitConfig {
+    /// Occupancy grid cells per axis actually used: 0 without cleared sampling; else
+    /// `occupancy_grid`, capped so that its cells fit one batch of samples (the grid is
+    /// evaluated through the batch's buffers).
+    pub fn occupancy_res(&self) -> u32 {
+        if !self.cleared_sampling {
+            return 0;
+        }
+        let n = self.rays_per_step * self.samples_per_ray;
+        let mut r = self.occupancy_grid;
+        while r > 1 && r * r * r > n {
+            r -= 1;
+        }
+        r
+    }
+
     /// Rejects settings that cannot run, naming the field.
     pub fn validate(&self) -> crate::Result<()> {
         let bad = |m: String| Err(crate::Error::Config(m));
@@ -71,6 +100,9 @@ impl FitConfig {
         }
         if self.time_limit_s.is_nan() || self.time_limit_s < 0.0 {
             return bad("time_limit_s must be >= 0".into());
+        }
+        if !(4..=128).contains(&self.occupancy_grid) {
+            return bad(format!("occupancy_grid {} not in 4..=128", self.occupancy_grid));
         }
         if let Some(s) = self.sigma_p_init {
             if !(s.is_finite() && s > 0.0) {

@@ -10,8 +10,8 @@ use crate::kernels::mlp_weight_grad::GradReduce;
 use crate::kernels::render_loss::{RAY_GRAD, RAY_IN, RAY_OUT, SAMPLE_GRAD, SAMPLE_IN};
 use crate::kernels::{
     self, field_color_input as k_cin, field_color_input_backward as k_cinb, field_head as k_head,
-    field_head_backward as k_headb, hash_encode as k_enc, hash_encode_backward as k_encb, optim_schedule,
-    reduce_partials, render_loss as k_rl, sample_rays as k_rays, PushConstants,
+    field_head_backward as k_headb, hash_encode as k_enc, hash_encode_backward as k_encb, occupancy_update as k_occ,
+    optim_schedule, reduce_partials, render_loss as k_rl, sample_rays as k_rays, PushConstants,
 };
 use crate::model::FieldLayout;
 use crate::network::{Adam, AdamBuffers, Mlp, MlpBuffers};
@@ -117,6 +117,7 @@ struct Ids {
     state: BufferId,
     head_partials: BufferId,
     render_params: BufferId,
+    occupancy: BufferId,
     staging: BufferId,
 }
 
@@ -154,6 +155,8 @@ pub struct GpuScene {
 }
 
 struct Kernels {
+    /// Occupancy grid points and update (cleared sampling only).
+    occupancy: Option<(BoundKernel, BoundKernel)>,
     sample_train: BoundKernel,
     sample_render: BoundKernel,
     encode: BoundKernel,
@@ -197,6 +200,9 @@ impl GpuScene {
         plan.add("batch.ray_out", r * RAY_OUT as u64 * F32, BufferKind::Storage)?;
         plan.add("batch.ray_grads", r * RAY_GRAD as u64 * F32, BufferKind::Storage)?;
         plan.add("batch.render_params", k_rays::RENDER_PARAMS_BYTES, BufferKind::Storage)?;
+        // Without cleared sampling the sampler still binds the grid: one cell, never read.
+        let cells = u64::from(config.occupancy_res()).pow(3).max(1);
+        plan.add("field.occupancy", cells * F32, BufferKind::Storage)?;
         plan.add("field.grid_levels", layout.levels.len() as u64 * 16, BufferKind::Storage)?;
         plan.add("field.params", p, BufferKind::StorageUniform)?;
         plan.add("field.grads", p, BufferKind::Storage)?;
@@ -257,6 +263,7 @@ impl GpuScene {
             state: id(&arena, "optim.state")?,
             head_partials: id(&arena, "field.head_partials")?,
             render_params: id(&arena, "batch.render_params")?,
+            occupancy: id(&arena, "field.occupancy")?,
             staging: id(&arena, "staging")?,
         };
 
@@ -324,6 +331,7 @@ impl GpuScene {
             positions: sl(ids.positions),
             dirs: sl(ids.dirs),
             render_params: sl(ids.render_params),
+            occupancy: sl(ids.occupancy),
         }
         .slices();
         let head_bindings = k_head::Bindings {
@@ -335,16 +343,33 @@ impl GpuScene {
             pos: sl(ids.positions),
         }
         .slices();
+        let occ_res = config.occupancy_res();
+        let occ_bindings = k_occ::Bindings {
+            positions: sl(ids.positions),
+            density_out: d_out,
+            grid: sl(ids.occupancy),
+            optim_state: sl(ids.state),
+        }
+        .slices();
+        let occupancy = if occ_res > 0 {
+            Some((
+                bind(&k_occ::DECL, &k_occ::spec(occ_res, k_occ::MODE_POINTS), &occ_bindings, "occupancy_update")?,
+                bind(&k_occ::DECL, &k_occ::spec(occ_res, k_occ::MODE_UPDATE), &occ_bindings, "occupancy_update")?,
+            ))
+        } else {
+            None
+        };
         let kernels = Kernels {
+            occupancy,
             sample_train: bind(
                 &k_rays::DECL,
-                &k_rays::spec(s, k_rays::MODE_TRAIN, linear),
+                &k_rays::spec(s, k_rays::MODE_TRAIN, linear, config.occupancy_res()),
                 &ray_bindings,
                 "sample_rays",
             )?,
             sample_render: bind(
                 &k_rays::DECL,
-                &k_rays::spec(s, k_rays::MODE_RENDER, linear),
+                &k_rays::spec(s, k_rays::MODE_RENDER, linear, config.occupancy_res()),
                 &ray_bindings,
                 "sample_rays",
             )?,
@@ -582,7 +607,7 @@ impl GpuScene {
 
     /// Zeroes gradients, moments and the optimiser state.
     pub fn clear_optimizer(&mut self) -> Result<()> {
-        let slices: Vec<_> = [self.ids.grads, self.ids.adam_m, self.ids.adam_v, self.ids.state]
+        let slices: Vec<_> = [self.ids.grads, self.ids.adam_m, self.ids.adam_v, self.ids.state, self.ids.occupancy]
             .iter()
             .map(|&i| self.arena.slice(i))
             .collect();
@@ -721,14 +746,19 @@ pub struct RenderedFrame {
 }
 
 impl GpuScene {
-    /// Records the training program: `steps_per_submit` steps, then copies of the last batch's
+    /// Records the training program (once; later calls keep it): an occupancy update, then
+    /// `steps_per_submit` steps, then copies of the last batch's
     /// ray outputs and the optimiser state to the staging buffer.
     pub fn prepare_training(&mut self) -> Result<()> {
+        if self.train.is_some() {
+            return Ok(());
+        }
         let k = self.config.steps_per_submit;
         let out = self.arena.slice(self.ids.ray_out);
         let state = self.arena.slice(self.ids.state).sub(0, optim_schedule::STATE_BYTES);
         let staging = self.arena.slice(self.ids.staging);
-        let prog = Program::record(&self.ctx, 64 * k + 4, true, |rec| {
+        let prog = Program::record(&self.ctx, 64 * k + 16, true, |rec| {
+            self.record_occupancy(rec)?;
             for _ in 0..k {
                 self.record_step(rec)?;
             }
@@ -737,6 +767,33 @@ impl GpuScene {
         })?;
         self.train = Some(prog);
         Ok(())
+    }
+
+    /// Cells of the occupancy grid (0 without cleared sampling).
+    pub fn occupancy_cells(&self) -> usize {
+        (self.config.occupancy_res() as usize).pow(3)
+    }
+
+    /// One occupancy update (once per submit, before its steps): the density MLP at a jittered
+    /// point per cell, folded into the grid. Uses the batch's buffers, which the steps after it
+    /// overwrite.
+    fn record_occupancy(&self, rec: &mut Recorder<'_>) -> Result<()> {
+        let Some((points, update)) = &self.kernels.occupancy else { return Ok(()) };
+        let cells = self.occupancy_cells() as u32;
+        let push = k_occ::Push {
+            d_stride: self.layout.density.shape.out_padded(),
+            warmup: self.config.occupancy_warmup,
+            decay: k_occ::DECAY,
+        };
+        let g = |wg| [kernels::groups_for(cells, wg), 1, 1];
+        rec.dispatch(points, push.bytes(), g(k_occ::WG))?;
+        rec.dispatch(
+            &self.kernels.encode,
+            k_enc::Push { points: cells, out_stride: self.layout.density.shape.in_padded() }.bytes(),
+            g(k_enc::WG),
+        )?;
+        self.density.record_forward(rec, cells)?;
+        rec.dispatch(update, push.bytes(), g(k_occ::WG))
     }
 
     /// Runs one submit of training steps and reports. Allocates nothing.
@@ -877,6 +934,8 @@ pub struct Snapshot {
     pub adam_v: Vec<f32>,
     /// Optimiser state, `optim_schedule::STATE_BYTES` bytes.
     pub state: Vec<u8>,
+    /// The occupancy grid of cleared sampling (empty without it).
+    pub occupancy: Vec<f32>,
 }
 
 impl GpuScene {
@@ -894,7 +953,14 @@ impl GpuScene {
         let mut state = vec![0u8; optim_schedule::STATE_BYTES as usize];
         let src = self.arena.slice(self.ids.state).sub(0, optim_schedule::STATE_BYTES);
         self.arena.download(st, src, &mut state)?;
-        Ok(Snapshot { params, adam_m, adam_v, state })
+        let cells = self.occupancy_cells();
+        let occupancy = if cells > 0 {
+            let src = self.arena.slice(self.ids.occupancy);
+            self.arena.download_f32(st, src, cells)?
+        } else {
+            Vec::new()
+        };
+        Ok(Snapshot { params, adam_m, adam_v, state, occupancy })
     }
 
     /// Uploads a trainable state (sizes must match this scene's layout).
@@ -904,6 +970,7 @@ impl GpuScene {
             || s.adam_m.len() != n
             || s.adam_v.len() != n
             || s.state.len() != optim_schedule::STATE_BYTES as usize
+            || s.occupancy.len() != self.occupancy_cells()
         {
             return Err(Error::Config("snapshot does not match the scene's parameter layout".into()));
         }
@@ -914,6 +981,10 @@ impl GpuScene {
         }
         let dst = self.arena.slice(self.ids.state).sub(0, optim_schedule::STATE_BYTES);
         self.arena.upload(st, dst, &s.state)?;
+        if !s.occupancy.is_empty() {
+            let dst = self.arena.slice(self.ids.occupancy);
+            self.arena.upload_f32(st, dst, &s.occupancy)?;
+        }
         self.steps_done = optim_schedule::State::from_bytes(&s.state).step;
         Ok(())
     }

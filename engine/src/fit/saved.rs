@@ -16,7 +16,7 @@ use serde::{Deserialize, Serialize};
 use std::path::Path;
 
 /// File format version.
-pub const VERSION: u32 = 1;
+pub const VERSION: u32 = 2;
 const MAGIC: &[u8; 8] = b"SNFSCENE";
 
 /// A camera of the fitted scene.
@@ -83,6 +83,10 @@ impl SavedScene {
         }
         out.extend_from_slice(&(s.state.len() as u64).to_le_bytes());
         out.extend_from_slice(&s.state);
+        out.extend_from_slice(&(s.occupancy.len() as u64).to_le_bytes());
+        for x in &s.occupancy {
+            out.extend_from_slice(&x.to_le_bytes());
+        }
         let sum = fnv1a(&out);
         out.extend_from_slice(&sum.to_le_bytes());
         Ok(out)
@@ -123,6 +127,11 @@ impl SavedScene {
         }
         let slen = usize::try_from(u64_at(take(8)?)).map_err(|_| bad("state length".into()))?;
         let state = take(slen)?.to_vec();
+        let olen = usize::try_from(u64_at(take(8)?)).map_err(|_| bad("occupancy length".into()))?;
+        let occupancy = take(olen.checked_mul(4).ok_or_else(|| bad("occupancy length".into()))?)?
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+            .collect();
         if at != body.len() {
             return Err(bad("trailing bytes".into()));
         }
@@ -133,7 +142,7 @@ impl SavedScene {
         if params.len() != expected {
             return Err(bad(format!("{} parameters, the saved configuration needs {expected}", params.len())));
         }
-        Ok(SavedScene { header, snapshot: Snapshot { params, adam_m, adam_v, state } })
+        Ok(SavedScene { header, snapshot: Snapshot { params, adam_m, adam_v, state, occupancy } })
     }
 
     /// Writes the file.

@@ -17,6 +17,7 @@ pub mod mlp_fused_forward;
 pub mod mlp_layer_backward;
 pub mod mlp_layer_forward;
 pub mod mlp_weight_grad;
+pub mod occupancy_update;
 pub mod optim_schedule;
 pub mod reduce_partials;
 pub mod render_loss;
@@ -75,6 +76,7 @@ pub fn all() -> Vec<&'static KernelDecl> {
         &hash_encode_backward::DECL_ATOMIC_FLOAT,
         &hash_encode_backward::DECL_ATOMIC_CAS,
         &sample_rays::DECL,
+        &occupancy_update::DECL,
         &field_color_input::DECL,
         &field_color_input_backward::DECL,
         &field_head::DECL,

@@ -28,14 +28,19 @@ pub static DECL: KernelDecl = KernelDecl {
         BindingDecl { name: "positions", kind: BindingKind::Storage, access: Access::Write },
         BindingDecl { name: "dirs", kind: BindingKind::Storage, access: Access::Write },
         BindingDecl { name: "render_params", kind: BindingKind::Storage, access: Access::Read },
+        BindingDecl { name: "occupancy", kind: BindingKind::Storage, access: Access::Read },
     ],
     push_size: 36,
-    spec_count: 4,
+    spec_count: 6,
 };
 
-/// Specialization constants: WG, SAMPLES, MODE, LINEAR.
-pub fn spec(samples: u32, mode: i32, linear: bool) -> [i32; 4] {
-    [WG as i32, samples as i32, mode, i32::from(linear)]
+/// Candidate segments per ray of cleared sampling (reference::sampling), per sample.
+pub const CANDIDATES_PER_SAMPLE: u32 = 4;
+
+/// Specialization constants: WG, SAMPLES, MODE, LINEAR, OCC_RES (0: uniform sampling),
+/// CANDIDATES.
+pub fn spec(samples: u32, mode: i32, linear: bool, occupancy_res: u32) -> [i32; 6] {
+    [WG as i32, samples as i32, mode, i32::from(linear), occupancy_res as i32, (CANDIDATES_PER_SAMPLE * samples) as i32]
 }
 
 /// The camera record the kernel reads.
@@ -104,6 +109,8 @@ pub struct Bindings {
     pub dirs: BufferSlice,
     /// Rendering: [frame, first_ray] as u32 (see [`render_params`]).
     pub render_params: BufferSlice,
+    /// Occupancy grid (sigma_c per cell), read when OCC_RES > 0.
+    pub occupancy: BufferSlice,
 }
 
 /// Bytes of the render-parameter record.
@@ -119,7 +126,7 @@ pub fn render_params(frame: u32, first_ray: u32) -> [u8; 16] {
 
 impl Bindings {
     /// In binding order.
-    pub fn slices(&self) -> [BufferSlice; 10] {
+    pub fn slices(&self) -> [BufferSlice; 11] {
         [
             self.cameras,
             self.pixels,
@@ -131,6 +138,7 @@ impl Bindings {
             self.positions,
             self.dirs,
             self.render_params,
+            self.occupancy,
         ]
     }
 }

@@ -6,3 +6,4 @@ pub mod adam;
 pub mod field;
 pub mod mlp;
 pub mod render;
+pub mod sampling;

@@ -125,8 +125,11 @@ pub fn dehaze_observed(
     out
 }
 
+/// A per-channel value conversion.
+pub type Convert = fn(f64) -> f64;
+
 /// Decoding into and encoding out of a compositing space.
-pub fn codec(color_space: ColorSpace) -> (fn(f64) -> f64, fn(f64) -> f64) {
+pub fn codec(color_space: ColorSpace) -> (Convert, Convert) {
     use crate::data::color::{linear_to_srgb, srgb_to_linear};
     match color_space {
         ColorSpace::Linear => (srgb_to_linear, linear_to_srgb),

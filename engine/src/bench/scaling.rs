@@ -1,0 +1,84 @@
+//! How cost grows: milliseconds per training step and device memory as the frame count, the
+//! resolution and the fog density grow. The sampler places a fixed number of samples per ray,
+//! so the fog density must not change the cost: the table shows it.
+
+use crate::data::synthetic::{generate, FogModel, SyntheticConfig};
+use crate::error::Result;
+use crate::fit::gpu_scene::Capacity;
+use crate::fit::run::{initialise, train};
+use crate::fit::{Control, FitConfig, GpuScene};
+use crate::gpu::Context;
+use std::sync::Arc;
+
+/// One measured variant.
+#[derive(Debug, Clone)]
+pub struct Row {
+    /// What varies.
+    pub variant: String,
+    /// Frames.
+    pub frames: u32,
+    /// Width x height.
+    pub size: (u32, u32),
+    /// Fog extinction.
+    pub sigma_p: f64,
+    /// Median-free mean ms per step over the timed steps.
+    pub ms_per_step: f64,
+    /// Field samples per step.
+    pub samples_per_step: u64,
+    /// Device memory, bytes.
+    pub memory_bytes: u64,
+}
+
+/// Times `steps` training steps (after one warm-up submit) for each variant.
+pub fn run(ctx: &Arc<Context>, base: &FitConfig, steps: u32) -> Result<Vec<Row>> {
+    let variants: [(&str, u32, (u32, u32), f64); 7] = [
+        ("frames", 6, (128, 80), 0.04),
+        ("frames", 12, (128, 80), 0.04),
+        ("frames", 24, (128, 80), 0.04),
+        ("resolution", 12, (64, 40), 0.04),
+        ("resolution", 12, (256, 160), 0.04),
+        ("fog density", 12, (128, 80), 0.0),
+        ("fog density", 12, (128, 80), 0.25),
+    ];
+    let mut rows = Vec::new();
+    for (variant, frames, (w, h), sigma) in variants {
+        let fog = if sigma > 0.0 { FogModel::Homogeneous { sigma_p: sigma } } else { FogModel::None };
+        let scene = generate(&SyntheticConfig { width: w, height: h, frames, fog, ..Default::default() });
+        let mut gpu = GpuScene::create(ctx, Capacity::of(&scene), base)?;
+        initialise(&mut gpu, &scene)?;
+        let warm = base.steps_per_submit;
+        train(&mut gpu, warm, 0.0, &mut |_| Control::Continue)?;
+        let end = train(&mut gpu, warm + steps, 0.0, &mut |_| Control::Continue)?;
+        rows.push(Row {
+            variant: variant.into(),
+            frames,
+            size: (w, h),
+            sigma_p: sigma,
+            ms_per_step: 1e3 * end.seconds / f64::from((end.last.step - warm).max(1)),
+            samples_per_step: u64::from(base.rays_per_step) * u64::from(base.samples_per_ray),
+            memory_bytes: gpu.arena.plan().total_bytes(),
+        });
+    }
+    Ok(rows)
+}
+
+/// The rows as a markdown table.
+pub fn markdown(rows: &[Row]) -> String {
+    let mut s = String::from(
+        "| varies | frames | size | sigma_p | ms / step | samples / step | device MiB |\n|---|---:|---|---:|---:|---:|---:|\n",
+    );
+    for r in rows {
+        s.push_str(&format!(
+            "| {} | {} | {}x{} | {} | {:.1} | {} | {:.1} |\n",
+            r.variant,
+            r.frames,
+            r.size.0,
+            r.size.1,
+            r.sigma_p,
+            r.ms_per_step,
+            r.samples_per_step,
+            r.memory_bytes as f64 / 1048576.0
+        ));
+    }
+    s
+}

@@ -1,0 +1,65 @@
+//! `occupancy_update.comp`: the occupancy grid of cleared sampling. Mode 0 writes a jittered
+//! point per cell for the density MLP; mode 1 folds the density it produced into the grid
+//! (`grid = max(DECAY * grid, sigma_c)`, from the warm-up step on).
+
+use crate::gpu::{Access, BindingDecl, BindingKind, BufferSlice, KernelDecl};
+
+/// Workgroup size.
+pub const WG: u32 = 64;
+/// Mode: write the cells' sample points.
+pub const MODE_POINTS: i32 = 0;
+/// Mode: fold the density into the grid.
+pub const MODE_UPDATE: i32 = 1;
+/// Decay of the grid per update, so that density the fit removed stops attracting samples.
+pub const DECAY: f32 = 0.9;
+
+/// The kernel.
+pub static DECL: KernelDecl = KernelDecl {
+    name: "occupancy_update",
+    spirv: super::spv!("occupancy_update"),
+    bindings: &[
+        BindingDecl { name: "positions", kind: BindingKind::Storage, access: Access::Write },
+        BindingDecl { name: "density_out", kind: BindingKind::Storage, access: Access::Read },
+        BindingDecl { name: "grid", kind: BindingKind::Storage, access: Access::ReadWrite },
+        BindingDecl { name: "optim_state", kind: BindingKind::Storage, access: Access::Read },
+    ],
+    push_size: 12,
+    spec_count: 3,
+};
+
+/// Specialization constants: WG, RES, MODE.
+pub fn spec(res: u32, mode: i32) -> [i32; 3] {
+    [WG as i32, res as i32, mode]
+}
+
+/// Push constants.
+#[repr(C)]
+#[derive(Debug, Clone, Copy)]
+pub struct Push {
+    /// Floats per row of the density output.
+    pub d_stride: u32,
+    /// First optimiser step at which the grid is filled.
+    pub warmup: u32,
+    /// Decay per update.
+    pub decay: f32,
+}
+super::push_size!(Push, 12);
+
+/// Named buffers.
+pub struct Bindings {
+    /// 3 floats per cell (mode 0).
+    pub positions: BufferSlice,
+    /// Density MLP output rows (mode 1).
+    pub density_out: BufferSlice,
+    /// RES^3 sigma_c.
+    pub grid: BufferSlice,
+    /// Optimiser state (step).
+    pub optim_state: BufferSlice,
+}
+
+impl Bindings {
+    /// In binding order.
+    pub fn slices(&self) -> [BufferSlice; 4] {
+        [self.positions, self.density_out, self.grid, self.optim_state]
+    }
+}
