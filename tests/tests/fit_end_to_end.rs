@@ -9,25 +9,11 @@ use scatternerf::data::Split;
 use scatternerf::fit::{fit, fog_estimate, Control, FitConfig};
 use scatternerf::gpu::ContextOptions;
 use scatternerf::metrics::psnr;
-use scatternerf::model::{FieldConfig, HashGridConfig};
 use scatternerf::render::render_frame;
 use scatternerf::testing;
 
 fn small_fit(steps: u32, seed: u64) -> FitConfig {
-    FitConfig {
-        field: FieldConfig {
-            grid: HashGridConfig { levels: 8, features: 2, log2_table: 14, base_resolution: 16, max_resolution: 256 },
-            width: 32,
-            ..Default::default()
-        },
-        rays_per_step: 256,
-        samples_per_ray: 32,
-        steps,
-        steps_per_submit: 10,
-        seed,
-        adam: scatternerf::network::AdamConfig { lr: 1e-2, lr_final: 1e-3, decay_steps: steps, ..Default::default() },
-        ..Default::default()
-    }
+    scatternerf_tests::short_fit(steps, seed, 32, 32)
 }
 
 fn scene(fog: FogModel) -> scatternerf::data::Scene {

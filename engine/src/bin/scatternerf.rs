@@ -137,6 +137,11 @@ fn run_fit(
     } else {
         format!("requested: {:?}", config.field.medium)
     };
+    let (config, shrunk) = GpuScene::fit_to_budget(scatternerf::fit::gpu_scene::Capacity::of(&scene), &config)
+        .map_err(|e| e.to_string())?;
+    if let Some(last) = shrunk.last() {
+        eprintln!("capacity reduced to fit the memory budget of {} MiB: {last}", config.memory_budget >> 20);
+    }
     let config = &config;
     let ctx = context(device)?;
     let (plan, _) = GpuScene::plan(&scene, config).map_err(|e| e.to_string())?;

@@ -175,6 +175,35 @@ impl GpuScene {
         Self::plan_capacity(Capacity::of(scene), config)
     }
 
+    /// The configuration with the capacity reduced until a scene of `cap` fits the memory
+    /// budget: the hash table halves (down to 2^12 entries per level), then the batch halves
+    /// (down to 256 rays). Returns it with what was changed (empty when it fitted as asked),
+    /// or the over-budget error of the smallest one tried.
+    pub fn fit_to_budget(cap: Capacity, config: &FitConfig) -> Result<(FitConfig, Vec<String>)> {
+        let mut c = *config;
+        let mut changes = Vec::new();
+        loop {
+            let (plan, _) = Self::plan_capacity(cap, &c)?;
+            let needed = plan.total_bytes();
+            if needed <= c.memory_budget {
+                return Ok((c, changes));
+            }
+            if c.field.grid.log2_table > 12 {
+                c.field.grid.log2_table -= 1;
+                changes.push(format!("hash table 2^{} entries per level", c.field.grid.log2_table));
+            } else if c.rays_per_step >= 512 {
+                c.rays_per_step = (c.rays_per_step / 2).div_ceil(64) * 64;
+                changes.push(format!("{} rays per step", c.rays_per_step));
+            } else {
+                return Err(Error::OverBudget {
+                    needed,
+                    budget: c.memory_budget,
+                    largest: format!("even at the smallest capacity tried ({})", changes.join(", ")),
+                });
+            }
+        }
+    }
+
     /// Plans every buffer for a scene of `cap` under `config` (no allocation).
     pub fn plan_capacity(cap: Capacity, config: &FitConfig) -> Result<(MemoryPlan, FieldLayout)> {
         config.validate()?;
@@ -987,5 +1016,26 @@ impl GpuScene {
         }
         self.steps_done = optim_schedule::State::from_bytes(&s.state).step;
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn capacity_shrinks_to_the_budget_or_says_it_cannot() {
+        let cap = Capacity::frames_of(12, 128, 80);
+        let config = FitConfig::default();
+        let (same, none) = GpuScene::fit_to_budget(cap, &config).unwrap();
+        assert!(none.is_empty() && same == config, "the default fits 512 MiB as asked");
+        let small = FitConfig { memory_budget: 40 << 20, ..config };
+        let (c, changes) = GpuScene::fit_to_budget(cap, &small).unwrap();
+        let (plan, _) = GpuScene::plan_capacity(cap, &c).unwrap();
+        assert!(plan.total_bytes() <= 40 << 20 && !changes.is_empty(), "{changes:?}");
+        assert!(c.field.grid.log2_table < config.field.grid.log2_table || c.rays_per_step < config.rays_per_step);
+        let tiny = FitConfig { memory_budget: 1 << 20, ..config };
+        let e = GpuScene::fit_to_budget(cap, &tiny).unwrap_err().to_string();
+        assert!(e.contains("smallest capacity"), "{e}");
     }
 }

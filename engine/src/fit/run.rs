@@ -376,6 +376,16 @@ impl FitOutcome {
 /// the dark-channel airlight, the multi-view sigma_p and, for the field medium, its per-vertex
 /// estimates. Clears the optimiser. Allocates no device memory.
 pub fn initialise(gpu: &mut GpuScene, scene: &Scene) -> Result<Initialisation> {
+    // Non-finite colours would poison the priors and the loss: an error, not a silent mask
+    // (non-finite depth values are holes, and masked, in set_frames).
+    if let Some(f) = scene.frames.iter().find(|f| !f.image.is_finite()) {
+        let i = f.image.data.iter().position(|v| !v.is_finite()).unwrap_or(0) / 3;
+        return Err(crate::Error::Data {
+            file: f.stem.clone(),
+            field: "image".into(),
+            msg: format!("pixel ({}, {}) is not finite", i as u32 % f.image.width, i as u32 / f.image.width),
+        });
+    }
     let config = gpu.config;
     let layout = gpu.layout.clone();
     let norm = super::Normalization::of(scene);
@@ -411,9 +421,9 @@ pub fn train(
     progress: &mut dyn FnMut(&Progress) -> Control,
 ) -> Result<TrainEnd> {
     gpu.prepare_training()?;
-    let per_submit = gpu.config.steps_per_submit;
     let start = Instant::now();
     let first = gpu.steps_done();
+    let (mut previous, mut stalled) = (first, 0);
     let mut last =
         Progress { step: first, steps: until_step, loss: f64::NAN, psnr: f64::NAN, seconds: 0.0, skipped: 0 };
     let (mut cancelled, mut time_limited) = (false, false);
@@ -435,9 +445,18 @@ pub fn train(
             time_limited = true;
             break;
         }
-        if state.step == first && state.skipped >= 3 * per_submit {
+        // Three submits in a row without one finite step: the fit has diverged (the parameters
+        // are still the last finite ones, but no step will apply again).
+        stalled = if state.step == previous { stalled + 1 } else { 0 };
+        previous = state.step;
+        if stalled >= 3 {
+            let when = if state.step == first {
+                "every step so far".to_string()
+            } else {
+                format!("every step since step {}", state.step)
+            };
             return Err(crate::Error::Config(format!(
-                "every step so far had non-finite gradients ({} skipped): lower the learning rate",
+                "{when} had non-finite gradients ({} skipped in all): the fit diverged; lower the learning rate",
                 state.skipped
             )));
         }
