@@ -29,8 +29,22 @@ pub struct Row {
     pub memory_bytes: u64,
 }
 
-/// Times `steps` training steps (after one warm-up submit) for each variant.
-pub fn run(ctx: &Arc<Context>, base: &FitConfig, steps: u32) -> Result<Vec<Row>> {
+/// GPU time of one kernel over a training submit.
+#[derive(Debug, Clone)]
+pub struct KernelRow {
+    /// Kernel label.
+    pub kernel: String,
+    /// Dispatches per submit.
+    pub dispatches: u32,
+    /// Milliseconds per training step.
+    pub ms_per_step: f64,
+    /// Field samples per second it would sustain alone.
+    pub samples_per_s: f64,
+}
+
+/// Times `steps` training steps (after one warm-up submit) for each variant; with the
+/// per-kernel GPU time of the last submit of the first 12-frame variant.
+pub fn run(ctx: &Arc<Context>, base: &FitConfig, steps: u32) -> Result<(Vec<Row>, Vec<KernelRow>)> {
     let variants: [(&str, u32, (u32, u32), f64); 7] = [
         ("frames", 6, (128, 80), 0.04),
         ("frames", 12, (128, 80), 0.04),
@@ -41,6 +55,7 @@ pub fn run(ctx: &Arc<Context>, base: &FitConfig, steps: u32) -> Result<Vec<Row>>
         ("fog density", 12, (128, 80), 0.25),
     ];
     let mut rows = Vec::new();
+    let mut kernels = Vec::new();
     for (variant, frames, (w, h), sigma) in variants {
         let fog = if sigma > 0.0 { FogModel::Homogeneous { sigma_p: sigma } } else { FogModel::None };
         let scene = generate(&SyntheticConfig { width: w, height: h, frames, fog, ..Default::default() });
@@ -49,6 +64,20 @@ pub fn run(ctx: &Arc<Context>, base: &FitConfig, steps: u32) -> Result<Vec<Row>>
         let warm = base.steps_per_submit;
         train(&mut gpu, warm, 0.0, &mut |_| Control::Continue)?;
         let end = train(&mut gpu, warm + steps, 0.0, &mut |_| Control::Continue)?;
+        let samples = f64::from(base.rays_per_step) * f64::from(base.samples_per_ray);
+        if kernels.is_empty() && frames == 12 {
+            let per = f64::from(base.steps_per_submit);
+            kernels = gpu
+                .training_timings()
+                .iter()
+                .map(|t| KernelRow {
+                    kernel: t.label.to_string(),
+                    dispatches: t.dispatches,
+                    ms_per_step: t.ms / per,
+                    samples_per_s: samples * per / (t.ms / 1e3).max(1e-9),
+                })
+                .collect();
+        }
         rows.push(Row {
             variant: variant.into(),
             frames,
@@ -59,7 +88,26 @@ pub fn run(ctx: &Arc<Context>, base: &FitConfig, steps: u32) -> Result<Vec<Row>>
             memory_bytes: gpu.arena.plan().total_bytes(),
         });
     }
-    Ok(rows)
+    Ok((rows, kernels))
+}
+
+/// The per-kernel rows as a markdown table.
+pub fn kernel_markdown(rows: &[KernelRow]) -> String {
+    let total: f64 = rows.iter().map(|r| r.ms_per_step).sum();
+    let mut s = String::from(
+        "| kernel | dispatches / submit | ms / step | share | samples/s alone |\n|---|---:|---:|---:|---:|\n",
+    );
+    for r in rows {
+        s.push_str(&format!(
+            "| {} | {} | {:.2} | {:.1}% | {:.2e} |\n",
+            r.kernel,
+            r.dispatches,
+            r.ms_per_step,
+            100.0 * r.ms_per_step / total.max(1e-12),
+            r.samples_per_s
+        ));
+    }
+    s
 }
 
 /// The rows as a markdown table.

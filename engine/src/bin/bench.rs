@@ -238,8 +238,12 @@ mod suite {
 
     pub fn scaling(ctx: &Arc<Context>, args: &Args) -> Result<()> {
         header(ctx, "scaling", args);
-        let rows = bench::scaling::run(ctx, &scatternerf::fit::FitConfig::default(), 30)?;
-        let md = bench::scaling::markdown(&rows);
+        let (rows, kernels) = bench::scaling::run(ctx, &scatternerf::fit::FitConfig::default(), 30)?;
+        let md = format!(
+            "{}\nGPU time by kernel, 12 frames of 128x80, one training submit (timestamps):\n\n{}",
+            bench::scaling::markdown(&rows),
+            bench::scaling::kernel_markdown(&kernels)
+        );
         println!("{md}");
         write(args, "scaling.md", &md)
     }
