@@ -15,14 +15,34 @@ fn root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf()
 }
 
-/// The static library cargo built for this test run (beside the test binary).
+/// The static library, built for this test run's profile (cargo builds a crate's cdylib and
+/// staticlib only on request, not for its integration tests; it has released its build lock
+/// by the time tests run, so asking it here is safe). Once per process.
 fn static_lib() -> PathBuf {
-    let exe = std::env::current_exe().unwrap();
-    let deps = exe.parent().unwrap();
-    [deps.join("libscatternerf.a"), deps.parent().unwrap().join("libscatternerf.a")]
-        .into_iter()
-        .find(|p| p.is_file())
-        .expect("libscatternerf.a next to the test binary")
+    static BUILT: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
+    BUILT
+        .get_or_init(|| {
+            let exe = std::env::current_exe().unwrap();
+            let out = exe.parent().unwrap().parent().unwrap().to_path_buf();
+            // target/<dir>/deps/<test>: "debug" is the test profile's directory.
+            let profile = match out.file_name().and_then(|n| n.to_str()) {
+                Some("debug") => "test".to_string(),
+                Some(other) => other.to_string(),
+                None => "test".to_string(),
+            };
+            let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+            let status = Command::new(cargo)
+                .args(["build", "--quiet", "-p", "scatternerf-ffi", "--profile", &profile, "--manifest-path"])
+                .arg(root().join("Cargo.toml"))
+                .env("CARGO_TARGET_DIR", out.parent().unwrap())
+                .status()
+                .expect("cannot run cargo");
+            assert!(status.success(), "cargo build -p scatternerf-ffi --profile {profile} failed");
+            let lib = out.join("libscatternerf.a");
+            assert!(lib.is_file(), "{} was not built", lib.display());
+            lib
+        })
+        .clone()
 }
 
 fn scratch(name: &str) -> PathBuf {
