@@ -13,7 +13,7 @@ use scatternerf::kernels::{
 };
 use scatternerf::model::MediumKind;
 use scatternerf::reference::field::{
-    contract, density, medium_grid_corner, medium_log_sigma, sigmoid, spherical_harmonics,
+    contract, density, medium_airlight, medium_grid_corner, medium_log_sigma, sigmoid, spherical_harmonics,
 };
 use scatternerf::reference::sampling;
 use scatternerf::testing::{self, assert_close, max_abs, Lcg, Scratch};
@@ -428,9 +428,18 @@ fn the_field_medium_grid_matches_the_reference_forward_and_backward() {
         let n = spr * rays;
         let (go, m) = (128u32, 64u32);
         let mut rng = Lcg(17);
-        let mut params = vec![0.0f32; 256];
-        for v in &mut params[go as usize..(go + grid * grid * grid) as usize] {
+        let plane = grid * grid * grid;
+        let np = 1024usize;
+        let mut params = vec![0.0f32; np];
+        for v in &mut params[go as usize..(go + plane) as usize] {
             *v = (-3.0 + 0.5 * rng.next_signed()) as f32;
+        }
+        // Airlight: global logits and offsets on planes 1..3.
+        for c in 0..3 {
+            params[m as usize + 1 + c] = (0.5 * rng.next_signed()) as f32;
+        }
+        for v in &mut params[(go + plane) as usize..(go + 4 * plane) as usize] {
+            *v = (0.8 * rng.next_signed()) as f32;
         }
         let d_out: Vec<f32> = (0..n as usize * 16).map(|_| rng.next_signed() as f32).collect();
         let c_out = vec![0.5f32; n as usize * 4];
@@ -443,8 +452,8 @@ fn the_field_medium_grid_matches_the_reference_forward_and_backward() {
             &ctx,
             &[
                 ("pos", u64::from(n) * 12),
-                ("grads", 1024),
-                ("params", 1024),
+                ("grads", np as u64 * 4),
+                ("params", np as u64 * 4),
                 ("d_out", (d_out.len() * 4) as u64),
                 ("c_out", (c_out.len() * 4) as u64),
                 ("samples", u64::from(n) * 40),
@@ -459,7 +468,7 @@ fn the_field_medium_grid_matches_the_reference_forward_and_backward() {
         .unwrap();
         for (name, data) in [
             ("pos", &pos),
-            ("grads", &vec![0.0; 256]),
+            ("grads", &vec![0.0; np]),
             ("params", &params),
             ("d_out", &d_out),
             ("c_out", &c_out),
@@ -528,28 +537,41 @@ fn the_field_medium_grid_matches_the_reference_forward_and_backward() {
         p.run().unwrap();
         let samples = sc.get_f32("samples", n as usize * 10).unwrap();
         let ray_in = sc.get_f32("rays", rays as usize * 16).unwrap();
-        let grads = sc.get_f32("grads", 256).unwrap();
+        let grads = sc.get_f32("grads", np).unwrap();
         let values: Vec<f64> = params[go as usize..].iter().map(|&v| f64::from(v)).collect();
+        let logits = [1, 2, 3].map(|c| f64::from(params[m as usize + c]));
         let (mut gpu, mut want) = (Vec::new(), Vec::new());
-        let mut want_grads = vec![0.0f64; 256];
+        let (mut gpu_cp, mut want_cp) = (Vec::new(), Vec::new());
+        let mut want_grads = vec![0.0f64; np];
         for si in 0..n as usize {
             let u = [0, 1, 2].map(|a| f64::from(pos[si * 3 + a]));
             let sigma = medium_log_sigma(grid, &values, u).exp();
+            let cp = medium_airlight(grid, &values, logits, u);
             gpu.push(samples[si * 10 + 6]);
             want.push(sigma);
+            gpu_cp.extend_from_slice(&samples[si * 10 + 7..si * 10 + 10]);
+            want_cp.extend_from_slice(&cp);
             let mut d = f64::from(sg[si * 8 + 4]);
+            let mut d_cp = [0, 1, 2].map(|c| f64::from(sg[si * 8 + 5 + c]));
             if si % spr as usize == spr as usize - 1 {
                 let r = si / spr as usize;
                 gpu.push(ray_in[r * 16 + 5]);
                 want.push(sigma);
                 d += f64::from(rg[r * 8]);
+                for c in 0..3 {
+                    d_cp[c] += f64::from(rg[r * 8 + 1 + c]);
+                }
             }
             for k in 0..8 {
                 let (idx, w) = medium_grid_corner(grid, u, k);
                 want_grads[(go + idx) as usize] += w * d * sigma;
+                for c in 0..3 {
+                    want_grads[(go + (1 + c as u32) * plane + idx) as usize] += w * d_cp[c] * cp[c] * (1.0 - cp[c]);
+                }
             }
         }
         assert_close("field medium sigma_p", &gpu, &want, 1e-5, 1e-9);
+        assert_close("field medium airlight c_p(x)", &gpu_cp, &want_cp, 1e-5, 1e-7);
         assert_close("field medium grid gradients", &grads, &want_grads, 1e-4, 1e-5 * max_abs(&want_grads));
         drop(p);
         drop((kh, kb));

@@ -4,7 +4,8 @@
 //   sigma_c = exp(min(raw + DENSITY_SHIFT, 15))           (raw = density MLP output 0)
 //   c_c     = colour MLP output (already sigmoid)
 //   sigma_p = fog_scale * exp(log_sigma_p), c_p = sigmoid(c_p logits)     (MEDIUM 1)
-//   sigma_p = fog_scale * exp(trilinear log sigma_p grid at the sample)   (MEDIUM 2)
+//   sigma_p = fog_scale * exp(trilinear log sigma_p grid at the sample),
+//   c_p = sigmoid(c_p logits + trilinear logit offsets of grid planes 1..3) (MEDIUM 2)
 //   sigma_p = 0, c_p = 0                                                  (MEDIUM 0)
 // and per ray (by the ray's last sample): the infinite tail holding the medium (for MEDIUM 2
 // with the last sample's sigma_p), and the
@@ -62,7 +63,19 @@ void main() {
         }
         sigma_p = pc.fog_scale * exp(log_sigma);
     }
-    vec3 c_p = MEDIUM != 0 ? vec3(sigmoid(params[m + 1u]), sigmoid(params[m + 2u]), sigmoid(params[m + 3u])) : vec3(0.0);
+    vec3 logit = vec3(params[m + 1u], params[m + 2u], params[m + 3u]);
+    if (MEDIUM == 2) {
+        // c_p(x): the global airlight logits plus trilinear offsets from planes 1..3.
+        vec3 u = vec3(pos[3u * s], pos[3u * s + 1u], pos[3u * s + 2u]);
+        uint plane = pc.grid * pc.grid * pc.grid;
+        for (uint k = 0u; k < 8u; ++k) {
+            uint idx;
+            float w;
+            medium_corner(pc.grid, u, k, idx, w);
+            for (uint c = 0u; c < 3u; ++c) logit[c] += w * params[pc.grid_offset + (1u + c) * plane + idx];
+        }
+    }
+    vec3 c_p = MEDIUM != 0 ? vec3(sigmoid(logit.r), sigmoid(logit.g), sigmoid(logit.b)) : vec3(0.0);
     uint b = s * SAMPLE_IN;
     si[b + 2u] = sigma_c;
     for (uint c = 0u; c < 3u; ++c) si[b + 3u + c] = c_out[s * pc.c_stride + c];

@@ -12,7 +12,8 @@
 //   d bg logit += d c_bg bg (1 - bg).
 // MEDIUM 2: d log sigma_p of each sample (and of the tail, by the ray's last sample) is spread
 // over its 8 grid vertices with atomic adds into grads (ATOMIC_FLOAT, else compare-and-swap);
-// partials slot 0 stays 0.
+// partials slot 0 stays 0. Its c_p logit gradient goes both to the global logits (partials)
+// and, spread the same way, to the vertices of the airlight offset planes 1..3.
 //
 // Dispatch: one invocation per sample. Bindings: 0 density_out (read), 1 sample_grads (read),
 // 2 ray_grads (read), 3 params (read), 4 color_out_grads (write), 5 density_out_grads
@@ -80,7 +81,18 @@ void main() {
         bool last = s % uint(SAMPLES) == uint(SAMPLES - 1);
         uint rb = (s / uint(SAMPLES)) * 8u;
         if (MEDIUM != 0) {
-            vec3 cp = vec3(sigmoid(params[m + 1u]), sigmoid(params[m + 2u]), sigmoid(params[m + 3u]));
+            vec3 u = vec3(pos[3u * s], pos[3u * s + 1u], pos[3u * s + 2u]);
+            uint plane = pc.grid * pc.grid * pc.grid;
+            vec3 logit = vec3(params[m + 1u], params[m + 2u], params[m + 3u]);
+            if (MEDIUM == 2) {
+                for (uint k = 0u; k < 8u; ++k) {
+                    uint idx;
+                    float w;
+                    medium_corner(pc.grid, u, k, idx, w);
+                    for (uint c = 0u; c < 3u; ++c) logit[c] += w * params[pc.grid_offset + (1u + c) * plane + idx];
+                }
+            }
+            vec3 cp = vec3(sigmoid(logit.r), sigmoid(logit.g), sigmoid(logit.b));
             float d_sigma = sg[g + 4u];
             vec3 d_cp = vec3(sg[g + 5u], sg[g + 6u], sg[g + 7u]);
             if (last) {
@@ -94,7 +106,6 @@ void main() {
             if (MEDIUM == 1) {
                 acc[0] = d_sigma * exp(params[m]);
             } else {
-                vec3 u = vec3(pos[3u * s], pos[3u * s + 1u], pos[3u * s + 2u]);
                 float log_sigma = 0.0;
                 for (uint k = 0u; k < 8u; ++k) {
                     uint idx;
@@ -103,12 +114,14 @@ void main() {
                     log_sigma += w * params[pc.grid_offset + idx];
                 }
                 float d_log = d_sigma * exp(log_sigma);
-                if (d_log != 0.0) {
-                    for (uint k = 0u; k < 8u; ++k) {
-                        uint idx;
-                        float w;
-                        medium_corner(pc.grid, u, k, idx, w);
-                        if (w != 0.0) add(pc.grid_offset + idx, w * d_log);
+                for (uint k = 0u; k < 8u; ++k) {
+                    uint idx;
+                    float w;
+                    medium_corner(pc.grid, u, k, idx, w);
+                    if (w == 0.0) continue;
+                    if (d_log != 0.0) add(pc.grid_offset + idx, w * d_log);
+                    for (uint c = 0u; c < 3u; ++c) {
+                        if (dl[c] != 0.0) add(pc.grid_offset + (1u + c) * plane + idx, w * dl[c]);
                     }
                 }
             }

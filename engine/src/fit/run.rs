@@ -297,18 +297,22 @@ pub fn fog_estimate(layout: &FieldLayout, params: &[f32], color_space: ColorSpac
     let m = layout.medium_offset as usize;
     let sig = |x: f32| 1.0 / (1.0 + (-f64::from(x)).exp());
     let medium = layout.config.medium;
+    let mut airlight = [sig(params[m + 1]), sig(params[m + 2]), sig(params[m + 3])];
     let sigma_p = match medium {
         MediumKind::None => 0.0,
         MediumKind::Homogeneous => f64::from(params[m]).exp(),
-        // Spatially varying: the value at the centre of the scene (the cameras' mean position).
+        // Spatially varying: the values at the centre of the scene (the cameras' mean position).
         MediumKind::Field => {
+            use crate::model::field_layout::MEDIUM_GRID_PLANES;
             let g = layout.medium_grid_offset as usize;
             let n = layout.config.medium_grid as usize;
-            let values: Vec<f64> = params[g..g + n * n * n].iter().map(|&v| f64::from(v)).collect();
+            let planes = MEDIUM_GRID_PLANES as usize * n * n * n;
+            let values: Vec<f64> = params[g..g + planes].iter().map(|&v| f64::from(v)).collect();
+            let logits = [1, 2, 3].map(|c| f64::from(params[m + c]));
+            airlight = crate::reference::field::medium_airlight(layout.config.medium_grid, &values, logits, [0.5; 3]);
             crate::reference::field::medium_log_sigma(layout.config.medium_grid, &values, [0.5; 3]).exp()
         }
     };
-    let mut airlight = [sig(params[m + 1]), sig(params[m + 2]), sig(params[m + 3])];
     if color_space == ColorSpace::Linear {
         airlight = airlight.map(linear_to_srgb);
     }

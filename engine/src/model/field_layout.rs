@@ -120,7 +120,10 @@ pub struct FieldConfig {
     pub geo_features: u32,
     /// Medium model. Default homogeneous.
     pub medium: MediumKind,
-    /// Vertices per axis of the `field` medium's log sigma_p grid. Default 12.
+    /// Vertices per axis of the `field` medium's grid (log sigma_p and airlight offsets) over
+    /// the contracted cube. Default 32: the scene's inner radius then gets 16 cells across, so
+    /// ground fog with a scale height of a few metres is resolved (12, the earlier default, left
+    /// the built-in ground fog at 14.6 dB dehazed vs 16.7 with 32).
     pub medium_grid: u32,
     /// Colour depends on the view direction (SH inputs). Default true.
     pub view_dependent: bool,
@@ -135,7 +138,7 @@ impl Default for FieldConfig {
             color_hidden: 2,
             geo_features: 15,
             medium: MediumKind::Homogeneous,
-            medium_grid: 12,
+            medium_grid: 32,
             view_dependent: true,
         }
     }
@@ -147,6 +150,9 @@ pub const SH_COEFFS: u32 = 16;
 /// Medium and background parameters (floats) at the end of the buffer:
 /// log sigma_p, c_p logits (3), background logits (3), one spare.
 pub const MEDIUM_FLOATS: u32 = 8;
+
+/// Planes of the `field` medium grid: log sigma_p and three airlight logit offsets.
+pub const MEDIUM_GRID_PLANES: u32 = 4;
 
 /// Where everything lives.
 #[derive(Debug, Clone, PartialEq)]
@@ -165,7 +171,8 @@ pub struct FieldLayout {
     pub color_offset: u32,
     /// First float of the medium/background block.
     pub medium_offset: u32,
-    /// First float of the `field` medium grid (medium_grid^3 floats; absent otherwise).
+    /// First float of the `field` medium grid ([`MEDIUM_GRID_PLANES`] planes of medium_grid^3
+    /// floats: log sigma_p, then the r, g, b airlight logit offsets; absent otherwise).
     pub medium_grid_offset: u32,
     /// Total floats.
     pub param_floats: u32,
@@ -201,7 +208,13 @@ impl FieldConfig {
             return Err(Error::Config(format!("medium_grid {} not in 2..=64", self.medium_grid)));
         }
         let medium_grid_offset = medium_offset + 64;
-        let grid_floats = if self.medium == MediumKind::Field { self.medium_grid.pow(3).div_ceil(64) * 64 } else { 0 };
+        // Four planes of medium_grid^3 vertices: log sigma_p, then the airlight logit offsets of
+        // r, g, b (c_p(x) = sigmoid(global logit + trilinear offset)).
+        let grid_floats = if self.medium == MediumKind::Field {
+            (MEDIUM_GRID_PLANES * self.medium_grid.pow(3)).div_ceil(64) * 64
+        } else {
+            0
+        };
         Ok(FieldLayout {
             config: *self,
             levels,

@@ -141,6 +141,14 @@ pub fn medium_grid_corner(grid: u32, u: [f64; 3], k: usize) -> (u32, f64) {
 }
 
 /// log sigma_p of the `field` medium at u (trilinear over the grid values).
+/// The `field` medium's airlight at `u`: sigmoid(global logit + trilinear offset of plane
+/// 1 + c), per channel; `values` holds the grid's planes (see `MEDIUM_GRID_PLANES`).
+pub fn medium_airlight(grid: u32, values: &[f64], global_logits: [f64; 3], u: [f64; 3]) -> [f64; 3] {
+    let plane = grid.pow(3) as usize;
+    [0, 1, 2].map(|c| sigmoid(global_logits[c] + medium_log_sigma(grid, &values[(1 + c) * plane..], u)))
+}
+
+/// Trilinear value of a grid plane at `u` (for plane 0: log sigma_p).
 pub fn medium_log_sigma(grid: u32, values: &[f64], u: [f64; 3]) -> f64 {
     (0..8).map(|k| medium_grid_corner(grid, u, k)).map(|(i, w)| w * values[i as usize]).sum()
 }
