@@ -152,7 +152,7 @@ void snf_engine_destroy(snf_engine *engine);
 #define SNF_MEDIUM_AUTO 0        /**< Chosen from the frames at the first fit (see snf_fog_estimate::medium). */
 #define SNF_MEDIUM_NONE 1        /**< Plain NeRF, no fog. */
 #define SNF_MEDIUM_HOMOGENEOUS 2 /**< One sigma_p and airlight (Koschmieder). */
-#define SNF_MEDIUM_FIELD 3       /**< Spatially varying sigma_p (coarse grid), global airlight. */
+#define SNF_MEDIUM_FIELD 3       /**< Spatially varying sigma_p(x) and airlight c_p(x) (a coarse grid). */
 
 /** Compositing space. */
 #define SNF_COMPOSITE_LINEAR 0  /**< Decode sRGB, composite radiance (physically right; default). */

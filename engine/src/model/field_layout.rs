@@ -99,8 +99,8 @@ pub enum MediumKind {
     None,
     /// Global sigma_p and airlight (Koschmieder).
     Homogeneous,
-    /// Spatially varying sigma_p(x) on a coarse grid over the contracted scene (fog banks,
-    /// ground fog), global airlight.
+    /// Spatially varying sigma_p(x) and airlight c_p(x) (global logits plus offsets) on a
+    /// coarse grid over the contracted scene (fog banks, ground fog).
     Field,
 }
 
