@@ -91,7 +91,8 @@ pub struct Report {
     pub evaluation: Evaluation,
 }
 
-fn quality(pairs: &[(RgbImage, RgbImage)]) -> Option<Quality> {
+/// Mean PSNR and SSIM of (image, reference) pairs, on 8-bit quantised values; None when empty.
+pub fn quality(pairs: &[(RgbImage, RgbImage)]) -> Option<Quality> {
     if pairs.is_empty() {
         return None;
     }

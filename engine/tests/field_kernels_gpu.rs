@@ -607,7 +607,7 @@ fn occupancy_update_places_a_point_in_every_cell_and_folds_density_into_the_grid
         optim_state: sc.slice("state"),
     };
     let push = occ::Push { d_stride, warmup: 100, decay: occ::DECAY };
-    let run = |sc: &mut Scratch, mode| {
+    let run = |mode| {
         let k = BoundKernel::new(&ctx, ctx.pipeline(&occ::DECL, &occ::spec(res, mode)).unwrap(), &b.slices(), "occ")
             .unwrap();
         let mut p = Program::record(&ctx, 1, false, |r| {
@@ -615,12 +615,11 @@ fn occupancy_update_places_a_point_in_every_cell_and_folds_density_into_the_grid
         })
         .unwrap();
         p.run().unwrap();
-        let _ = sc;
     };
     for (step, filled) in [(99u32, false), (100, true)] {
         sc.put_u32("state", &[step, 0, 0, 0]).unwrap();
         sc.put_f32("grid", &old).unwrap();
-        run(&mut sc, occ::MODE_POINTS);
+        run(occ::MODE_POINTS);
         let pos = sc.get_f32("positions", cells * 3).unwrap();
         for c in 0..cells {
             let v = [c % 6, (c / 6) % 6, c / 36];
@@ -629,7 +628,7 @@ fn occupancy_update_places_a_point_in_every_cell_and_folds_density_into_the_grid
                 assert_eq!(cell, v[a], "cell {c} axis {a}: point {} outside its cell", pos[c * 3 + a]);
             }
         }
-        run(&mut sc, occ::MODE_UPDATE);
+        run(occ::MODE_UPDATE);
         let grid = sc.get_f32("grid", cells).unwrap();
         let want: Vec<f64> = (0..cells)
             .map(|c| {

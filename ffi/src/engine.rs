@@ -64,20 +64,7 @@ pub extern "C" fn snf_last_error() -> *const c_char {
 #[no_mangle]
 pub extern "C" fn snf_status_name(status: SnfStatus) -> *const c_char {
     const UNKNOWN: &str = "SNF_STATUS_UNKNOWN\0";
-    static NUL_TERMINATED: [&str; 11] = [
-        "SNF_OK\0",
-        "SNF_CANCELLED\0",
-        "SNF_ERROR_INVALID_ARGUMENT\0",
-        "SNF_ERROR_OUT_OF_BUDGET\0",
-        "SNF_ERROR_BUFFER_TOO_SMALL\0",
-        "SNF_ERROR_DATA\0",
-        "SNF_ERROR_IO\0",
-        "SNF_ERROR_DEVICE\0",
-        "SNF_ERROR_DEVICE_LOST\0",
-        "SNF_ERROR_NO_DEVICE\0",
-        "SNF_ERROR_INTERNAL\0",
-    ];
-    let s = NAMES.iter().position(|(c, _)| *c == status).map_or(UNKNOWN, |i| NUL_TERMINATED[i]);
+    let s = NAMES.iter().find(|(c, _)| *c == status).map_or(UNKNOWN, |(_, name)| name);
     s.as_ptr().cast()
 }
 

@@ -254,13 +254,8 @@ pub unsafe extern "C" fn snf_pose_from_opencv(opencv_c2w: *const f64, opengl_c2w
 
 /// A checked camera: intrinsics and pose.
 fn camera(c: &snf_camera, what: &str) -> Outcome<(Intrinsics, Pose)> {
-    if c.struct_size as usize != std::mem::size_of::<snf_camera>() {
-        return Err(invalid(format!(
-            "{what}.struct_size is {}, expected {}",
-            c.struct_size,
-            std::mem::size_of::<snf_camera>()
-        )));
-    }
+    // SAFETY: a reference to a whole snf_camera.
+    let c = unsafe { sized_ref(c, what) }?;
     if c.width == 0 || c.height == 0 {
         return Err(invalid(format!("{what}: width and height must be >= 1")));
     }

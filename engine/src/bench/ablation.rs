@@ -12,10 +12,9 @@ use crate::fit::gpu_scene::Capacity;
 use crate::fit::run::{initialise, train};
 use crate::fit::{Control, FitConfig, GpuScene};
 use crate::gpu::Context;
-use crate::metrics::{psnr, ssim};
 use crate::model::MediumKind;
 use crate::render::{codec, render_frame};
-use crate::report::Quality;
+use crate::report::{quality, Quality};
 use std::sync::Arc;
 use std::time::Instant;
 
@@ -30,39 +29,24 @@ pub struct Row {
     pub quality: Option<Quality>,
 }
 
-fn mean_quality(pairs: &[(crate::data::image::RgbImage, &crate::data::image::RgbImage)]) -> Option<Quality> {
-    if pairs.is_empty() {
-        return None;
-    }
-    let n = pairs.len() as f64;
-    let q8 = |i: &crate::data::image::RgbImage| crate::data::image::RgbImage {
-        data: i.data.iter().map(|v| (v.clamp(0.0, 1.0) * 255.0).round() / 255.0).collect(),
-        ..*i
-    };
-    let (p, s) = pairs.iter().fold((0.0, 0.0), |(p, s), (a, b)| {
-        let (a, b) = (q8(a), q8(b));
-        (p + psnr(&a, &b).min(100.0), s + ssim(&a, &b))
-    });
-    Some(Quality { psnr: p / n, ssim: s / n })
-}
-
 /// Runs the ablation on `scene`, each fit for `budget_s` seconds.
 pub fn run(ctx: &Arc<Context>, scene: &Scene, base: &FitConfig, budget_s: f64) -> Result<Vec<Row>> {
     let test: Vec<usize> =
         (0..scene.frames.len()).filter(|&i| scene.frames[i].split == crate::data::Split::Test).collect();
     let clear = |i: usize| scene.frames[i].clear.as_ref();
     let mut rows = Vec::new();
-    let input: Vec<_> = test.iter().filter_map(|&i| clear(i).map(|c| (scene.frames[i].image.clone(), c))).collect();
-    rows.push(Row { method: "foggy input".into(), seconds: 0.0, quality: mean_quality(&input) });
+    let input: Vec<_> =
+        test.iter().filter_map(|&i| clear(i).map(|c| (scene.frames[i].image.clone(), c.clone()))).collect();
+    rows.push(Row { method: "foggy input".into(), seconds: 0.0, quality: quality(&input) });
     let t = Instant::now();
     let dcp: Vec<_> = test
         .iter()
-        .filter_map(|&i| clear(i).map(|c| (crate::dehaze::dehaze(&scene.frames[i].image).image, c)))
+        .filter_map(|&i| clear(i).map(|c| (crate::dehaze::dehaze(&scene.frames[i].image).image, c.clone())))
         .collect();
     rows.push(Row {
         method: "dark channel prior (single image)".into(),
         seconds: t.elapsed().as_secs_f64(),
-        quality: mean_quality(&dcp),
+        quality: quality(&dcp),
     });
 
     // Plain NeRF: no medium; the fog is baked into its colours.
@@ -93,19 +77,19 @@ pub fn run(ctx: &Arc<Context>, scene: &Scene, base: &FitConfig, budget_s: f64) -
                 j.data[p * 3 + ch] = enc(((v - a[ch] * (1.0 - tr)) / tr).clamp(0.0, 1.0)) as f32;
             }
         }
-        nerf.push((r.dehazed, c));
-        kosch.push((j, c));
+        nerf.push((r.dehazed, c.clone()));
+        kosch.push((j, c.clone()));
     }
     let render_s = t.elapsed().as_secs_f64();
     rows.push(Row {
         method: "NeRF (no medium): its render".into(),
         seconds: fit_s + render_s,
-        quality: mean_quality(&nerf),
+        quality: quality(&nerf),
     });
     rows.push(Row {
         method: "NeRF + Koschmieder (global fog removed from the NeRF render)".into(),
         seconds: fit_s + render_s,
-        quality: mean_quality(&kosch),
+        quality: quality(&kosch),
     });
     drop(gpu);
 

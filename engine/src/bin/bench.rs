@@ -250,20 +250,19 @@ mod suite {
 }
 
 fn run(ctx: &Arc<Context>, args: &Args) -> scatternerf::Result<()> {
-    let ctx = ctx.clone();
     println!("# scatternerf micro-benchmark");
     println!("device: {}", ctx.describe());
     println!("rows per MLP pass: {}, median of {} runs after a warm-up\n", args.rows, args.repeats);
     let mut rows: Vec<Row> = Vec::new();
 
-    let peak = bench_device(&ctx, args, &mut rows)?;
+    let peak = bench_device(ctx, args, &mut rows)?;
     for shape in [
         MlpShape { n_in: 64, width: 64, hidden: 3, n_out: 64, output: Activation::None },
         MlpShape { n_in: 32, width: 64, hidden: 2, n_out: 16, output: Activation::None },
         MlpShape { n_in: 32, width: 128, hidden: 2, n_out: 16, output: Activation::None },
         MlpShape { n_in: 16, width: 32, hidden: 1, n_out: 4, output: Activation::Sigmoid },
     ] {
-        bench_mlp(&ctx, args, shape, peak, &mut rows)?;
+        bench_mlp(ctx, args, shape, peak, &mut rows)?;
     }
 
     println!("| measurement | value | unit | note |\n|---|---:|---|---|");

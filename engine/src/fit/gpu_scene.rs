@@ -321,19 +321,7 @@ impl GpuScene {
         )?;
         let color =
             Mlp::new(ctx, layout.color.clone(), n, layout.color_offset, GradReduce::Partials, mlp_buffers("color")?)?;
-        let adam = Adam::new(
-            ctx,
-            config.adam,
-            layout.param_floats,
-            &AdamBuffers {
-                params: sl(ids.params),
-                grads: sl(ids.grads),
-                adam_m: sl(ids.adam_m),
-                adam_v: sl(ids.adam_v),
-                norm_partials: sl(ids.norm_partials),
-                state: sl(ids.state),
-            },
-        )?;
+        let adam = Adam::new(ctx, config.adam, layout.param_floats, &adam_buffers(&arena, &ids))?;
         let d_out = density
             .buffers()
             .acts
@@ -372,6 +360,19 @@ impl GpuScene {
             pos: sl(ids.positions),
         }
         .slices();
+        let head_backward_bindings = k_headb::Bindings {
+            d_out,
+            sample_grads: sl(ids.sample_grads),
+            ray_grads: sl(ids.ray_grads),
+            params: sl(ids.params),
+            c_grads,
+            d_grads,
+            partials: sl(ids.head_partials),
+            pos: sl(ids.positions),
+            grads: sl(ids.grads),
+        }
+        .slices();
+        let (head, head_backward) = medium_kernels(ctx, s, medium, &head_bindings, &head_backward_bindings)?;
         let occ_res = config.occupancy_res();
         let occ_bindings = k_occ::Bindings {
             positions: sl(ids.positions),
@@ -438,24 +439,8 @@ impl GpuScene {
                 &k_cinb::Bindings { c_din: color.buffers().d_input, d_grads }.slices(),
                 "field_color_input_backward",
             )?,
-            head: bind(&k_head::DECL, &k_head::spec(s, medium), &head_bindings, "field_head")?,
-            head_backward: bind(
-                k_headb::decl(ctx.caps().float32_atomic_add),
-                &k_headb::spec(s, medium),
-                &k_headb::Bindings {
-                    d_out,
-                    sample_grads: sl(ids.sample_grads),
-                    ray_grads: sl(ids.ray_grads),
-                    params: sl(ids.params),
-                    c_grads,
-                    d_grads,
-                    partials: sl(ids.head_partials),
-                    pos: sl(ids.positions),
-                    grads: sl(ids.grads),
-                }
-                .slices(),
-                "field_head_backward",
-            )?,
+            head,
+            head_backward,
             render_loss: bind(
                 &k_rl::DECL,
                 &k_rl::spec(s),
@@ -604,34 +589,14 @@ impl GpuScene {
         }
         let ctx = self.ctx.clone();
         let s = self.config.samples_per_ray;
-        let head = self.kernels.head.slices.clone();
-        let head_backward = self.kernels.head_backward.slices.clone();
-        self.kernels.head =
-            BoundKernel::new(&ctx, ctx.pipeline(&k_head::DECL, &k_head::spec(s, medium))?, &head, "field_head")?;
-        self.kernels.head_backward = BoundKernel::new(
-            &ctx,
-            ctx.pipeline(k_headb::decl(ctx.caps().float32_atomic_add), &k_headb::spec(s, medium))?,
-            &head_backward,
-            "field_head_backward",
-        )?;
-        self.adam = Adam::new(&ctx, self.config.adam, layout.param_floats, &self.adam_buffers())?;
+        let (head, head_backward) = (self.kernels.head.slices.clone(), self.kernels.head_backward.slices.clone());
+        (self.kernels.head, self.kernels.head_backward) = medium_kernels(&ctx, s, medium, &head, &head_backward)?;
+        self.adam = Adam::new(&ctx, self.config.adam, layout.param_floats, &adam_buffers(&self.arena, &self.ids))?;
         self.config.field = field;
         self.layout = layout;
         self.train = None;
         self.render.clear();
         Ok(())
-    }
-
-    fn adam_buffers(&self) -> AdamBuffers {
-        let sl = |id: BufferId| self.arena.slice(id);
-        AdamBuffers {
-            params: sl(self.ids.params),
-            grads: sl(self.ids.grads),
-            adam_m: sl(self.ids.adam_m),
-            adam_v: sl(self.ids.adam_v),
-            norm_partials: sl(self.ids.norm_partials),
-            state: sl(self.ids.state),
-        }
     }
 
     /// Zeroes gradients, moments and the optimiser state.
@@ -750,6 +715,39 @@ impl GpuScene {
         )?;
         self.adam.record_step(rec)
     }
+}
+
+/// The optimiser's buffers.
+fn adam_buffers(arena: &Arena, ids: &Ids) -> AdamBuffers {
+    let sl = |id: BufferId| arena.slice(id);
+    AdamBuffers {
+        params: sl(ids.params),
+        grads: sl(ids.grads),
+        adam_m: sl(ids.adam_m),
+        adam_v: sl(ids.adam_v),
+        norm_partials: sl(ids.norm_partials),
+        state: sl(ids.state),
+    }
+}
+
+/// `field_head` and `field_head_backward` for a medium model (at creation and on a change of
+/// model, which re-binds only these).
+fn medium_kernels(
+    ctx: &Arc<Context>,
+    samples: u32,
+    medium: crate::model::MediumKind,
+    head: &[BufferSlice],
+    head_backward: &[BufferSlice],
+) -> Result<(BoundKernel, BoundKernel)> {
+    Ok((
+        BoundKernel::new(ctx, ctx.pipeline(&k_head::DECL, &k_head::spec(samples, medium))?, head, "field_head")?,
+        BoundKernel::new(
+            ctx,
+            ctx.pipeline(k_headb::decl(ctx.caps().float32_atomic_add), &k_headb::spec(samples, medium))?,
+            head_backward,
+            "field_head_backward",
+        )?,
+    ))
 }
 
 /// What one submit of training steps reports (read from mapped memory: no allocation).

@@ -390,9 +390,11 @@ pub fn initialise(gpu: &mut GpuScene, scene: &Scene) -> Result<Initialisation> {
             msg: format!("pixel ({}, {}) is not finite", i as u32 % f.image.width, i as u32 / f.image.width),
         });
     }
+    // Uploading sets the sampler's normalisation, which the priors use too.
+    gpu.set_frames(scene)?;
     let config = gpu.config;
     let layout = gpu.layout.clone();
-    let norm = super::Normalization::of(scene);
+    let norm = gpu.norm;
     let (a_space, sigma_dcp) = fog_prior(scene, norm.radius, config.color_space);
     // Computed once: the global estimate and, for the field medium, its per-vertex start.
     let estimates = multiview_estimates(scene, config.color_space, a_space, norm.radius);
@@ -410,7 +412,6 @@ pub fn initialise(gpu: &mut GpuScene, scene: &Scene) -> Result<Initialisation> {
             *v = s.max(1e-8).ln() as f32;
         }
     }
-    gpu.set_frames(scene)?;
     gpu.set_params(&params, a_space)?;
     Ok(Initialisation { sigma_init, sigma_multiview, sigma_dcp, airlight_prior: a_enc })
 }
