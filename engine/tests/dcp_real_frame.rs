@@ -5,7 +5,7 @@
 //! nothing is NaN, and two runs give identical bits.
 
 use scatternerf::data::image::RgbImage;
-use scatternerf::data::image_io::load_rgb;
+use scatternerf::data::image_io::{image_size, load_rgb};
 use scatternerf::dehaze;
 use std::path::PathBuf;
 
@@ -16,7 +16,8 @@ fn frame() -> Option<RgbImage> {
         eprintln!("SKIPPED: {} not found (it ships in shared/ beside the repository)", path.display());
         return None;
     }
-    Some(load_rgb(&path, "image").unwrap())
+    let size = image_size(&path, "image").unwrap();
+    Some(load_rgb(&path, "image", size).unwrap())
 }
 
 fn luminance(img: &RgbImage, i: usize) -> f64 {

@@ -136,7 +136,7 @@ fn bad_inputs_are_clear_errors_naming_file_and_field() {
     scatternerf::data::image_io::save_gray16(&dir.join("depth/small.png"), 8, 8, &[0; 64]).unwrap();
     edit(&dir, |v| v["frames"][3]["depth_file_path"] = "depth/small.png".into());
     let e = load_err(&dir);
-    assert!(e.contains("depth is 8x8") && e.contains("40x24"), "{e}");
+    assert!(e.contains("frames[3].depth_file_path") && e.contains("8x8") && e.contains("40x24"), "{e}");
     reset();
 
     edit(&dir, |v| v["frames"] = serde_json::json!([]));
@@ -150,5 +150,120 @@ fn bad_inputs_are_clear_errors_naming_file_and_field() {
     std::fs::write(dir.join("transforms.json"), "{ not json").unwrap();
     assert!(load_err(&dir).contains("not a valid transforms.json"));
     let e = load(&dir.join("nowhere")).err().unwrap().to_string();
-    assert!(e.contains("cannot read"), "{e}");
+    assert!(e.contains("nowhere") && e.contains("not found"), "{e}");
+}
+
+/// CRC-32 (PNG's) of a chunk's type and data.
+fn crc32(bytes: &[u8]) -> u32 {
+    let mut c = 0xffff_ffffu32;
+    for &b in bytes {
+        c ^= u32::from(b);
+        for _ in 0..8 {
+            c = if c & 1 != 0 { 0xedb8_8320 ^ (c >> 1) } else { c >> 1 };
+        }
+    }
+    !c
+}
+
+/// A PNG of a few dozen bytes whose header declares `w` x `h` (a decompression bomb's shape:
+/// its IDAT is a stub, so only a decoder that trusts the header before checking it allocates).
+fn png_declaring(w: u32, h: u32) -> Vec<u8> {
+    let mut out = b"\x89PNG\r\n\x1a\n".to_vec();
+    let mut chunk = |kind: &[u8], data: &[u8]| {
+        out.extend_from_slice(&(data.len() as u32).to_be_bytes());
+        let mut body = kind.to_vec();
+        body.extend_from_slice(data);
+        out.extend_from_slice(&body);
+        out.extend_from_slice(&crc32(&body).to_be_bytes());
+    };
+    let mut ihdr = Vec::new();
+    ihdr.extend_from_slice(&w.to_be_bytes());
+    ihdr.extend_from_slice(&h.to_be_bytes());
+    ihdr.extend_from_slice(&[8, 2, 0, 0, 0]);
+    chunk(b"IHDR", &ihdr);
+    chunk(b"IDAT", &[0x78, 0x9c, 0x03, 0x00, 0x00, 0x00, 0x00, 0x01]);
+    chunk(b"IEND", &[]);
+    out
+}
+
+#[test]
+fn hostile_inputs_are_refused_before_they_cost_anything_and_errors_name_the_key() {
+    let dir = temp_dir("hostile");
+    synthetic::write(&small(), &dir).unwrap();
+    let tf = dir.join("transforms.json");
+    let pristine = std::fs::read_to_string(&tf).unwrap();
+    let reset = || std::fs::write(&tf, &pristine).unwrap();
+    let fails = |edit_it: &dyn Fn(&mut Value), wants: &[&str]| {
+        edit(&dir, |v| edit_it(v));
+        let e = load_err(&dir);
+        for w in wants {
+            assert!(e.contains(w), "wanted {w:?} in: {e}");
+        }
+        reset();
+    };
+    // Wrong JSON types name their key.
+    fails(&|v| v["fl_x"] = "abc".into(), &["fl_x", "expected a number"]);
+    fails(&|v| v["frames"][2]["transform_matrix"] = 3.into(), &["frames[2].transform_matrix", "4x4"]);
+    fails(&|v| v["frames"][1]["file_path"] = 7.into(), &["frames[1].file_path", "expected a string"]);
+    fails(&|v| v["frames"] = "x".into(), &["frames", "array"]);
+    // Values that would load "successfully" into nonsense.
+    fails(&|v| v["fl_x"] = 1e308.into(), &["fl_x"]);
+    fails(&|v| v["frames"][2]["fl_x"] = (-5.0).into(), &["frames[2].fl_x"]);
+    fails(
+        &|v| {
+            let o = v.as_object_mut().unwrap();
+            o.remove("fl_x");
+            o.remove("fl_y");
+            o.insert("camera_angle_x".into(), std::f64::consts::PI.into());
+        },
+        &["camera_angle_x", "(0, pi)"],
+    );
+    fails(&|v| v["k1"] = 1e308.into(), &["k1"]);
+    fails(&|v| v["frames"][0]["transform_matrix"][0][3] = 1e30.into(), &["frames[0].transform_matrix", "translation"]);
+    for scale in [5e33, 1e-300, 0.0, -1.0] {
+        fails(&|v| v["depth_unit_scale_factor"] = scale.into(), &["depth_unit_scale_factor"]);
+    }
+    // A directory, a FIFO and a device where files belong.
+    std::fs::create_dir_all(dir.join("images/adir.png")).unwrap();
+    fails(&|v| v["frames"][1]["file_path"] = "images/adir.png".into(), &["frames[1].file_path", "directory"]);
+    let fifo = dir.join("images/fifo.png");
+    assert!(std::process::Command::new("mkfifo").arg(&fifo).status().unwrap().success());
+    fails(&|v| v["frames"][1]["file_path"] = "images/fifo.png".into(), &["frames[1].file_path", "not a regular file"]);
+    fails(
+        &|v| v["frames"][1]["depth_file_path"] = "/dev/zero".into(),
+        &["frames[1].depth_file_path", "not a regular file"],
+    );
+    let fifo_json = dir.join("fifo.json");
+    assert!(std::process::Command::new("mkfifo").arg(&fifo_json).status().unwrap().success());
+    let e = load(&fifo_json).err().unwrap().to_string();
+    assert!(e.contains("not a regular file"), "{e}");
+    let e = load(Path::new("/dev/zero")).err().unwrap().to_string();
+    assert!(e.contains("not a regular file"), "{e}");
+    let empty = temp_dir("hostile-empty");
+    let e = load(&empty).err().unwrap().to_string();
+    assert!(e.contains("no transforms.json"), "{e}");
+    // Decompression bombs: the header is read and checked before anything is decoded.
+    for (name, w, h, wants) in [
+        ("bomb18k.png", 18000, 18000, "each side"),
+        ("bomb15k.png", 15000, 15000, "pixels allowed"),
+        ("big.png", 4000, 4000, "w/h say"),
+    ] {
+        std::fs::write(dir.join("images").join(name), png_declaring(w, h)).unwrap();
+        fails(&|v| v["frames"][2]["file_path"] = format!("images/{name}").into(), &["frames[2]", wants]);
+        fails(&|v| v["frames"][2]["clear_file_path"] = format!("images/{name}").into(), &["frames[2].clear_file_path"]);
+    }
+    // 8-bit depth would be rescaled by 257 (or read in 0..255 steps): refused, saying so.
+    let d8 = image::GrayImage::from_pixel(40, 24, image::Luma([30u8]));
+    d8.save(dir.join("depth/eight.png")).unwrap();
+    fails(&|v| v["frames"][3]["depth_file_path"] = "depth/eight.png".into(), &["frames[3].depth_file_path", "8-bit"]);
+    // A byte-order mark (Windows tools write one) is not an error.
+    let mut bom = b"\xef\xbb\xbf".to_vec();
+    bom.extend_from_slice(pristine.as_bytes());
+    std::fs::write(&tf, bom).unwrap();
+    assert_eq!(load(&dir).unwrap().frames.len(), 5);
+    reset();
+    // Ground truth is optional metadata: one this engine cannot read is a warning, not a failure.
+    edit(&dir, |v| v["fog_ground_truth"] = serde_json::json!({"sigma_p": null, "field": {"grid": 4}}));
+    let s = load(&dir).unwrap();
+    assert!(s.fog_truth.is_none() && s.warnings.iter().any(|w| w.contains("fog_ground_truth")), "{:?}", s.warnings);
 }

@@ -80,10 +80,72 @@ pub struct Intrinsics {
 /// A camera-to-world rigid transform, row-major 4x4.
 pub type Pose = [[f64; 4]; 4];
 
-/// Why a pose is not a rigid camera-to-world transform, if it is not.
+/// The widest or tallest image a camera may have (pixels).
+pub const MAX_SIDE: u32 = 16384;
+
+/// The most pixels one camera may have (64 Mi: 8K video is 33 M).
+pub const MAX_CAMERA_PIXELS: u64 = 1 << 26;
+
+/// The largest camera translation accepted, in scene units (10 km in millimetres): beyond it
+/// f32 positions on the GPU lose the scene's detail.
+pub const MAX_TRANSLATION: f64 = 1e7;
+
+/// The largest focal length accepted, in multiples of the image's larger side (a field of view
+/// of about 0.06 degrees).
+pub const MAX_FOCAL_PER_SIDE: f64 = 1e3;
+
+/// The largest |k1|, |k2|, |p1|, |p2| accepted.
+pub const MAX_DISTORTION: f64 = 10.0;
+
+/// Why an image size is not usable, if it is not: each side in 1..=[`MAX_SIDE`], at most
+/// [`MAX_CAMERA_PIXELS`] pixels.
+pub fn check_size(width: u64, height: u64) -> Result<(), String> {
+    if width == 0 || height == 0 || width > u64::from(MAX_SIDE) || height > u64::from(MAX_SIDE) {
+        return Err(format!("size {width}x{height}: each side must be in 1..={MAX_SIDE}"));
+    }
+    if width * height > MAX_CAMERA_PIXELS {
+        return Err(format!("size {width}x{height} has more than the {MAX_CAMERA_PIXELS} pixels allowed"));
+    }
+    Ok(())
+}
+
+/// Why intrinsics are not a usable camera, if they are not: the size ([`check_size`]), focal
+/// lengths finite and within a factor [`MAX_FOCAL_PER_SIDE`] of the larger side, the
+/// principal point finite and within one image size of the image, distortion finite and
+/// bounded by [`MAX_DISTORTION`]. The message names the key.
+pub fn check_intrinsics(c: &Intrinsics) -> Result<(), String> {
+    check_size(u64::from(c.width), u64::from(c.height))?;
+    let side = f64::from(c.width.max(c.height));
+    for (name, v) in [("fl_x", c.fx), ("fl_y", c.fy)] {
+        if !(v.is_finite() && v >= side / MAX_FOCAL_PER_SIDE && v <= MAX_FOCAL_PER_SIDE * side) {
+            return Err(format!(
+                "{name} {v} must be finite and within 1/{MAX_FOCAL_PER_SIDE} .. {MAX_FOCAL_PER_SIDE} x the larger side ({side} pixels)"
+            ));
+        }
+    }
+    for (name, v, n) in [("cx", c.cx, f64::from(c.width)), ("cy", c.cy, f64::from(c.height))] {
+        if !(v.is_finite() && v >= -n && v <= 2.0 * n) {
+            return Err(format!("{name} {v} must be finite and within one image size of the image"));
+        }
+    }
+    if let Some(d) = &c.distortion {
+        for (name, v) in [("k1", d.k1), ("k2", d.k2), ("p1", d.p1), ("p2", d.p2)] {
+            if !(v.is_finite() && v.abs() <= MAX_DISTORTION) {
+                return Err(format!("{name} {v} must be finite with |{name}| <= {MAX_DISTORTION}"));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Why a pose is not a rigid camera-to-world transform, if it is not (including a
+/// translation beyond [`MAX_TRANSLATION`]).
 pub fn check_pose(m: &Pose) -> Result<(), String> {
     if m.iter().flatten().any(|v| !v.is_finite()) {
         return Err("contains a non-finite value".into());
+    }
+    if let Some(t) = (0..3).map(|r| m[r][3]).find(|t| t.abs() > MAX_TRANSLATION) {
+        return Err(format!("translation {t} is beyond the {MAX_TRANSLATION:e} scene units allowed"));
     }
     if m[3] != [0.0, 0.0, 0.0, 1.0] {
         return Err(format!("last row is {:?}, expected [0, 0, 0, 1]", m[3]));
@@ -176,5 +238,29 @@ mod tests {
         let mut row = IDENTITY;
         row[3][0] = 1.0;
         assert!(check_pose(&row).unwrap_err().contains("last row"));
+        let mut far = IDENTITY;
+        far[0][3] = 1e30;
+        assert!(check_pose(&far).unwrap_err().contains("translation"));
+    }
+
+    #[test]
+    fn rejects_unusable_intrinsics_naming_the_key() {
+        let ok = Intrinsics { width: 100, height: 50, fx: 50.0, fy: 50.0, cx: 50.0, cy: 25.0, distortion: None };
+        assert!(check_intrinsics(&ok).is_ok());
+        let cases: [(Intrinsics, &str); 8] = [
+            (Intrinsics { fx: 1e308, ..ok }, "fl_x"),
+            (Intrinsics { fx: 0.0, ..ok }, "fl_x"),
+            (Intrinsics { fy: -3.0, ..ok }, "fl_y"),
+            (Intrinsics { fy: f64::NAN, ..ok }, "fl_y"),
+            (Intrinsics { cx: f64::INFINITY, ..ok }, "cx"),
+            (Intrinsics { width: 100_000, height: 100_000, ..ok }, "size"),
+            (Intrinsics { width: 0, ..ok }, "size"),
+            (Intrinsics { distortion: Some(Distortion { k1: 1e308, ..Default::default() }), ..ok }, "k1"),
+        ];
+        for (c, key) in cases {
+            let e = check_intrinsics(&c).unwrap_err();
+            assert!(e.contains(key), "{c:?}: {e}");
+        }
+        assert!(check_size(8192, 8192).is_ok() && check_size(16384, 16384).is_err());
     }
 }

@@ -3,6 +3,7 @@
 
 pub mod camera;
 pub mod color;
+pub mod files;
 pub mod image;
 #[cfg(feature = "io")]
 pub mod image_io;

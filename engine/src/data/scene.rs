@@ -59,6 +59,25 @@ pub struct Scene {
     pub fog_truth: Option<FogTruth>,
     /// Depth PNG value times this is metres (nerfstudio's `depth_unit_scale_factor`).
     pub depth_unit_scale: f64,
+    /// What the loader ignored or worked around, for the user to see.
+    pub warnings: Vec<String>,
+}
+
+/// The accepted range of `depth_unit_scale_factor` (scene units per depth-PNG step): from a
+/// nanometre to a kilometre per step keeps every 16-bit value finite and non-zero in f32.
+pub const DEPTH_UNIT_SCALE_RANGE: std::ops::RangeInclusive<f64> = 1e-9..=1e3;
+
+/// Why a depth unit scale is unusable, if it is.
+pub fn check_depth_unit_scale(v: f64) -> Result<(), String> {
+    if DEPTH_UNIT_SCALE_RANGE.contains(&v) {
+        Ok(())
+    } else {
+        Err(format!(
+            "{v} is outside {:e}..={:e} (scene units per step of the 16-bit depth PNG)",
+            DEPTH_UNIT_SCALE_RANGE.start(),
+            DEPTH_UNIT_SCALE_RANGE.end()
+        ))
+    }
 }
 
 impl Scene {

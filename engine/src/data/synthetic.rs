@@ -415,7 +415,13 @@ pub fn generate(cfg: &SyntheticConfig) -> Scene {
             }
         })
         .collect();
-    Scene { root: std::path::PathBuf::new(), frames, fog_truth: fog_truth(cfg), depth_unit_scale: 0.001 }
+    Scene {
+        root: std::path::PathBuf::new(),
+        frames,
+        fog_truth: fog_truth(cfg),
+        depth_unit_scale: 0.001,
+        warnings: Vec::new(),
+    }
 }
 
 /// The ground truth the generator used, as written to transforms.json.

@@ -1,8 +1,9 @@
 //! Saving and loading a fitted scene: one versioned binary file holding everything needed to
 //! render or continue fitting (configuration, normalisation, cameras, parameters, Adam
-//! moments, optimiser state). Loading memory-maps the file (memmap2) and checks magic,
-//! version, every length and an FNV-1a checksum before using a byte: a corrupt or truncated
-//! file is an error, never a crash.
+//! moments, optimiser state). Saving replaces the file atomically. Loading reads the file
+//! and checks magic, checksum (FNV-1a), version and every length before using a byte, then
+//! every field (sizes, cameras, normalisation, finite parameters): a corrupt, truncated or
+//! forged file is an error, never a crash.
 //!
 //! Layout (little endian): b"SNFSCENE", u32 version, u64 header length, the header (JSON),
 //! u64 float count P, P params, P adam_m, P adam_v, u64 state length, state bytes,
@@ -10,8 +11,11 @@
 
 use super::gpu_scene::{Normalization, Snapshot};
 use super::FitConfig;
-use crate::data::camera::{Intrinsics, Pose};
+use crate::data::camera::{check_intrinsics, check_pose, Intrinsics, Pose, MAX_TRANSLATION};
+use crate::data::files;
+use crate::data::scene::check_depth_unit_scale;
 use crate::error::{Error, Result};
+use crate::kernels::optim_schedule::STATE_BYTES;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -100,12 +104,13 @@ impl SavedScene {
         }
         let (body, tail) = b.split_at(b.len() - 8);
         let sum = u64::from_le_bytes(tail.try_into().map_err(|_| bad("truncated".into()))?);
+        // The checksum first: a flipped version byte is corruption, not a version from the future.
+        if fnv1a(body) != sum {
+            return Err(bad("checksum mismatch: the file is corrupt or truncated".into()));
+        }
         let version = u32::from_le_bytes(b[8..12].try_into().map_err(|_| bad("truncated".into()))?);
         if version != VERSION {
             return Err(bad(format!("format version {version}, this engine reads {VERSION}")));
-        }
-        if fnv1a(body) != sum {
-            return Err(bad("checksum mismatch: the file is corrupt or truncated".into()));
         }
         let mut at = 12usize;
         let mut take = |n: usize| -> Result<&[u8]> {
@@ -138,32 +143,81 @@ impl SavedScene {
         let adam_v = arrays.pop().unwrap_or_default();
         let adam_m = arrays.pop().unwrap_or_default();
         let params = arrays.pop().unwrap_or_default();
-        let expected = header.config.field.layout()?.param_floats as usize;
-        if params.len() != expected {
-            return Err(bad(format!("{} parameters, the saved configuration needs {expected}", params.len())));
-        }
-        Ok(SavedScene { header, snapshot: Snapshot { params, adam_m, adam_v, state, occupancy } })
+        let snapshot = Snapshot { params, adam_m, adam_v, state, occupancy };
+        validate(&header, &snapshot).map_err(bad)?;
+        Ok(SavedScene { header, snapshot })
     }
 
-    /// Writes the file.
+    /// Writes the file atomically ([`files::write_atomic`]): a crash or a kill during the
+    /// write leaves the previous file whole.
     pub fn save(&self, path: &Path) -> Result<()> {
-        let bytes = self.to_bytes()?;
-        std::fs::write(path, bytes).map_err(|e| Error::Data {
-            file: path.display().to_string(),
-            field: "(output)".into(),
-            msg: e.to_string(),
-        })
+        files::write_atomic(path, &self.to_bytes()?)
     }
 
-    /// Memory-maps and parses a file.
+    /// Reads and parses a file (a regular file of at most [`MAX_FILE_BYTES`]). The file is read
+    /// into memory rather than mapped: a mapped file that another process truncates faults
+    /// (SIGBUS) on the next read, and parsing reads every byte for the checksum anyway.
     pub fn load(path: &Path) -> Result<SavedScene> {
-        let err = |msg: String| Error::Data { file: path.display().to_string(), field: "(saved scene)".into(), msg };
-        let file = std::fs::File::open(path).map_err(|e| err(format!("cannot open: {e}")))?;
-        // SAFETY: the map is read-only and private to this call; a concurrent truncation by
-        // another process could still fault, which is the documented limit of memory-mapping.
-        let map = unsafe { memmap2::Mmap::map(&file) }.map_err(|e| err(format!("cannot map: {e}")))?;
-        Self::from_bytes(&map, &path.display().to_string())
+        let bytes = files::read_regular(path, MAX_FILE_BYTES, "(saved scene)")?;
+        Self::from_bytes(&bytes, &path.display().to_string())
     }
+}
+
+/// The largest saved scene read: 4 GiB.
+pub const MAX_FILE_BYTES: u64 = 4 << 30;
+
+/// The most cameras a saved scene may hold.
+pub const MAX_CAMERAS: usize = 100_000;
+
+/// Checks every field of a parsed file as strictly as a transforms.json is checked, so that a
+/// forged file whose checksum was recomputed is an error, not an abort or a flat image.
+fn validate(h: &SavedHeader, s: &Snapshot) -> std::result::Result<(), String> {
+    h.config.validate().map_err(|e| format!("config: {e}"))?;
+    let layout = h.config.field.layout().map_err(|e| format!("config.field: {e}"))?;
+    let n = &h.norm;
+    if !(n.centre.iter().all(|c| c.is_finite() && c.abs() <= MAX_TRANSLATION)
+        && n.radius.is_finite()
+        && n.radius > 0.0
+        && n.near.is_finite()
+        && n.near > 0.0
+        && n.far.is_finite()
+        && n.far > n.near)
+    {
+        return Err(format!("norm {n:?}: needs a finite centre, radius > 0 and 0 < near < far"));
+    }
+    if !h.airlight_prior.iter().all(|a| (0.0..=1.0).contains(a)) {
+        return Err(format!("airlight_prior {:?} must lie in [0, 1]", h.airlight_prior));
+    }
+    check_depth_unit_scale(h.depth_unit_scale).map_err(|e| format!("depth_unit_scale: {e}"))?;
+    if h.cameras.is_empty() || h.cameras.len() > MAX_CAMERAS {
+        return Err(format!("{} cameras: needs 1..={MAX_CAMERAS}", h.cameras.len()));
+    }
+    for (i, c) in h.cameras.iter().enumerate() {
+        if c.stem != files::safe_stem(&c.stem) {
+            return Err(format!("cameras[{i}].stem {:?} is not a safe file name", c.stem));
+        }
+        check_intrinsics(&c.intrinsics).map_err(|e| format!("cameras[{i}].intrinsics: {e}"))?;
+        check_pose(&c.pose).map_err(|e| format!("cameras[{i}].pose: {e}"))?;
+    }
+    let p = layout.param_floats as usize;
+    if s.params.len() != p {
+        return Err(format!("{} parameters, the saved configuration needs {p}", s.params.len()));
+    }
+    if s.adam_m.len() != p || s.adam_v.len() != p {
+        return Err("optimiser moments do not match the parameter count".into());
+    }
+    let finite = |v: &[f32]| v.iter().all(|x| x.is_finite());
+    if !finite(&s.params) || !finite(&s.adam_m) || !s.adam_v.iter().all(|x| x.is_finite() && *x >= 0.0) {
+        return Err("parameters or optimiser moments are not finite".into());
+    }
+    if s.state.len() != STATE_BYTES as usize {
+        return Err(format!("optimiser state of {} bytes, expected {STATE_BYTES}", s.state.len()));
+    }
+    let cells = (h.config.occupancy_res() as usize).pow(3);
+    if s.occupancy.len() != cells || !finite(&s.occupancy) {
+        return Err(format!("occupancy grid of {} cells, expected {cells} finite values", s.occupancy.len()));
+    }
+    Ok(())
 }
 
 impl SavedScene {
@@ -173,7 +227,7 @@ impl SavedScene {
         let cameras = scene
             .frames
             .iter()
-            .map(|f| SavedCamera { stem: f.stem.clone(), intrinsics: f.intrinsics, pose: f.pose })
+            .map(|f| SavedCamera { stem: files::safe_stem(&f.stem), intrinsics: f.intrinsics, pose: f.pose })
             .collect();
         Ok(SavedScene {
             header: SavedHeader {
@@ -211,8 +265,13 @@ impl SavedScene {
                 split: Split::Train,
             })
             .collect();
-        let scene =
-            Scene { root: Default::default(), frames, fog_truth: None, depth_unit_scale: self.header.depth_unit_scale };
+        let scene = Scene {
+            root: Default::default(),
+            frames,
+            fog_truth: None,
+            depth_unit_scale: self.header.depth_unit_scale,
+            warnings: Vec::new(),
+        };
         let mut gpu =
             super::GpuScene::new(ctx, &scene, &self.header.config, &self.snapshot.params, self.header.airlight_prior)?;
         gpu.norm = self.header.norm;
