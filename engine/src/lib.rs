@@ -20,6 +20,7 @@ pub mod render;
 #[cfg(feature = "io")]
 pub mod report;
 pub mod rng;
+pub mod stats;
 pub mod testing;
 
 pub use error::{Error, Result};

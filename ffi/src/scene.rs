@@ -196,6 +196,7 @@ pub unsafe extern "C" fn snf_scene_create(
             fog_truth: None,
             depth_unit_scale: 0.001,
             warnings: Vec::new(),
+            inputs: Vec::new(),
         };
         let s = SnfScene { gpu, scene, auto_medium: auto, dirty: true, init: None, loaded: false, _ctx: e.ctx.clone() };
         *out = Box::into_raw(Box::new(s));

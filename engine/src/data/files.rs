@@ -98,6 +98,89 @@ pub fn safe_stem(name: &str) -> String {
     s
 }
 
+/// The entries a fit writes at the top of its output folder, in the order they are moved in
+/// (`scene.snf` last: a folder whose scene.snf is new has every other output of that fit).
+pub const FIT_OUTPUTS: [&str; 5] = ["frames", "contact_sheet.png", "fog_estimate.json", "report.json", "scene.snf"];
+
+const STAGING_PREFIX: &str = ".snf-staging-";
+
+/// An output folder being written: everything goes to a staging folder inside it first and
+/// is moved in by [`OutputFolder::commit`], so that a fit that fails, is killed or is
+/// interrupted leaves the previous outputs as they were, and a finished one replaces them
+/// whole (each move is an atomic rename; the folder `frames` is swapped in two renames).
+#[derive(Debug)]
+pub struct OutputFolder {
+    out: PathBuf,
+    staging: PathBuf,
+}
+
+impl OutputFolder {
+    /// Checks `out` before any work is done: not empty, a folder (created if missing) that
+    /// can be written, and holding none of `inputs` where an output would be written (a fit
+    /// into its own scene folder must not overwrite a frame). Creates the staging folder and
+    /// removes those that killed runs left behind.
+    pub fn prepare(out: &Path, inputs: &[PathBuf]) -> Result<OutputFolder> {
+        let bad = |msg: String| data_error(out, "(output folder)", msg);
+        if out.as_os_str().is_empty() {
+            return Err(bad("the output folder is an empty path".into()));
+        }
+        if out.exists() && !out.is_dir() {
+            return Err(bad("exists and is not a folder".into()));
+        }
+        std::fs::create_dir_all(out).map_err(|e| bad(format!("cannot create: {e}")))?;
+        let canonical = out.canonicalize().map_err(|e| bad(format!("cannot resolve: {e}")))?;
+        for input in inputs {
+            let Ok(p) = input.canonicalize() else { continue };
+            if let Some(hit) = FIT_OUTPUTS.iter().find(|name| p.starts_with(canonical.join(name))) {
+                return Err(bad(format!(
+                    "holds the input {} where the output {hit} is written; choose another --out",
+                    input.display()
+                )));
+            }
+        }
+        if let Ok(entries) = std::fs::read_dir(out) {
+            for e in entries.flatten() {
+                if e.file_name().to_string_lossy().starts_with(STAGING_PREFIX) {
+                    let _ = std::fs::remove_dir_all(e.path());
+                }
+            }
+        }
+        let staging = out.join(format!("{STAGING_PREFIX}{}", std::process::id()));
+        std::fs::create_dir_all(&staging).map_err(|e| bad(format!("cannot be written: {e}")))?;
+        // A folder that lets us create entries may still refuse data (a full or quota'd disk).
+        let probe = staging.join("probe");
+        std::fs::write(&probe, b"probe").and_then(|_| std::fs::remove_file(&probe)).map_err(|e| {
+            let _ = std::fs::remove_dir_all(&staging);
+            bad(format!("cannot be written: {e}"))
+        })?;
+        Ok(OutputFolder { out: out.to_path_buf(), staging })
+    }
+
+    /// Where the outputs are written until [`OutputFolder::commit`].
+    pub fn staging(&self) -> &Path {
+        &self.staging
+    }
+
+    /// Moves every staged output into the folder, replacing the previous ones, in
+    /// [`FIT_OUTPUTS`] order, and removes the staging folder.
+    pub fn commit(self) -> Result<()> {
+        let io = |p: &Path, e: std::io::Error| data_error(p, "(output)", e.to_string());
+        for name in FIT_OUTPUTS {
+            let (from, to) = (self.staging.join(name), self.out.join(name));
+            if !from.exists() {
+                continue;
+            }
+            if from.is_dir() && to.exists() {
+                let old = self.staging.join(format!("{name}.previous"));
+                std::fs::rename(&to, &old).map_err(|e| io(&to, e))?;
+            }
+            std::fs::rename(&from, &to).map_err(|e| io(&to, e))?;
+        }
+        sync_dir(&self.out);
+        std::fs::remove_dir_all(&self.staging).map_err(|e| io(&self.staging, e))
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -125,6 +208,44 @@ mod tests {
         assert!(read_regular(&dir.join("none"), 10, "x").unwrap_err().to_string().contains("not found"));
         let e = read_regular(Path::new("/dev/zero"), 10, "x").unwrap_err().to_string();
         assert!(e.contains("not a regular file"), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn an_output_folder_is_checked_first_and_replaced_whole() {
+        let dir = std::env::temp_dir().join(format!("snf_outfolder_{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(dir.join("frames")).unwrap();
+        let input = dir.join("frames").join("f0.png");
+        std::fs::write(&input, b"input").unwrap();
+        let e = OutputFolder::prepare(&dir, &[input.clone()]).unwrap_err().to_string();
+        assert!(e.contains("holds the input") && e.contains("frames"), "{e}");
+        assert!(OutputFolder::prepare(Path::new(""), &[]).unwrap_err().to_string().contains("empty path"));
+        let e = OutputFolder::prepare(&input, &[]).unwrap_err().to_string();
+        assert!(e.contains("not a folder"), "{e}");
+        let e = OutputFolder::prepare(Path::new("/dev/null"), &[]).unwrap_err().to_string();
+        assert!(e.contains("not a folder"), "{e}");
+        // Inputs beside the outputs (a scene's images/ folder) are fine.
+        let out = dir.join("out");
+        let first = OutputFolder::prepare(&out, &[dir.join("images/a.png")]).unwrap();
+        std::fs::create_dir_all(first.staging().join("frames")).unwrap();
+        std::fs::write(first.staging().join("frames/a.png"), b"1").unwrap();
+        std::fs::write(first.staging().join("report.json"), b"1").unwrap();
+        first.commit().unwrap();
+        // A second run that dies before committing changes nothing; the next one cleans up.
+        let dead = OutputFolder::prepare(&out, &[]).unwrap();
+        std::fs::write(dead.staging().join("report.json"), b"2").unwrap();
+        std::mem::forget(dead);
+        let second = OutputFolder::prepare(&out, &[]).unwrap();
+        assert_eq!(std::fs::read(out.join("report.json")).unwrap(), b"1");
+        std::fs::create_dir_all(second.staging().join("frames")).unwrap();
+        std::fs::write(second.staging().join("frames/b.png"), b"2").unwrap();
+        std::fs::write(second.staging().join("report.json"), b"2").unwrap();
+        second.commit().unwrap();
+        assert_eq!(std::fs::read(out.join("report.json")).unwrap(), b"2");
+        assert!(!out.join("frames/a.png").exists() && out.join("frames/b.png").exists(), "frames of one fit only");
+        let names: Vec<_> = std::fs::read_dir(&out).unwrap().map(|e| e.unwrap().file_name()).collect();
+        assert_eq!(names.len(), 2, "no staging folder left: {names:?}");
         std::fs::remove_dir_all(&dir).unwrap();
     }
 

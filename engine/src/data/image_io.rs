@@ -79,17 +79,25 @@ pub fn load_gray16(path: &Path, field: &str, size: (u32, u32)) -> Result<(u32, u
     Ok((w, h, g.into_raw()))
 }
 
-/// Writes an 8-bit RGB PNG (values clamped to [0, 1] and rounded).
+/// Writes an 8-bit RGB PNG (values clamped to [0, 1] and rounded), atomically.
 pub fn save_rgb8(path: &Path, img: &RgbImage) -> Result<()> {
     let bytes: Vec<u8> = img.data.iter().map(|&v| (v.clamp(0.0, 1.0) * 255.0).round() as u8).collect();
-    image::save_buffer(path, &bytes, img.width, img.height, image::ColorType::Rgb8)
-        .map_err(|e| data_error(path, "output", format!("cannot write PNG: {e}")))
+    save_png(path, &bytes, img.width, img.height, image::ExtendedColorType::Rgb8)
 }
 
-/// Writes a 16-bit single-channel PNG.
+/// Writes a 16-bit single-channel PNG, atomically.
 pub fn save_gray16(path: &Path, width: u32, height: u32, values: &[u16]) -> Result<()> {
-    let buf: image::ImageBuffer<image::Luma<u16>, Vec<u16>> =
-        image::ImageBuffer::from_raw(width, height, values.to_vec())
-            .ok_or_else(|| data_error(path, "output", "buffer size does not match the image size"))?;
-    buf.save(path).map_err(|e| data_error(path, "output", format!("cannot write PNG: {e}")))
+    let bytes: Vec<u8> = values.iter().flat_map(|v| v.to_ne_bytes()).collect();
+    save_png(path, &bytes, width, height, image::ExtendedColorType::L16)
+}
+
+/// Encodes a PNG in memory (`bytes` as the encoder takes them: 16-bit samples native-endian)
+/// and replaces `path` with it ([`files::write_atomic`]).
+fn save_png(path: &Path, bytes: &[u8], width: u32, height: u32, color: image::ExtendedColorType) -> Result<()> {
+    use image::ImageEncoder;
+    let mut png = Vec::new();
+    image::codecs::png::PngEncoder::new(&mut png)
+        .write_image(bytes, width, height, color)
+        .map_err(|e| data_error(path, "output", format!("cannot encode PNG: {e}")))?;
+    files::write_atomic(path, &png)
 }

@@ -61,6 +61,8 @@ pub struct Scene {
     pub depth_unit_scale: f64,
     /// What the loader ignored or worked around, for the user to see.
     pub warnings: Vec<String>,
+    /// Every file the scene was read from (an output folder must not hold any of them).
+    pub inputs: Vec<std::path::PathBuf>,
 }
 
 /// The accepted range of `depth_unit_scale_factor` (scene units per depth-PNG step): from a

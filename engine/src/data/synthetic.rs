@@ -421,6 +421,7 @@ pub fn generate(cfg: &SyntheticConfig) -> Scene {
         fog_truth: fog_truth(cfg),
         depth_unit_scale: 0.001,
         warnings: Vec::new(),
+        inputs: Vec::new(),
     }
 }
 

@@ -247,6 +247,7 @@ pub fn load(path: &Path) -> Result<Scene> {
     let depth_unit_scale = tf.depth_unit_scale_factor.unwrap_or(0.001);
     check_depth_unit_scale(depth_unit_scale).map_err(|m| err(&file, "depth_unit_scale_factor", m))?;
     let mut warnings = Vec::new();
+    let mut inputs = vec![file.clone()];
     let fog_truth = tf.fog_ground_truth.as_ref().and_then(|v| match fog_truth(v) {
         Ok(t) => Some(t),
         Err(m) => {
@@ -287,11 +288,13 @@ pub fn load(path: &Path) -> Result<Scene> {
             .ok_or_else(|| err(&file, field("transform_matrix"), "must be a 4x4 (or 3x4) array of numbers"))?;
         check_pose(&pose).map_err(|m| err(&file, field("transform_matrix"), m))?;
         let image = load_rgb(&img_path, &field("file_path"), size)?;
+        inputs.push(img_path.clone());
         let depth = match &fe.depth_file_path {
             None => None,
             Some(rel) => {
                 let p = resolve(&root, rel).map_err(|m| err(&file, field("depth_file_path"), format!("depth {m}")))?;
                 let (_, _, raw) = load_gray16(&p, &field("depth_file_path"), size)?;
+                inputs.push(p);
                 Some(raw.iter().map(|&v| (f64::from(v) * depth_unit_scale) as f32).collect())
             }
         };
@@ -299,7 +302,9 @@ pub fn load(path: &Path) -> Result<Scene> {
             None => None,
             Some(rel) => {
                 let p = resolve(&root, rel).map_err(|m| err(&file, field("clear_file_path"), m))?;
-                Some(load_rgb(&p, &field("clear_file_path"), size)?)
+                let c = load_rgb(&p, &field("clear_file_path"), size)?;
+                inputs.push(p);
+                Some(c)
             }
         };
         let split = match fe.split {
@@ -323,7 +328,7 @@ pub fn load(path: &Path) -> Result<Scene> {
             ));
         }
     }
-    Ok(Scene { root, frames, fog_truth, depth_unit_scale, warnings })
+    Ok(Scene { root, frames, fog_truth, depth_unit_scale, warnings, inputs })
 }
 
 /// The ground truth this engine can evaluate against (a homogeneous or height-fog sigma_p and

@@ -123,7 +123,8 @@ struct Ids {
 
 /// Everything of one scene on the GPU. Field order is drop order: programs and kernels first.
 pub struct GpuScene {
-    train: Option<Program>,
+    /// Training programs: `steps_per_submit` steps, and one step (for a budget's remainder).
+    train: Option<(Program, Program)>,
     /// Render programs, recorded on first use of a fog scale (keyed by its bits) and reused for
     /// every chunk and frame after that.
     render: Vec<(u32, Program)>,
@@ -773,26 +774,27 @@ pub struct RenderedFrame {
 }
 
 impl GpuScene {
-    /// Records the training program (once; later calls keep it): an occupancy update, then
-    /// `steps_per_submit` steps, then copies of the last batch's
-    /// ray outputs and the optimiser state to the staging buffer.
+    /// Records the training programs (once; later calls keep them): an occupancy update, then
+    /// `steps_per_submit` steps (or one step), then copies of the last batch's ray outputs and
+    /// the optimiser state to the staging buffer.
     pub fn prepare_training(&mut self) -> Result<()> {
         if self.train.is_some() {
             return Ok(());
         }
-        let k = self.config.steps_per_submit;
         let out = self.arena.slice(self.ids.ray_out);
         let state = self.arena.slice(self.ids.state).sub(0, optim_schedule::STATE_BYTES);
         let staging = self.arena.slice(self.ids.staging);
-        let prog = Program::record(&self.ctx, 64 * k + 16, true, |rec| {
-            self.record_occupancy(rec)?;
-            for _ in 0..k {
-                self.record_step(rec)?;
-            }
-            rec.copy(out, staging.sub(0, out.range), "readback")?;
-            rec.copy(state, staging.sub(out.range, state.range), "readback")
-        })?;
-        self.train = Some(prog);
+        let record = |k: u32| {
+            Program::record(&self.ctx, 64 * k + 16, true, |rec| {
+                self.record_occupancy(rec)?;
+                for _ in 0..k {
+                    self.record_step(rec)?;
+                }
+                rec.copy(out, staging.sub(0, out.range), "readback")?;
+                rec.copy(state, staging.sub(out.range, state.range), "readback")
+            })
+        };
+        self.train = Some((record(self.config.steps_per_submit)?, record(1)?));
         Ok(())
     }
 
@@ -823,10 +825,11 @@ impl GpuScene {
         rec.dispatch(update, push.bytes(), g(k_occ::WG))
     }
 
-    /// Runs one submit of training steps and reports. Allocates nothing.
-    pub fn run_steps(&mut self) -> Result<StepReport> {
-        let prog = self.train.as_mut().ok_or_else(|| Error::Config("prepare_training was not called".into()))?;
-        prog.run()?;
+    /// Runs one submit of `steps_per_submit` training steps (`single`: of one step, for the
+    /// remainder of a step budget) and reports. Allocates nothing.
+    pub fn run_steps(&mut self, single: bool) -> Result<StepReport> {
+        let (many, one) = self.train.as_mut().ok_or_else(|| Error::Config("prepare_training was not called".into()))?;
+        if single { one } else { many }.run()?;
         let r = self.config.rays_per_step as usize;
         let m = self.arena.mapped(self.ids.staging)?;
         let f = |i: usize| f32::from_le_bytes([m[4 * i], m[4 * i + 1], m[4 * i + 2], m[4 * i + 3]]);
@@ -843,7 +846,7 @@ impl GpuScene {
 
     /// Per-kernel GPU time of the last training submit.
     pub fn training_timings(&self) -> Vec<crate::gpu::KernelTiming> {
-        self.train.as_ref().map(|p| p.timings()).unwrap_or_default()
+        self.train.as_ref().map(|p| p.0.timings()).unwrap_or_default()
     }
 
     /// Renders every pixel of frame `index` with the medium scaled by `fog_scale`. The first

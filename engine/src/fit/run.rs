@@ -11,6 +11,7 @@ use crate::gpu::Context;
 use crate::model::field_layout::MEDIUM_FLOATS;
 use crate::model::{FieldLayout, MediumKind};
 use crate::rng::Lcg;
+use crate::stats::median;
 use serde::Serialize;
 use std::sync::Arc;
 use std::time::Instant;
@@ -123,13 +124,7 @@ pub fn fog_prior(scene: &Scene, radius: f64, color_space: ColorSpace) -> ([f64; 
         }
     }
     let a = a.map(|v| v / n.max(1.0));
-    let sigma = if ratios.is_empty() {
-        1.0 / radius
-    } else {
-        let k = ratios.len() / 2;
-        ratios.select_nth_unstable_by(k, f64::total_cmp);
-        ratios[k]
-    };
+    let sigma = median(&mut ratios).unwrap_or(1.0 / radius);
     (a, sigma)
 }
 
@@ -146,13 +141,11 @@ pub fn multiview_sigma(scene: &Scene, color_space: ColorSpace, airlight: [f64; 3
 
 /// The median of multi-view estimates (clamped to >= 1e-6), or None with fewer than 200.
 fn median_sigma(estimates: &[(f64, [f64; 3])]) -> Option<f64> {
-    let mut estimates: Vec<f64> = estimates.iter().map(|e| e.0).collect();
+    let mut estimates: Vec<f64> = estimates.iter().map(|e| e.0).filter(|s| s.is_finite()).collect();
     if estimates.len() < 200 {
         return None;
     }
-    let k = estimates.len() / 2;
-    estimates.select_nth_unstable_by(k, f64::total_cmp);
-    Some(estimates[k].max(1e-6))
+    median(&mut estimates).map(|s| s.max(1e-6))
 }
 
 /// The individual estimates behind [`multiview_sigma`]: (sigma, midpoint of the two viewing
@@ -281,14 +274,7 @@ pub fn field_initial_grid(
     }
     buckets
         .into_iter()
-        .map(|mut b| {
-            if b.len() < 20 {
-                return fallback;
-            }
-            let k = b.len() / 2;
-            b.select_nth_unstable_by(k, f64::total_cmp);
-            b[k].max(1e-6)
-        })
+        .map(|mut b| if b.len() < 20 { fallback } else { median(&mut b).map_or(fallback, |s| s.max(1e-6)) })
         .collect()
 }
 
@@ -433,7 +419,9 @@ pub fn train(
         Progress { step: first, steps: until_step, loss: f64::NAN, psnr: f64::NAN, seconds: 0.0, skipped: 0 };
     let (mut cancelled, mut time_limited) = (false, false);
     while last.step < until_step {
-        let StepReport { loss, rgb_mse, state } = gpu.run_steps()?;
+        // The budget holds exactly: its remainder runs as single steps.
+        let single = until_step - last.step < gpu.config.steps_per_submit;
+        let StepReport { loss, rgb_mse, state } = gpu.run_steps(single)?;
         last = Progress {
             step: state.step,
             steps: until_step,
@@ -493,11 +481,6 @@ pub fn choose_medium(scene: &Scene, color_space: ColorSpace) -> (MediumKind, Str
             "auto: no depth or parallax for a multi-view fog estimate; homogeneous fog assumed".into(),
         );
     };
-    let median = |mut v: Vec<f64>| {
-        let k = v.len() / 2;
-        v.select_nth_unstable_by(k, f64::total_cmp);
-        v[k]
-    };
     if s * norm.radius < AUTO_NONE_OPTICAL_DEPTH {
         return (
             MediumKind::None,
@@ -516,10 +499,15 @@ pub fn choose_medium(scene: &Scene, color_space: ColorSpace) -> (MediumKind, Str
     }
     let l = (up[0] * up[0] + up[1] * up[1] + up[2] * up[2]).sqrt().max(1e-12);
     let height = |p: &[f64; 3]| (p[0] * up[0] + p[1] * up[1] + p[2] * up[2]) / l;
-    let h_mid = median(est.iter().map(|e| height(&e.1)).collect());
-    let low: Vec<f64> = est.iter().filter(|e| height(&e.1) <= h_mid).map(|e| e.0).collect();
-    let high: Vec<f64> = est.iter().filter(|e| height(&e.1) > h_mid).map(|e| e.0).collect();
-    let (sl, sh) = (median(low).max(1e-6), median(high).max(1e-6));
+    let est: Vec<_> = est.into_iter().filter(|e| e.0.is_finite() && e.1.iter().all(|x| x.is_finite())).collect();
+    let h_mid = median(&mut est.iter().map(|e| height(&e.1)).collect::<Vec<_>>()).unwrap_or(0.0);
+    let mut low: Vec<f64> = est.iter().filter(|e| height(&e.1) <= h_mid).map(|e| e.0).collect();
+    let mut high: Vec<f64> = est.iter().filter(|e| height(&e.1) > h_mid).map(|e| e.0).collect();
+    // All estimates at one height (or none left) give no vertical contrast: one value for both.
+    let (sl, sh) = match (median(&mut low), median(&mut high)) {
+        (Some(l), Some(h)) => (l.max(1e-6), h.max(1e-6)),
+        _ => (s, s),
+    };
     let ratio = sl.max(sh) / sl.min(sh);
     if ratio > AUTO_FIELD_RATIO {
         (
@@ -573,5 +561,17 @@ mod tests {
         no_depth.frames.iter_mut().for_each(|f| f.depth = None);
         let (m, why) = choose_medium(&no_depth, ColorSpace::Linear);
         assert!(m == MediumKind::Homogeneous && why.contains("no depth"), "{why}");
+    }
+
+    #[test]
+    fn auto_survives_absurd_depth_and_empty_estimate_sets() {
+        // Depth far beyond any geometry (a depth unit scale of ~5e33 once did this) leaves
+        // estimate sets empty or non-finite: a choice with its reason, never a panic.
+        for z in [1e30f32, f32::MAX, 1e-30] {
+            let mut s = scene(FogModel::Homogeneous { sigma_p: 0.04 }, ColorSpace::Linear);
+            s.frames.iter_mut().for_each(|f| f.depth.iter_mut().flatten().for_each(|d| *d *= z));
+            let (_, why) = choose_medium(&s, ColorSpace::Linear);
+            assert!(why.starts_with("auto:"), "{why}");
+        }
     }
 }

@@ -121,7 +121,11 @@ impl SavedScene {
         };
         let u64_at = |s: &[u8]| u64::from_le_bytes(s.try_into().unwrap_or([0; 8]));
         let hlen = usize::try_from(u64_at(take(8)?)).map_err(|_| bad("header length".into()))?;
-        let header: SavedHeader = serde_json::from_slice(take(hlen)?).map_err(|e| bad(format!("header: {e}")))?;
+        let mut header: SavedHeader = serde_json::from_slice(take(hlen)?).map_err(|e| bad(format!("header: {e}")))?;
+        // Camera names become file names: sanitised here too, whoever wrote the file.
+        for c in &mut header.cameras {
+            c.stem = files::safe_stem(&c.stem);
+        }
         let p = usize::try_from(u64_at(take(8)?)).map_err(|_| bad("parameter count".into()))?;
         let mut arrays = Vec::with_capacity(3);
         for _ in 0..3 {
@@ -193,9 +197,6 @@ fn validate(h: &SavedHeader, s: &Snapshot) -> std::result::Result<(), String> {
         return Err(format!("{} cameras: needs 1..={MAX_CAMERAS}", h.cameras.len()));
     }
     for (i, c) in h.cameras.iter().enumerate() {
-        if c.stem != files::safe_stem(&c.stem) {
-            return Err(format!("cameras[{i}].stem {:?} is not a safe file name", c.stem));
-        }
         check_intrinsics(&c.intrinsics).map_err(|e| format!("cameras[{i}].intrinsics: {e}"))?;
         check_pose(&c.pose).map_err(|e| format!("cameras[{i}].pose: {e}"))?;
     }
@@ -271,6 +272,7 @@ impl SavedScene {
             fog_truth: None,
             depth_unit_scale: self.header.depth_unit_scale,
             warnings: Vec::new(),
+            inputs: Vec::new(),
         };
         let mut gpu =
             super::GpuScene::new(ctx, &scene, &self.header.config, &self.snapshot.params, self.header.airlight_prior)?;
