@@ -1,6 +1,7 @@
 //! The `scatternerf` command line: `demo`, `fit`, `generate`. Run `scatternerf help`.
 
 use scatternerf::data::color::ColorSpace;
+use scatternerf::data::files::OutputFolder;
 use scatternerf::data::image_io::{save_gray16, save_rgb8};
 use scatternerf::data::synthetic::{self, FogModel, SyntheticConfig};
 use scatternerf::data::transforms;
@@ -10,6 +11,7 @@ use scatternerf::model::MediumKind;
 use scatternerf::report::{write_outputs, Report};
 use std::io::Write;
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU32, Ordering};
 
 const USAGE: &str = "scatternerf: fit a foggy multi-view clip, render it dehazed, report the fog
 
@@ -40,13 +42,23 @@ struct Args {
     flags: Vec<(String, String)>,
 }
 
+/// Splits `--name VALUE` options from positional arguments. Single-dash options, an option
+/// given twice and an empty value are errors: a typo must not be ignored.
 fn parse(argv: &[String]) -> Result<Args, String> {
     let mut a = Args { positional: Vec::new(), flags: Vec::new() };
     let mut it = argv.iter();
     while let Some(x) = it.next() {
         if let Some(name) = x.strip_prefix("--") {
             let v = it.next().ok_or_else(|| format!("--{name} needs a value"))?;
+            if a.flags.iter().any(|(k, _)| k == name) {
+                return Err(format!("--{name} is given twice"));
+            }
+            if v.is_empty() {
+                return Err(format!("--{name} needs a value, got an empty one"));
+            }
             a.flags.push((name.to_string(), v.clone()));
+        } else if x.starts_with('-') && x.len() > 1 && x.parse::<f64>().is_err() {
+            return Err(format!("unknown option {x}: options are written --name VALUE (see scatternerf help)"));
         } else {
             a.positional.push(x.clone());
         }
@@ -65,6 +77,26 @@ impl Args {
             Some(v) => v.parse().map(Some).map_err(|_| format!("--{name}: {v:?} is not a valid number")),
         }
     }
+    /// A number that must lie in `range`.
+    fn ranged<T>(&mut self, name: &str, range: std::ops::RangeInclusive<T>) -> Result<Option<T>, String>
+    where
+        T: std::str::FromStr + PartialOrd + std::fmt::Display,
+    {
+        match self.num::<T>(name)? {
+            Some(v) if !range.contains(&v) => {
+                Err(format!("--{name} {v} is out of range: expected {}..={}", range.start(), range.end()))
+            }
+            v => Ok(v),
+        }
+    }
+    /// The one positional argument a command takes.
+    fn only_positional(&self, what: &str) -> Result<String, String> {
+        match self.positional.as_slice() {
+            [one] => Ok(one.clone()),
+            [] => Err(format!("needs {what}")),
+            [_, extra @ ..] => Err(format!("unexpected argument {:?} after {what}", extra[0])),
+        }
+    }
     fn finish(&self) -> Result<(), String> {
         match self.flags.first() {
             Some((k, _)) => Err(format!("unknown option --{k} (see scatternerf help)")),
@@ -72,6 +104,9 @@ impl Args {
         }
     }
 }
+
+/// The largest `--memory-budget` in MiB (1 TiB).
+const MAX_BUDGET_MIB: u64 = 1 << 20;
 
 fn color_space(v: Option<String>) -> Result<ColorSpace, String> {
     match v.as_deref() {
@@ -84,6 +119,34 @@ fn color_space(v: Option<String>) -> Result<ColorSpace, String> {
 fn context(device: Option<String>) -> Result<std::sync::Arc<Context>, String> {
     let device = device.map(|d| DeviceSelector::parse(&d)).unwrap_or_default();
     Context::new(&ContextOptions { device, ..Default::default() }).map_err(|e| e.to_string())
+}
+
+/// SIGINT / SIGTERM received so far. The first asks the fit to stop at its next submit and
+/// write what it has; the second ends the process at once.
+static SIGNALS: AtomicU32 = AtomicU32::new(0);
+
+extern "C" fn on_signal(sig: libc::c_int) {
+    if SIGNALS.fetch_add(1, Ordering::SeqCst) >= 1 {
+        // SAFETY: signal() and raise() are async-signal-safe; the default action ends the process.
+        unsafe {
+            libc::signal(sig, libc::SIG_DFL);
+            libc::raise(sig);
+        }
+    }
+}
+
+/// Routes Ctrl-C and SIGTERM into the fit's own cancellation.
+fn install_signal_handlers() {
+    let handler: extern "C" fn(libc::c_int) = on_signal;
+    for sig in [libc::SIGINT, libc::SIGTERM] {
+        // SAFETY: installs a handler that only touches an atomic (and, the second time, resets
+        // the disposition and re-raises), which is async-signal-safe.
+        unsafe { libc::signal(sig, handler as libc::sighandler_t) };
+    }
+}
+
+fn interrupted() -> bool {
+    SIGNALS.load(Ordering::SeqCst) > 0
 }
 
 fn progress_bar(p: &Progress) -> Control {
@@ -101,7 +164,18 @@ fn progress_bar(p: &Progress) -> Control {
         if p.skipped > 0 { format!(" ({} skipped)", p.skipped) } else { String::new() }
     );
     let _ = std::io::stderr().flush();
-    Control::Continue
+    if interrupted() {
+        Control::Cancel
+    } else {
+        Control::Continue
+    }
+}
+
+/// What a fit command ended with.
+struct FitRun {
+    report: Report,
+    /// Stopped early by SIGINT / SIGTERM (the outputs are of the steps done).
+    interrupted: bool,
 }
 
 fn run_fit(
@@ -110,8 +184,13 @@ fn run_fit(
     config: &FitConfig,
     device: Option<String>,
     auto: bool,
-) -> Result<Report, String> {
+) -> Result<FitRun, String> {
     let scene = transforms::load(scene_dir).map_err(|e| e.to_string())?;
+    for w in &scene.warnings {
+        eprintln!("warning: {w}");
+    }
+    // Checked before any work: a fit must not end in an output folder it cannot write.
+    let folder = OutputFolder::prepare(out, &scene.inputs).map_err(|e| e.to_string())?;
     // Frames live on the GPU at the resolution fitted: shrink large captures by the smallest
     // integer factor that brings them to MAX_PIXELS (and within a storage-buffer binding).
     let mut factor = 1;
@@ -151,15 +230,29 @@ fn run_fit(
         scene.frames.len(),
         scene.split(scatternerf::data::Split::Test).count()
     );
-    let fitted = fit(&ctx, &scene, config, &mut progress_bar).map_err(|e| e.to_string())?;
+    install_signal_handlers();
+    let fitted = fit(&ctx, &scene, config, &mut progress_bar);
+    // The progress line ends here, whatever the fit returned.
     eprintln!();
+    let fitted = fitted.map_err(|e| e.to_string())?;
+    let interrupted = fitted.outcome.cancelled && interrupted();
+    if interrupted {
+        eprintln!(
+            "interrupted after {} steps: writing the outputs and scene.snf of what was fitted (again to abort)",
+            fitted.outcome.steps
+        );
+    }
     let mut gpu = fitted.gpu;
     eprintln!("rendering {} frames and writing {}", scene.frames.len(), out.display());
-    let report = write_outputs(&mut gpu, &scene, &fitted.outcome, &reason, out).map_err(|e| e.to_string())?;
+    let staging = folder.staging();
+    let report = write_outputs(&mut gpu, &scene, &fitted.outcome, &reason, staging).map_err(|e| e.to_string())?;
+    SavedScene::from_fit(&mut gpu, &scene)
+        .and_then(|s| s.save(&staging.join("scene.snf")))
+        .map_err(|e| e.to_string())?;
+    folder.commit().map_err(|e| e.to_string())?;
     let saved = out.join("scene.snf");
-    SavedScene::from_fit(&mut gpu, &scene).and_then(|s| s.save(&saved)).map_err(|e| e.to_string())?;
     eprintln!("saved the fitted scene to {} (scatternerf render {} --out DIR ...)", saved.display(), saved.display());
-    Ok(report)
+    Ok(FitRun { report, interrupted })
 }
 
 fn parse_floats(text: &str, n: usize, what: &str) -> Result<Vec<f64>, String> {
@@ -175,8 +268,9 @@ fn parse_floats(text: &str, n: usize, what: &str) -> Result<Vec<f64>, String> {
 }
 
 fn render_cmd(a: &mut Args) -> Result<(), String> {
-    let file = a.positional.first().cloned().ok_or("render needs a FITTED.snf file")?;
+    let file = a.only_positional("a FITTED.snf file").map_err(|e| format!("render {e}"))?;
     let out = PathBuf::from(a.take("out").ok_or("render needs --out DIR")?);
+    let budget = a.ranged::<u64>("memory-budget", 1..=MAX_BUDGET_MIB)?;
     let k: f32 = a.num("fog-scale")?.unwrap_or(1.0);
     if !(k.is_finite() && k >= 0.0) {
         return Err("--fog-scale must be >= 0".into());
@@ -186,7 +280,14 @@ fn render_cmd(a: &mut Args) -> Result<(), String> {
     let pose = a.take("pose");
     let intr = a.take("intrinsics");
     a.finish()?;
-    let saved = SavedScene::load(Path::new(&file)).map_err(|e| e.to_string())?;
+    let mut saved = SavedScene::load(Path::new(&file)).map_err(|e| e.to_string())?;
+    if let Some(mib) = budget {
+        saved.header.config.memory_budget = mib << 20;
+    }
+    let mut seen = std::collections::HashSet::new();
+    if let Some(c) = saved.header.cameras.iter().find(|c| !seen.insert(&c.stem)) {
+        return Err(format!("{file}: two cameras are named {:?}; their outputs would overwrite each other", c.stem));
+    }
     let mut extra = Vec::new();
     if let Some(p) = pose {
         let m = parse_floats(&p, 16, "--pose (camera-to-world, row-major, OpenGL convention)")?;
@@ -200,18 +301,24 @@ fn render_cmd(a: &mut Args) -> Result<(), String> {
         let intrinsics = match intr {
             Some(t) => {
                 let v = parse_floats(&t, 6, "--intrinsics (fx,fy,cx,cy,width,height)")?;
-                if v[0] <= 0.0 || v[1] <= 0.0 || v[4] < 1.0 || v[5] < 1.0 {
-                    return Err("--intrinsics: focal lengths and sizes must be positive".into());
-                }
-                scatternerf::data::camera::Intrinsics {
-                    width: v[4] as u32,
-                    height: v[5] as u32,
+                let side = |x: f64, name: &str| -> Result<u32, String> {
+                    let max = f64::from(scatternerf::data::camera::MAX_SIDE);
+                    if !(x.fract() == 0.0 && (1.0..=max).contains(&x)) {
+                        return Err(format!("--intrinsics: {name} {x} must be a whole number in 1..={max}"));
+                    }
+                    Ok(x as u32)
+                };
+                let c = scatternerf::data::camera::Intrinsics {
+                    width: side(v[4], "width")?,
+                    height: side(v[5], "height")?,
                     fx: v[0],
                     fy: v[1],
                     cx: v[2],
                     cy: v[3],
                     distortion: None,
-                }
+                };
+                scatternerf::data::camera::check_intrinsics(&c).map_err(|e| format!("--intrinsics: {e}"))?;
+                c
             }
             None => saved.header.cameras.first().ok_or("the saved scene has no camera")?.intrinsics,
         };
@@ -230,7 +337,10 @@ fn render_cmd(a: &mut Args) -> Result<(), String> {
         (None, false) => vec![cams.frames.len() - 1],
         (None, true) => (0..saved.header.cameras.len()).collect(),
     };
-    std::fs::create_dir_all(&out).map_err(|e| format!("{}: {e}", out.display()))?;
+    if out.exists() && !out.is_dir() {
+        return Err(format!("--out {}: exists and is not a folder", out.display()));
+    }
+    std::fs::create_dir_all(&out).map_err(|e| format!("--out {}: {e}", out.display()))?;
     for i in indices {
         let f = &cams.frames[i];
         let r = scatternerf::render::render_frame(&mut gpu, f, i, k).map_err(|e| e.to_string())?;
@@ -291,18 +401,21 @@ fn fit_config(a: &mut Args, mut c: FitConfig) -> Result<(FitConfig, bool), Strin
         let text = std::fs::read_to_string(&path).map_err(|e| format!("--config {path}: {e}"))?;
         c = serde_json::from_str(&text).map_err(|e| format!("--config {path}: {e}"))?;
     }
-    if let Some(s) = a.num::<u32>("steps")? {
+    if let Some(s) = a.ranged::<u32>("steps", 1..=10_000_000)? {
         c.steps = s;
         c.adam.decay_steps = s;
     }
-    if let Some(t) = a.num::<f64>("time")? {
+    if let Some(t) = a.ranged::<f64>("time", 0.0..=1e7)? {
         c.time_limit_s = t;
     }
     if let Some(s) = a.num::<u64>("seed")? {
         c.seed = s;
     }
-    if let Some(m) = a.num::<u64>("memory-budget")? {
+    if let Some(m) = a.ranged::<u64>("memory-budget", 1..=MAX_BUDGET_MIB)? {
         c.memory_budget = m << 20;
+    }
+    if c.steps == 0 {
+        return Err("steps must be >= 1 (an untrained scene is not a fit)".into());
     }
     c.color_space = color_space(a.take("color-space"))?;
     let auto = match a.take("medium").as_deref() {
@@ -326,13 +439,14 @@ fn fit_config(a: &mut Args, mut c: FitConfig) -> Result<(FitConfig, bool), Strin
 
 fn main() {
     let argv: Vec<String> = std::env::args().skip(1).collect();
-    let result = (|| -> Result<(), String> {
+    // Ok(true): the fit was interrupted by a signal and wrote what it had.
+    let result = (|| -> Result<bool, String> {
         let Some(cmd) = argv.first() else { return Err(USAGE.into()) };
         let mut a = parse(&argv[1..])?;
         match cmd.as_str() {
             "help" | "--help" | "-h" => {
                 println!("{USAGE}");
-                Ok(())
+                Ok(false)
             }
             "demo" => {
                 let out = PathBuf::from(a.take("out").unwrap_or_else(|| "out/demo".into()));
@@ -343,6 +457,9 @@ fn main() {
                 let defaults = FitConfig { steps: 600, time_limit_s: 150.0, adam, ..d };
                 let (config, auto) = fit_config(&mut a, defaults)?;
                 a.finish()?;
+                if let Some(x) = a.positional.first() {
+                    return Err(format!("demo takes no argument, got {x:?}"));
+                }
                 let scene_dir = out.join("scene");
                 let t = std::time::Instant::now();
                 let sc = SyntheticConfig { seed: config.seed, ..Default::default() };
@@ -353,23 +470,23 @@ fn main() {
                     t.elapsed().as_secs_f64()
                 );
                 let r = run_fit(&scene_dir, &out, &config, device, auto)?;
-                print_table(&r);
+                print_table(&r.report);
                 println!("total {:.1} s; outputs in {}", t.elapsed().as_secs_f64(), out.display());
-                Ok(())
+                Ok(r.interrupted)
             }
             "fit" => {
-                let scene = a.positional.first().cloned().ok_or("fit needs a SCENE_DIR")?;
+                let scene = a.only_positional("a SCENE_DIR").map_err(|e| format!("fit {e}"))?;
                 let out = a.take("out").ok_or("fit needs --out DIR")?;
                 let device = a.take("device");
                 let (config, auto) = fit_config(&mut a, FitConfig::default())?;
                 a.finish()?;
                 let r = run_fit(Path::new(&scene), Path::new(&out), &config, device, auto)?;
-                print_table(&r);
-                Ok(())
+                print_table(&r.report);
+                Ok(r.interrupted)
             }
-            "render" => render_cmd(&mut a),
+            "render" => render_cmd(&mut a).map(|_| false),
             "generate" => {
-                let dir = a.positional.first().cloned().ok_or("generate needs a DIR")?;
+                let dir = a.only_positional("a DIR").map_err(|e| format!("generate {e}"))?;
                 let mut c = SyntheticConfig::default();
                 let sigma = a.num::<f64>("sigma")?.unwrap_or(0.04);
                 let hs = a.num::<f64>("height-scale")?.unwrap_or(4.0);
@@ -379,21 +496,47 @@ fn main() {
                     Some("height") => FogModel::Height { sigma_p: sigma, height_scale: hs },
                     Some(o) => return Err(format!("--fog {o:?}: expected none, homogeneous or height")),
                 };
-                c.frames = a.num("frames")?.unwrap_or(c.frames);
-                c.width = a.num("width")?.unwrap_or(c.width);
-                c.height = a.num("height")?.unwrap_or(c.height);
+                if !(sigma.is_finite() && (0.0..=10.0).contains(&sigma)) {
+                    return Err(format!("--sigma {sigma} must be in 0..=10 (1/m)"));
+                }
+                if !(hs.is_finite() && hs > 0.0 && hs <= 1e4) {
+                    return Err(format!("--height-scale {hs} must be in (0, 1e4] m"));
+                }
+                let max = scatternerf::data::camera::MAX_SIDE;
+                c.frames = a.ranged("frames", 1..=10_000)?.unwrap_or(c.frames);
+                c.width = a.ranged("width", 1..=max)?.unwrap_or(c.width);
+                c.height = a.ranged("height", 1..=max)?.unwrap_or(c.height);
                 c.seed = a.num("seed")?.unwrap_or(c.seed);
                 c.color_space = color_space(a.take("color-space"))?;
+                let budget = a.ranged::<u64>("memory-budget", 1..=MAX_BUDGET_MIB)?.unwrap_or(512) << 20;
                 a.finish()?;
+                scatternerf::data::camera::check_size(u64::from(c.width), u64::from(c.height))
+                    .map_err(|e| format!("--width/--height: {e}"))?;
+                // Foggy and clear frames (f32 RGB) and depth are held in memory while written.
+                let bytes = u64::from(c.frames) * u64::from(c.width) * u64::from(c.height) * 28;
+                if bytes > budget {
+                    return Err(format!(
+                        "{} frames of {}x{} need {} MiB of memory, over the budget of {} MiB (--memory-budget)",
+                        c.frames,
+                        c.width,
+                        c.height,
+                        bytes >> 20,
+                        budget >> 20
+                    ));
+                }
                 let s = synthetic::write(&c, Path::new(&dir)).map_err(|e| e.to_string())?;
                 println!("wrote {} frames to {dir}", s.frames.len());
-                Ok(())
+                Ok(false)
             }
             other => Err(format!("unknown command {other:?}\n\n{USAGE}")),
         }
     })();
-    if let Err(e) = result {
-        eprintln!("error: {e}");
-        std::process::exit(1);
+    match result {
+        Ok(false) => {}
+        Ok(true) => std::process::exit(130),
+        Err(e) => {
+            eprintln!("error: {e}");
+            std::process::exit(1);
+        }
     }
 }
