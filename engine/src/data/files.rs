@@ -218,7 +218,7 @@ mod tests {
         std::fs::create_dir_all(dir.join("frames")).unwrap();
         let input = dir.join("frames").join("f0.png");
         std::fs::write(&input, b"input").unwrap();
-        let e = OutputFolder::prepare(&dir, &[input.clone()]).unwrap_err().to_string();
+        let e = OutputFolder::prepare(&dir, std::slice::from_ref(&input)).unwrap_err().to_string();
         assert!(e.contains("holds the input") && e.contains("frames"), "{e}");
         assert!(OutputFolder::prepare(Path::new(""), &[]).unwrap_err().to_string().contains("empty path"));
         let e = OutputFolder::prepare(&input, &[]).unwrap_err().to_string();

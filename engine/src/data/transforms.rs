@@ -266,7 +266,9 @@ pub fn load(path: &Path) -> Result<Scene> {
         // The declared size is checked against w/h and the limits before anything is decoded.
         let size = image_size(&img_path, &field("file_path"))?;
         let (w, h) = (fe.camera.w.or(tf.camera.w), fe.camera.h.or(tf.camera.h));
-        let off = |stated: Option<f64>, actual: u32| stated.is_some_and(|v| !((v - f64::from(actual)).abs() <= 0.5));
+        let off = |stated: Option<f64>, actual: u32| {
+            stated.is_some_and(|v| (v - f64::from(actual)).abs().is_nan() || (v - f64::from(actual)).abs() > 0.5)
+        };
         if off(w, size.0) || off(h, size.1) {
             let say = |v: Option<f64>| v.map_or("(unset)".to_string(), |v| v.to_string());
             return Err(err(
