@@ -106,8 +106,7 @@ fn compile(compiler: &str, std: &str, source: &str, out: &Path) {
 /// Compiles against the shared library, with the flags `pkg-config scatternerf` gives for the
 /// committed `ffi/scatternerf.pc` pointed at this build (rpath set, so it runs in place).
 fn compile_with_pkg_config(compiler: &str, std: &str, source: &str, out: &Path) {
-    let libdir = static_lib().parent().unwrap().to_path_buf();
-    assert!(libdir.join("libscatternerf.so").is_file(), "libscatternerf.so beside the static library");
+    let libdir = installed_shared_lib();
     let flags = Command::new("pkg-config")
         .env("PKG_CONFIG_PATH", root().join("ffi"))
         .arg(format!("--define-variable=libdir={}", libdir.display()))
@@ -129,6 +128,38 @@ fn compile_with_pkg_config(compiler: &str, std: &str, source: &str, out: &Path) 
         .status()
         .unwrap_or_else(|e| panic!("cannot run {compiler}: {e}"));
     assert!(status.success(), "{compiler} {source} (pkg-config flags: {flags}) failed");
+}
+
+/// The built shared library laid out as `ffi/install` lays it out: libscatternerf.so.X.Y.Z
+/// with the links .so.X (its SONAME, what a linked program loads) and .so (what the linker
+/// finds). Returns the folder.
+fn installed_shared_lib() -> PathBuf {
+    static DIR: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
+    DIR.get_or_init(lay_out_shared_lib).clone()
+}
+
+fn lay_out_shared_lib() -> PathBuf {
+    let built = static_lib().parent().unwrap().join("libscatternerf.so");
+    assert!(built.is_file(), "libscatternerf.so beside the static library");
+    let dir = scratch("lib");
+    let version = env!("CARGO_PKG_VERSION");
+    let major = env!("CARGO_PKG_VERSION_MAJOR");
+    let full = format!("libscatternerf.so.{version}");
+    std::fs::copy(&built, dir.join(&full)).unwrap();
+    for (link, to) in [(format!("libscatternerf.so.{major}"), full.clone()), ("libscatternerf.so".into(), full)] {
+        let _ = std::fs::remove_file(dir.join(&link));
+        std::os::unix::fs::symlink(to, dir.join(link)).unwrap();
+    }
+    dir
+}
+
+#[test]
+fn shared_library_has_a_versioned_soname() {
+    let lib = static_lib().parent().unwrap().join("libscatternerf.so");
+    let out = Command::new("readelf").arg("-d").arg(&lib).output().expect("readelf (binutils)");
+    let text = String::from_utf8_lossy(&out.stdout);
+    let want = format!("Library soname: [libscatternerf.so.{}]", env!("CARGO_PKG_VERSION_MAJOR"));
+    assert!(text.contains(&want), "{want} not in readelf -d:\n{text}");
 }
 
 #[test]
