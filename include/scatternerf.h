@@ -360,12 +360,16 @@ snf_status snf_scene_fog_estimate(snf_scene *scene, snf_fog_estimate *fog);
 
 /** @name Saving and loading (versioned, checksummed format; corrupt input is an error) */
 /**@{*/
-/** Saves the fitted scene to a file. */
+/** Saves the fitted scene to a file, atomically: a temporary file in the same folder is
+ *  written, flushed to disk and renamed over @p path, so a crash or kill during the save leaves
+ *  the previous file whole. */
 snf_status snf_scene_save(snf_scene *scene, const char *path);
 /** Saves to caller memory. With buffer NULL or capacity too small, returns
  *  ::SNF_ERROR_BUFFER_TOO_SMALL (buffer NULL: ::SNF_OK) and sets *size to the bytes needed. */
 snf_status snf_scene_save_to_memory(snf_scene *scene, void *buffer, size_t capacity, size_t *size);
-/** Loads a saved scene (memory-mapped while reading). It renders its cameras (by index) and
+/** Loads a saved scene (a regular file, read into memory; checksum, version and every field
+ *  are checked, and camera names are reduced to [A-Za-z0-9._-]: a corrupt or forged file is
+ *  ::SNF_ERROR_DATA, never a crash). It renders its cameras (by index) and
  *  new ones, and reports its fog; it holds no frames, so it cannot be fitted further. */
 snf_status snf_scene_load(snf_engine *engine, const char *path, snf_scene **scene);
 /** Loads a saved scene from memory (the buffer may be freed after the call). */
