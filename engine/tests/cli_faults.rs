@@ -191,3 +191,56 @@ fn a_forged_scene_cannot_make_render_write_outside_its_folder() {
     assert!(!o.status.success() && e.contains("two cameras are named"), "{e}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn arguments_are_strict_and_out_of_range_values_are_named() {
+    // No device needed: all of these are refused while the arguments are read.
+    let dir = scratch("args");
+    let d = dir.to_str().unwrap();
+    let pose = "1,0,0,0,0,1,0,0,0,0,1,0,0,0,0,1";
+    let cases: [(&[&str], &str); 14] = [
+        (&["fit", d, "-s", "5", "--out", d], "unknown option -s"),
+        (&["fit", d, "extra", "--out", d], "unexpected argument \"extra\""),
+        (&["fit", d, "--steps", "1", "--steps", "2", "--out", d], "--steps is given twice"),
+        (&["fit", d, "--out", ""], "--out needs a value"),
+        (&["fit", d, "--steps", "0", "--out", d], "--steps 0 is out of range"),
+        (
+            &["fit", d, "--memory-budget", "17592186044928", "--out", d],
+            "--memory-budget 17592186044928 is out of range",
+        ),
+        (&["fit", d, "--time", "NaN", "--out", d], "--time NaN is out of range"),
+        (&["generate", d, "--width", "100000", "--height", "100000"], "--width 100000 is out of range"),
+        (&["generate", d, "--width", "5000000000"], "--width: \"5000000000\" is not a valid number"),
+        (&["generate", d, "--width", "4000", "--height", "4000", "--frames", "100"], "over the budget"),
+        (&["generate", d, "--sigma", "NaN"], "--sigma NaN"),
+        (&["render", "x.snf", "--out", d, "--memory-budget", "0"], "--memory-budget 0 is out of range"),
+        (&["render", "x.snf", "y.snf", "--out", d], "unexpected argument"),
+        (&["demo", "extra"], "demo takes no argument"),
+    ];
+    for (args, wants) in cases {
+        let o = cli(args);
+        let e = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success() && e.contains(wants), "{args:?}: wanted {wants:?} in: {e}");
+    }
+    // Intrinsics of a new pose are checked as strictly as transforms.json (on a real scene file).
+    if have_device() {
+        let scene = dir.join("scene");
+        generate(&scene);
+        let out = dir.join("out");
+        let o = cli(&["fit", scene.to_str().unwrap(), "--out", out.to_str().unwrap(), "--steps", "1"]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let snf = out.join("scene.snf");
+        for (intr, wants) in [
+            ("10,10,5,5,100000,100000", "width 100000"),
+            ("NaN,10,5,5,32,20", "fl_x NaN"),
+            ("1e308,10,5,5,32,20", "fl_x"),
+            ("10,10,inf,5,32,20", "cx inf"),
+            ("10,10,5,5,32.5,20", "whole number"),
+        ] {
+            let o = cli(&["render", snf.to_str().unwrap(), "--out", d, "--pose", pose, "--intrinsics", intr]);
+            let e = String::from_utf8_lossy(&o.stderr);
+            assert!(!o.status.success() && e.contains(wants), "{intr}: wanted {wants:?} in: {e}");
+        }
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -179,8 +179,8 @@ fn forge_png_size(png: &[u8], w: u32, h: u32) -> Vec<u8> {
     v
 }
 
-fn scratch() -> PathBuf {
-    let d = std::env::temp_dir().join(format!("snf-fuzz-{}", std::process::id()));
+fn scratch(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("snf-fuzz-{}-{name}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
     d
@@ -206,7 +206,7 @@ fn listing(dir: &Path) -> Vec<(PathBuf, u64)> {
 
 #[test]
 fn every_loader_survives_ten_thousand_mutations() {
-    let dir = scratch();
+    let dir = scratch("loaders");
     let cfg = SyntheticConfig { width: 16, height: 10, frames: 3, ..Default::default() };
     synthetic::write(&cfg, &dir).unwrap();
     let tf = dir.join("transforms.json");
@@ -379,4 +379,68 @@ fn forge(rng: &mut Rng, s: &mut SavedScene, values: &[Value]) {
             }
         }
     }
+}
+
+#[test]
+fn a_scene_being_rewritten_always_loads_whole() {
+    // Before atomic saves a reader saw a truncated file (a checksum error, or SIGBUS while it
+    // was memory-mapped); now it sees the old scene or the new one.
+    let dir = scratch("rewrite");
+    let path = dir.join("scene.snf");
+    let (a, mut b) = (small_saved_scene(), small_saved_scene());
+    b.snapshot.params.iter_mut().for_each(|p| *p = 0.02);
+    a.save(&path).unwrap();
+    let stop = std::sync::atomic::AtomicBool::new(false);
+    std::thread::scope(|s| {
+        s.spawn(|| {
+            for i in 0..300 {
+                if i % 2 == 0 { &b } else { &a }.save(&path).unwrap();
+            }
+            stop.store(true, std::sync::atomic::Ordering::SeqCst);
+        });
+        let mut loads = 0;
+        while !stop.load(std::sync::atomic::Ordering::SeqCst) || loads < 10 {
+            let s = SavedScene::load(&path).expect("a whole scene, old or new");
+            assert!(s == a || s == b);
+            loads += 1;
+        }
+    });
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn each_forgery_of_the_fault_campaign_is_refused() {
+    let base = small_saved_scene();
+    type Forgery = (&'static str, fn(&mut SavedScene));
+    let forgeries: [Forgery; 14] = [
+        ("size", |s| {
+            (s.header.cameras[0].intrinsics.width, s.header.cameras[0].intrinsics.height) = (100_000, 100_000)
+        }),
+        ("size", |s| (s.header.cameras[0].intrinsics.width, s.header.cameras[0].intrinsics.height) = (65536, 65536)),
+        ("size", |s| {
+            (s.header.cameras[0].intrinsics.width, s.header.cameras[0].intrinsics.height) = (4_000_000_000, 1)
+        }),
+        ("fl_x", |s| s.header.cameras[1].intrinsics.fx = 0.0),
+        ("fl_x", |s| s.header.cameras[1].intrinsics.fx = -3.0),
+        ("fl_y", |s| s.header.cameras[1].intrinsics.fy = 1e308),
+        ("pose", |s| s.header.cameras[2].pose = [[0.0; 4]; 4]),
+        ("orthonormal", |s| s.header.cameras[2].pose[0][0] = 2.0),
+        ("radius", |s| s.header.norm.radius = 0.0),
+        ("radius", |s| s.header.norm.radius = -1.0),
+        ("near", |s| (s.header.norm.near, s.header.norm.far) = (10.0, 1.0)),
+        ("not finite", |s| s.snapshot.params[3] = f32::NAN),
+        ("not finite", |s| s.snapshot.adam_v[0] = -1.0),
+        ("depth_unit_scale", |s| s.header.depth_unit_scale = 0.0),
+    ];
+    for (wants, forge_it) in forgeries {
+        let mut s = base.clone();
+        forge_it(&mut s);
+        let e = SavedScene::from_bytes(&s.to_bytes().unwrap(), "forged.snf").expect_err(wants).to_string();
+        assert!(e.contains(wants), "wanted {wants:?} in: {e}");
+    }
+    // A flipped version byte is corruption (the checksum says so), not a version from the future.
+    let mut b = base.to_bytes().unwrap();
+    b[9] ^= 0x13;
+    let e = SavedScene::from_bytes(&b, "flipped.snf").unwrap_err().to_string();
+    assert!(e.contains("checksum") && !e.contains("version"), "{e}");
 }

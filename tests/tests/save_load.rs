@@ -44,21 +44,25 @@ fn saved_scenes_reload_bit_identically_and_bad_files_are_errors() {
     drop(gpu2);
 
     let bytes = std::fs::read(&path).unwrap();
-    for (what, bad) in [
-        ("truncated", bytes[..bytes.len() / 2].to_vec()),
-        ("empty", Vec::new()),
-        ("one flipped bit", {
-            let mut b = bytes.clone();
-            b[bytes.len() / 3] ^= 0x10;
-            b
-        }),
-        ("foreign", b"PNG\x0d\x0a\x1a\x0a not a scene at all".to_vec()),
+    for (what, bad, says) in [
+        ("truncated", bytes[..bytes.len() / 2].to_vec(), "checksum"),
+        ("empty", Vec::new(), "too short"),
+        (
+            "one flipped bit",
+            {
+                let mut b = bytes.clone();
+                b[bytes.len() / 3] ^= 0x10;
+                b
+            },
+            "checksum",
+        ),
+        ("foreign", b"PNG\x0d\x0a\x1a\x0a not a scene at all".to_vec(), "bad magic"),
     ] {
         std::fs::write(&path, &bad).unwrap();
         let e = SavedScene::load(&path).expect_err(what).to_string();
-        assert!(e.contains("scene.snf"), "{what}: {e}");
+        assert!(e.contains("scene.snf") && e.contains(says), "{what}: wanted {says:?} in: {e}");
     }
     let e = SavedScene::load(&dir.join("missing.snf")).expect_err("missing").to_string();
-    assert!(e.contains("cannot open"), "{e}");
+    assert!(e.contains("missing.snf") && e.contains("not found"), "{e}");
     testing::assert_no_validation_messages(&ctx);
 }
