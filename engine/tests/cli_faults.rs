@@ -95,7 +95,7 @@ fn ctrl_c_stops_the_fit_and_keeps_what_was_fitted() {
     let dir = scratch("sigint");
     let (scene, out) = (dir.join("scene"), dir.join("out"));
     generate(&scene);
-    let child = Command::new(BIN)
+    let mut child = Command::new(BIN)
         .args(["fit", scene.to_str().unwrap(), "--out", out.to_str().unwrap(), "--steps", "100000"])
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
@@ -103,7 +103,7 @@ fn ctrl_c_stops_the_fit_and_keeps_what_was_fitted() {
         .unwrap();
     // Wait until it is fitting (its progress line shows steps), then interrupt it.
     let pid = child.id() as libc::pid_t;
-    let mut stderr = child.stderr.unwrap();
+    let mut stderr = child.stderr.take().unwrap();
     let mut seen = Vec::new();
     let mut buf = [0u8; 4096];
     while !String::from_utf8_lossy(&seen).contains("step ") {
@@ -117,10 +117,8 @@ fn ctrl_c_stops_the_fit_and_keeps_what_was_fitted() {
     std::io::Read::read_to_end(&mut stderr, &mut rest).unwrap();
     seen.extend_from_slice(&rest);
     let text = String::from_utf8_lossy(&seen);
-    let mut status = 0;
-    // SAFETY: waits for our own child.
-    unsafe { libc::waitpid(pid, &mut status, 0) };
-    assert!(libc::WIFEXITED(status) && libc::WEXITSTATUS(status) == 130, "status {status}: {text}");
+    let status = child.wait().unwrap();
+    assert_eq!(status.code(), Some(130), "{status:?}: {text}");
     assert!(text.contains("interrupted after") && text.contains("saved the fitted scene"), "{text}");
     let steps = outputs_of_one_fit(&out);
     assert!(steps > 0 && steps < 100000, "{steps}");
