@@ -72,7 +72,7 @@ fn hostile_values() -> Vec<Value> {
         json!(1e20),
         json!(u64::MAX),
         json!(i64::MIN),
-        json!(3.14159265358979),
+        json!(std::f64::consts::PI),
         json!(100000),
         json!("NaN"),
         json!("Infinity"),
