@@ -70,6 +70,8 @@ typedef int32_t snf_status;
 #define SNF_ERROR_DEVICE_LOST (-7)        /**< The device was lost; destroy the scene and engine. */
 #define SNF_ERROR_NO_DEVICE (-8)          /**< No Vulkan loader or no matching device. */
 #define SNF_ERROR_INTERNAL (-9)           /**< A bug in the library (a caught panic); the message says where. */
+#define SNF_ERROR_STATE (-10)             /**< A call the scene's state does not allow: render, save or read the fog before a fit; add or fit frames of a loaded scene. */
+#define SNF_ERROR_DIVERGED (-11)          /**< The fit diverged: every step's gradients were non-finite (the parameters are the last finite ones); lower the learning rate. */
 /**@}*/
 
 /** @name Library */

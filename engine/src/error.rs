@@ -72,6 +72,13 @@ pub enum Error {
     /// Invalid configuration or arguments.
     #[error("invalid configuration: {0}")]
     Config(String),
+    /// A call that the object's state does not allow yet or any more (render before a fit,
+    /// frames added to a loaded scene).
+    #[error("not now: {0}")]
+    State(String),
+    /// The fit diverged: no step has applied for several submits (every gradient non-finite).
+    #[error("{0}")]
+    Diverged(String),
 }
 
 /// Shorthand result type.

@@ -29,10 +29,14 @@ pub const SNF_ERROR_DEVICE_LOST: SnfStatus = -7;
 pub const SNF_ERROR_NO_DEVICE: SnfStatus = -8;
 /// A caught panic.
 pub const SNF_ERROR_INTERNAL: SnfStatus = -9;
+/// A call the scene's state does not allow (render or save before a fit, frames for a loaded scene).
+pub const SNF_ERROR_STATE: SnfStatus = -10;
+/// The fit diverged (every step's gradients non-finite).
+pub const SNF_ERROR_DIVERGED: SnfStatus = -11;
 
 /// Every status with its name (NUL-terminated, so `snf_status_name` can hand it to C), in
 /// header order.
-pub const NAMES: [(SnfStatus, &str); 11] = [
+pub const NAMES: [(SnfStatus, &str); 13] = [
     (SNF_OK, "SNF_OK\0"),
     (SNF_CANCELLED, "SNF_CANCELLED\0"),
     (SNF_ERROR_INVALID_ARGUMENT, "SNF_ERROR_INVALID_ARGUMENT\0"),
@@ -44,6 +48,8 @@ pub const NAMES: [(SnfStatus, &str); 11] = [
     (SNF_ERROR_DEVICE_LOST, "SNF_ERROR_DEVICE_LOST\0"),
     (SNF_ERROR_NO_DEVICE, "SNF_ERROR_NO_DEVICE\0"),
     (SNF_ERROR_INTERNAL, "SNF_ERROR_INTERNAL\0"),
+    (SNF_ERROR_STATE, "SNF_ERROR_STATE\0"),
+    (SNF_ERROR_DIVERGED, "SNF_ERROR_DIVERGED\0"),
 ];
 
 /// A failed call: its status and message.
@@ -73,6 +79,8 @@ impl From<scatternerf::Error> for Failure {
             E::OverBudget { .. } | E::BufferLimit { .. } => SNF_ERROR_OUT_OF_BUDGET,
             E::Data { .. } => SNF_ERROR_DATA,
             E::Config(_) => SNF_ERROR_INVALID_ARGUMENT,
+            E::State(_) => SNF_ERROR_STATE,
+            E::Diverged(_) => SNF_ERROR_DIVERGED,
             E::UnknownBuffer(_) => SNF_ERROR_INTERNAL,
         };
         Failure { status, message: e.to_string() }
@@ -219,6 +227,23 @@ mod tests {
             assert!(e.message.contains("s->struct_size is 8, expected 16"), "{}", e.message);
             assert_eq!(sized_ref::<S>(std::ptr::null(), "s").unwrap_err().status, SNF_ERROR_INVALID_ARGUMENT);
         }
+    }
+
+    #[test]
+    fn the_header_defines_every_status_with_its_value() {
+        let header = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../include/scatternerf.h")).unwrap();
+        let mut defined = Vec::new();
+        for line in header.lines() {
+            let mut w = line.split_whitespace();
+            if let (Some("#define"), Some(name), Some(value)) = (w.next(), w.next(), w.next()) {
+                if name == "SNF_OK" || name == "SNF_CANCELLED" || name.starts_with("SNF_ERROR_") {
+                    defined
+                        .push((value.trim_matches(|c| c == '(' || c == ')').parse::<i32>().unwrap(), name.to_string()));
+                }
+            }
+        }
+        let ours: Vec<(i32, String)> = NAMES.iter().map(|(c, n)| (*c, n.trim_end_matches('\0').to_string())).collect();
+        assert_eq!(defined, ours);
     }
 
     #[test]

@@ -362,12 +362,36 @@ impl FitOutcome {
     }
 }
 
-/// Uploads `scene`'s frames to `gpu` and starts its parameters from the data (METHOD.md 2b):
-/// the dark-channel airlight, the multi-view sigma_p and, for the field medium, its per-vertex
-/// estimates. Clears the optimiser. Allocates no device memory.
-pub fn initialise(gpu: &mut GpuScene, scene: &Scene) -> Result<Initialisation> {
-    // Non-finite colours would poison the priors and the loss: an error, not a silent mask
-    // (non-finite depth values are holes, and masked, in set_frames).
+/// What the frames say about the fog before any fit (METHOD.md 2b), computed once per change
+/// of frames and shared by the medium choice and the initialisation.
+#[derive(Debug, Clone)]
+pub struct Priors {
+    /// Sampler normalisation of the frames.
+    pub norm: super::Normalization,
+    /// Dark-channel airlight c_p0 in the compositing space.
+    pub airlight: [f64; 3],
+    /// The dark-channel sigma_p estimate.
+    pub sigma_dcp: f64,
+    /// The individual multi-view estimates (sigma, path midpoint).
+    pub estimates: Vec<(f64, [f64; 3])>,
+    /// Their median, where there are enough.
+    pub sigma_multiview: Option<f64>,
+}
+
+impl Priors {
+    /// The priors of `scene`'s training frames, composited in `color_space`.
+    pub fn of(scene: &Scene, color_space: ColorSpace) -> Priors {
+        let norm = super::Normalization::of(scene);
+        let (airlight, sigma_dcp) = fog_prior(scene, norm.radius, color_space);
+        let estimates = multiview_estimates(scene, color_space, airlight, norm.radius);
+        let sigma_multiview = median_sigma(&estimates);
+        Priors { norm, airlight, sigma_dcp, estimates, sigma_multiview }
+    }
+}
+
+/// Uploads `scene`'s frames to `gpu` (non-finite colours are an error naming the frame and
+/// pixel; non-finite depth values are holes, masked by set_frames).
+pub fn upload_frames(gpu: &mut GpuScene, scene: &Scene) -> Result<()> {
     if let Some(f) = scene.frames.iter().find(|f| !f.image.is_finite()) {
         let i = f.image.data.iter().position(|v| !v.is_finite()).unwrap_or(0) / 3;
         return Err(crate::Error::Data {
@@ -376,30 +400,44 @@ pub fn initialise(gpu: &mut GpuScene, scene: &Scene) -> Result<Initialisation> {
             msg: format!("pixel ({}, {}) is not finite", i as u32 % f.image.width, i as u32 / f.image.width),
         });
     }
-    // Uploading sets the sampler's normalisation, which the priors use too.
-    gpu.set_frames(scene)?;
+    gpu.set_frames(scene)
+}
+
+/// Uploads `scene`'s frames to `gpu` and starts its parameters from the data (METHOD.md 2b).
+/// Clears the optimiser. Allocates no device memory.
+pub fn initialise(gpu: &mut GpuScene, scene: &Scene) -> Result<Initialisation> {
+    upload_frames(gpu, scene)?;
+    let priors = Priors::of(scene, gpu.config.color_space);
+    start_from_priors(gpu, &priors)
+}
+
+/// Starts `gpu`'s parameters from the priors of its frames: the dark-channel airlight, the
+/// multi-view sigma_p (or the configured `sigma_p_init`, or the dark-channel one) and, for the
+/// field medium, its per-vertex estimates. Clears the optimiser.
+pub fn start_from_priors(gpu: &mut GpuScene, priors: &Priors) -> Result<Initialisation> {
     let config = gpu.config;
     let layout = gpu.layout.clone();
-    let norm = gpu.norm;
-    let (a_space, sigma_dcp) = fog_prior(scene, norm.radius, config.color_space);
-    // Computed once: the global estimate and, for the field medium, its per-vertex start.
-    let estimates = multiview_estimates(scene, config.color_space, a_space, norm.radius);
-    let sigma_multiview = median_sigma(&estimates);
-    let sigma_init = config.sigma_p_init.or(sigma_multiview).unwrap_or(sigma_dcp);
+    let a_space = priors.airlight;
+    let sigma_init = config.sigma_p_init.or(priors.sigma_multiview).unwrap_or(priors.sigma_dcp);
     let a_enc = match config.color_space {
         ColorSpace::Linear => a_space.map(linear_to_srgb),
         ColorSpace::Display => a_space,
     };
     let mut params = initial_params(&layout, config.seed, sigma_init, a_space);
     if layout.config.medium == MediumKind::Field {
-        let grid = field_initial_grid(&estimates, &norm, layout.config.medium_grid, sigma_init);
+        let grid = field_initial_grid(&priors.estimates, &priors.norm, layout.config.medium_grid, sigma_init);
         let g = layout.medium_grid_offset as usize;
         for (v, s) in params[g..g + grid.len()].iter_mut().zip(&grid) {
             *v = s.max(1e-8).ln() as f32;
         }
     }
     gpu.set_params(&params, a_space)?;
-    Ok(Initialisation { sigma_init, sigma_multiview, sigma_dcp, airlight_prior: a_enc })
+    Ok(Initialisation {
+        sigma_init,
+        sigma_multiview: priors.sigma_multiview,
+        sigma_dcp: priors.sigma_dcp,
+        airlight_prior: a_enc,
+    })
 }
 
 /// Trains until the optimiser has applied `until_step` steps in all (or `time_limit_s` seconds
@@ -448,7 +486,7 @@ pub fn train(
             } else {
                 format!("every step since step {}", state.step)
             };
-            return Err(crate::Error::Config(format!(
+            return Err(crate::Error::Diverged(format!(
                 "{when} had non-finite gradients ({} skipped in all): the fit diverged; lower the learning rate",
                 state.skipped
             )));
@@ -472,10 +510,14 @@ pub const AUTO_FIELD_RATIO: f64 = 1.5;
 /// differ by more than [`AUTO_FIELD_RATIO`] (ground fog, fog banks); else `homogeneous`. Without
 /// depth, fog cannot be ruled out and `homogeneous` is chosen. Returns the reason with numbers.
 pub fn choose_medium(scene: &Scene, color_space: ColorSpace) -> (MediumKind, String) {
-    let norm = super::Normalization::of(scene);
-    let (a, _) = fog_prior(scene, norm.radius, color_space);
-    let est = multiview_estimates(scene, color_space, a, norm.radius);
-    let Some(s) = median_sigma(&est) else {
+    choose_medium_from(&Priors::of(scene, color_space), scene)
+}
+
+/// [`choose_medium`] from priors already computed.
+pub fn choose_medium_from(priors: &Priors, scene: &Scene) -> (MediumKind, String) {
+    let norm = priors.norm;
+    let est = priors.estimates.clone();
+    let Some(s) = priors.sigma_multiview else {
         return (
             MediumKind::Homogeneous,
             "auto: no depth or parallax for a multi-view fog estimate; homogeneous fog assumed".into(),
