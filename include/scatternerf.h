@@ -160,7 +160,12 @@ void snf_engine_destroy(snf_engine *engine);
 #define SNF_COMPOSITE_LINEAR 0  /**< Decode sRGB, composite radiance (physically right; default). */
 #define SNF_COMPOSITE_DISPLAY 1 /**< Composite encoded values (as the paper's code). */
 
-/** How to create a scene. Zero fields take the default written beside them. */
+/** How to create a scene. Zero fields take the default written beside them. When the
+ *  footprint exceeds `memory_budget` and `grid_levels`, `grid_log2_table` and `rays_per_step`
+ *  are all left at 0, the default capacity is reduced until it fits (the hash table down to
+ *  2^12 entries a level, then the rays per step down to 256; the footprint shows the result);
+ *  a capacity the caller chose is honoured or refused with ::SNF_ERROR_OUT_OF_BUDGET. Under
+ *  ::SNF_MEDIUM_AUTO the buffers are planned for the largest medium model. */
 typedef struct snf_scene_config {
     uint32_t struct_size;     /**< sizeof(snf_scene_config). */
     uint32_t max_frames;      /**< Frames the scene can hold (required, >= 1). */
@@ -310,9 +315,12 @@ typedef struct snf_fit_result {
     double psnr;           /**< Last batch PSNR, dB. */
 } snf_fit_result;
 
-/** Fits the scene to its frames (the first call initialises from the data: dark-channel
- *  airlight, multi-view fog estimate; later calls continue). Returns ::SNF_CANCELLED when the
- *  callback cancelled. `result` may be NULL. */
+/** Fits the scene to its frames (the first call after frames were added initialises from the
+ *  data: dark-channel airlight, multi-view fog estimate, the medium under ::SNF_MEDIUM_AUTO;
+ *  later calls continue). `steps` are run exactly (0: until `time_limit_s`). Returns
+ *  ::SNF_CANCELLED when the callback cancelled, ::SNF_ERROR_DATA without a training frame,
+ *  ::SNF_ERROR_STATE for a loaded scene (it holds no frames), ::SNF_ERROR_DIVERGED when every
+ *  step turns non-finite. `result` may be NULL. */
 snf_status snf_scene_fit(snf_scene *scene, const snf_fit_options *options, snf_fit_result *result);
 /**@}*/
 
@@ -344,7 +352,7 @@ typedef struct snf_render_output {
     snf_image transmission; /**< Transmission of the medium to the surface: F32. */
 } snf_render_output;
 
-/** Renders into caller buffers. */
+/** Renders into caller buffers (::SNF_ERROR_STATE before any fit). */
 snf_status snf_scene_render(snf_scene *scene, const snf_render_request *request, snf_render_output *output);
 
 /** The fitted fog, in the input's units and colour encoding. */
@@ -356,7 +364,7 @@ typedef struct snf_fog_estimate {
     double visibility;    /**< Meteorological visibility 3 / sigma_p, units (INFINITY without fog). */
 } snf_fog_estimate;
 
-/** Reads the fog estimate (::SNF_ERROR_INVALID_ARGUMENT before any fit). */
+/** Reads the fog estimate (::SNF_ERROR_STATE before any fit). */
 snf_status snf_scene_fog_estimate(snf_scene *scene, snf_fog_estimate *fog);
 /**@}*/
 

@@ -15,7 +15,7 @@ use crate::data::image_io::{save_gray16, save_rgb8};
 use crate::data::scene::{Frame, Scene, Split};
 use crate::dehaze;
 use crate::error::{Error, Result};
-use crate::fit::{fog_estimate, FitOutcome, FogEstimate, GpuScene};
+use crate::fit::{fog_estimate, FitOutcome, FogEstimate, Session};
 use crate::metrics::{depth_mae, psnr, ssim};
 use crate::render::{contact_sheet, dehaze_observed, depth_color, gray, render_frame, FrameRender, OBSERVATION_TAU};
 use serde::Serialize;
@@ -184,8 +184,9 @@ impl Evaluator {
     }
 }
 
-/// Renders the evaluated frames of `scene` and evaluates them (no files written).
-pub fn evaluate(gpu: &mut GpuScene, scene: &Scene) -> Result<(Evaluation, FogEstimate)> {
+/// Renders the evaluated frames of the session and evaluates them (no files written).
+pub fn evaluate(session: &mut Session) -> Result<(Evaluation, FogEstimate)> {
+    let (gpu, scene) = session.parts_mut();
     let params = gpu.params()?;
     let fog = fog_estimate(&gpu.layout, &params, gpu.config.color_space);
     let mut ev = Evaluator::new(scene);
@@ -199,14 +200,16 @@ pub fn evaluate(gpu: &mut GpuScene, scene: &Scene) -> Result<(Evaluation, FogEst
     Ok((ev.finish(scene, &fog, gpu.norm.centre[1]), fog))
 }
 
+/// z-depth in the 16-bit PNG encoding: value x `unit_scale` = scene units, 0 = nothing,
+/// saturating at 65535.
+pub fn depth_u16(depth: &[f32], unit_scale: f64) -> Vec<u16> {
+    depth.iter().map(|&z| if z > 0.0 { (f64::from(z) / unit_scale).round().min(65535.0) as u16 } else { 0 }).collect()
+}
+
 /// Renders every frame, writes the outputs and the report, and returns the report.
-pub fn write_outputs(
-    gpu: &mut GpuScene,
-    scene: &Scene,
-    outcome: &FitOutcome,
-    medium_reason: &str,
-    out: &Path,
-) -> Result<Report> {
+pub fn write_outputs(session: &mut Session, outcome: &FitOutcome, out: &Path) -> Result<Report> {
+    let medium_reason = session.medium_reason().to_string();
+    let (gpu, scene) = session.parts_mut();
     let frames_dir = out.join("frames");
     std::fs::create_dir_all(&frames_dir).map_err(|e| io_error(&frames_dir, e))?;
     let params = gpu.params()?;
@@ -221,12 +224,7 @@ pub fn write_outputs(
         save_rgb8(&frames_dir.join(format!("{stem}_foggy.png")), &r.foggy)?;
         save_rgb8(&frames_dir.join(format!("{stem}_dehazed.png")), &dehazed)?;
         save_rgb8(&frames_dir.join(format!("{stem}_clear_render.png")), &r.dehazed)?;
-        let scale = scene.depth_unit_scale;
-        let raw: Vec<u16> = r
-            .depth
-            .iter()
-            .map(|&z| if z > 0.0 { (f64::from(z) / scale).round().min(65535.0) as u16 } else { 0 })
-            .collect();
+        let raw = depth_u16(&r.depth, scene.depth_unit_scale);
         save_gray16(&frames_dir.join(format!("{stem}_depth.png")), w, h, &raw)?;
         let dc = depth_color(&r.depth, w, h);
         save_rgb8(&frames_dir.join(format!("{stem}_depth_color.png")), &dc)?;
@@ -260,7 +258,7 @@ pub fn write_outputs(
         frames_test: scene.split(Split::Test).count(),
         color_space: gpu.config.color_space,
         fog,
-        medium_reason: medium_reason.to_string(),
+        medium_reason,
         config: gpu.config,
         memory_bytes: plan.total_bytes(),
         memory: plan.items().iter().map(|b| (b.name.clone(), b.size)).collect(),

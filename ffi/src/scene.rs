@@ -5,14 +5,12 @@ use crate::engine::{engine_ref, SnfEngine};
 use crate::pixels::{self, Writer, COLOR_FORMATS, SNF_FORMAT_F32, SNF_FORMAT_U16_MM};
 use crate::status::*;
 use crate::types::*;
-use scatternerf::data::camera::{check_pose, ray, Distortion, Intrinsics, Pose};
+use scatternerf::data::camera::{check_pose, Distortion, Intrinsics, Pose};
 use scatternerf::data::color::ColorSpace;
-use scatternerf::data::{Frame, Scene, Split};
+use scatternerf::data::{Frame, Split};
 use scatternerf::fit::gpu_scene::Capacity;
-use scatternerf::fit::run::{initialise, train, Initialisation};
-use scatternerf::fit::{choose_medium, fog_estimate, Control, FitConfig, GpuScene, SavedScene};
+use scatternerf::fit::{BudgetPolicy, Control, FitConfig, Medium, SavedScene, Session, Target};
 use scatternerf::gpu::{Context, MemoryPlan};
-use scatternerf::kernels::render_loss::RAY_OUT;
 use scatternerf::model::MediumKind;
 use scatternerf::render::{blend_observation, codec, OBSERVATION_TAU};
 use std::ffi::{c_char, c_void, CStr};
@@ -39,19 +37,10 @@ fn medium_code(m: MediumKind) -> u32 {
     }
 }
 
-/// Opaque scene handle. Field order is drop order: the GPU state before the context.
+/// Opaque scene handle: a thin adapter over the engine's [`Session`]. Field order is drop
+/// order: the session before the context.
 pub struct SnfScene {
-    gpu: GpuScene,
-    /// Frames as added (host copy; the priors and `auto` read them).
-    scene: Scene,
-    /// The medium is chosen from the frames at the first fit.
-    auto_medium: bool,
-    /// Frames were added since the last initialisation.
-    dirty: bool,
-    /// Set by the first fit (or a load): what the fog estimate and saving need.
-    init: Option<Initialisation>,
-    /// Loaded from a file: cameras only, no pixels to fit.
-    loaded: bool,
+    session: Session,
     _ctx: Arc<Context>,
 }
 
@@ -68,7 +57,7 @@ unsafe fn scene_mut<'a>(scene: *mut SnfScene) -> Outcome<&'a mut SnfScene> {
 }
 
 /// The fitting configuration and capacity a scene config asks for, defaults applied.
-fn fit_config(c: &snf_scene_config) -> Outcome<(FitConfig, Capacity, bool)> {
+fn fit_config(c: &snf_scene_config) -> Outcome<(FitConfig, Capacity, Medium, BudgetPolicy)> {
     if c.max_frames == 0 || c.max_width == 0 || c.max_height == 0 {
         return Err(invalid(format!(
             "config: max_frames ({}), max_width ({}) and max_height ({}) must be >= 1",
@@ -76,12 +65,11 @@ fn fit_config(c: &snf_scene_config) -> Outcome<(FitConfig, Capacity, bool)> {
         )));
     }
     let mut f = FitConfig::default();
-    let auto = c.medium == SNF_MEDIUM_AUTO;
-    f.field.medium = match c.medium {
-        SNF_MEDIUM_NONE => MediumKind::None,
-        SNF_MEDIUM_HOMOGENEOUS => MediumKind::Homogeneous,
-        // `auto` plans for the largest model, so that whatever it picks fits the buffers.
-        SNF_MEDIUM_FIELD | SNF_MEDIUM_AUTO => MediumKind::Field,
+    let medium = match c.medium {
+        SNF_MEDIUM_AUTO => Medium::Auto,
+        SNF_MEDIUM_NONE => Medium::Fixed(MediumKind::None),
+        SNF_MEDIUM_HOMOGENEOUS => Medium::Fixed(MediumKind::Homogeneous),
+        SNF_MEDIUM_FIELD => Medium::Fixed(MediumKind::Field),
         m => return Err(invalid(format!("config->medium {m} is not an SNF_MEDIUM_* value"))),
     };
     f.color_space = match c.composite {
@@ -119,7 +107,11 @@ fn fit_config(c: &snf_scene_config) -> Outcome<(FitConfig, Capacity, bool)> {
     }
     f.field.layout().map_err(|e| invalid(format!("config: {e}")))?;
     f.validate().map_err(|e| invalid(format!("config: {e}")))?;
-    Ok((f, Capacity::frames_of(c.max_frames, c.max_width, c.max_height), auto))
+    // Capacity left at its defaults shrinks to the budget; capacity the caller chose is
+    // honoured or refused.
+    let defaults = c.grid_levels == 0 && c.grid_log2_table == 0 && c.rays_per_step == 0;
+    let policy = if defaults { BudgetPolicy::Shrink } else { BudgetPolicy::Exact };
+    Ok((f, Capacity::frames_of(c.max_frames, c.max_width, c.max_height), medium, policy))
 }
 
 fn fill_footprint(out: &mut snf_footprint, plan: &MemoryPlan, budget: u64) -> Outcome<()> {
@@ -140,13 +132,18 @@ fn fill_footprint(out: &mut snf_footprint, plan: &MemoryPlan, budget: u64) -> Ou
     Ok(())
 }
 
-/// Plans and checks a scene config; fills `footprint` when given, also when over budget.
+/// Plans and checks a scene config; fills `footprint` when given, also when over budget (with
+/// the capacity as asked when not even the smallest one fits).
 fn plan_checked(e: &SnfEngine, c: &snf_scene_config, footprint: Option<&mut snf_footprint>) -> Outcome<()> {
-    let (config, cap, _) = fit_config(c)?;
-    let (plan, _) = GpuScene::plan_capacity(cap, &config)?;
+    let (config, cap, medium, policy) = fit_config(c)?;
+    let (plan, shrunk) = match Session::plan(cap, &config, medium, policy) {
+        Ok(p) => (p.memory, Ok(())),
+        Err(err) => (Session::plan(cap, &config, medium, BudgetPolicy::Exact)?.memory, Err(err)),
+    };
     if let Some(fp) = footprint {
         fill_footprint(fp, &plan, config.memory_budget)?;
     }
+    shrunk?;
     plan.check(config.memory_budget, e.ctx.caps().max_storage_range)?;
     Ok(())
 }
@@ -188,17 +185,9 @@ pub unsafe extern "C" fn snf_scene_create(
         // SAFETY: forwarded contract.
         let fp = if footprint.is_null() { None } else { Some(unsafe { sized_mut(footprint, "footprint")? }) };
         plan_checked(e, c, fp)?;
-        let (config, cap, auto) = fit_config(c)?;
-        let gpu = GpuScene::create(&e.ctx, cap, &config)?;
-        let scene = Scene {
-            root: "<snf_scene>".into(),
-            frames: Vec::with_capacity(cap.frames as usize),
-            fog_truth: None,
-            depth_unit_scale: 0.001,
-            warnings: Vec::new(),
-            inputs: Vec::new(),
-        };
-        let s = SnfScene { gpu, scene, auto_medium: auto, dirty: true, init: None, loaded: false, _ctx: e.ctx.clone() };
+        let (config, cap, medium, policy) = fit_config(c)?;
+        let session = Session::create(&e.ctx, cap, &config, medium, policy)?;
+        let s = SnfScene { session, _ctx: e.ctx.clone() };
         *out = Box::into_raw(Box::new(s));
         Ok(SNF_OK)
     })
@@ -225,7 +214,7 @@ pub unsafe extern "C" fn snf_scene_frame_count(scene: *const SnfScene, count: *m
     guard(|| {
         // SAFETY: forwarded contract.
         let (s, count) = unsafe { (scene_mut(scene.cast_mut())?, out_ptr(count, "count")?) };
-        *count = s.scene.frames.len() as u32;
+        *count = s.session.scene().frames.len() as u32;
         Ok(SNF_OK)
     })
 }
@@ -292,11 +281,14 @@ pub unsafe extern "C" fn snf_scene_add_frame(scene: *mut SnfScene, frame: *const
     guard(|| {
         // SAFETY: forwarded contract.
         let (s, f) = unsafe { (scene_mut(scene)?, sized_ref(frame, "frame")?) };
-        if s.loaded {
-            return Err(invalid("a loaded scene holds no frames and takes none"));
+        if s.session.is_loaded() {
+            return Err(Failure {
+                status: SNF_ERROR_STATE,
+                message: "a loaded scene holds no frames and takes none".into(),
+            });
         }
-        let cap = s.gpu.capacity();
-        if s.scene.frames.len() as u32 >= cap.frames {
+        let cap = s.session.gpu().capacity();
+        if s.session.scene().frames.len() as u32 >= cap.frames {
             return Err(invalid(format!("the scene is full: it was created for max_frames = {}", cap.frames)));
         }
         if f.flags & !SNF_FRAME_HOLDOUT != 0 {
@@ -313,8 +305,8 @@ pub unsafe extern "C" fn snf_scene_add_frame(scene: *mut SnfScene, frame: *const
         let image = pixels::read_color(&f.image, "frame->image", size)?;
         let depth =
             if f.depth.data.is_null() { None } else { Some(pixels::read_depth(&f.depth, "frame->depth", size)?) };
-        let n = s.scene.frames.len();
-        s.scene.frames.push(Frame {
+        let n = s.session.scene().frames.len();
+        s.session.add_frame(Frame {
             stem: format!("frame_{n:04}"),
             image,
             intrinsics: intr,
@@ -322,8 +314,7 @@ pub unsafe extern "C" fn snf_scene_add_frame(scene: *mut SnfScene, frame: *const
             depth,
             clear: None,
             split: if f.flags & SNF_FRAME_HOLDOUT != 0 { Split::Test } else { Split::Train },
-        });
-        s.dirty = true;
+        })?;
         Ok(SNF_OK)
     })
 }
@@ -349,28 +340,6 @@ pub unsafe extern "C" fn snf_scene_fit(
         if !o.time_limit_s.is_finite() || o.time_limit_s < 0.0 {
             return Err(invalid(format!("options->time_limit_s {} must be finite and >= 0", o.time_limit_s)));
         }
-        if s.loaded {
-            return Err(invalid("a loaded scene holds no frames to fit; it renders and reports its fog"));
-        }
-        if !s.scene.frames.iter().any(|f| f.split == Split::Train) {
-            return Err(Failure {
-                status: SNF_ERROR_DATA,
-                message: "no training frame: add frames without SNF_FRAME_HOLDOUT first".into(),
-            });
-        }
-        if s.dirty {
-            let medium = if s.auto_medium {
-                choose_medium(&s.scene, s.gpu.config.color_space).0
-            } else {
-                s.gpu.config.field.medium
-            };
-            if medium != s.gpu.config.field.medium {
-                s.gpu.set_medium(medium)?;
-            }
-            s.init = Some(initialise(&mut s.gpu, &s.scene)?);
-            s.dirty = false;
-        }
-        let until = if o.steps == 0 { u32::MAX } else { s.gpu.steps_done().saturating_add(o.steps) };
         let (cb, user) = (o.progress, o.user_data);
         let mut progress = |p: &scatternerf::fit::Progress| {
             let Some(f) = cb else { return Control::Continue };
@@ -390,7 +359,8 @@ pub unsafe extern "C" fn snf_scene_fit(
                 Control::Continue
             }
         };
-        let end = train(&mut s.gpu, until, o.time_limit_s, &mut progress)?;
+        let steps = (o.steps != 0).then_some(o.steps);
+        let end = s.session.fit(steps, o.time_limit_s, &mut progress)?;
         if let Some(r) = result {
             r.steps = end.last.step;
             r.skipped = end.last.skipped;
@@ -416,8 +386,8 @@ pub unsafe extern "C" fn snf_scene_render(
     guard(|| {
         // SAFETY: forwarded contract.
         let (s, r, o) = unsafe { (scene_mut(scene)?, sized_ref(request, "request")?, sized_mut(output, "output")?) };
-        if s.init.is_none() {
-            return Err(invalid("the scene is not fitted yet: call snf_scene_fit first"));
+        if !s.session.is_fitted() {
+            return Err(not_fitted());
         }
         if r.flags & !SNF_RENDER_CLEAR_SCENE_ONLY != 0 {
             return Err(invalid(format!("request->flags {:#x} has unknown bits", r.flags)));
@@ -425,66 +395,61 @@ pub unsafe extern "C" fn snf_scene_render(
         if !(r.fog_scale.is_finite() && r.fog_scale >= 0.0) {
             return Err(invalid(format!("request->fog_scale {} must be finite and >= 0", r.fog_scale)));
         }
-        let (index, intr, pose) = if r.frame >= 0 {
-            let f = s.scene.frames.get(r.frame as usize).ok_or_else(|| {
-                invalid(format!("request->frame {} out of range ({} frames)", r.frame, s.scene.frames.len()))
-            })?;
-            (r.frame as u32, f.intrinsics, f.pose)
+        let camera = if r.frame >= 0 {
+            let frames = &s.session.scene().frames;
+            let f = frames
+                .get(r.frame as usize)
+                .ok_or_else(|| invalid(format!("request->frame {} out of range ({} frames)", r.frame, frames.len())))?;
+            (f.intrinsics, f.pose)
         } else if r.frame == -1 {
             if r.camera.is_null() {
                 return Err(invalid("request->camera is NULL with frame -1"));
             }
             // SAFETY: a valid snf_camera per the contract (its struct_size is checked).
-            let c = unsafe { &*r.camera };
-            let (intr, pose) = camera(c, "request->camera")?;
-            s.gpu.set_new_camera(&intr, &pose)?;
-            (s.gpu.new_camera_slot(), intr, pose)
+            camera(unsafe { &*r.camera }, "request->camera")?
         } else {
             return Err(invalid(format!("request->frame {} must be a frame index or -1", r.frame)));
         };
-        let size = (intr.width, intr.height);
+        let size = (camera.0.width, camera.0.height);
         let mut dehazed = Writer::new(&o.dehazed, "output->dehazed", &COLOR_FORMATS, size)?;
         let mut foggy = Writer::new(&o.foggy, "output->foggy", &COLOR_FORMATS, size)?;
         let mut depth = Writer::new(&o.depth, "output->depth", &[SNF_FORMAT_F32, SNF_FORMAT_U16_MM], size)?;
         let mut trans = Writer::new(&o.transmission, "output->transmission", &[SNF_FORMAT_F32], size)?;
-        let (dec, enc) = codec(s.gpu.config.color_space);
-        let encode = |c: [f64; 3]| c.map(|v| enc(v) as f32);
+        let (dec, enc) = codec(s.session.config().color_space);
+        let encode = |c: [f32; 3]| c.map(|v| enc(f64::from(v)) as f32);
         // Added frames are dehazed through their own pixels (render::blend_observation).
-        let observed = (r.frame >= 0 && !s.loaded && r.flags & SNF_RENDER_CLEAR_SCENE_ONLY == 0)
-            .then(|| &s.scene.frames[r.frame as usize].image);
-        let airlight = if observed.is_some() {
-            let params = s.gpu.params()?;
-            fog_estimate(&s.gpu.layout, &params, s.gpu.config.color_space).airlight.map(dec)
-        } else {
-            [0.0; 3]
-        };
-        let w = intr.width as usize;
-        s.gpu.render_into(index, r.fog_scale, &mut |p, out: &[f32]| {
-            debug_assert_eq!(out.len(), RAY_OUT);
-            let rgb = |k: usize| [0, 1, 2].map(|c| f64::from(out[k + c]));
+        let through_observation = r.frame >= 0 && !s.session.is_loaded() && r.flags & SNF_RENDER_CLEAR_SCENE_ONLY == 0;
+        let airlight = if through_observation { s.session.fog()?.airlight.map(dec) } else { [0.0; 3] };
+        let target = if r.frame >= 0 { Target::Frame(r.frame as usize) } else { Target::Camera(&camera.0, &camera.1) };
+        s.session.render(target, r.fog_scale, &mut |px| {
+            let p = px.index;
             if let Some(wr) = foggy.as_mut() {
-                wr.color(p, encode(rgb(0)));
+                wr.color(p, encode(px.out.foggy));
             }
             if let Some(wr) = dehazed.as_mut() {
-                let clear = match observed {
-                    Some(img) => {
-                        let obs = [0, 1, 2].map(|c| dec(f64::from(img.data[p * 3 + c])));
-                        blend_observation(obs, rgb(3), f64::from(out[7]), airlight, OBSERVATION_TAU)
+                let clear = px.out.clear.map(f64::from);
+                let clear = match px.observed.filter(|_| through_observation) {
+                    Some(obs) => {
+                        let obs = obs.map(|v| dec(f64::from(v)));
+                        blend_observation(obs, clear, f64::from(px.out.transmission), airlight, OBSERVATION_TAU)
                     }
-                    None => rgb(3),
+                    None => clear,
                 };
-                wr.color(p, encode(clear));
+                wr.color(p, clear.map(|v| enc(v) as f32));
             }
             if let Some(wr) = depth.as_mut() {
-                let (x, y) = ((p % w) as f64 + 0.5, (p / w) as f64 + 0.5);
-                wr.scalar(p, (f64::from(out[6]) / ray(&intr, &pose, x, y).z_to_distance) as f32);
+                wr.scalar(p, px.z_depth);
             }
             if let Some(wr) = trans.as_mut() {
-                wr.scalar(p, out[7]);
+                wr.scalar(p, px.out.transmission);
             }
         })?;
         Ok(SNF_OK)
     })
+}
+
+fn not_fitted() -> Failure {
+    Failure { status: SNF_ERROR_STATE, message: "the scene is not fitted yet: call snf_scene_fit first".into() }
 }
 
 /// See the header.
@@ -496,11 +461,10 @@ pub unsafe extern "C" fn snf_scene_fog_estimate(scene: *mut SnfScene, fog: *mut 
     guard(|| {
         // SAFETY: forwarded contract.
         let (s, out) = unsafe { (scene_mut(scene)?, sized_mut(fog, "fog")?) };
-        if s.init.is_none() {
-            return Err(invalid("the scene is not fitted yet: call snf_scene_fit first"));
+        if !s.session.is_fitted() {
+            return Err(not_fitted());
         }
-        let params = s.gpu.params()?;
-        let e = fog_estimate(&s.gpu.layout, &params, s.gpu.config.color_space);
+        let e = s.session.fog()?;
         out.medium = medium_code(e.medium);
         out.sigma_p = e.sigma_p;
         out.airlight = e.airlight;
@@ -510,10 +474,10 @@ pub unsafe extern "C" fn snf_scene_fog_estimate(scene: *mut SnfScene, fog: *mut 
 }
 
 fn saved(s: &mut SnfScene) -> Outcome<SavedScene> {
-    if s.init.is_none() {
-        return Err(invalid("the scene is not fitted yet: call snf_scene_fit first"));
+    if !s.session.is_fitted() {
+        return Err(not_fitted());
     }
-    Ok(SavedScene::from_fit(&mut s.gpu, &s.scene)?)
+    Ok(s.session.save()?)
 }
 
 /// See the header.
@@ -576,14 +540,7 @@ unsafe fn c_path(path: *const c_char) -> Outcome<String> {
 }
 
 fn from_saved(e: &SnfEngine, saved: SavedScene) -> Outcome<SnfScene> {
-    let (gpu, scene) = saved.to_gpu(&e.ctx, &[])?;
-    let init = Initialisation {
-        sigma_init: f64::NAN,
-        sigma_multiview: None,
-        sigma_dcp: f64::NAN,
-        airlight_prior: saved.header.airlight_prior,
-    };
-    Ok(SnfScene { gpu, scene, auto_medium: false, dirty: false, init: Some(init), loaded: true, _ctx: e.ctx.clone() })
+    Ok(SnfScene { session: Session::load(&e.ctx, &saved, &[])?, _ctx: e.ctx.clone() })
 }
 
 /// See the header.

@@ -272,7 +272,7 @@ int main(int argc, char **argv) {
         uint8_t one[3];
         snf_render_request rq = request_frame(0, 1.0f);
         snf_render_output ro = output_dehazed(one, 1, 1);
-        EXPECT_STATUS(snf_scene_render(scene, &rq, &ro), SNF_ERROR_INVALID_ARGUMENT);
+        EXPECT_STATUS(snf_scene_render(scene, &rq, &ro), SNF_ERROR_STATE);
     }
 
     /* Bad frames. */
@@ -464,7 +464,7 @@ int main(int argc, char **argv) {
         f2.struct_size = sizeof f2;
         REQUIRE_OK(snf_scene_fog_estimate(loaded, &f2));
         CHECK(f2.sigma_p == fog.sigma_p && f2.medium == fog.medium, "loaded fog estimate");
-        EXPECT_STATUS(snf_scene_fit(loaded, &fo, NULL), SNF_ERROR_INVALID_ARGUMENT);
+        EXPECT_STATUS(snf_scene_fit(loaded, &fo, NULL), SNF_ERROR_STATE);
     }
     saved[saved_size / 2] ^= 0x5a;
     {

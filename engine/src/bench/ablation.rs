@@ -8,12 +8,10 @@ use super::curves::{fit_curve, Named};
 use crate::data::camera::ray;
 use crate::data::Scene;
 use crate::error::Result;
-use crate::fit::gpu_scene::Capacity;
-use crate::fit::run::{initialise, train};
-use crate::fit::{Control, FitConfig, GpuScene};
+use crate::fit::{BudgetPolicy, Control, FitConfig, Medium, Session};
 use crate::gpu::Context;
 use crate::model::MediumKind;
-use crate::render::{codec, render_frame};
+use crate::render::codec;
 use crate::report::{quality, Quality};
 use std::sync::Arc;
 use std::time::Instant;
@@ -53,9 +51,10 @@ pub fn run(ctx: &Arc<Context>, scene: &Scene, base: &FitConfig, budget_s: f64) -
     let mut config = *base;
     config.field.medium = MediumKind::None;
     let t = Instant::now();
-    let mut gpu = GpuScene::create(ctx, Capacity::of(scene), &config)?;
-    let init = initialise(&mut gpu, scene)?;
-    train(&mut gpu, u32::MAX, budget_s, &mut |_| Control::Continue)?;
+    let fixed = Medium::Fixed(MediumKind::None);
+    let mut session = Session::from_scene(ctx, scene.clone(), &config, fixed, BudgetPolicy::Exact)?;
+    let end = session.fit(None, budget_s, &mut |_| Control::Continue)?;
+    let init = session.outcome(end)?;
     let fit_s = t.elapsed().as_secs_f64();
     let (dec, enc) = codec(config.color_space);
     let a = init.airlight_prior.map(dec);
@@ -64,7 +63,7 @@ pub fn run(ctx: &Arc<Context>, scene: &Scene, base: &FitConfig, budget_s: f64) -
     for &i in &test {
         let Some(c) = clear(i) else { continue };
         let f = &scene.frames[i];
-        let r = render_frame(&mut gpu, f, i, 1.0)?;
+        let r = session.render_frame(i, 1.0)?;
         // NeRF + Koschmieder: the global fog of the data (multi-view sigma_p, DCP airlight)
         // removed along the NeRF's depth: J = (I - A (1 - T)) / T, T = exp(-sigma_p distance).
         let mut j = r.dehazed.clone();
@@ -91,7 +90,7 @@ pub fn run(ctx: &Arc<Context>, scene: &Scene, base: &FitConfig, budget_s: f64) -
         seconds: fit_s + render_s,
         quality: quality(&kosch),
     });
-    drop(gpu);
+    drop(session);
 
     for cleared in [false, true] {
         let config = FitConfig { cleared_sampling: cleared, ..*base };

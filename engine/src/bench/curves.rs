@@ -3,9 +3,7 @@
 
 use crate::data::Scene;
 use crate::error::Result;
-use crate::fit::gpu_scene::Capacity;
-use crate::fit::run::{initialise, train};
-use crate::fit::{choose_medium, Control, FitConfig, GpuScene};
+use crate::fit::{BudgetPolicy, Control, FitConfig, Medium, Session};
 use crate::gpu::Context;
 use crate::model::{FieldConfig, HashGridConfig, MediumKind};
 use crate::report::{evaluate, Evaluation};
@@ -101,36 +99,34 @@ pub fn fit_curve(
     every_s: f64,
     progress: &mut dyn FnMut(&Point),
 ) -> Result<Curve> {
-    let mut config = named.config;
     let start = Instant::now();
-    if named.auto {
-        config.field.medium = choose_medium(scene, config.color_space).0;
-    }
-    let mut gpu = GpuScene::create(ctx, Capacity::of(scene), &config)?;
-    initialise(&mut gpu, scene)?;
+    let medium = if named.auto { Medium::Auto } else { Medium::Fixed(named.config.field.medium) };
+    let mut session = Session::from_scene(ctx, scene.clone(), &named.config, medium, BudgetPolicy::Exact)?;
+    session.prepare()?;
     let mut seconds = start.elapsed().as_secs_f64();
     let mut points = Vec::new();
-    let mut point = |gpu: &mut GpuScene, seconds: f64, steps: u32, rate: (f64, f64)| -> Result<()> {
-        let (eval, fog) = evaluate(gpu, scene)?;
+    let mut point = |session: &mut Session, seconds: f64, steps: u32, rate: (f64, f64)| -> Result<()> {
+        let (eval, fog) = evaluate(session)?;
         let p = Point { seconds, steps, rays_per_s: rate.0, samples_per_s: rate.1, sigma_p: fog.sigma_p, eval };
         progress(&p);
         points.push(p);
         Ok(())
     };
-    point(&mut gpu, seconds, 0, (0.0, 0.0))?;
+    point(&mut session, seconds, 0, (0.0, 0.0))?;
+    let (rays, samples) = (f64::from(named.config.rays_per_step), f64::from(named.config.samples_per_ray));
     let mut steps = 0;
     while seconds < budget_s - 1e-3 {
-        let end = train(&mut gpu, u32::MAX, every_s.min(budget_s - seconds), &mut |_| Control::Continue)?;
+        let end = session.fit(None, every_s.min(budget_s - seconds), &mut |_| Control::Continue)?;
         seconds += end.seconds;
-        let rays = f64::from(end.last.step - steps) * f64::from(config.rays_per_step) / end.seconds.max(1e-9);
+        let rate = f64::from(end.last.step - steps) * rays / end.seconds.max(1e-9);
         steps = end.last.step;
-        point(&mut gpu, seconds, steps, (rays, rays * f64::from(config.samples_per_ray)))?;
+        point(&mut session, seconds, steps, (rate, rate * samples))?;
     }
     Ok(Curve {
         scene: scene_name.into(),
         config: named.name.into(),
-        medium: gpu.layout.config.medium,
-        memory_bytes: gpu.arena.plan().total_bytes(),
+        medium: session.config().field.medium,
+        memory_bytes: session.memory_plan().total_bytes(),
         points,
     })
 }

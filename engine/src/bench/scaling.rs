@@ -4,9 +4,7 @@
 
 use crate::data::synthetic::{generate, FogModel, SyntheticConfig};
 use crate::error::Result;
-use crate::fit::gpu_scene::Capacity;
-use crate::fit::run::{initialise, train};
-use crate::fit::{Control, FitConfig, GpuScene};
+use crate::fit::{BudgetPolicy, Control, FitConfig, Medium, Session};
 use crate::gpu::Context;
 use std::sync::Arc;
 
@@ -59,11 +57,12 @@ pub fn run(ctx: &Arc<Context>, base: &FitConfig, steps: u32) -> Result<(Vec<Row>
     for (variant, frames, (w, h), sigma) in variants {
         let fog = if sigma > 0.0 { FogModel::Homogeneous { sigma_p: sigma } } else { FogModel::None };
         let scene = generate(&SyntheticConfig { width: w, height: h, frames, fog, ..Default::default() });
-        let mut gpu = GpuScene::create(ctx, Capacity::of(&scene), base)?;
-        initialise(&mut gpu, &scene)?;
+        let fixed = Medium::Fixed(base.field.medium);
+        let mut session = Session::from_scene(ctx, scene, base, fixed, BudgetPolicy::Exact)?;
         let warm = base.steps_per_submit;
-        train(&mut gpu, warm, 0.0, &mut |_| Control::Continue)?;
-        let end = train(&mut gpu, warm + steps, 0.0, &mut |_| Control::Continue)?;
+        session.fit(Some(warm), 0.0, &mut |_| Control::Continue)?;
+        let end = session.fit(Some(steps), 0.0, &mut |_| Control::Continue)?;
+        let gpu = session.gpu();
         let samples = f64::from(base.rays_per_step) * f64::from(base.samples_per_ray);
         if kernels.is_empty() && frames == 12 {
             let per = f64::from(base.steps_per_submit);

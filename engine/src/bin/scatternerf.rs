@@ -5,10 +5,10 @@ use scatternerf::data::files::OutputFolder;
 use scatternerf::data::image_io::{save_gray16, save_rgb8};
 use scatternerf::data::synthetic::{self, FogModel, SyntheticConfig};
 use scatternerf::data::transforms;
-use scatternerf::fit::{choose_medium, fit, Control, FitConfig, GpuScene, Progress, SavedCamera, SavedScene};
+use scatternerf::fit::{BudgetPolicy, Control, FitConfig, Medium, Progress, SavedCamera, SavedScene, Session};
 use scatternerf::gpu::{Context, ContextOptions, DeviceSelector};
 use scatternerf::model::MediumKind;
-use scatternerf::report::{write_outputs, Report};
+use scatternerf::report::{depth_u16, write_outputs, Report};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU32, Ordering};
@@ -207,48 +207,37 @@ fn run_fit(
     } else {
         scene
     };
-    let mut config = *config;
-    let reason = if auto {
-        let (m, why) = choose_medium(&scene, config.color_space);
-        config.field.medium = m;
-        eprintln!("{why}");
-        why
-    } else {
-        format!("requested: {:?}", config.field.medium)
-    };
-    let (config, shrunk) = GpuScene::fit_to_budget(scatternerf::fit::gpu_scene::Capacity::of(&scene), &config)
-        .map_err(|e| e.to_string())?;
-    if let Some(last) = shrunk.last() {
+    let ctx = context(device)?;
+    let medium = if auto { Medium::Auto } else { Medium::Fixed(config.field.medium) };
+    let mut session =
+        Session::from_scene(&ctx, scene, config, medium, BudgetPolicy::Shrink).map_err(|e| e.to_string())?;
+    if let Some(last) = session.budget_changes().last() {
         eprintln!("capacity reduced to fit the memory budget of {} MiB: {last}", config.memory_budget >> 20);
     }
-    let config = &config;
-    let ctx = context(device)?;
-    let (plan, _) = GpuScene::plan(&scene, config).map_err(|e| e.to_string())?;
+    let (frames, test) = (session.scene().frames.len(), session.scene().split(scatternerf::data::Split::Test).count());
     eprintln!(
-        "scene {}: {} frames ({} test), device memory plan:\n{plan}",
+        "scene {}: {frames} frames ({test} test), device memory plan:\n{}",
         scene_dir.display(),
-        scene.frames.len(),
-        scene.split(scatternerf::data::Split::Test).count()
+        session.memory_plan()
     );
+    session.prepare().map_err(|e| e.to_string())?;
+    eprintln!("{}", session.medium_reason());
     install_signal_handlers();
-    let fitted = fit(&ctx, &scene, config, &mut progress_bar);
+    let end = session.fit(Some(config.steps), config.time_limit_s, &mut progress_bar);
     // The progress line ends here, whatever the fit returned.
     eprintln!();
-    let fitted = fitted.map_err(|e| e.to_string())?;
-    let interrupted = fitted.outcome.cancelled && interrupted();
+    let outcome = end.and_then(|e| session.outcome(e)).map_err(|e| e.to_string())?;
+    let interrupted = outcome.cancelled && interrupted();
     if interrupted {
         eprintln!(
             "interrupted after {} steps: writing the outputs and scene.snf of what was fitted (again to abort)",
-            fitted.outcome.steps
+            outcome.steps
         );
     }
-    let mut gpu = fitted.gpu;
-    eprintln!("rendering {} frames and writing {}", scene.frames.len(), out.display());
+    eprintln!("rendering {frames} frames and writing {}", out.display());
     let staging = folder.staging();
-    let report = write_outputs(&mut gpu, &scene, &fitted.outcome, &reason, staging).map_err(|e| e.to_string())?;
-    SavedScene::from_fit(&mut gpu, &scene)
-        .and_then(|s| s.save(&staging.join("scene.snf")))
-        .map_err(|e| e.to_string())?;
+    let report = write_outputs(&mut session, &outcome, staging).map_err(|e| e.to_string())?;
+    session.save().and_then(|s| s.save(&staging.join("scene.snf"))).map_err(|e| e.to_string())?;
     folder.commit().map_err(|e| e.to_string())?;
     let saved = out.join("scene.snf");
     eprintln!("saved the fitted scene to {} (scatternerf render {} --out DIR ...)", saved.display(), saved.display());
@@ -327,36 +316,33 @@ fn render_cmd(a: &mut Args) -> Result<(), String> {
         return Err("--intrinsics needs --pose".into());
     }
     let ctx = context(device)?;
-    let (mut gpu, cams) = saved.to_gpu(&ctx, &extra).map_err(|e| e.to_string())?;
+    let mut session = Session::load(&ctx, &saved, &extra).map_err(|e| e.to_string())?;
+    let count = session.scene().frames.len();
     let indices: Vec<usize> = match (frame, extra.is_empty()) {
         (Some(i), _) if i >= saved.header.cameras.len() => {
             return Err(format!("--frame {i}: the scene has {} frames", saved.header.cameras.len()))
         }
         (Some(i), true) => vec![i],
-        (Some(i), false) => vec![i, cams.frames.len() - 1],
-        (None, false) => vec![cams.frames.len() - 1],
+        (Some(i), false) => vec![i, count - 1],
+        (None, false) => vec![count - 1],
         (None, true) => (0..saved.header.cameras.len()).collect(),
     };
     if out.exists() && !out.is_dir() {
         return Err(format!("--out {}: exists and is not a folder", out.display()));
     }
     std::fs::create_dir_all(&out).map_err(|e| format!("--out {}: {e}", out.display()))?;
+    let err = |e: scatternerf::Error| e.to_string();
     for i in indices {
-        let f = &cams.frames[i];
-        let r = scatternerf::render::render_frame(&mut gpu, f, i, k).map_err(|e| e.to_string())?;
-        let stem = &f.stem;
-        let err = |e: scatternerf::Error| e.to_string();
+        let r = session.render_frame(i, k).map_err(err)?;
+        let f = &session.scene().frames[i];
+        let (stem, w, h) = (&f.stem, f.image.width, f.image.height);
         save_rgb8(&out.join(format!("{stem}_foggy_k{k}.png")), &r.foggy).map_err(err)?;
-        save_rgb8(&out.join(format!("{stem}_dehazed.png")), &r.dehazed).map_err(err)?;
-        let scale = saved.header.depth_unit_scale;
-        let raw: Vec<u16> = r
-            .depth
-            .iter()
-            .map(|&z| if z > 0.0 { (f64::from(z) / scale).round().min(65535.0) as u16 } else { 0 })
-            .collect();
-        save_gray16(&out.join(format!("{stem}_depth.png")), f.image.width, f.image.height, &raw).map_err(err)?;
-        let tr = scatternerf::render::gray(&r.transmission, f.image.width, f.image.height);
-        save_rgb8(&out.join(format!("{stem}_transmission.png")), &tr).map_err(err)?;
+        // No observation to see through here: the fitted clear scene, named as fit names it.
+        save_rgb8(&out.join(format!("{stem}_clear_render.png")), &r.dehazed).map_err(err)?;
+        let raw = depth_u16(&r.depth, saved.header.depth_unit_scale);
+        save_gray16(&out.join(format!("{stem}_depth.png")), w, h, &raw).map_err(err)?;
+        save_rgb8(&out.join(format!("{stem}_transmission.png")), &scatternerf::render::gray(&r.transmission, w, h))
+            .map_err(err)?;
         println!("rendered {stem} (fog scale {k}) to {}", out.display());
     }
     Ok(())

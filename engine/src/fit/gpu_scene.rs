@@ -7,7 +7,7 @@ use crate::data::scene::{Scene, Split};
 use crate::error::{Error, Result};
 use crate::gpu::{Arena, BoundKernel, BufferId, BufferKind, BufferSlice, Context, MemoryPlan, Program, Recorder};
 use crate::kernels::mlp_weight_grad::GradReduce;
-use crate::kernels::render_loss::{RAY_GRAD, RAY_IN, RAY_OUT, SAMPLE_GRAD, SAMPLE_IN};
+use crate::kernels::render_loss::{RayOut, RAY_GRAD, RAY_IN, RAY_OUT, SAMPLE_GRAD, SAMPLE_IN};
 use crate::kernels::{
     self, field_color_input as k_cin, field_color_input_backward as k_cinb, field_head as k_head,
     field_head_backward as k_headb, hash_encode as k_enc, hash_encode_backward as k_encb, occupancy_update as k_occ,
@@ -762,17 +762,6 @@ pub struct StepReport {
     pub state: optim_schedule::State,
 }
 
-/// One rendered frame, values in the fit's compositing space.
-#[derive(Debug, Clone)]
-pub struct RenderedFrame {
-    /// Width.
-    pub width: u32,
-    /// Height.
-    pub height: u32,
-    /// Per pixel the RAY_OUT floats of render_loss (foggy, clear, depth, transmission, ...).
-    pub ray_out: Vec<f32>,
-}
-
 impl GpuScene {
     /// Records the training programs (once; later calls keep them): an occupancy update, then
     /// `steps_per_submit` steps (or one step), then copies of the last batch's ray outputs and
@@ -832,11 +821,10 @@ impl GpuScene {
         if single { one } else { many }.run()?;
         let r = self.config.rays_per_step as usize;
         let m = self.arena.mapped(self.ids.staging)?;
-        let f = |i: usize| f32::from_le_bytes([m[4 * i], m[4 * i + 1], m[4 * i + 2], m[4 * i + 3]]);
         let (mut loss, mut mse) = (0.0f64, 0.0f64);
-        for ray in 0..r {
-            loss += f64::from(f(ray * RAY_OUT + 14));
-            mse += f64::from(f(ray * RAY_OUT + 9));
+        for ray in m[..r * RAY_OUT * 4].chunks_exact(RAY_OUT * 4).map(RayOut::from_le_bytes) {
+            loss += f64::from(ray.loss);
+            mse += f64::from(ray.loss_rgb);
         }
         let sb = r * RAY_OUT * 4;
         let state = optim_schedule::State::from_bytes(&m[sb..sb + optim_schedule::STATE_BYTES as usize]);
@@ -847,18 +835,6 @@ impl GpuScene {
     /// Per-kernel GPU time of the last training submit.
     pub fn training_timings(&self) -> Vec<crate::gpu::KernelTiming> {
         self.train.as_ref().map(|p| p.0.timings()).unwrap_or_default()
-    }
-
-    /// Renders every pixel of frame `index` with the medium scaled by `fog_scale`. The first
-    /// render at a fog scale records its program; later chunks and frames reuse it, writing only
-    /// the chunk's frame and first ray into mapped memory.
-    pub fn render_frame(&mut self, index: usize, fog_scale: f32) -> Result<RenderedFrame> {
-        let (w, h, _) = *self.frames.get(index).ok_or_else(|| Error::Config(format!("no frame {index}")))?;
-        let mut ray_out = vec![0.0f32; (w * h) as usize * RAY_OUT];
-        self.render_into(index as u32, fog_scale, &mut |p, o| {
-            ray_out[p * RAY_OUT..(p + 1) * RAY_OUT].copy_from_slice(o);
-        })?;
-        Ok(RenderedFrame { width: w, height: h, ray_out })
     }
 
     /// Places a new camera in the slot reserved for it (after the frames' slots); render it with
@@ -892,9 +868,9 @@ impl GpuScene {
     }
 
     /// Renders every pixel of camera `index` (a frame, or [`GpuScene::new_camera_slot`]) with
-    /// the medium scaled by `fog_scale`, handing `sink` each pixel's index and its RAY_OUT
-    /// floats straight from mapped memory (nothing allocated per chunk).
-    pub fn render_into(&mut self, index: u32, fog_scale: f32, sink: &mut dyn FnMut(usize, &[f32])) -> Result<()> {
+    /// the medium scaled by `fog_scale`, handing `sink` each pixel's index and its ray outputs
+    /// decoded straight from mapped memory (nothing allocated per chunk).
+    pub fn render_into(&mut self, index: u32, fog_scale: f32, sink: &mut dyn FnMut(usize, &RayOut)) -> Result<()> {
         let (w, h) = if index == self.new_camera_slot() {
             self.new_camera.ok_or_else(|| Error::Config("no new camera was set".into()))?
         } else {
@@ -922,19 +898,14 @@ impl GpuScene {
         }
         let slot = self.render.iter().position(|(k, _)| *k == key).unwrap_or(0);
         let mut first = 0u32;
-        let mut px = [0.0f32; RAY_OUT];
         while first < total {
             let p = params_at as usize;
             self.arena.mapped_mut(self.ids.staging)?[p..p + 16].copy_from_slice(&k_rays::render_params(index, first));
             self.render[slot].1.run()?;
             let m = self.arena.mapped(self.ids.staging)?;
             let n = (total - first).min(r) as usize;
-            for ray in 0..n {
-                for (k, v) in px.iter_mut().enumerate() {
-                    let b = 4 * (ray * RAY_OUT + k);
-                    *v = f32::from_le_bytes([m[b], m[b + 1], m[b + 2], m[b + 3]]);
-                }
-                sink(first as usize + ray, &px);
+            for (ray, bytes) in m.chunks_exact(RAY_OUT * 4).take(n).enumerate() {
+                sink(first as usize + ray, &RayOut::from_le_bytes(bytes));
             }
             first += r;
         }

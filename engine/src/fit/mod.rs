@@ -6,11 +6,13 @@ pub mod config;
 pub mod gpu_scene;
 
 pub use config::FitConfig;
-pub use gpu_scene::{GpuScene, Normalization, RenderedFrame, StepReport};
+pub use gpu_scene::{GpuScene, Normalization, StepReport};
 pub mod run;
 
 pub use run::{choose_medium, fit, fog_estimate, Control, FitOutcome, Fitted, FogEstimate, Progress};
 pub mod saved;
+pub mod session;
 
 pub use gpu_scene::Snapshot;
 pub use saved::{SavedCamera, SavedHeader, SavedScene};
+pub use session::{BudgetPolicy, Medium, Pixel, Session, Target};

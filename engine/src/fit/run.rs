@@ -305,17 +305,20 @@ pub fn fog_estimate(layout: &FieldLayout, params: &[f32], color_space: ColorSpac
     FogEstimate { medium, sigma_p, airlight, visibility: if sigma_p > 0.0 { 3.0 / sigma_p } else { f64::INFINITY } }
 }
 
-/// Fits `scene`. `progress` is called after every submit and may cancel.
+/// Fits `scene` with the configured medium, steps and time limit, through a [`super::Session`]
+/// sized for it. `progress` is called after every submit and may cancel.
 pub fn fit(
     ctx: &Arc<Context>,
     scene: &Scene,
     config: &FitConfig,
     progress: &mut dyn FnMut(&Progress) -> Control,
 ) -> Result<Fitted> {
-    let mut gpu = GpuScene::create(ctx, super::gpu_scene::Capacity::of(scene), config)?;
-    let init = initialise(&mut gpu, scene)?;
-    let end = train(&mut gpu, config.steps, config.time_limit_s, progress)?;
-    Ok(Fitted { gpu, outcome: FitOutcome::new(end, init) })
+    use super::session::{BudgetPolicy, Medium, Session};
+    let medium = Medium::Fixed(config.field.medium);
+    let mut session = Session::from_scene(ctx, scene.clone(), config, medium, BudgetPolicy::Exact)?;
+    let end = session.fit(Some(config.steps), config.time_limit_s, progress)?;
+    let outcome = session.outcome(end)?;
+    Ok(Fitted { gpu: session.into_parts().0, outcome })
 }
 
 /// What [`initialise`] estimated from the data.

@@ -17,6 +17,61 @@ pub const SAMPLE_GRAD: usize = 8;
 /// Floats per ray output: foggy.rgb, clear.rgb, depth, transmission, opacity, loss rgb,
 /// airlight, clear entropy, fog entropy, depth, total, unused.
 pub const RAY_OUT: usize = 16;
+/// One ray's outputs, decoded from its [`RAY_OUT`] floats (the kernel's layout, named).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct RayOut {
+    /// Foggy composite, compositing space.
+    pub foggy: [f32; 3],
+    /// Clear-scene composite (medium removed), compositing space.
+    pub clear: [f32; 3],
+    /// Expected clear-scene distance along the ray (scene units; not z-depth).
+    pub distance: f32,
+    /// Koschmieder transmission of the medium to that distance.
+    pub transmission: f32,
+    /// Accumulated clear-scene opacity.
+    pub opacity: f32,
+    /// Foggy photometric loss (squared error, mean over channels).
+    pub loss_rgb: f32,
+    /// Airlight loss.
+    pub loss_airlight: f32,
+    /// Clear-weights entropy.
+    pub entropy_clear: f32,
+    /// Foggy-alpha entropy.
+    pub entropy_fog: f32,
+    /// Depth loss.
+    pub loss_depth: f32,
+    /// Weighted total loss.
+    pub loss: f32,
+}
+
+impl RayOut {
+    /// From one ray's floats.
+    pub fn from_floats(o: &[f32]) -> RayOut {
+        RayOut {
+            foggy: [o[0], o[1], o[2]],
+            clear: [o[3], o[4], o[5]],
+            distance: o[6],
+            transmission: o[7],
+            opacity: o[8],
+            loss_rgb: o[9],
+            loss_airlight: o[10],
+            entropy_clear: o[11],
+            entropy_fog: o[12],
+            loss_depth: o[13],
+            loss: o[14],
+        }
+    }
+
+    /// From one ray's little-endian bytes (mapped memory).
+    pub fn from_le_bytes(b: &[u8]) -> RayOut {
+        let mut o = [0.0f32; RAY_OUT];
+        for (k, v) in o.iter_mut().enumerate() {
+            *v = f32::from_le_bytes([b[4 * k], b[4 * k + 1], b[4 * k + 2], b[4 * k + 3]]);
+        }
+        RayOut::from_floats(&o)
+    }
+}
+
 /// Floats per ray gradient: d tail sigma_p, d tail c_p.rgb, d c_bg.rgb, unused.
 pub const RAY_GRAD: usize = 8;
 

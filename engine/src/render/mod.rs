@@ -2,12 +2,11 @@
 //! z-depth, transmission and accumulated opacity for any fitted camera, in the input's colour
 //! encoding; plus the colour map and contact sheet the command line writes.
 
-use crate::data::camera::ray;
+use crate::data::camera::{ray, Intrinsics, Pose};
 use crate::data::color::ColorSpace;
 use crate::data::image::RgbImage;
 use crate::data::scene::Frame;
 use crate::fit::GpuScene;
-use crate::kernels::render_loss::RAY_OUT;
 
 /// One frame's renders.
 #[derive(Debug, Clone)]
@@ -24,24 +23,29 @@ pub struct FrameRender {
     pub opacity: Vec<f32>,
 }
 
+/// z-depth (along the camera axis) of the ray through pixel `index` of a `intr`-camera at
+/// `pose` whose expected distance along the ray is `distance`: the one place the kernel's
+/// distance becomes the depth a user reads.
+pub fn z_depth(intr: &Intrinsics, pose: &Pose, index: usize, distance: f32) -> f32 {
+    let w = intr.width as usize;
+    let (x, y) = ((index % w) as f64 + 0.5, (index / w) as f64 + 0.5);
+    (f64::from(distance) / ray(intr, pose, x, y).z_to_distance) as f32
+}
+
 /// Renders frame `index` of the fitted scene with the medium scaled by `fog_scale`.
 pub fn render_frame(gpu: &mut GpuScene, frame: &Frame, index: usize, fog_scale: f32) -> crate::Result<FrameRender> {
-    let r = gpu.render_frame(index, fog_scale)?;
-    let (w, h) = (r.width, r.height);
+    let (w, h) = (frame.intrinsics.width, frame.intrinsics.height);
     let mut foggy = RgbImage::new(w, h);
     let mut dehazed = RgbImage::new(w, h);
     let n = (w * h) as usize;
     let (mut depth, mut transmission, mut opacity) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
-    for i in 0..n {
-        let o = &r.ray_out[i * RAY_OUT..(i + 1) * RAY_OUT];
-        foggy.data[i * 3..i * 3 + 3].copy_from_slice(&o[0..3]);
-        dehazed.data[i * 3..i * 3 + 3].copy_from_slice(&o[3..6]);
-        let (x, y) = (i as u32 % w, i as u32 / w);
-        let zf = ray(&frame.intrinsics, &frame.pose, f64::from(x) + 0.5, f64::from(y) + 0.5).z_to_distance;
-        depth[i] = (f64::from(o[6]) / zf) as f32;
-        transmission[i] = o[7];
-        opacity[i] = o[8];
-    }
+    gpu.render_into(index as u32, fog_scale, &mut |i, o| {
+        foggy.data[i * 3..i * 3 + 3].copy_from_slice(&o.foggy);
+        dehazed.data[i * 3..i * 3 + 3].copy_from_slice(&o.clear);
+        depth[i] = z_depth(&frame.intrinsics, &frame.pose, i, o.distance);
+        transmission[i] = o.transmission;
+        opacity[i] = o.opacity;
+    })?;
     if gpu.config.color_space == ColorSpace::Linear {
         foggy = foggy.to_srgb();
         dehazed = dehazed.to_srgb();

@@ -1,0 +1,358 @@
+//! A fitting session: the one owner of a scene's frames, its GPU state, the priors computed
+//! from the frames (once per change of frames), the medium choice and its reason, and the
+//! memory-budget policy. The command line, the C ABI and the benchmark are thin adapters over
+//! it, so that a fit is orchestrated in one place.
+//!
+//! Life of a session: [`Session::create`] allocates every device buffer for a [`Capacity`]
+//! (nothing is allocated on the device afterwards); frames arrive by [`Session::add_frame`]
+//! (or all at once, [`Session::from_scene`]); [`Session::fit`] prepares on first use after new
+//! frames (uploads them, computes the priors, chooses the medium, starts the parameters) and
+//! then continues the optimiser from where it stopped, call after call; render, fog and save
+//! need a fit (or a loaded scene), and a loaded scene renders but holds no frames to fit.
+
+use super::gpu_scene::{Capacity, GpuScene};
+use super::run::{
+    choose_medium_from, start_from_priors, train, upload_frames, Control, FitOutcome, FogEstimate, Initialisation,
+    Priors, Progress, TrainEnd,
+};
+use super::{fog_estimate, FitConfig, SavedCamera, SavedScene};
+use crate::data::camera::{Intrinsics, Pose};
+use crate::data::scene::{Frame, Scene, Split};
+use crate::error::{Error, Result};
+use crate::gpu::{Context, MemoryPlan};
+use crate::kernels::render_loss::RayOut;
+use crate::model::MediumKind;
+use crate::render::{z_depth, FrameRender};
+use std::sync::Arc;
+
+/// Which medium model a session fits.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Medium {
+    /// Chosen from the frames' multi-view fog estimates at the first fit
+    /// ([`super::choose_medium`]); the buffers are planned for the largest model.
+    Auto,
+    /// This one.
+    Fixed(MediumKind),
+}
+
+/// What to do when the planned footprint exceeds the memory budget.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum BudgetPolicy {
+    /// Reduce the capacity until it fits ([`GpuScene::fit_to_budget`]: hash table, then
+    /// batch), saying what changed: for capacities left at their defaults.
+    Shrink,
+    /// Refuse: for capacities the caller chose.
+    Exact,
+}
+
+/// A session's plan before anything is allocated.
+#[derive(Debug)]
+pub struct Plan {
+    /// The configuration the buffers are sized for (after the budget policy).
+    pub config: FitConfig,
+    /// Every device buffer, itemised.
+    pub memory: MemoryPlan,
+    /// What the budget policy changed, in order (empty when the capacity fitted as asked).
+    pub changes: Vec<String>,
+}
+
+/// What to render.
+#[derive(Debug, Clone, Copy)]
+pub enum Target<'a> {
+    /// A frame of the session, by index.
+    Frame(usize),
+    /// A new camera (rendered in the slot reserved for it; at most the capacity's size).
+    Camera(&'a Intrinsics, &'a Pose),
+}
+
+/// One rendered pixel.
+#[derive(Debug, Clone, Copy)]
+pub struct Pixel {
+    /// Row-major pixel index.
+    pub index: usize,
+    /// The ray's outputs (compositing space).
+    pub out: RayOut,
+    /// z-depth along the camera axis, scene units.
+    pub z_depth: f32,
+    /// The frame's own pixel (input encoding), for dehazing through the observation: None
+    /// for a new camera and for a loaded scene (it holds no pixels).
+    pub observed: Option<[f32; 3]>,
+}
+
+/// A scene being fitted (or a fitted one loaded from a file). Field order is drop order.
+pub struct Session {
+    gpu: GpuScene,
+    scene: Scene,
+    medium: Medium,
+    reason: String,
+    init: Option<Initialisation>,
+    /// Frames were added since the last preparation.
+    dirty: bool,
+    /// Loaded from a saved scene: cameras only, no pixels to fit.
+    loaded: bool,
+    changes: Vec<String>,
+}
+
+impl Session {
+    /// Plans a session of `cap` under `config` without allocating: the medium's buffers (the
+    /// largest model under [`Medium::Auto`]) and the budget policy. The one place both are
+    /// decided, for every caller.
+    pub fn plan(cap: Capacity, config: &FitConfig, medium: Medium, policy: BudgetPolicy) -> Result<Plan> {
+        let mut c = *config;
+        c.field.medium = match medium {
+            Medium::Auto => MediumKind::Field,
+            Medium::Fixed(m) => m,
+        };
+        let (c, changes) = match policy {
+            BudgetPolicy::Shrink => GpuScene::fit_to_budget(cap, &c)?,
+            BudgetPolicy::Exact => (c, Vec::new()),
+        };
+        let (memory, _) = GpuScene::plan_capacity(cap, &c)?;
+        Ok(Plan { config: c, memory, changes })
+    }
+
+    /// Allocates a session of `cap` (see [`Session::plan`]); no frames yet.
+    pub fn create(
+        ctx: &Arc<Context>,
+        cap: Capacity,
+        config: &FitConfig,
+        medium: Medium,
+        policy: BudgetPolicy,
+    ) -> Result<Session> {
+        let plan = Self::plan(cap, config, medium, policy)?;
+        let gpu = GpuScene::create(ctx, cap, &plan.config)?;
+        let scene = Scene {
+            root: "<session>".into(),
+            frames: Vec::with_capacity(cap.frames as usize),
+            fog_truth: None,
+            depth_unit_scale: 0.001,
+            warnings: Vec::new(),
+            inputs: Vec::new(),
+        };
+        let reason = match medium {
+            Medium::Auto => "auto: not chosen yet (the first fit chooses)".to_string(),
+            Medium::Fixed(m) => format!("requested: {m:?}"),
+        };
+        Ok(Session { gpu, scene, medium, reason, init: None, dirty: true, loaded: false, changes: plan.changes })
+    }
+
+    /// A session sized for `scene` exactly, holding its frames.
+    pub fn from_scene(
+        ctx: &Arc<Context>,
+        scene: Scene,
+        config: &FitConfig,
+        medium: Medium,
+        policy: BudgetPolicy,
+    ) -> Result<Session> {
+        let mut s = Self::create(ctx, Capacity::of(&scene), config, medium, policy)?;
+        s.scene = scene;
+        Ok(s)
+    }
+
+    /// Adds a frame (checked against the capacity). The next fit prepares again.
+    pub fn add_frame(&mut self, frame: Frame) -> Result<()> {
+        if self.loaded {
+            return Err(Error::State("a loaded scene holds no frames and takes none".into()));
+        }
+        let cap = self.gpu.capacity();
+        if self.scene.frames.len() as u32 >= cap.frames {
+            return Err(Error::Config(format!("the scene is full: it was created for max_frames = {}", cap.frames)));
+        }
+        let (w, h) = (frame.image.width, frame.image.height);
+        if w > cap.max_size.0 || h > cap.max_size.1 {
+            return Err(Error::Config(format!(
+                "frame {} is {w}x{h}, larger than the scene's maximum {}x{}",
+                frame.stem, cap.max_size.0, cap.max_size.1
+            )));
+        }
+        self.scene.frames.push(frame);
+        self.dirty = true;
+        Ok(())
+    }
+
+    /// Uploads the frames, computes the priors once, chooses the medium (under
+    /// [`Medium::Auto`]) and starts the parameters from the priors, if frames changed since
+    /// the last time; otherwise nothing. [`Session::fit`] calls it; call it first to read the
+    /// medium choice before fitting.
+    pub fn prepare(&mut self) -> Result<()> {
+        if self.loaded {
+            return Err(Error::State("a loaded scene holds no frames to fit; it renders and reports its fog".into()));
+        }
+        if !self.dirty {
+            return Ok(());
+        }
+        if !self.scene.frames.iter().any(|f| f.split == Split::Train) {
+            return Err(Error::Data {
+                file: self.scene.root.display().to_string(),
+                field: "frames".into(),
+                msg: "no training frame: add frames that are not held out first".into(),
+            });
+        }
+        upload_frames(&mut self.gpu, &self.scene)?;
+        let priors = Priors::of(&self.scene, self.gpu.config.color_space);
+        let (medium, reason) = match self.medium {
+            Medium::Auto => choose_medium_from(&priors, &self.scene),
+            Medium::Fixed(m) => (m, format!("requested: {m:?}")),
+        };
+        if medium != self.gpu.config.field.medium {
+            self.gpu.set_medium(medium)?;
+        }
+        self.init = Some(start_from_priors(&mut self.gpu, &priors)?);
+        self.reason = reason;
+        self.dirty = false;
+        Ok(())
+    }
+
+    /// Fits `steps` more steps (None: until the time limit) or for `time_limit_s` seconds
+    /// (0: no limit), whichever ends first, continuing from the current state. `progress` is
+    /// called after every submit and may cancel.
+    pub fn fit(
+        &mut self,
+        steps: Option<u32>,
+        time_limit_s: f64,
+        progress: &mut dyn FnMut(&Progress) -> Control,
+    ) -> Result<TrainEnd> {
+        if steps.is_none() && time_limit_s <= 0.0 {
+            return Err(Error::Config("a fit needs a step or a time budget".into()));
+        }
+        self.prepare()?;
+        let until = steps.map_or(u32::MAX, |s| self.gpu.steps_done().saturating_add(s));
+        train(&mut self.gpu, until, time_limit_s, progress)
+    }
+
+    /// The fit's record for a report: how `end` went and the initialisation it started from.
+    pub fn outcome(&self, end: TrainEnd) -> Result<FitOutcome> {
+        Ok(FitOutcome::new(end, self.initialisation()?))
+    }
+
+    fn initialisation(&self) -> Result<Initialisation> {
+        self.init.ok_or_else(|| Error::State("the scene is not fitted yet: fit it first".into()))
+    }
+
+    /// The fitted fog.
+    pub fn fog(&mut self) -> Result<FogEstimate> {
+        self.initialisation()?;
+        let params = self.gpu.params()?;
+        Ok(fog_estimate(&self.gpu.layout, &params, self.gpu.config.color_space))
+    }
+
+    /// Renders every pixel of `target` with the medium scaled by `fog_scale`, handing `sink`
+    /// each pixel (no allocation per pixel or chunk).
+    pub fn render(&mut self, target: Target<'_>, fog_scale: f32, sink: &mut dyn FnMut(Pixel)) -> Result<()> {
+        self.initialisation()?;
+        if !(fog_scale.is_finite() && fog_scale >= 0.0) {
+            return Err(Error::Config(format!("fog scale {fog_scale} must be finite and >= 0")));
+        }
+        let (slot, intr, pose) = match target {
+            Target::Frame(i) => {
+                let f = self.scene.frames.get(i).ok_or_else(|| {
+                    Error::Config(format!("frame {i} out of range ({} frames)", self.scene.frames.len()))
+                })?;
+                (i as u32, f.intrinsics, f.pose)
+            }
+            Target::Camera(intr, pose) => {
+                self.gpu.set_new_camera(intr, pose)?;
+                (self.gpu.new_camera_slot(), *intr, *pose)
+            }
+        };
+        let image = match target {
+            Target::Frame(i) if !self.loaded => Some(&self.scene.frames[i].image),
+            _ => None,
+        };
+        self.gpu.render_into(slot, fog_scale, &mut |index, out| {
+            let observed = image.map(|img| [0, 1, 2].map(|c| img.data[index * 3 + c]));
+            sink(Pixel { index, out: *out, z_depth: z_depth(&intr, &pose, index, out.distance), observed })
+        })
+    }
+
+    /// Renders frame `index` into images (input encoding).
+    pub fn render_frame(&mut self, index: usize, fog_scale: f32) -> Result<FrameRender> {
+        self.initialisation()?;
+        let frame = self.scene.frames.get(index).ok_or_else(|| Error::Config(format!("no frame {index}")))?.clone();
+        crate::render::render_frame(&mut self.gpu, &frame, index, fog_scale)
+    }
+
+    /// The fitted scene, for saving.
+    pub fn save(&mut self) -> Result<SavedScene> {
+        self.initialisation()?;
+        SavedScene::from_fit(&mut self.gpu, &self.scene)
+    }
+
+    /// A session rendering a saved scene's cameras followed by `extra` ones; it reports its
+    /// fog and renders, but holds no frames to fit.
+    pub fn load(ctx: &Arc<Context>, saved: &SavedScene, extra: &[SavedCamera]) -> Result<Session> {
+        let (gpu, scene) = saved.to_gpu(ctx, extra)?;
+        let init = Initialisation {
+            sigma_init: f64::NAN,
+            sigma_multiview: None,
+            sigma_dcp: f64::NAN,
+            airlight_prior: saved.header.airlight_prior,
+        };
+        let medium = gpu.config.field.medium;
+        Ok(Session {
+            gpu,
+            scene,
+            medium: Medium::Fixed(medium),
+            reason: format!("loaded: {medium:?}"),
+            init: Some(init),
+            dirty: false,
+            loaded: true,
+            changes: Vec::new(),
+        })
+    }
+
+    /// The frames (or, for a loaded scene, its cameras with black images).
+    pub fn scene(&self) -> &Scene {
+        &self.scene
+    }
+
+    /// The GPU state.
+    pub fn gpu(&mut self) -> &mut GpuScene {
+        &mut self.gpu
+    }
+
+    /// The configuration in use (the medium is the chosen one after the first fit).
+    pub fn config(&self) -> &FitConfig {
+        &self.gpu.config
+    }
+
+    /// Why this medium model.
+    pub fn medium_reason(&self) -> &str {
+        &self.reason
+    }
+
+    /// What the budget policy changed at creation.
+    pub fn budget_changes(&self) -> &[String] {
+        &self.changes
+    }
+
+    /// The device memory plan, itemised.
+    pub fn memory_plan(&self) -> &MemoryPlan {
+        self.gpu.arena.plan()
+    }
+
+    /// Whether it was fitted (or loaded): render, fog and save need it.
+    pub fn is_fitted(&self) -> bool {
+        self.init.is_some()
+    }
+
+    /// Whether it was loaded from a saved scene.
+    pub fn is_loaded(&self) -> bool {
+        self.loaded
+    }
+
+    /// Optimiser steps applied so far.
+    pub fn steps_done(&self) -> u32 {
+        self.gpu.steps_done()
+    }
+
+    /// The GPU state and the frames at once (disjoint borrows), for the report.
+    pub fn parts_mut(&mut self) -> (&mut GpuScene, &Scene) {
+        (&mut self.gpu, &self.scene)
+    }
+
+    /// The GPU state and the frames, for callers that take the session apart.
+    pub fn into_parts(self) -> (GpuScene, Scene) {
+        (self.gpu, self.scene)
+    }
+}
