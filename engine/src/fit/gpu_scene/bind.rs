@@ -1,0 +1,222 @@
+//! Every kernel of a scene bound once, at creation, to the named buffers of its plan; only
+//! the medium's two kernels are bound again on a change of medium model.
+
+use super::{Ids, Kernels, F32};
+use crate::error::Result;
+use crate::fit::config::FitConfig;
+use crate::gpu::{Arena, BoundKernel, BufferId, BufferSlice, Context};
+use crate::kernels::{
+    field_color_input as k_cin, field_color_input_backward as k_cinb, field_head as k_head,
+    field_head_backward as k_headb, hash_encode as k_enc, hash_encode_backward as k_encb, occupancy_update as k_occ,
+    reduce_partials, render_loss as k_rl, sample_rays as k_rays,
+};
+use crate::model::{FieldLayout, MediumKind};
+use crate::network::Mlp;
+use std::sync::Arc;
+
+impl Ids {
+    /// The ids of the buffers [`super::GpuScene::plan_capacity`] names.
+    pub(super) fn of(arena: &Arena) -> Result<Ids> {
+        Ok(Ids {
+            cameras: arena.id("data.cameras")?,
+            pixels: arena.id("data.pixels")?,
+            depth: arena.id("data.depth")?,
+            train_frames: arena.id("data.train_frames")?,
+            samples: arena.id("batch.samples")?,
+            rays: arena.id("batch.rays")?,
+            positions: arena.id("batch.positions")?,
+            dirs: arena.id("batch.dirs")?,
+            sample_grads: arena.id("batch.sample_grads")?,
+            ray_out: arena.id("batch.ray_out")?,
+            ray_grads: arena.id("batch.ray_grads")?,
+            levels: arena.id("field.grid_levels")?,
+            params: arena.id("field.params")?,
+            grads: arena.id("field.grads")?,
+            adam_m: arena.id("field.adam_m")?,
+            adam_v: arena.id("field.adam_v")?,
+            norm_partials: arena.id("optim.norm_partials")?,
+            state: arena.id("optim.state")?,
+            head_partials: arena.id("field.head_partials")?,
+            render_params: arena.id("batch.render_params")?,
+            occupancy: arena.id("field.occupancy")?,
+            staging: arena.id("staging")?,
+        })
+    }
+}
+
+impl Kernels {
+    /// Binds every kernel of the scene to its buffers (pipelines come from the context's cache).
+    pub(super) fn bind(
+        ctx: &Arc<Context>,
+        arena: &Arena,
+        ids: &Ids,
+        layout: &FieldLayout,
+        config: &FitConfig,
+        density: &Mlp,
+        color: &Mlp,
+    ) -> Result<Kernels> {
+        let (r, s) = (config.rays_per_step, config.samples_per_ray);
+        let n = r * s;
+        let sl = |id: BufferId| arena.slice(id);
+        let d_out = density
+            .buffers()
+            .acts
+            .sub(density.output_offset() * F32, u64::from(n) * u64::from(layout.density.shape.out_padded()) * F32);
+        let d_grads = density.buffers().act_grads.sub(density.output_offset() * F32, d_out.range);
+        let c_out = color
+            .buffers()
+            .acts
+            .sub(color.output_offset() * F32, u64::from(n) * u64::from(layout.color.shape.out_padded()) * F32);
+        let c_grads = color.buffers().act_grads.sub(color.output_offset() * F32, c_out.range);
+        let linear = config.color_space == crate::data::color::ColorSpace::Linear;
+        let medium = layout.config.medium;
+        let bind = |decl, spec: &[i32], slices: &[BufferSlice], label| -> Result<BoundKernel> {
+            BoundKernel::new(ctx, ctx.pipeline(decl, spec)?, slices, label)
+        };
+        let ray_bindings = k_rays::Bindings {
+            cameras: sl(ids.cameras),
+            pixels: sl(ids.pixels),
+            depth: sl(ids.depth),
+            train_frames: sl(ids.train_frames),
+            optim_state: sl(ids.state),
+            samples: sl(ids.samples),
+            rays: sl(ids.rays),
+            positions: sl(ids.positions),
+            dirs: sl(ids.dirs),
+            render_params: sl(ids.render_params),
+            occupancy: sl(ids.occupancy),
+        }
+        .slices();
+        let head_bindings = k_head::Bindings {
+            d_out,
+            c_out,
+            params: sl(ids.params),
+            samples: sl(ids.samples),
+            rays: sl(ids.rays),
+            pos: sl(ids.positions),
+        }
+        .slices();
+        let head_backward_bindings = k_headb::Bindings {
+            d_out,
+            sample_grads: sl(ids.sample_grads),
+            ray_grads: sl(ids.ray_grads),
+            params: sl(ids.params),
+            c_grads,
+            d_grads,
+            partials: sl(ids.head_partials),
+            pos: sl(ids.positions),
+            grads: sl(ids.grads),
+        }
+        .slices();
+        let (head, head_backward) = medium_kernels(ctx, s, medium, &head_bindings, &head_backward_bindings)?;
+        let occ_res = config.occupancy_res();
+        let occ_bindings = k_occ::Bindings {
+            positions: sl(ids.positions),
+            density_out: d_out,
+            grid: sl(ids.occupancy),
+            optim_state: sl(ids.state),
+        }
+        .slices();
+        let occupancy = if occ_res > 0 {
+            Some((
+                bind(&k_occ::DECL, &k_occ::spec(occ_res, k_occ::MODE_POINTS), &occ_bindings, "occupancy_update")?,
+                bind(&k_occ::DECL, &k_occ::spec(occ_res, k_occ::MODE_UPDATE), &occ_bindings, "occupancy_update")?,
+            ))
+        } else {
+            None
+        };
+        let kernels = Kernels {
+            occupancy,
+            sample_train: bind(
+                &k_rays::DECL,
+                &k_rays::spec(s, k_rays::MODE_TRAIN, linear, config.occupancy_res()),
+                &ray_bindings,
+                "sample_rays",
+            )?,
+            sample_render: bind(
+                &k_rays::DECL,
+                &k_rays::spec(s, k_rays::MODE_RENDER, linear, config.occupancy_res()),
+                &ray_bindings,
+                "sample_rays",
+            )?,
+            encode: bind(
+                &k_enc::DECL,
+                &k_enc::spec(layout),
+                &k_enc::Bindings {
+                    pos: sl(ids.positions),
+                    levels: sl(ids.levels),
+                    params: sl(ids.params),
+                    enc: density.buffers().input,
+                }
+                .slices(),
+                "hash_encode",
+            )?,
+            encode_backward: bind(
+                k_encb::decl(ctx.caps().float32_atomic_add),
+                &k_encb::spec(layout),
+                &k_encb::Bindings {
+                    pos: sl(ids.positions),
+                    levels: sl(ids.levels),
+                    d_enc: density.buffers().d_input,
+                    grads: sl(ids.grads),
+                }
+                .slices(),
+                "hash_encode_backward",
+            )?,
+            color_input: bind(
+                &k_cin::DECL,
+                &k_cin::spec(layout.config.geo_features, s, layout.config.view_dependent),
+                &k_cin::Bindings { d_out, dirs: sl(ids.dirs), c_in: color.buffers().input }.slices(),
+                "field_color_input",
+            )?,
+            color_input_backward: bind(
+                &k_cinb::DECL,
+                &k_cinb::spec(layout.config.geo_features),
+                &k_cinb::Bindings { c_din: color.buffers().d_input, d_grads }.slices(),
+                "field_color_input_backward",
+            )?,
+            head,
+            head_backward,
+            render_loss: bind(
+                &k_rl::DECL,
+                &k_rl::spec(s),
+                &k_rl::Bindings {
+                    samples: sl(ids.samples),
+                    rays: sl(ids.rays),
+                    sample_grads: sl(ids.sample_grads),
+                    ray_out: sl(ids.ray_out),
+                    ray_grads: sl(ids.ray_grads),
+                }
+                .slices(),
+                "render_loss",
+            )?,
+            reduce_head: bind(
+                &reduce_partials::DECL,
+                &[reduce_partials::WG as i32],
+                &reduce_partials::Bindings { partials: sl(ids.head_partials), dst: sl(ids.grads) }.slices(),
+                "reduce_partials",
+            )?,
+        };
+        Ok(kernels)
+    }
+}
+
+/// `field_head` and `field_head_backward` for a medium model (at creation and on a change of
+/// model, which re-binds only these).
+pub(super) fn medium_kernels(
+    ctx: &Arc<Context>,
+    samples: u32,
+    medium: MediumKind,
+    head: &[BufferSlice],
+    head_backward: &[BufferSlice],
+) -> Result<(BoundKernel, BoundKernel)> {
+    Ok((
+        BoundKernel::new(ctx, ctx.pipeline(&k_head::DECL, &k_head::spec(samples, medium))?, head, "field_head")?,
+        BoundKernel::new(
+            ctx,
+            ctx.pipeline(k_headb::decl(ctx.caps().float32_atomic_add), &k_headb::spec(samples, medium))?,
+            head_backward,
+            "field_head_backward",
+        )?,
+    ))
+}

@@ -1,0 +1,340 @@
+//! A scene on the GPU, composed of its parts: the one place that declares every buffer of a fit
+//! ([`plan`]: sized from the config and the frames, checked against the budget before anything
+//! is allocated), the kernels bound once at creation, the training programs ([`train`]), the
+//! render loop ([`render`]) and the trainable state's snapshot ([`snapshot`]).
+
+mod bind;
+mod plan;
+mod render;
+mod snapshot;
+mod train;
+
+pub use plan::{Capacity, Normalization};
+pub use snapshot::Snapshot;
+pub use train::StepReport;
+
+use super::config::FitConfig;
+use crate::data::scene::{Scene, Split};
+use crate::error::{Error, Result};
+use crate::gpu::{Arena, BoundKernel, BufferId, Context, Program};
+use crate::kernels::mlp_weight_grad::GradReduce;
+use crate::kernels::{hash_encode as k_enc, sample_rays as k_rays};
+use crate::model::FieldLayout;
+use crate::network::{Adam, AdamBuffers, Mlp, MlpBuffers};
+use std::sync::Arc;
+
+const F32: u64 = 4;
+
+/// Named buffer ids of a scene.
+struct Ids {
+    cameras: BufferId,
+    pixels: BufferId,
+    depth: BufferId,
+    train_frames: BufferId,
+    samples: BufferId,
+    rays: BufferId,
+    positions: BufferId,
+    dirs: BufferId,
+    sample_grads: BufferId,
+    ray_out: BufferId,
+    ray_grads: BufferId,
+    levels: BufferId,
+    params: BufferId,
+    grads: BufferId,
+    adam_m: BufferId,
+    adam_v: BufferId,
+    norm_partials: BufferId,
+    state: BufferId,
+    head_partials: BufferId,
+    render_params: BufferId,
+    occupancy: BufferId,
+    staging: BufferId,
+}
+
+/// Everything of one scene on the GPU. Field order is drop order: programs and kernels first.
+pub struct GpuScene {
+    /// Training programs: `steps_per_submit` steps, and one step (for a budget's remainder).
+    train: Option<(Program, Program)>,
+    /// Render programs, recorded on first use of a fog scale (keyed by its bits) and reused for
+    /// every chunk and frame after that.
+    render: Vec<(u32, Program)>,
+    kernels: Kernels,
+    density: Mlp,
+    color: Mlp,
+    adam: Adam,
+    /// The arena holding every buffer.
+    pub arena: Arena,
+    ids: Ids,
+    ctx: Arc<Context>,
+    /// The parameter layout.
+    pub layout: FieldLayout,
+    /// The configuration.
+    pub config: FitConfig,
+    /// Sampler normalisation.
+    pub norm: Normalization,
+    /// Frame sizes and first pixel, in scene order.
+    pub frames: Vec<(u32, u32, u32)>,
+    n_train: u32,
+    prior: [f64; 3],
+    capacity: Capacity,
+    /// Size of the camera in the new-camera slot, once set.
+    new_camera: Option<(u32, u32)>,
+    /// Parameters the buffers hold (the layout may use fewer: see [`GpuScene::set_medium`]).
+    param_capacity: u32,
+    /// The optimiser's step counter as last read back.
+    steps_done: u32,
+}
+
+struct Kernels {
+    /// Occupancy grid points and update (cleared sampling only).
+    occupancy: Option<(BoundKernel, BoundKernel)>,
+    sample_train: BoundKernel,
+    sample_render: BoundKernel,
+    encode: BoundKernel,
+    encode_backward: BoundKernel,
+    color_input: BoundKernel,
+    color_input_backward: BoundKernel,
+    head: BoundKernel,
+    head_backward: BoundKernel,
+    render_loss: BoundKernel,
+    reduce_head: BoundKernel,
+}
+
+impl GpuScene {
+    /// Allocates, uploads the frames and initialises the parameters.
+    pub fn new(
+        ctx: &Arc<Context>,
+        scene: &Scene,
+        config: &FitConfig,
+        init_params: &[f32],
+        airlight_prior: [f64; 3],
+    ) -> Result<GpuScene> {
+        let mut gs = Self::create(ctx, Capacity::of(scene), config)?;
+        gs.set_frames(scene)?;
+        gs.set_params(init_params, airlight_prior)?;
+        Ok(gs)
+    }
+
+    /// Allocates every buffer of a scene of `cap` and binds every kernel; no frames yet. Nothing
+    /// is allocated on the device after this.
+    pub fn create(ctx: &Arc<Context>, cap: Capacity, config: &FitConfig) -> Result<GpuScene> {
+        let (plan, layout) = Self::plan_capacity(cap, config)?;
+        let arena = Arena::new(ctx, plan, config.memory_budget)?;
+        let ids = Ids::of(&arena)?;
+
+        let (r, s) = (config.rays_per_step, config.samples_per_ray);
+        let n = r * s;
+        let sl = |id: BufferId| arena.slice(id);
+        let mlp_buffers = |name: &str| -> Result<MlpBuffers> {
+            let g = |k: &str| arena.id(&format!("{name}.{k}")).map(|i| arena.slice(i));
+            Ok(MlpBuffers {
+                input: g("input")?,
+                d_input: g("d_input")?,
+                acts: g("acts")?,
+                act_grads: g("act_grads")?,
+                params: sl(ids.params),
+                param_grads: sl(ids.grads),
+                partials: g("wgrad_partials")?,
+            })
+        };
+        let density = Mlp::new(
+            ctx,
+            layout.density.clone(),
+            n,
+            layout.density_offset,
+            GradReduce::Partials,
+            mlp_buffers("density")?,
+        )?;
+        let color =
+            Mlp::new(ctx, layout.color.clone(), n, layout.color_offset, GradReduce::Partials, mlp_buffers("color")?)?;
+        let adam = Adam::new(ctx, config.adam, layout.param_floats, &adam_buffers(&arena, &ids))?;
+        let kernels = Kernels::bind(ctx, &arena, &ids, &layout, config, &density, &color)?;
+        let param_capacity = layout.param_floats;
+        let mut gs = GpuScene {
+            train: None,
+            render: Vec::new(),
+            kernels,
+            density,
+            color,
+            adam,
+            arena,
+            ids,
+            ctx: ctx.clone(),
+            layout,
+            config: *config,
+            norm: Normalization { centre: [0.0; 3], radius: 1.0, near: 0.01, far: 20.0 },
+            frames: Vec::new(),
+            n_train: 0,
+            prior: [0.0; 3],
+            capacity: cap,
+            new_camera: None,
+            param_capacity,
+            steps_done: 0,
+        };
+        let table = k_enc::level_table(&gs.layout.levels, 0);
+        gs.upload(gs.ids.levels, &table.iter().flat_map(|v| v.to_le_bytes()).collect::<Vec<u8>>())?;
+        gs.clear_optimizer()?;
+        Ok(gs)
+    }
+
+    fn upload(&mut self, id: BufferId, bytes: &[u8]) -> Result<()> {
+        let dst = self.arena.slice(id).sub(0, bytes.len() as u64);
+        self.arena.upload(self.ids.staging, dst, bytes)
+    }
+
+    /// What the buffers were sized for.
+    pub fn capacity(&self) -> Capacity {
+        self.capacity
+    }
+
+    /// Uploads the frames of `scene` (cameras, pixels, depth, the training list) and sets the
+    /// sampler's normalisation from them. Recorded programs are dropped (they carry the
+    /// normalisation) and recorded again on next use.
+    pub fn set_frames(&mut self, scene: &Scene) -> Result<()> {
+        let cap = self.capacity;
+        let bad = |m: String| Err(Error::Config(m));
+        if scene.frames.len() as u64 > u64::from(cap.frames) || scene.pixel_count() > cap.pixels {
+            return bad(format!(
+                "{} frames of {} pixels do not fit a scene made for {} frames of {} pixels",
+                scene.frames.len(),
+                scene.pixel_count(),
+                cap.frames,
+                cap.pixels
+            ));
+        }
+        if let Some(f) = scene.frames.iter().find(|f| f.image.width > cap.max_size.0 || f.image.height > cap.max_size.1)
+        {
+            return bad(format!(
+                "frame {} is {}x{}, larger than the scene's maximum {}x{}",
+                f.stem, f.image.width, f.image.height, cap.max_size.0, cap.max_size.1
+            ));
+        }
+        // Frames: cameras, RGBA8 pixels (as loaded: sRGB-encoded), z-depth (0 = none).
+        let mut cams = Vec::new();
+        let mut pixels: Vec<u8> = Vec::new();
+        let mut depth: Vec<f32> = Vec::new();
+        let mut frames = Vec::new();
+        let mut train = Vec::new();
+        for (i, f) in scene.frames.iter().enumerate() {
+            let first = (pixels.len() / 4) as u32;
+            cams.extend_from_slice(&k_rays::camera_words(&f.intrinsics, &f.pose, first));
+            for px in f.image.data.chunks_exact(3) {
+                pixels.extend(px.iter().map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8));
+                pixels.push(255);
+            }
+            match &f.depth {
+                Some(d) => depth.extend(d.iter().map(|&z| if z.is_finite() && z > 0.0 { z } else { 0.0 })),
+                None => depth.extend(std::iter::repeat_n(0.0, f.image.pixels())),
+            }
+            frames.push((f.image.width, f.image.height, first));
+            if f.split == Split::Train {
+                train.push(i as u32);
+            }
+        }
+        if train.is_empty() {
+            return Err(Error::Data {
+                file: scene.root.display().to_string(),
+                field: "split".into(),
+                msg: "no training frames".into(),
+            });
+        }
+        self.upload(self.ids.cameras, &cams.iter().flat_map(|v| v.to_le_bytes()).collect::<Vec<u8>>())?;
+        self.upload(self.ids.pixels, &pixels)?;
+        self.upload(self.ids.depth, &depth.iter().flat_map(|v| v.to_le_bytes()).collect::<Vec<u8>>())?;
+        self.upload(self.ids.train_frames, &train.iter().flat_map(|v| v.to_le_bytes()).collect::<Vec<u8>>())?;
+        self.norm = Normalization::of(scene);
+        self.frames = frames;
+        self.n_train = train.len() as u32;
+        self.train = None;
+        self.render.clear();
+        Ok(())
+    }
+
+    /// Uploads parameters (for the current layout), sets the airlight prior and clears the
+    /// optimiser.
+    pub fn set_params(&mut self, params: &[f32], airlight_prior: [f64; 3]) -> Result<()> {
+        if params.len() != self.layout.param_floats as usize {
+            return Err(Error::Config(format!("{} parameters for {}", params.len(), self.layout.param_floats)));
+        }
+        self.upload(self.ids.params, &params.iter().flat_map(|v| v.to_le_bytes()).collect::<Vec<u8>>())?;
+        self.prior = airlight_prior;
+        self.train = None;
+        self.render.clear();
+        self.clear_optimizer()
+    }
+
+    /// Switches the medium model on buffers planned for a larger one (the `field` layout holds
+    /// every other): re-binds the medium kernels and the optimiser, allocates no memory.
+    pub fn set_medium(&mut self, medium: crate::model::MediumKind) -> Result<()> {
+        let mut field = self.config.field;
+        field.medium = medium;
+        let layout = field.layout()?;
+        if layout.param_floats > self.param_capacity {
+            return Err(Error::Config(format!(
+                "the {medium:?} medium needs {} parameters; this scene was made for {}",
+                layout.param_floats, self.param_capacity
+            )));
+        }
+        let ctx = self.ctx.clone();
+        let s = self.config.samples_per_ray;
+        let (head, head_backward) = (self.kernels.head.slices.clone(), self.kernels.head_backward.slices.clone());
+        (self.kernels.head, self.kernels.head_backward) = bind::medium_kernels(&ctx, s, medium, &head, &head_backward)?;
+        self.adam = Adam::new(&ctx, self.config.adam, layout.param_floats, &adam_buffers(&self.arena, &self.ids))?;
+        self.config.field = field;
+        self.layout = layout;
+        self.train = None;
+        self.render.clear();
+        Ok(())
+    }
+
+    /// Zeroes gradients, moments and the optimiser state.
+    pub fn clear_optimizer(&mut self) -> Result<()> {
+        let slices: Vec<_> = [self.ids.grads, self.ids.adam_m, self.ids.adam_v, self.ids.state, self.ids.occupancy]
+            .iter()
+            .map(|&i| self.arena.slice(i))
+            .collect();
+        let mut p = Program::record(&self.ctx, 8, false, |r| {
+            for s in &slices {
+                r.fill(*s, 0, "clear")?;
+            }
+            Ok(())
+        })?;
+        p.run()?;
+        self.steps_done = 0;
+        Ok(())
+    }
+
+    /// Optimiser steps applied so far (as of the last submit, clear or restore).
+    pub fn steps_done(&self) -> u32 {
+        self.steps_done
+    }
+
+    /// The global airlight prior c_p0 used by the airlight loss (set by the fit).
+    pub fn airlight_prior(&self) -> [f64; 3] {
+        self.prior
+    }
+
+    /// Downloads the parameters.
+    pub fn params(&mut self) -> Result<Vec<f32>> {
+        let src = self.arena.slice(self.ids.params);
+        self.arena.download_f32(self.ids.staging, src, self.layout.param_floats as usize)
+    }
+
+    /// The context.
+    pub fn context(&self) -> &Arc<Context> {
+        &self.ctx
+    }
+}
+
+/// The optimiser's buffers.
+fn adam_buffers(arena: &Arena, ids: &Ids) -> AdamBuffers {
+    let sl = |id: BufferId| arena.slice(id);
+    AdamBuffers {
+        params: sl(ids.params),
+        grads: sl(ids.grads),
+        adam_m: sl(ids.adam_m),
+        adam_v: sl(ids.adam_v),
+        norm_partials: sl(ids.norm_partials),
+        state: sl(ids.state),
+    }
+}

@@ -1,0 +1,194 @@
+//! The buffer plan of a scene: where the scene sits for the sampler, how many frames and pixels
+//! the buffers hold, every buffer sized from them and the config, and the one rule that shrinks
+//! a default capacity to a memory budget.
+
+use super::{GpuScene, F32};
+use crate::data::scene::Scene;
+use crate::error::{Error, Result};
+use crate::fit::config::FitConfig;
+use crate::gpu::{BufferKind, MemoryPlan};
+use crate::kernels::mlp_weight_grad::GradReduce;
+use crate::kernels::render_loss::{RAY_GRAD, RAY_IN, RAY_OUT, SAMPLE_GRAD, SAMPLE_IN};
+use crate::kernels::{self, field_head_backward as k_headb, optim_schedule, sample_rays as k_rays};
+use crate::model::FieldLayout;
+use crate::network::{AdamBuffers, Mlp};
+
+/// Where the scene sits for the sampler: contraction centre and radius, sample range.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Normalization {
+    /// Contraction centre (scene units).
+    pub centre: [f64; 3],
+    /// Inner radius: linear sampling and encoding inside, contracted outside.
+    pub radius: f64,
+    /// First sample distance.
+    pub near: f64,
+    /// Last sample distance; the medium continues analytically beyond.
+    pub far: f64,
+}
+
+impl Normalization {
+    /// From the camera path and the depth maps: centre = mean camera position; radius = the
+    /// path's half extent plus the median measured ray distance; without depth, three times the
+    /// path's half extent (scenes in arbitrary units, e.g. COLMAP's, then still get a radius of
+    /// their own scale). near = 1% of the radius, far = 20 radii.
+    pub fn of(scene: &Scene) -> Normalization {
+        let n = scene.frames.len().max(1) as f64;
+        let mut centre = [0.0; 3];
+        for f in &scene.frames {
+            for (a, c) in centre.iter_mut().enumerate() {
+                *c += f.pose[a][3] / n;
+            }
+        }
+        let spread = scene
+            .frames
+            .iter()
+            .map(|f| (0..3).map(|a| (f.pose[a][3] - centre[a]).powi(2)).sum::<f64>().sqrt())
+            .fold(0.0, f64::max);
+        let mut depths: Vec<f32> =
+            scene.frames.iter().filter_map(|f| f.depth.as_ref()).flatten().copied().filter(|d| *d > 0.0).collect();
+        let median = if depths.is_empty() {
+            // A single camera (or cameras at one spot) gives no scale at all: one unit.
+            if spread > 0.0 {
+                2.0 * spread
+            } else {
+                1.0
+            }
+        } else {
+            let k = depths.len() / 2;
+            depths.select_nth_unstable_by(k, f32::total_cmp);
+            f64::from(depths[k])
+        };
+        let radius = (spread + median).max(1e-3);
+        Normalization { centre, radius, near: 0.01 * radius, far: 20.0 * radius }
+    }
+}
+
+/// How many frames and pixels a scene's buffers hold: the fixed size a scene is created with.
+/// One camera slot more than `frames` is reserved for rendering new poses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Capacity {
+    /// Frames.
+    pub frames: u32,
+    /// Pixels of all frames together.
+    pub pixels: u64,
+    /// Largest width and height of one frame (and of a rendered new camera).
+    pub max_size: (u32, u32),
+}
+
+impl Capacity {
+    /// Exactly what `scene` needs.
+    pub fn of(scene: &Scene) -> Capacity {
+        let w = scene.frames.iter().map(|f| f.image.width).max().unwrap_or(1);
+        let h = scene.frames.iter().map(|f| f.image.height).max().unwrap_or(1);
+        Capacity { frames: scene.frames.len() as u32, pixels: scene.pixel_count(), max_size: (w, h) }
+    }
+
+    /// `frames` frames of at most `width` x `height` pixels.
+    pub fn frames_of(frames: u32, width: u32, height: u32) -> Capacity {
+        Capacity { frames, pixels: u64::from(frames) * u64::from(width) * u64::from(height), max_size: (width, height) }
+    }
+}
+
+impl GpuScene {
+    /// Plans every buffer for `scene` under `config` (no allocation).
+    pub fn plan(scene: &Scene, config: &FitConfig) -> Result<(MemoryPlan, FieldLayout)> {
+        Self::plan_capacity(Capacity::of(scene), config)
+    }
+
+    /// The configuration with the capacity reduced until a scene of `cap` fits the memory
+    /// budget: the hash table halves (down to 2^12 entries per level), then the batch halves
+    /// (down to 256 rays). Returns it with what was changed (empty when it fitted as asked),
+    /// or the over-budget error of the smallest one tried.
+    pub fn fit_to_budget(cap: Capacity, config: &FitConfig) -> Result<(FitConfig, Vec<String>)> {
+        let mut c = *config;
+        let mut changes = Vec::new();
+        loop {
+            let (plan, _) = Self::plan_capacity(cap, &c)?;
+            let needed = plan.total_bytes();
+            if needed <= c.memory_budget {
+                return Ok((c, changes));
+            }
+            if c.field.grid.log2_table > 12 {
+                c.field.grid.log2_table -= 1;
+                changes.push(format!("hash table 2^{} entries per level", c.field.grid.log2_table));
+            } else if c.rays_per_step >= 512 {
+                c.rays_per_step = (c.rays_per_step / 2).div_ceil(64) * 64;
+                changes.push(format!("{} rays per step", c.rays_per_step));
+            } else {
+                return Err(Error::OverBudget {
+                    needed,
+                    budget: c.memory_budget,
+                    largest: format!("even at the smallest capacity tried ({})", changes.join(", ")),
+                });
+            }
+        }
+    }
+
+    /// Plans every buffer for a scene of `cap` under `config` (no allocation).
+    pub fn plan_capacity(cap: Capacity, config: &FitConfig) -> Result<(MemoryPlan, FieldLayout)> {
+        config.validate()?;
+        if cap.frames == 0 || cap.pixels == 0 {
+            return Err(Error::Config("a scene needs room for at least one frame of one pixel".into()));
+        }
+        let layout = config.field.layout()?;
+        let (r, s) = (u64::from(config.rays_per_step), u64::from(config.samples_per_ray));
+        let n = r * s;
+        let pixels = cap.pixels;
+        let frames = u64::from(cap.frames);
+        let p = u64::from(layout.param_floats) * F32;
+        let mut plan = MemoryPlan::new();
+        plan.add("data.cameras", (frames + 1) * k_rays::CAM as u64 * F32, BufferKind::Storage)?;
+        plan.add("data.pixels", pixels * 4, BufferKind::Storage)?;
+        plan.add("data.depth", pixels * F32, BufferKind::Storage)?;
+        plan.add("data.train_frames", frames * 4, BufferKind::Storage)?;
+        plan.add("batch.samples", n * SAMPLE_IN as u64 * F32, BufferKind::Storage)?;
+        plan.add("batch.rays", r * RAY_IN as u64 * F32, BufferKind::Storage)?;
+        plan.add("batch.positions", n * 3 * F32, BufferKind::Storage)?;
+        plan.add("batch.dirs", r * 4 * F32, BufferKind::Storage)?;
+        plan.add("batch.sample_grads", n * SAMPLE_GRAD as u64 * F32, BufferKind::Storage)?;
+        plan.add("batch.ray_out", r * RAY_OUT as u64 * F32, BufferKind::Storage)?;
+        plan.add("batch.ray_grads", r * RAY_GRAD as u64 * F32, BufferKind::Storage)?;
+        plan.add("batch.render_params", k_rays::RENDER_PARAMS_BYTES, BufferKind::Storage)?;
+        // Without cleared sampling the sampler still binds the grid: one cell, never read.
+        let cells = u64::from(config.occupancy_res()).pow(3).max(1);
+        plan.add("field.occupancy", cells * F32, BufferKind::Storage)?;
+        plan.add("field.grid_levels", layout.levels.len() as u64 * 16, BufferKind::Storage)?;
+        plan.add("field.params", p, BufferKind::StorageUniform)?;
+        plan.add("field.grads", p, BufferKind::Storage)?;
+        plan.add("field.adam_m", p, BufferKind::Storage)?;
+        plan.add("field.adam_v", p, BufferKind::Storage)?;
+        plan.add("optim.norm_partials", AdamBuffers::NORM_PARTIALS_BYTES, BufferKind::Storage)?;
+        plan.add("optim.state", optim_schedule::STATE_BYTES, BufferKind::Storage)?;
+        plan.add(
+            "field.head_partials",
+            u64::from(kernels::groups_for(n as u32, k_headb::WG)) * u64::from(k_headb::PARTIAL_FLOATS) * F32,
+            BufferKind::Storage,
+        )?;
+        Mlp::plan(&mut plan, "density", &layout.density, n as u32, GradReduce::Partials)?;
+        Mlp::plan(&mut plan, "color", &layout.color, n as u32, GradReduce::Partials)?;
+        let readback = r * RAY_OUT as u64 * F32 + optim_schedule::STATE_BYTES;
+        plan.add("staging", readback.max(4 << 20), BufferKind::Staging)?;
+        Ok((plan, layout))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn capacity_shrinks_to_the_budget_or_says_it_cannot() {
+        let cap = Capacity::frames_of(12, 128, 80);
+        let config = FitConfig::default();
+        let (same, none) = GpuScene::fit_to_budget(cap, &config).unwrap();
+        assert!(none.is_empty() && same == config, "the default fits 512 MiB as asked");
+        let small = FitConfig { memory_budget: 40 << 20, ..config };
+        let (c, changes) = GpuScene::fit_to_budget(cap, &small).unwrap();
+        let (plan, _) = GpuScene::plan_capacity(cap, &c).unwrap();
+        assert!(plan.total_bytes() <= 40 << 20 && !changes.is_empty(), "{changes:?}");
+        assert!(c.field.grid.log2_table < config.field.grid.log2_table || c.rays_per_step < config.rays_per_step);
+        let tiny = FitConfig { memory_budget: 1 << 20, ..config };
+        let e = GpuScene::fit_to_budget(cap, &tiny).unwrap_err().to_string();
+        assert!(e.contains("smallest capacity"), "{e}");
+    }
+}

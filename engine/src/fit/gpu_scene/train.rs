@@ -1,0 +1,193 @@
+//! The training programs: a submit of `steps_per_submit` steps (and a one-step one for a
+//! budget's remainder), each an occupancy update, then per step the sampler, the field forward,
+//! render_loss and every backward pass and AdamW, then the readback of the last batch's ray
+//! outputs and the optimiser state through mapped memory.
+
+use super::GpuScene;
+use crate::error::{Error, Result};
+use crate::gpu::{BoundKernel, Program, Recorder};
+use crate::kernels::render_loss::{RayOut, RAY_OUT};
+use crate::kernels::{
+    self, field_color_input as k_cin, field_color_input_backward as k_cinb, field_head as k_head,
+    field_head_backward as k_headb, hash_encode as k_enc, hash_encode_backward as k_encb, occupancy_update as k_occ,
+    optim_schedule, reduce_partials, render_loss as k_rl, sample_rays as k_rays, PushConstants,
+};
+
+impl GpuScene {
+    pub(super) fn sampler_push(&self, seed: u32) -> k_rays::Push {
+        let n = &self.norm;
+        k_rays::Push {
+            rays: self.config.rays_per_step,
+            seed,
+            n_train: self.n_train,
+            near: n.near as f32,
+            far: n.far as f32,
+            radius: n.radius as f32,
+            centre_x: n.centre[0] as f32,
+            centre_y: n.centre[1] as f32,
+            centre_z: n.centre[2] as f32,
+        }
+    }
+
+    pub(super) fn record_forward(&self, rec: &mut Recorder<'_>, head: &BoundKernel, fog_scale: f32) -> Result<()> {
+        let (r, s) = (self.config.rays_per_step, self.config.samples_per_ray);
+        let n = r * s;
+        let g = |wg| [kernels::groups_for(n, wg), 1, 1];
+        let d_stride = self.layout.density.shape.out_padded();
+        let c_stride = self.layout.color.shape.out_padded();
+        rec.dispatch(
+            &self.kernels.encode,
+            k_enc::Push { points: n, out_stride: self.layout.density.shape.in_padded() }.bytes(),
+            g(k_enc::WG),
+        )?;
+        self.density.record_forward(rec, n)?;
+        rec.dispatch(
+            &self.kernels.color_input,
+            k_cin::Push { samples: n, d_stride, in_stride: self.layout.color.shape.in_padded() }.bytes(),
+            g(k_cin::WG),
+        )?;
+        self.color.record_forward(rec, n)?;
+        let push = k_head::Push {
+            samples: n,
+            d_stride,
+            c_stride,
+            medium_offset: self.layout.medium_offset,
+            fog_scale,
+            grid_offset: self.layout.medium_grid_offset,
+            grid: self.layout.config.medium_grid,
+        };
+        rec.dispatch(head, push.bytes(), g(k_head::WG))?;
+        let rl = k_rl::Push::new(r, 1.0 / r as f32, &self.config.loss, self.airlight_prior());
+        rec.dispatch(&self.kernels.render_loss, rl.bytes(), [kernels::groups_for(r, k_rl::WG), 1, 1])
+    }
+
+    fn record_step(&self, rec: &mut Recorder<'_>) -> Result<()> {
+        let (r, s) = (self.config.rays_per_step, self.config.samples_per_ray);
+        let n = r * s;
+        let g = |wg| [kernels::groups_for(n, wg), 1, 1];
+        rec.dispatch(
+            &self.kernels.sample_train,
+            self.sampler_push(self.config.seed as u32).bytes(),
+            [kernels::groups_for(r, k_rays::WG), 1, 1],
+        )?;
+        self.record_forward(rec, &self.kernels.head, 1.0)?;
+        let d_stride = self.layout.density.shape.out_padded();
+        let c_stride = self.layout.color.shape.out_padded();
+        let push = k_headb::Push {
+            samples: n,
+            d_stride,
+            c_stride,
+            medium_offset: self.layout.medium_offset,
+            grid_offset: self.layout.medium_grid_offset,
+            grid: self.layout.config.medium_grid,
+        };
+        rec.dispatch(&self.kernels.head_backward, push.bytes(), g(k_headb::WG))?;
+        let groups = kernels::groups_for(n, k_headb::WG);
+        let push = reduce_partials::Push {
+            count: k_headb::PARTIAL_FLOATS,
+            chunks: groups,
+            dst_offset: self.layout.medium_offset,
+        };
+        rec.dispatch(&self.kernels.reduce_head, push.bytes(), [1, 1, 1])?;
+        self.color.record_backward(rec, n, true)?;
+        rec.dispatch(
+            &self.kernels.color_input_backward,
+            k_cinb::Push { samples: n, d_stride, in_stride: self.layout.color.shape.in_padded() }.bytes(),
+            g(k_cinb::WG),
+        )?;
+        self.density.record_backward(rec, n, true)?;
+        rec.dispatch(
+            &self.kernels.encode_backward,
+            k_encb::Push { points: n, in_stride: self.layout.density.shape.in_padded() }.bytes(),
+            g(k_encb::WG),
+        )?;
+        self.adam.record_step(rec)
+    }
+}
+
+/// What one submit of training steps reports (read from mapped memory: no allocation).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepReport {
+    /// Mean weighted loss of the batch of the last step.
+    pub loss: f64,
+    /// Mean foggy photometric MSE of that batch.
+    pub rgb_mse: f64,
+    /// Optimiser state after the submit.
+    pub state: optim_schedule::State,
+}
+
+impl GpuScene {
+    /// Records the training programs (once; later calls keep them): an occupancy update, then
+    /// `steps_per_submit` steps (or one step), then copies of the last batch's ray outputs and
+    /// the optimiser state to the staging buffer.
+    pub fn prepare_training(&mut self) -> Result<()> {
+        if self.train.is_some() {
+            return Ok(());
+        }
+        let out = self.arena.slice(self.ids.ray_out);
+        let state = self.arena.slice(self.ids.state).sub(0, optim_schedule::STATE_BYTES);
+        let staging = self.arena.slice(self.ids.staging);
+        let record = |k: u32| {
+            Program::record(&self.ctx, 64 * k + 16, true, |rec| {
+                self.record_occupancy(rec)?;
+                for _ in 0..k {
+                    self.record_step(rec)?;
+                }
+                rec.copy(out, staging.sub(0, out.range), "readback")?;
+                rec.copy(state, staging.sub(out.range, state.range), "readback")
+            })
+        };
+        self.train = Some((record(self.config.steps_per_submit)?, record(1)?));
+        Ok(())
+    }
+
+    /// Cells of the occupancy grid (0 without cleared sampling).
+    pub fn occupancy_cells(&self) -> usize {
+        (self.config.occupancy_res() as usize).pow(3)
+    }
+
+    /// One occupancy update (once per submit, before its steps): the density MLP at a jittered
+    /// point per cell, folded into the grid. Uses the batch's buffers, which the steps after it
+    /// overwrite.
+    fn record_occupancy(&self, rec: &mut Recorder<'_>) -> Result<()> {
+        let Some((points, update)) = &self.kernels.occupancy else { return Ok(()) };
+        let cells = self.occupancy_cells() as u32;
+        let push = k_occ::Push {
+            d_stride: self.layout.density.shape.out_padded(),
+            warmup: self.config.occupancy_warmup,
+            decay: k_occ::DECAY,
+        };
+        let g = |wg| [kernels::groups_for(cells, wg), 1, 1];
+        rec.dispatch(points, push.bytes(), g(k_occ::WG))?;
+        rec.dispatch(
+            &self.kernels.encode,
+            k_enc::Push { points: cells, out_stride: self.layout.density.shape.in_padded() }.bytes(),
+            g(k_enc::WG),
+        )?;
+        self.density.record_forward(rec, cells)?;
+        rec.dispatch(update, push.bytes(), g(k_occ::WG))
+    }
+
+    /// Runs one submit of `steps_per_submit` training steps (`single`: of one step, for the
+    /// remainder of a step budget) and reports. Allocates nothing.
+    pub fn run_steps(&mut self, single: bool) -> Result<StepReport> {
+        let (many, one) = self.train.as_mut().ok_or_else(|| Error::Config("prepare_training was not called".into()))?;
+        if single { one } else { many }.run()?;
+        let r = self.config.rays_per_step as usize;
+        let m = self.arena.mapped(self.ids.staging)?;
+        let (mut loss, mut mse) = (0.0f64, 0.0f64);
+        for ray in m[..r * RAY_OUT * 4].chunks_exact(RAY_OUT * 4).map(RayOut::from_le_bytes) {
+            loss += f64::from(ray.loss);
+            mse += f64::from(ray.loss_rgb);
+        }
+        let sb = r * RAY_OUT * 4;
+        let state = optim_schedule::State::from_bytes(&m[sb..sb + optim_schedule::STATE_BYTES as usize]);
+        self.steps_done = state.step;
+        Ok(StepReport { loss: loss / r as f64, rgb_mse: mse / r as f64, state })
+    }
+
+    /// Per-kernel GPU time of the last training submit.
+    pub fn training_timings(&self) -> Vec<crate::gpu::KernelTiming> {
+        self.train.as_ref().map(|p| p.0.timings()).unwrap_or_default()
+    }
+}
