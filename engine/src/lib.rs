@@ -4,6 +4,7 @@
 //! the parameter layouts ([`model`]), the GPU networks and optimiser built from the kernels
 //! ([`network`]) and the f64 reference that specifies every kernel ([`reference`]).
 
+#[cfg(feature = "io")]
 pub mod bench;
 pub mod data;
 pub mod dehaze;
@@ -14,6 +15,7 @@ pub mod kernels;
 pub mod metrics;
 pub mod model;
 pub mod network;
+#[cfg(feature = "io")]
 pub mod plot;
 pub mod reference;
 pub mod render;
@@ -21,6 +23,7 @@ pub mod render;
 pub mod report;
 pub mod rng;
 pub mod stats;
+#[cfg(any(test, feature = "testing"))]
 pub mod testing;
 
 pub use error::{Error, Result};

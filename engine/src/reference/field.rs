@@ -162,7 +162,7 @@ pub fn sigmoid(x: f64) -> f64 {
 mod tests {
     use super::*;
     use crate::model::field_layout::{FieldConfig, HashGridConfig};
-    use crate::testing::Lcg;
+    use crate::rng::Lcg;
 
     #[test]
     fn contraction_keeps_the_inside_and_squeezes_infinity_onto_the_border() {

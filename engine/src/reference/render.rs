@@ -446,7 +446,7 @@ pub fn loss_and_grad_detached(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::testing::Lcg;
+    use crate::rng::Lcg;
 
     fn no_tail() -> Tail {
         Tail { sigma_p: 0.0, length: f64::INFINITY, c_p: [0.0; 3], c_bg: [0.0; 3] }
