@@ -251,6 +251,7 @@ fn field_head_and_colour_input_match_the_reference_forward_and_backward() {
             ("d_grads", (d_out.len() * 4) as u64),
             ("partials", u64::from(groups) * 32),
             ("c_din", (c_din.len() * 4) as u64),
+            ("render_params", 16),
         ],
     )
     .unwrap();
@@ -265,6 +266,8 @@ fn field_head_and_colour_input_match_the_reference_forward_and_backward() {
         ("sg", &sg),
         ("rg", &rg),
         ("c_din", &c_din),
+        // frame 0, first ray 0 (zero bits), fog scale 0.5: the render program's path.
+        ("render_params", &vec![0.0, 0.0, 0.5, 0.0]),
     ] {
         sc.put_f32(name, data).unwrap();
     }
@@ -282,6 +285,7 @@ fn field_head_and_colour_input_match_the_reference_forward_and_backward() {
             samples: s("samples"),
             rays: s("rays"),
             pos: s("pos"),
+            render_params: s("render_params"),
         }
         .slices(),
     );
@@ -317,9 +321,11 @@ fn field_head_and_colour_input_match_the_reference_forward_and_backward() {
                 d_stride: d_stride as u32,
                 c_stride: c_stride as u32,
                 medium_offset: m,
-                fog_scale: 0.5,
+                // Ignored: the 0.5 the reference uses comes from the render parameters.
+                fog_scale: 1.0,
                 grid_offset: 0,
                 grid: 2,
+                fog_from_render_params: 1,
             }
             .bytes(),
             g,
@@ -463,6 +469,7 @@ fn the_field_medium_grid_matches_the_reference_forward_and_backward() {
                 ("c_grads", (c_out.len() * 4) as u64),
                 ("d_grads", (d_out.len() * 4) as u64),
                 ("partials", u64::from(groups) * 32),
+                ("render_params", 16),
             ],
         )
         .unwrap();
@@ -488,6 +495,7 @@ fn the_field_medium_grid_matches_the_reference_forward_and_backward() {
                 samples: s("samples"),
                 rays: s("rays"),
                 pos: s("pos"),
+                render_params: s("render_params"),
             }
             .slices(),
             "h",
@@ -523,6 +531,7 @@ fn the_field_medium_grid_matches_the_reference_forward_and_backward() {
                     fog_scale: 1.0,
                     grid_offset: go,
                     grid,
+                    fog_from_render_params: 0,
                 }
                 .bytes(),
                 g,

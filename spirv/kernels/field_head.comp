@@ -14,9 +14,12 @@
 //
 // Dispatch: one invocation per sample. Bindings: 0 density_out (read), 1 color_out (read),
 // 2 params (read), 3 samples (write fields 2..9), 4 rays (write fields 5..12),
-// 5 positions (read, contracted, 3 floats per sample).
+// 5 positions (read, contracted, 3 floats per sample), 6 render_params (read: frame,
+// first_ray, fog_scale).
 // Specialization: 0 WG, 1 SAMPLES, 2 MEDIUM. Push: samples, d_stride, c_stride,
-// medium_offset, fog_scale, grid_offset, grid.
+// medium_offset, fog_scale, grid_offset, grid, fog_from_render_params (1: the fog scale is
+// the render parameters' one, so that one recorded render program serves every fog scale;
+// 0: the push constant's, as training records it).
 layout(constant_id = 0) const int WG = 64;
 layout(constant_id = 1) const int SAMPLES = 32;
 layout(constant_id = 2) const int MEDIUM = 1;
@@ -32,6 +35,7 @@ layout(std430, set = 0, binding = 2) readonly buffer Params { float params[]; };
 layout(std430, set = 0, binding = 3) writeonly buffer Samples { float si[]; };
 layout(std430, set = 0, binding = 4) writeonly buffer Rays { float ri[]; };
 layout(std430, set = 0, binding = 5) readonly buffer Pos { float pos[]; };
+layout(std430, set = 0, binding = 6) readonly buffer RenderParams { uint frame; uint first_ray; float fog_scale; } rp;
 
 layout(push_constant) uniform Push {
     uint samples;
@@ -41,6 +45,7 @@ layout(push_constant) uniform Push {
     float fog_scale;
     uint grid_offset;
     uint grid;
+    uint fog_from_render_params;
 } pc;
 
 float sigmoid(float x) { return 1.0 / (1.0 + exp(-x)); }
@@ -51,7 +56,8 @@ void main() {
     uint m = pc.medium_offset;
     float sigma_c = exp(min(d_out[s * pc.d_stride] + DENSITY_SHIFT, DENSITY_EXP_MAX));
     float sigma_p = 0.0;
-    if (MEDIUM == 1) sigma_p = pc.fog_scale * exp(params[m]);
+    float fog_scale = pc.fog_from_render_params != 0u ? rp.fog_scale : pc.fog_scale;
+    if (MEDIUM == 1) sigma_p = fog_scale * exp(params[m]);
     if (MEDIUM == 2) {
         vec3 u = vec3(pos[3u * s], pos[3u * s + 1u], pos[3u * s + 2u]);
         float log_sigma = 0.0;
@@ -61,7 +67,7 @@ void main() {
             medium_corner(pc.grid, u, k, idx, w);
             log_sigma += w * params[pc.grid_offset + idx];
         }
-        sigma_p = pc.fog_scale * exp(log_sigma);
+        sigma_p = fog_scale * exp(log_sigma);
     }
     vec3 logit = vec3(params[m + 1u], params[m + 2u], params[m + 3u]);
     if (MEDIUM == 2) {

@@ -1,6 +1,6 @@
-//! Rendering after the fit reuses one recorded program per fog scale: once a frame has been
-//! rendered at a fog scale, rendering more frames at it creates no Vulkan object and allocates
-//! no device memory. (Alone in its binary: the object counter is process-wide.)
+//! Rendering after the fit reuses one recorded program: once anything has been rendered,
+//! rendering more frames, at another fog scale or from a new camera creates no Vulkan object
+//! and allocates no device memory. (Alone in its binary: the object counter is process-wide.)
 
 use scatternerf::data::synthetic::{self, SyntheticConfig};
 use scatternerf::fit::{fit, Control, FitConfig};
@@ -10,7 +10,7 @@ use scatternerf::render::render_frame;
 use scatternerf::testing;
 
 #[test]
-fn rendering_more_frames_allocates_nothing() {
+fn rendering_more_frames_fog_scales_and_cameras_creates_nothing() {
     let Some(ctx) = testing::context(ContextOptions::default()) else { return };
     let scene = synthetic::generate(&SyntheticConfig { width: 40, height: 24, frames: 4, ..Default::default() });
     let config = FitConfig {
@@ -33,9 +33,27 @@ fn rendering_more_frames_allocates_nothing() {
     }
     assert_eq!(gpu::objects_created(), before, "rendering at a known fog scale created Vulkan objects");
     assert_eq!(first.foggy.data, again.foggy.data, "the reused program renders the same image");
+    // New fog scales and new cameras reuse the same program and the same camera slot.
     let dehazed = render_frame(&mut gpu, &scene.frames[1], 1, 0.0).unwrap();
-    assert!(gpu::objects_created() > before, "a new fog scale records its program once");
-    assert!(dehazed.foggy.is_finite());
+    let dense = render_frame(&mut gpu, &scene.frames[1], 1, 3.0).unwrap();
+    let f = &scene.frames[2];
+    gpu.set_new_camera(&f.intrinsics, &f.pose).unwrap();
+    let slot = gpu.new_camera_slot();
+    let mut from_slot = vec![0.0f32; f.image.pixels() * 3];
+    gpu.render_into(slot, 1.0, &mut |p, o| from_slot[p * 3..p * 3 + 3].copy_from_slice(&o.foggy)).unwrap();
+    let mut moved = f.pose;
+    moved[0][3] += 0.5;
+    gpu.set_new_camera(&f.intrinsics, &moved).unwrap();
+    gpu.render_into(slot, 2.0, &mut |_, o| assert!(o.foggy.iter().all(|v| v.is_finite()))).unwrap();
+    assert_eq!(gpu::objects_created(), before, "a new fog scale or camera created Vulkan objects");
+    // The fog scale takes effect (k = 0 removes the medium, k = 3 thickens it) and the new-camera
+    // slot at a frame's pose renders that frame.
+    assert!(dehazed.foggy.is_finite() && dehazed.foggy.data != dense.foggy.data);
+    let at_frame = render_frame(&mut gpu, f, 2, 1.0).unwrap();
+    let linear = scatternerf::data::image::RgbImage { width: f.image.width, height: f.image.height, data: from_slot };
+    let linear =
+        if config.color_space == scatternerf::data::color::ColorSpace::Linear { linear.to_srgb() } else { linear };
+    assert_eq!(linear.data, at_frame.foggy.data, "the new-camera slot renders what the frame's slot renders");
     drop(gpu);
     testing::assert_no_validation_messages(&ctx);
 }

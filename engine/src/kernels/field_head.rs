@@ -16,8 +16,9 @@ pub static DECL: KernelDecl = KernelDecl {
         BindingDecl { name: "samples", kind: BindingKind::Storage, access: Access::Write },
         BindingDecl { name: "rays", kind: BindingKind::Storage, access: Access::Write },
         BindingDecl { name: "pos", kind: BindingKind::Storage, access: Access::Read },
+        BindingDecl { name: "render_params", kind: BindingKind::Storage, access: Access::Read },
     ],
-    push_size: 28,
+    push_size: 32,
     spec_count: 3,
 };
 
@@ -43,14 +44,18 @@ pub struct Push {
     pub c_stride: u32,
     /// First float of the medium block in params.
     pub medium_offset: u32,
-    /// Scale on sigma_p (1 while fitting; k for re-rendering at another density).
+    /// Scale on sigma_p (1 while fitting; k for re-rendering at another density), unless
+    /// `fog_from_render_params` is set.
     pub fog_scale: f32,
     /// First float of the medium grid (MEDIUM 2).
     pub grid_offset: u32,
     /// Grid vertices per axis (MEDIUM 2).
     pub grid: u32,
+    /// 1: take the fog scale from the render parameters (one render program for every fog
+    /// scale); 0: from `fog_scale`.
+    pub fog_from_render_params: u32,
 }
-super::push_size!(Push, 28);
+super::push_size!(Push, 32);
 
 /// Named buffers.
 pub struct Bindings {
@@ -66,11 +71,13 @@ pub struct Bindings {
     pub rays: BufferSlice,
     /// Contracted sample positions.
     pub pos: BufferSlice,
+    /// The render-parameter record ([`super::sample_rays::render_params`]).
+    pub render_params: BufferSlice,
 }
 
 impl Bindings {
     /// In binding order.
-    pub fn slices(&self) -> [BufferSlice; 6] {
-        [self.d_out, self.c_out, self.params, self.samples, self.rays, self.pos]
+    pub fn slices(&self) -> [BufferSlice; 7] {
+        [self.d_out, self.c_out, self.params, self.samples, self.rays, self.pos, self.render_params]
     }
 }

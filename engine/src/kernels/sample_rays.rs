@@ -107,7 +107,7 @@ pub struct Bindings {
     pub positions: BufferSlice,
     /// 4 floats per ray.
     pub dirs: BufferSlice,
-    /// Rendering: [frame, first_ray] as u32 (see [`render_params`]).
+    /// Rendering: frame, first_ray, fog scale (see [`render_params`]).
     pub render_params: BufferSlice,
     /// Occupancy grid (sigma_c per cell), read when OCC_RES > 0.
     pub occupancy: BufferSlice,
@@ -116,11 +116,13 @@ pub struct Bindings {
 /// Bytes of the render-parameter record.
 pub const RENDER_PARAMS_BYTES: u64 = 16;
 
-/// The render-parameter record: camera index and pixel index of ray 0.
-pub fn render_params(frame: u32, first_ray: u32) -> [u8; 16] {
+/// The render-parameter record: camera index, pixel index of ray 0, and the fog scale that
+/// `field_head` applies when told to take it from here.
+pub fn render_params(frame: u32, first_ray: u32, fog_scale: f32) -> [u8; 16] {
     let mut b = [0u8; 16];
     b[..4].copy_from_slice(&frame.to_le_bytes());
     b[4..8].copy_from_slice(&first_ray.to_le_bytes());
+    b[8..12].copy_from_slice(&fog_scale.to_le_bytes());
     b
 }
 

@@ -94,6 +94,7 @@ impl Kernels {
             samples: sl(ids.samples),
             rays: sl(ids.rays),
             pos: sl(ids.positions),
+            render_params: sl(ids.render_params),
         }
         .slices();
         let head_backward_bindings = k_headb::Bindings {

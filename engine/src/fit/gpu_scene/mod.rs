@@ -55,9 +55,9 @@ struct Ids {
 pub struct GpuScene {
     /// Training programs: `steps_per_submit` steps, and one step (for a budget's remainder).
     train: Option<(Program, Program)>,
-    /// Render programs, recorded on first use of a fog scale (keyed by its bits) and reused for
-    /// every chunk and frame after that.
-    render: Vec<(u32, Program)>,
+    /// The render program, recorded on the first render after a change of frames, parameters
+    /// or medium and reused for every chunk, frame, camera and fog scale after that.
+    render: Option<Program>,
     kernels: Kernels,
     density: Mlp,
     color: Mlp,
@@ -77,8 +77,9 @@ pub struct GpuScene {
     n_train: u32,
     prior: [f64; 3],
     capacity: Capacity,
-    /// Size of the camera in the new-camera slot, once set.
-    new_camera: Option<(u32, u32)>,
+    /// The camera in the new-camera slot, once set: its size and words (copied into the slot
+    /// by the render program itself, so that setting a camera creates nothing).
+    new_camera: Option<((u32, u32), [f32; k_rays::CAM])>,
     /// Parameters the buffers hold (the layout may use fewer: see [`GpuScene::set_medium`]).
     param_capacity: u32,
     /// The optimiser's step counter as last read back.
@@ -152,7 +153,7 @@ impl GpuScene {
         let param_capacity = layout.param_floats;
         let mut gs = GpuScene {
             train: None,
-            render: Vec::new(),
+            render: None,
             kernels,
             density,
             color,
@@ -246,7 +247,7 @@ impl GpuScene {
         self.frames = frames;
         self.n_train = train.len() as u32;
         self.train = None;
-        self.render.clear();
+        self.render = None;
         Ok(())
     }
 
@@ -259,7 +260,7 @@ impl GpuScene {
         self.upload(self.ids.params, &params.iter().flat_map(|v| v.to_le_bytes()).collect::<Vec<u8>>())?;
         self.prior = airlight_prior;
         self.train = None;
-        self.render.clear();
+        self.render = None;
         self.clear_optimizer()
     }
 
@@ -283,7 +284,7 @@ impl GpuScene {
         self.config.field = field;
         self.layout = layout;
         self.train = None;
-        self.render.clear();
+        self.render = None;
         Ok(())
     }
 

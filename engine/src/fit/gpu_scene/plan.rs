@@ -167,7 +167,9 @@ impl GpuScene {
         Mlp::plan(&mut plan, "density", &layout.density, n as u32, GradReduce::Partials)?;
         Mlp::plan(&mut plan, "color", &layout.color, n as u32, GradReduce::Partials)?;
         let readback = r * RAY_OUT as u64 * F32 + optim_schedule::STATE_BYTES;
-        plan.add("staging", readback.max(4 << 20), BufferKind::Staging)?;
+        // Readback, then (256-aligned) the render parameters and the new camera's words.
+        let render_region = 256 + 256 + k_rays::CAM as u64 * F32;
+        plan.add("staging", (readback.div_ceil(256) * 256 + render_region).max(4 << 20), BufferKind::Staging)?;
         Ok((plan, layout))
     }
 }

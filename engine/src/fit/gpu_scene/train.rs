@@ -29,7 +29,14 @@ impl GpuScene {
         }
     }
 
-    pub(super) fn record_forward(&self, rec: &mut Recorder<'_>, head: &BoundKernel, fog_scale: f32) -> Result<()> {
+    /// The field forward and render_loss for a batch; `fog_scale` None takes the fog scale from
+    /// the render parameters (one render program serves every scale).
+    pub(super) fn record_forward(
+        &self,
+        rec: &mut Recorder<'_>,
+        head: &BoundKernel,
+        fog_scale: Option<f32>,
+    ) -> Result<()> {
         let (r, s) = (self.config.rays_per_step, self.config.samples_per_ray);
         let n = r * s;
         let g = |wg| [kernels::groups_for(n, wg), 1, 1];
@@ -52,9 +59,10 @@ impl GpuScene {
             d_stride,
             c_stride,
             medium_offset: self.layout.medium_offset,
-            fog_scale,
+            fog_scale: fog_scale.unwrap_or(1.0),
             grid_offset: self.layout.medium_grid_offset,
             grid: self.layout.config.medium_grid,
+            fog_from_render_params: u32::from(fog_scale.is_none()),
         };
         rec.dispatch(head, push.bytes(), g(k_head::WG))?;
         let rl = k_rl::Push::new(r, 1.0 / r as f32, &self.config.loss, self.airlight_prior());
@@ -70,7 +78,7 @@ impl GpuScene {
             self.sampler_push(self.config.seed as u32).bytes(),
             [kernels::groups_for(r, k_rays::WG), 1, 1],
         )?;
-        self.record_forward(rec, &self.kernels.head, 1.0)?;
+        self.record_forward(rec, &self.kernels.head, Some(1.0))?;
         let d_stride = self.layout.density.shape.out_padded();
         let c_stride = self.layout.color.shape.out_padded();
         let push = k_headb::Push {
