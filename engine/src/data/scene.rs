@@ -65,6 +65,53 @@ pub struct Scene {
     pub inputs: Vec<std::path::PathBuf>,
 }
 
+/// Where the scene sits for the sampler: contraction centre and radius, sample range.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Normalization {
+    /// Contraction centre (scene units).
+    pub centre: [f64; 3],
+    /// Inner radius: linear sampling and encoding inside, contracted outside.
+    pub radius: f64,
+    /// First sample distance.
+    pub near: f64,
+    /// Last sample distance; the medium continues analytically beyond.
+    pub far: f64,
+}
+
+impl Normalization {
+    /// From the camera path and the depth maps: centre = mean camera position; radius = the
+    /// path's half extent plus the median measured ray distance; without depth, three times the
+    /// path's half extent (scenes in arbitrary units, e.g. COLMAP's, then still get a radius of
+    /// their own scale). near = 1% of the radius, far = 20 radii.
+    pub fn of(scene: &Scene) -> Normalization {
+        let n = scene.frames.len().max(1) as f64;
+        let mut centre = [0.0; 3];
+        for f in &scene.frames {
+            for (a, c) in centre.iter_mut().enumerate() {
+                *c += f.pose[a][3] / n;
+            }
+        }
+        let spread = scene
+            .frames
+            .iter()
+            .map(|f| (0..3).map(|a| (f.pose[a][3] - centre[a]).powi(2)).sum::<f64>().sqrt())
+            .fold(0.0, f64::max);
+        let mut depths: Vec<f64> = scene
+            .frames
+            .iter()
+            .filter_map(|f| f.depth.as_ref())
+            .flatten()
+            .filter(|d| d.is_finite() && **d > 0.0)
+            .map(|&d| f64::from(d))
+            .collect();
+        // Without depth, twice the path's half extent; a single camera (or cameras at one
+        // spot) gives no scale at all: one unit.
+        let median = crate::stats::median(&mut depths).unwrap_or(if spread > 0.0 { 2.0 * spread } else { 1.0 });
+        let radius = (spread + median).max(1e-3);
+        Normalization { centre, radius, near: 0.01 * radius, far: 20.0 * radius }
+    }
+}
+
 /// The accepted range of `depth_unit_scale_factor` (scene units per depth-PNG step): from a
 /// nanometre to a kilometre per step keeps every 16-bit value finite and non-zero in f32.
 pub const DEPTH_UNIT_SCALE_RANGE: std::ops::RangeInclusive<f64> = 1e-9..=1e3;

@@ -8,8 +8,8 @@ use crate::data::scene::{Scene, Split};
 use crate::dehaze;
 use crate::error::Result;
 use crate::gpu::Context;
-use crate::model::field_layout::MEDIUM_FLOATS;
-use crate::model::{FieldLayout, MediumKind};
+pub use crate::model::medium::{field_initial_grid, readout as fog_estimate, FogEstimate};
+use crate::model::{medium, FieldLayout, MediumKind};
 use crate::rng::Lcg;
 use crate::stats::median;
 use serde::Serialize;
@@ -40,20 +40,6 @@ pub enum Control {
     Continue,
     /// Stop after this submit.
     Cancel,
-}
-
-/// The fitted fog, in the input's units and colour encoding.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct FogEstimate {
-    /// Medium model.
-    pub medium: MediumKind,
-    /// Extinction, 1 / scene unit (1/m for metric poses); for the `field` medium, its value at
-    /// the scene centre.
-    pub sigma_p: f64,
-    /// Airlight in the input images' encoding.
-    pub airlight: [f64; 3],
-    /// Meteorological visibility 3 / sigma_p (scene units); infinite without fog.
-    pub visibility: f64,
 }
 
 /// How the loop ended.
@@ -217,11 +203,6 @@ pub fn multiview_estimates(
     estimates
 }
 
-fn logit(p: f64) -> f64 {
-    let p = p.clamp(1e-4, 1.0 - 1e-4);
-    (p / (1.0 - p)).ln()
-}
-
 /// Initial parameters: grid entries uniform in +-1e-4 (instant-ngp), MLP weights He-uniform,
 /// biases 0, medium sigma_p and airlight from the data, background = airlight.
 pub fn initial_params(layout: &FieldLayout, seed: u64, sigma_p: f64, airlight: [f64; 3]) -> Vec<f32> {
@@ -240,69 +221,8 @@ pub fn initial_params(layout: &FieldLayout, seed: u64, sigma_p: f64, airlight: [
             }
         }
     }
-    let m = layout.medium_offset as usize;
-    p[m] = sigma_p.max(1e-8).ln() as f32;
-    if layout.config.medium == MediumKind::Field {
-        let g = layout.medium_grid_offset as usize;
-        for v in &mut p[g..g + layout.config.medium_grid.pow(3) as usize] {
-            *v = sigma_p.max(1e-8).ln() as f32;
-        }
-    }
-    for c in 0..3 {
-        p[m + 1 + c] = logit(airlight[c]) as f32;
-        p[m + 4 + c] = logit(airlight[c]) as f32;
-    }
-    const { assert!(MEDIUM_FLOATS >= 7) };
+    medium::start(layout, &mut p, sigma_p, airlight);
     p
-}
-
-/// Initial sigma_p of every vertex of the `field` medium grid: the median of the multi-view
-/// estimates whose path midpoint (contracted like the samples) is nearest to that vertex, where
-/// at least 20 fall there; `fallback` (the global estimate) elsewhere.
-pub fn field_initial_grid(
-    estimates: &[(f64, [f64; 3])],
-    norm: &super::Normalization,
-    grid: u32,
-    fallback: f64,
-) -> Vec<f64> {
-    let n = grid as usize;
-    let mut buckets: Vec<Vec<f64>> = vec![Vec::new(); n * n * n];
-    for (s, mid) in estimates {
-        let u = crate::reference::field::contract(*mid, norm.centre, norm.radius);
-        let v = u.map(|x| ((x.clamp(0.0, 1.0) * (n - 1) as f64).round() as usize).min(n - 1));
-        buckets[v[0] + v[1] * n + v[2] * n * n].push(*s);
-    }
-    buckets
-        .into_iter()
-        .map(|mut b| if b.len() < 20 { fallback } else { median(&mut b).map_or(fallback, |s| s.max(1e-6)) })
-        .collect()
-}
-
-/// Reads the fog estimate from fitted parameters.
-pub fn fog_estimate(layout: &FieldLayout, params: &[f32], color_space: ColorSpace) -> FogEstimate {
-    let m = layout.medium_offset as usize;
-    let sig = |x: f32| 1.0 / (1.0 + (-f64::from(x)).exp());
-    let medium = layout.config.medium;
-    let mut airlight = [sig(params[m + 1]), sig(params[m + 2]), sig(params[m + 3])];
-    let sigma_p = match medium {
-        MediumKind::None => 0.0,
-        MediumKind::Homogeneous => f64::from(params[m]).exp(),
-        // Spatially varying: the values at the centre of the scene (the cameras' mean position).
-        MediumKind::Field => {
-            use crate::model::field_layout::MEDIUM_GRID_PLANES;
-            let g = layout.medium_grid_offset as usize;
-            let n = layout.config.medium_grid as usize;
-            let planes = MEDIUM_GRID_PLANES as usize * n * n * n;
-            let values: Vec<f64> = params[g..g + planes].iter().map(|&v| f64::from(v)).collect();
-            let logits = [1, 2, 3].map(|c| f64::from(params[m + c]));
-            airlight = crate::reference::field::medium_airlight(layout.config.medium_grid, &values, logits, [0.5; 3]);
-            crate::reference::field::medium_log_sigma(layout.config.medium_grid, &values, [0.5; 3]).exp()
-        }
-    };
-    if color_space == ColorSpace::Linear {
-        airlight = airlight.map(linear_to_srgb);
-    }
-    FogEstimate { medium, sigma_p, airlight, visibility: if sigma_p > 0.0 { 3.0 / sigma_p } else { f64::INFINITY } }
 }
 
 /// Fits `scene` with the configured medium, steps and time limit, through a [`super::Session`]
@@ -428,11 +348,8 @@ pub fn start_from_priors(gpu: &mut GpuScene, priors: &Priors) -> Result<Initiali
     };
     let mut params = initial_params(&layout, config.seed, sigma_init, a_space);
     if layout.config.medium == MediumKind::Field {
-        let grid = field_initial_grid(&priors.estimates, &priors.norm, layout.config.medium_grid, sigma_init);
-        let g = layout.medium_grid_offset as usize;
-        for (v, s) in params[g..g + grid.len()].iter_mut().zip(&grid) {
-            *v = s.max(1e-8).ln() as f32;
-        }
+        let grid = medium::field_initial_grid(&priors.estimates, &priors.norm, layout.config.medium_grid, sigma_init);
+        medium::start_grid(&layout, &mut params, &grid);
     }
     gpu.set_params(&params, a_space)?;
     Ok(Initialisation {

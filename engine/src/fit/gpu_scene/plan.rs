@@ -13,55 +13,7 @@ use crate::kernels::{self, field_head_backward as k_headb, optim_schedule, sampl
 use crate::model::FieldLayout;
 use crate::network::{AdamBuffers, Mlp};
 
-/// Where the scene sits for the sampler: contraction centre and radius, sample range.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct Normalization {
-    /// Contraction centre (scene units).
-    pub centre: [f64; 3],
-    /// Inner radius: linear sampling and encoding inside, contracted outside.
-    pub radius: f64,
-    /// First sample distance.
-    pub near: f64,
-    /// Last sample distance; the medium continues analytically beyond.
-    pub far: f64,
-}
-
-impl Normalization {
-    /// From the camera path and the depth maps: centre = mean camera position; radius = the
-    /// path's half extent plus the median measured ray distance; without depth, three times the
-    /// path's half extent (scenes in arbitrary units, e.g. COLMAP's, then still get a radius of
-    /// their own scale). near = 1% of the radius, far = 20 radii.
-    pub fn of(scene: &Scene) -> Normalization {
-        let n = scene.frames.len().max(1) as f64;
-        let mut centre = [0.0; 3];
-        for f in &scene.frames {
-            for (a, c) in centre.iter_mut().enumerate() {
-                *c += f.pose[a][3] / n;
-            }
-        }
-        let spread = scene
-            .frames
-            .iter()
-            .map(|f| (0..3).map(|a| (f.pose[a][3] - centre[a]).powi(2)).sum::<f64>().sqrt())
-            .fold(0.0, f64::max);
-        let mut depths: Vec<f32> =
-            scene.frames.iter().filter_map(|f| f.depth.as_ref()).flatten().copied().filter(|d| *d > 0.0).collect();
-        let median = if depths.is_empty() {
-            // A single camera (or cameras at one spot) gives no scale at all: one unit.
-            if spread > 0.0 {
-                2.0 * spread
-            } else {
-                1.0
-            }
-        } else {
-            let k = depths.len() / 2;
-            depths.select_nth_unstable_by(k, f32::total_cmp);
-            f64::from(depths[k])
-        };
-        let radius = (spread + median).max(1e-3);
-        Normalization { centre, radius, near: 0.01 * radius, far: 20.0 * radius }
-    }
-}
+pub use crate::data::scene::Normalization;
 
 /// How many frames and pixels a scene's buffers hold: the fixed size a scene is created with.
 /// One camera slot more than `frames` is reserved for rendering new poses.
