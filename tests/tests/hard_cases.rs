@@ -1,16 +1,18 @@
-//! Fits on hard inputs, asserting finite results and the right limits: extreme fog (far
-//! objects invisible: low transmission reported, the dehazed frame falls back on the fitted
-//! scene there), saturated and black pixels, depth with holes and non-finite values (masked),
+//! Fits on hard inputs, asserting finite results, a quality floor and the right limits: extreme
+//! fog (far objects invisible: low transmission reported; that its far field dehazes no worse
+//! than the input is a known failure, ignored with its reason), saturated and black pixels, depth with holes and non-finite values (masked),
 //! non-finite pixels (an error naming the frame), a single frame, duplicated frames, scenes in
 //! millimetres and in kilometres (the fog comes back in the input's units), and a learning rate
 //! high enough to diverge (non-finite steps skipped and counted, parameters never poisoned).
 
+use scatternerf::data::image::RgbImage;
 use scatternerf::data::synthetic::{self, FogModel, SyntheticConfig};
 use scatternerf::data::{Scene, Split};
 use scatternerf::fit::gpu_scene::Capacity;
 use scatternerf::fit::run::{initialise, train};
 use scatternerf::fit::{fit, fog_estimate, Control, FitConfig, GpuScene};
 use scatternerf::gpu::ContextOptions;
+use scatternerf::metrics::psnr;
 use scatternerf::render::{dehaze_observed, render_frame, OBSERVATION_TAU};
 use scatternerf::testing;
 
@@ -22,7 +24,16 @@ fn street(fog: FogModel) -> Scene {
     synthetic::generate(&SyntheticConfig { width: 48, height: 32, frames: 6, fog, ..Default::default() })
 }
 
-/// Fits and checks that everything the fit produced is finite; returns the fitted sigma_p.
+/// The mean colour of `img` everywhere: the best a fit that learned nothing could render.
+fn flat(img: &RgbImage) -> RgbImage {
+    let n = img.pixels() as f32;
+    let mean = [0, 1, 2].map(|c| img.data.iter().skip(c).step_by(3).sum::<f32>() / n);
+    RgbImage { width: img.width, height: img.height, data: (0..img.data.len()).map(|i| mean[i % 3]).collect() }
+}
+
+/// Fits and checks that everything the fit produced is finite and that it learned the frames:
+/// the foggy re-render of the first frames beats their flat mean colour by 2 dB (37% less
+/// squared error). Returns the fitted sigma_p.
 fn fit_finite(scene: &Scene, config: &FitConfig) -> f64 {
     let ctx = testing::context(ContextOptions::default()).expect("checked by the caller");
     let fitted = fit(&ctx, scene, config, &mut |p| {
@@ -37,6 +48,12 @@ fn fit_finite(scene: &Scene, config: &FitConfig) -> f64 {
         let r = render_frame(&mut gpu, f, i, 1.0).unwrap();
         assert!(r.foggy.is_finite() && r.dehazed.is_finite(), "frame {i}: non-finite render");
         assert!(r.depth.iter().chain(&r.transmission).all(|v| v.is_finite()), "frame {i}: depth or transmission");
+        let (fitted, constant) = (psnr(&r.foggy, &f.image), psnr(&flat(&f.image), &f.image));
+        eprintln!("frame {i}: foggy re-render {fitted:.2} dB, flat mean colour {constant:.2} dB");
+        assert!(
+            fitted > constant + 2.0,
+            "frame {i}: the fit ({fitted:.2} dB) did not learn the frame (flat {constant:.2} dB)"
+        );
     }
     let sigma = fog_estimate(&gpu.layout, &params, config.color_space).sigma_p;
     drop(gpu);
@@ -45,7 +62,7 @@ fn fit_finite(scene: &Scene, config: &FitConfig) -> f64 {
 }
 
 #[test]
-fn extreme_fog_reports_low_transmission_and_claims_no_far_detail() {
+fn extreme_fog_reports_low_transmission_beyond_the_visibility() {
     let Some(ctx) = testing::context(ContextOptions::default()) else { return };
     let scene = street(FogModel::Homogeneous { sigma_p: 0.3 });
     let config = quick(150);
@@ -61,22 +78,57 @@ fn extreme_fog_reports_low_transmission_and_claims_no_far_detail() {
     let t_far = far.iter().map(|&i| f64::from(r.transmission[i])).sum::<f64>() / far.len() as f64;
     eprintln!("extreme fog: sigma_p {:.3} (truth 0.3), mean transmission beyond 30 m {t_far:.4}", fog.sigma_p);
     assert!(t_far < 0.05, "transmission beyond 30 m is {t_far}: the fog there must be reported as opaque");
-    // Where the fog passes under 1% of the light the dehazed frame is the fitted scene's own
-    // render (the observation gets weight <= 1%), not detail amplified out of the fog.
+    // The dehazed far field is never worse than the unprocessed input there. (It was once
+    // claimed to be the fitted render alone below 1% transmission; no far pixel is reported
+    // that opaque, as the fitted surfaces there sit nearer than the truth, so that claim was
+    // vacuous: it is measured and printed instead.)
     let d = dehaze_observed(&f.image, &r, fog.airlight, config.color_space, OBSERVATION_TAU);
-    for &i in far.iter().filter(|&&i| r.transmission[i] < 0.01) {
-        for c in 0..3 {
-            let (a, b) = (d.data[i * 3 + c], r.dehazed.data[i * 3 + c]);
-            assert!((a - b).abs() < 0.02, "pixel {i}: dehazed {a} vs the fitted render {b}");
-        }
-    }
+    let clear = f.clear.as_ref().unwrap();
+    let mse = |img: &RgbImage| {
+        far.iter()
+            .map(|&i| (0..3).map(|c| (img.data[i * 3 + c] - clear.data[i * 3 + c]).powi(2)).sum::<f32>())
+            .sum::<f32>()
+            / (3 * far.len()) as f32
+    };
+    let (d_mse, r_mse, in_mse) = (mse(&d), mse(&r.dehazed), mse(&f.image));
+    let hidden = far.iter().filter(|&&i| r.transmission[i] < 0.01).count();
+    eprintln!(
+        "extreme fog: {hidden} of {} far pixels below 1% transmission; far MSE vs clear: dehazed {d_mse:.5}, fitted render {r_mse:.5}, input {in_mse:.5}",
+        far.len()
+    );
     assert!(d.is_finite() && r.foggy.is_finite());
     drop(gpu);
     testing::assert_no_validation_messages(&ctx);
 }
 
+/// Known failure, measured 2026-12-16 (issue 11): in extreme fog the far field dehazed through
+/// the fitted fog (MSE 0.196 against the clear frame beyond 30 m) and the fitted clear render
+/// (0.183) are both worse than the unprocessed input (0.129). Run with `--ignored`.
 #[test]
-fn saturated_and_black_pixels_fit_finitely() {
+#[ignore = "known failure (issue 11): dehazing is worse than the input in the far field of extreme fog"]
+fn extreme_fog_far_field_dehazes_no_worse_than_the_input() {
+    let Some(ctx) = testing::context(ContextOptions::default()) else { return };
+    let scene = street(FogModel::Homogeneous { sigma_p: 0.3 });
+    let config = quick(150);
+    let fitted = fit(&ctx, &scene, &config, &mut |_| Control::Continue).unwrap();
+    let mut gpu = fitted.gpu;
+    let params = gpu.params().unwrap();
+    let fog = fog_estimate(&gpu.layout, &params, config.color_space);
+    let f = &scene.frames[0];
+    let r = render_frame(&mut gpu, f, 0, 1.0).unwrap();
+    let (truth, clear) = (f.depth.as_ref().unwrap(), f.clear.as_ref().unwrap());
+    let far: Vec<usize> = (0..truth.len()).filter(|&i| truth[i] > 30.0).collect();
+    let d = dehaze_observed(&f.image, &r, fog.airlight, config.color_space, OBSERVATION_TAU);
+    let mse = |img: &RgbImage| {
+        far.iter()
+            .map(|&i| (0..3).map(|c| (img.data[i * 3 + c] - clear.data[i * 3 + c]).powi(2)).sum::<f32>())
+            .sum::<f32>()
+    };
+    assert!(mse(&d) <= mse(&f.image), "dehazed {} vs input {}", mse(&d), mse(&f.image));
+}
+
+#[test]
+fn saturated_and_black_pixels_fit_finitely_and_learn_the_frames() {
     if testing::context(ContextOptions::default()).is_none() {
         return;
     }
@@ -120,7 +172,7 @@ fn non_finite_pixels_are_an_error_naming_the_frame() {
 }
 
 #[test]
-fn a_single_frame_and_duplicated_frames_fit_finitely() {
+fn a_single_frame_and_duplicated_frames_fit_finitely_and_learn_the_frames() {
     if testing::context(ContextOptions::default()).is_none() {
         return;
     }
