@@ -1,0 +1,120 @@
+//! The engine's one fitting session, as the command line, the C ABI and the bench use it: the
+//! `auto` medium on ground fog (the field model, chosen and fitted), cleared sampling end to
+//! end, a fit continued across calls, and the call-order errors.
+
+use scatternerf::data::synthetic::{self, FogModel, SyntheticConfig};
+use scatternerf::data::{Scene, Split};
+use scatternerf::fit::{BudgetPolicy, Control, FitConfig, Medium, Session, Target};
+use scatternerf::gpu::ContextOptions;
+use scatternerf::metrics::psnr;
+use scatternerf::model::MediumKind;
+use scatternerf::render::{dehaze_observed, OBSERVATION_TAU};
+use scatternerf::testing;
+use scatternerf::Error;
+
+fn scene(fog: FogModel) -> Scene {
+    synthetic::generate(&SyntheticConfig { width: 64, height: 40, frames: 8, fog, ..Default::default() })
+}
+
+/// Mean PSNR against the clear frames of the held-out frames dehazed through the fitted fog,
+/// and of the foggy input.
+fn dehazed_and_input(s: &mut Session) -> (f64, f64) {
+    let fog = s.fog().unwrap();
+    let test: Vec<usize> = (0..s.scene().frames.len()).filter(|&i| s.scene().frames[i].split == Split::Test).collect();
+    assert!(!test.is_empty());
+    let (mut d, mut input) = (0.0, 0.0);
+    for &i in &test {
+        let r = s.render_frame(i, 1.0).unwrap();
+        let f = &s.scene().frames[i];
+        let clear = f.clear.as_ref().unwrap();
+        d += psnr(&dehaze_observed(&f.image, &r, fog.airlight, s.config().color_space, OBSERVATION_TAU), clear);
+        input += psnr(&f.image, clear);
+    }
+    (d / test.len() as f64, input / test.len() as f64)
+}
+
+#[test]
+fn auto_chooses_and_fits_the_field_medium_on_ground_fog() {
+    let Some(ctx) = testing::context(ContextOptions::default()) else { return };
+    let fog = FogModel::Height { sigma_p: 0.15, height_scale: 3.0 };
+    let config = scatternerf_tests::short_fit(200, 3, 32, 32);
+    let mut s = Session::from_scene(&ctx, scene(fog), &config, Medium::Auto, BudgetPolicy::Exact).unwrap();
+    let end = s.fit(Some(200), 0.0, &mut |_| Control::Continue).unwrap();
+    assert_eq!(end.last.step, 200);
+    assert_eq!(s.config().field.medium, MediumKind::Field, "{}", s.medium_reason());
+    assert!(s.medium_reason().contains("spatially varying"), "{}", s.medium_reason());
+    let (dehazed, input) = dehazed_and_input(&mut s);
+    eprintln!("ground fog, field medium: dehazed {dehazed:.2} dB vs input {input:.2} dB");
+    assert!(dehazed > input + 1.0, "dehazed {dehazed:.2} dB vs input {input:.2} dB");
+    drop(s);
+    testing::assert_no_validation_messages(&ctx);
+}
+
+#[test]
+fn cleared_sampling_fits_and_dehazes_end_to_end() {
+    let Some(ctx) = testing::context(ContextOptions::default()) else { return };
+    let config =
+        FitConfig { cleared_sampling: true, occupancy_warmup: 50, ..scatternerf_tests::short_fit(200, 4, 32, 32) };
+    let fixed = Medium::Fixed(MediumKind::Homogeneous);
+    let mut s =
+        Session::from_scene(&ctx, scene(FogModel::Homogeneous { sigma_p: 0.04 }), &config, fixed, BudgetPolicy::Exact)
+            .unwrap();
+    s.fit(Some(200), 0.0, &mut |_| Control::Continue).unwrap();
+    let (dehazed, input) = dehazed_and_input(&mut s);
+    let occupancy = s.gpu().snapshot().unwrap().occupancy;
+    eprintln!("cleared sampling: dehazed {dehazed:.2} dB vs input {input:.2} dB");
+    assert!(occupancy.iter().any(|&v| v > 0.0), "the occupancy grid was never filled");
+    assert!(dehazed > input + 1.0, "dehazed {dehazed:.2} dB vs input {input:.2} dB");
+    drop(s);
+    testing::assert_no_validation_messages(&ctx);
+}
+
+#[test]
+fn a_fit_continues_from_where_it_stopped_and_call_order_mistakes_are_state_errors() {
+    let Some(ctx) = testing::context(ContextOptions::default()) else { return };
+    let config = scatternerf_tests::short_fit(100, 5, 16, 16);
+    let street = scene(FogModel::Homogeneous { sigma_p: 0.04 });
+    let fixed = Medium::Fixed(MediumKind::Homogeneous);
+    let mut s = Session::from_scene(&ctx, street.clone(), &config, fixed, BudgetPolicy::Exact).unwrap();
+    let f = &street.frames[0];
+    let mut sink = |_| {};
+    let e = s.render(Target::Frame(0), 1.0, &mut sink).unwrap_err();
+    assert!(matches!(e, Error::State(_)), "render before a fit: {e}");
+    assert!(matches!(s.fog().unwrap_err(), Error::State(_)));
+    assert!(matches!(s.save().unwrap_err(), Error::State(_)));
+    let first = s.fit(Some(60), 0.0, &mut |_| Control::Continue).unwrap();
+    // The second call starts from the first one's state: its first submit's loss is close to
+    // the last one before (a restart from scratch would begin near the initial loss).
+    let mut losses = Vec::new();
+    let second = s
+        .fit(Some(40), 0.0, &mut |p| {
+            losses.push(p.loss);
+            Control::Continue
+        })
+        .unwrap();
+    assert_eq!((first.last.step, second.last.step), (60, 100));
+    eprintln!("last loss {} of the first call, first loss {} of the second", first.last.loss, losses[0]);
+    assert!(losses[0] < 2.0 * first.last.loss, "{} after {}", losses[0], first.last.loss);
+    // New frames make the next fit prepare again (medium choice, priors, parameters).
+    let mut more =
+        Session::create(&ctx, scatternerf::fit::gpu_scene::Capacity::of(&street), &config, fixed, BudgetPolicy::Exact)
+            .unwrap();
+    let e = more.fit(Some(10), 0.0, &mut |_| Control::Continue).unwrap_err();
+    assert!(matches!(e, Error::Data { .. }), "a fit without frames: {e}");
+    for fr in &street.frames {
+        more.add_frame(fr.clone()).unwrap();
+    }
+    let e = more.add_frame(f.clone()).unwrap_err();
+    assert!(e.to_string().contains("full"), "{e}");
+    more.fit(Some(10), 0.0, &mut |_| Control::Continue).unwrap();
+    // A loaded scene renders but takes no frames and no fit.
+    let saved = s.save().unwrap();
+    let mut loaded = Session::load(&ctx, &saved, &[]).unwrap();
+    assert!(matches!(loaded.add_frame(f.clone()).unwrap_err(), Error::State(_)));
+    assert!(matches!(loaded.fit(Some(1), 0.0, &mut |_| Control::Continue).unwrap_err(), Error::State(_)));
+    let mut n = 0;
+    loaded.render(Target::Camera(&f.intrinsics, &f.pose), 1.0, &mut |_| n += 1).unwrap();
+    assert_eq!(n, f.image.pixels());
+    drop((s, more, loaded));
+    testing::assert_no_validation_messages(&ctx);
+}
