@@ -38,6 +38,18 @@ pub fn assert_no_validation_messages(ctx: &Context) {
     );
 }
 
+/// CRC-32 as PNG chunks carry it (of a chunk's type and data): for tests that forge headers.
+pub fn png_crc32(bytes: &[u8]) -> u32 {
+    let mut c = 0xffff_ffffu32;
+    for &b in bytes {
+        c ^= u32::from(b);
+        for _ in 0..8 {
+            c = if c & 1 != 0 { 0xedb8_8320 ^ (c >> 1) } else { c >> 1 };
+        }
+    }
+    !c
+}
+
 /// Largest absolute value (for scale-aware tolerances).
 pub fn max_abs(v: &[f64]) -> f64 {
     v.iter().fold(0.0, |m, x| m.max(x.abs()))

@@ -155,17 +155,6 @@ fn mutate_bytes(rng: &mut Rng, b: &[u8]) -> Vec<u8> {
     v
 }
 
-fn crc32(bytes: &[u8]) -> u32 {
-    let mut c = 0xffff_ffffu32;
-    for &b in bytes {
-        c ^= u32::from(b);
-        for _ in 0..8 {
-            c = if c & 1 != 0 { 0xedb8_8320 ^ (c >> 1) } else { c >> 1 };
-        }
-    }
-    !c
-}
-
 /// A PNG whose IHDR declares another size (checksum recomputed, so the decoder believes it).
 fn forge_png_size(png: &[u8], w: u32, h: u32) -> Vec<u8> {
     let mut v = png.to_vec();
@@ -174,7 +163,7 @@ fn forge_png_size(png: &[u8], w: u32, h: u32) -> Vec<u8> {
     }
     v[16..20].copy_from_slice(&w.to_be_bytes());
     v[20..24].copy_from_slice(&h.to_be_bytes());
-    let crc = crc32(&v[12..29]);
+    let crc = scatternerf::testing::png_crc32(&v[12..29]);
     v[29..33].copy_from_slice(&crc.to_be_bytes());
     v
 }

@@ -153,18 +153,6 @@ fn bad_inputs_are_clear_errors_naming_file_and_field() {
     assert!(e.contains("nowhere") && e.contains("not found"), "{e}");
 }
 
-/// CRC-32 (PNG's) of a chunk's type and data.
-fn crc32(bytes: &[u8]) -> u32 {
-    let mut c = 0xffff_ffffu32;
-    for &b in bytes {
-        c ^= u32::from(b);
-        for _ in 0..8 {
-            c = if c & 1 != 0 { 0xedb8_8320 ^ (c >> 1) } else { c >> 1 };
-        }
-    }
-    !c
-}
-
 /// A PNG of a few dozen bytes whose header declares `w` x `h` (a decompression bomb's shape:
 /// its IDAT is a stub, so only a decoder that trusts the header before checking it allocates).
 fn png_declaring(w: u32, h: u32) -> Vec<u8> {
@@ -174,7 +162,7 @@ fn png_declaring(w: u32, h: u32) -> Vec<u8> {
         let mut body = kind.to_vec();
         body.extend_from_slice(data);
         out.extend_from_slice(&body);
-        out.extend_from_slice(&crc32(&body).to_be_bytes());
+        out.extend_from_slice(&scatternerf::testing::png_crc32(&body).to_be_bytes());
     };
     let mut ihdr = Vec::new();
     ihdr.extend_from_slice(&w.to_be_bytes());

@@ -1,12 +1,13 @@
-//! After creation, training allocates nothing: many steps (forward, backward, AdamW) per
-//! submit, submitted repeatedly, leave both the host heap (a counting global allocator) and
-//! the count of Vulkan objects and device allocations unchanged.
+//! After creation, the real fitting loop allocates nothing: once a session has fitted (its
+//! training programs are recorded), further fit calls create no Vulkan object, allocate no
+//! device memory and make no host allocation (a counting global allocator). Alone in its
+//! binary: the counters are process-wide.
 
-use scatternerf::gpu::{self, ContextOptions, Program};
-use scatternerf::kernels::mlp_weight_grad::GradReduce;
-use scatternerf::model::{Activation, MlpShape};
-use scatternerf::network::{AdamConfig, MlpPath};
-use scatternerf::testing::{self, Lcg, MlpFixture};
+use scatternerf::data::synthetic::{self, FogModel, SyntheticConfig};
+use scatternerf::fit::{BudgetPolicy, Control, FitConfig, Medium, Session};
+use scatternerf::gpu::{self, ContextOptions};
+use scatternerf::model::{FieldConfig, HashGridConfig, MediumKind};
+use scatternerf::testing;
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicU64, Ordering};
 
@@ -32,38 +33,46 @@ unsafe impl GlobalAlloc for Counting {
 }
 
 #[global_allocator]
-static ALLOC: Counting = Counting;
+static ALLOCATOR: Counting = Counting;
 
 #[test]
-fn training_steps_allocate_nothing_after_creation() {
+fn fitting_on_allocates_nothing_anywhere() {
     let Some(ctx) = testing::context(ContextOptions::default()) else { return };
-    let shape = MlpShape { n_in: 16, width: 32, hidden: 2, n_out: 4, output: Activation::Sigmoid };
-    for path in [MlpPath::PerLayer, MlpPath::Fused] {
-        let mut fx = MlpFixture::new(&ctx, shape, 512, GradReduce::Partials, AdamConfig::default()).unwrap();
-        fx.randomize_params(&mut Lcg(2)).unwrap();
-        fx.upload_input(&vec![0.5; 512 * 16]).unwrap();
-        fx.mlp.set_path(path);
-        const STEPS: usize = 10;
-        let mut prog = Program::record(&ctx, 64 * STEPS as u32, true, |r| {
-            for _ in 0..STEPS {
-                fx.mlp.record_forward(r, 512)?;
-                fx.mlp.record_backward(r, 512, false)?;
-                fx.adam.record_step(r)?;
-            }
-            Ok(())
+    let scene = synthetic::generate(&SyntheticConfig {
+        width: 32,
+        height: 20,
+        frames: 4,
+        fog: FogModel::Homogeneous { sigma_p: 0.04 },
+        ..Default::default()
+    });
+    let config = FitConfig {
+        field: FieldConfig {
+            grid: HashGridConfig { levels: 4, features: 2, log2_table: 12, base_resolution: 8, max_resolution: 64 },
+            width: 16,
+            ..Default::default()
+        },
+        rays_per_step: 128,
+        samples_per_ray: 16,
+        ..Default::default()
+    };
+    let fixed = Medium::Fixed(MediumKind::Homogeneous);
+    let mut s = Session::from_scene(&ctx, scene, &config, fixed, BudgetPolicy::Exact).unwrap();
+    s.fit(Some(10), 0.0, &mut |_| Control::Continue).unwrap();
+    let (objects, host) = (gpu::objects_created(), HOST_ALLOCS.load(Ordering::SeqCst));
+    let device = s.memory_plan().total_bytes();
+    let mut submits = 0;
+    // 23 steps: two full submits and three single steps (both programs run).
+    let end = s
+        .fit(Some(23), 0.0, &mut |_| {
+            submits += 1;
+            Control::Continue
         })
         .unwrap();
-        prog.run().unwrap();
-
-        let (host0, dev0) = (HOST_ALLOCS.load(Ordering::Relaxed), gpu::objects_created());
-        for _ in 0..5 {
-            prog.run().unwrap();
-        }
-        let (host1, dev1) = (HOST_ALLOCS.load(Ordering::Relaxed), gpu::objects_created());
-        assert_eq!(dev1, dev0, "{path:?}: Vulkan objects or device memory allocated while training");
-        assert_eq!(host1, host0, "{path:?}: host heap allocations while training");
-        let s = fx.download_state().unwrap();
-        assert_eq!(s.step as usize, 6 * STEPS, "{path:?}: every step applied");
-    }
+    let host_after = HOST_ALLOCS.load(Ordering::SeqCst);
+    assert_eq!((end.last.step, submits), (33, 5));
+    assert_eq!(gpu::objects_created(), objects, "Vulkan objects created while fitting");
+    assert_eq!(s.memory_plan().total_bytes(), device);
+    assert_eq!(host_after, host, "host allocations while fitting");
+    drop(s);
     testing::assert_no_validation_messages(&ctx);
 }

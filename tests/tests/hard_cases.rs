@@ -61,53 +61,18 @@ fn fit_finite(scene: &Scene, config: &FitConfig) -> f64 {
     sigma
 }
 
-#[test]
-fn extreme_fog_reports_low_transmission_beyond_the_visibility() {
-    let Some(ctx) = testing::context(ContextOptions::default()) else { return };
-    let scene = street(FogModel::Homogeneous { sigma_p: 0.3 });
-    let config = quick(150);
-    let fitted = fit(&ctx, &scene, &config, &mut |_| Control::Continue).unwrap();
-    let mut gpu = fitted.gpu;
-    let params = gpu.params().unwrap();
-    let fog = fog_estimate(&gpu.layout, &params, config.color_space);
-    let f = &scene.frames[0];
-    let r = render_frame(&mut gpu, f, 0, 1.0).unwrap();
-    let truth = f.depth.as_ref().unwrap();
-    let far: Vec<usize> = (0..truth.len()).filter(|&i| truth[i] > 30.0).collect();
-    assert!(!far.is_empty());
-    let t_far = far.iter().map(|&i| f64::from(r.transmission[i])).sum::<f64>() / far.len() as f64;
-    eprintln!("extreme fog: sigma_p {:.3} (truth 0.3), mean transmission beyond 30 m {t_far:.4}", fog.sigma_p);
-    assert!(t_far < 0.05, "transmission beyond 30 m is {t_far}: the fog there must be reported as opaque");
-    // The dehazed far field is never worse than the unprocessed input there. (It was once
-    // claimed to be the fitted render alone below 1% transmission; no far pixel is reported
-    // that opaque, as the fitted surfaces there sit nearer than the truth, so that claim was
-    // vacuous: it is measured and printed instead.)
-    let d = dehaze_observed(&f.image, &r, fog.airlight, config.color_space, OBSERVATION_TAU);
-    let clear = f.clear.as_ref().unwrap();
-    let mse = |img: &RgbImage| {
-        far.iter()
-            .map(|&i| (0..3).map(|c| (img.data[i * 3 + c] - clear.data[i * 3 + c]).powi(2)).sum::<f32>())
-            .sum::<f32>()
-            / (3 * far.len()) as f32
-    };
-    let (d_mse, r_mse, in_mse) = (mse(&d), mse(&r.dehazed), mse(&f.image));
-    let hidden = far.iter().filter(|&&i| r.transmission[i] < 0.01).count();
-    eprintln!(
-        "extreme fog: {hidden} of {} far pixels below 1% transmission; far MSE vs clear: dehazed {d_mse:.5}, fitted render {r_mse:.5}, input {in_mse:.5}",
-        far.len()
-    );
-    assert!(d.is_finite() && r.foggy.is_finite());
-    drop(gpu);
-    testing::assert_no_validation_messages(&ctx);
+/// Extreme fog (sigma_p 0.3, visibility 10 m) fitted for 150 steps, measured on frame 0's far
+/// field (beyond 30 m): mean reported transmission, and the squared error against the clear
+/// frame of the dehazed frame, the fitted clear render and the foggy input.
+struct FarField {
+    transmission: f64,
+    dehazed_mse: f32,
+    render_mse: f32,
+    input_mse: f32,
 }
 
-/// Known failure, measured 2026-12-16 (issue 11): in extreme fog the far field dehazed through
-/// the fitted fog (MSE 0.196 against the clear frame beyond 30 m) and the fitted clear render
-/// (0.183) are both worse than the unprocessed input (0.129). Run with `--ignored`.
-#[test]
-#[ignore = "known failure (issue 11): dehazing is worse than the input in the far field of extreme fog"]
-fn extreme_fog_far_field_dehazes_no_worse_than_the_input() {
-    let Some(ctx) = testing::context(ContextOptions::default()) else { return };
+fn extreme_fog_far_field() -> Option<FarField> {
+    let ctx = testing::context(ContextOptions::default())?;
     let scene = street(FogModel::Homogeneous { sigma_p: 0.3 });
     let config = quick(150);
     let fitted = fit(&ctx, &scene, &config, &mut |_| Control::Continue).unwrap();
@@ -118,13 +83,54 @@ fn extreme_fog_far_field_dehazes_no_worse_than_the_input() {
     let r = render_frame(&mut gpu, f, 0, 1.0).unwrap();
     let (truth, clear) = (f.depth.as_ref().unwrap(), f.clear.as_ref().unwrap());
     let far: Vec<usize> = (0..truth.len()).filter(|&i| truth[i] > 30.0).collect();
+    assert!(!far.is_empty());
     let d = dehaze_observed(&f.image, &r, fog.airlight, config.color_space, OBSERVATION_TAU);
+    assert!(d.is_finite() && r.foggy.is_finite());
     let mse = |img: &RgbImage| {
         far.iter()
             .map(|&i| (0..3).map(|c| (img.data[i * 3 + c] - clear.data[i * 3 + c]).powi(2)).sum::<f32>())
             .sum::<f32>()
+            / (3 * far.len()) as f32
     };
-    assert!(mse(&d) <= mse(&f.image), "dehazed {} vs input {}", mse(&d), mse(&f.image));
+    let out = FarField {
+        transmission: far.iter().map(|&i| f64::from(r.transmission[i])).sum::<f64>() / far.len() as f64,
+        dehazed_mse: mse(&d),
+        render_mse: mse(&r.dehazed),
+        input_mse: mse(&f.image),
+    };
+    let hidden = far.iter().filter(|&&i| r.transmission[i] < 0.01).count();
+    eprintln!(
+        "extreme fog: sigma_p {:.3} (truth 0.3); beyond 30 m: mean transmission {:.4}, {hidden} of {} pixels below 1%; MSE vs clear: dehazed {:.5}, fitted render {:.5}, input {:.5}",
+        fog.sigma_p,
+        out.transmission,
+        far.len(),
+        out.dehazed_mse,
+        out.render_mse,
+        out.input_mse
+    );
+    drop(gpu);
+    testing::assert_no_validation_messages(&ctx);
+    Some(out)
+}
+
+#[test]
+fn extreme_fog_reports_low_transmission_beyond_the_visibility() {
+    // (The dehazed far field was once claimed to be the fitted render alone below 1%
+    // transmission; no far pixel is reported that opaque, as the fitted surfaces there sit
+    // nearer than the truth, so that claim was vacuous. It is measured and printed instead.)
+    let Some(far) = extreme_fog_far_field() else { return };
+    let t = far.transmission;
+    assert!(t < 0.05, "transmission beyond 30 m is {t}: the fog there must be reported as opaque");
+}
+
+/// Known failure, measured 2026-12-16 (issue 11): in extreme fog the far field dehazed through
+/// the fitted fog (MSE 0.196 against the clear frame beyond 30 m) and the fitted clear render
+/// (0.183) are both worse than the unprocessed input (0.129). Run with `--ignored`.
+#[test]
+#[ignore = "known failure (issue 11): dehazing is worse than the input in the far field of extreme fog"]
+fn extreme_fog_far_field_dehazes_no_worse_than_the_input() {
+    let Some(far) = extreme_fog_far_field() else { return };
+    assert!(far.dehazed_mse <= far.input_mse, "dehazed {} vs input {}", far.dehazed_mse, far.input_mse);
 }
 
 #[test]
