@@ -8,7 +8,7 @@
 use scatternerf::data::camera::check_intrinsics;
 use scatternerf::data::files::safe_stem;
 use scatternerf::data::synthetic::{self, SyntheticConfig};
-use scatternerf::data::transforms::load;
+use scatternerf::data::transforms::{load, NUMBER_KEYS, STRING_KEYS};
 use scatternerf::fit::{FitConfig, Normalization, SavedCamera, SavedHeader, SavedScene, Snapshot};
 use scatternerf::model::HashGridConfig;
 use scatternerf::rng::Lcg;
@@ -91,38 +91,12 @@ fn hostile_values() -> Vec<Value> {
     ]
 }
 
-const TOP_KEYS: [&str; 16] = [
-    "fl_x",
-    "fl_y",
-    "cx",
-    "cy",
-    "w",
-    "h",
-    "camera_angle_x",
-    "camera_angle_y",
-    "k1",
-    "k2",
-    "p1",
-    "p2",
-    "camera_model",
-    "depth_unit_scale_factor",
-    "fog_ground_truth",
-    "frames",
-];
-
-const FRAME_KEYS: [&str; 11] = [
-    "file_path",
-    "transform_matrix",
-    "depth_file_path",
-    "clear_file_path",
-    "split",
-    "fl_x",
-    "cx",
-    "w",
-    "h",
-    "k1",
-    "p2",
-];
+/// Every key the loader reads, at the top level or in a frame.
+fn keys() -> Vec<&'static str> {
+    let mut k: Vec<&str> = NUMBER_KEYS.iter().chain(&STRING_KEYS).copied().collect();
+    k.extend(["fog_ground_truth", "frames", "transform_matrix"]);
+    k
+}
 
 /// Mutates raw bytes: flips, truncation, insertion, duplication of a span.
 fn mutate_bytes(rng: &mut Rng, b: &[u8]) -> Vec<u8> {
@@ -206,6 +180,7 @@ fn every_loader_survives_ten_thousand_mutations() {
     let (image, depth) = (std::fs::read(&image_path).unwrap(), std::fs::read(&depth_path).unwrap());
     let mut rng = Rng(Lcg(0xf022));
     let values = hostile_values();
+    let keys = keys();
     let mut counts = Vec::new();
 
     // transforms.json: hostile values at the keys the loader reads, deleted keys, raw bytes.
@@ -218,7 +193,7 @@ fn every_loader_survives_ten_thousand_mutations() {
             for _ in 0..1 + rng.below(3) {
                 let frames = v["frames"].as_array().map_or(0, |f| f.len());
                 let top = rng.below(2) == 0 || frames == 0;
-                let key = if top { *rng.pick(&TOP_KEYS) } else { *rng.pick(&FRAME_KEYS) };
+                let key = *rng.pick(&keys);
                 let target = if top {
                     &mut v
                 } else {

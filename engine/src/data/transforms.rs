@@ -56,7 +56,7 @@ struct TransformsFile {
 }
 
 /// Keys whose value must be a number (or null) wherever they appear.
-const NUMBER_KEYS: [&str; 13] = [
+pub const NUMBER_KEYS: [&str; 13] = [
     "fl_x",
     "fl_y",
     "cx",
@@ -73,7 +73,7 @@ const NUMBER_KEYS: [&str; 13] = [
 ];
 
 /// Keys whose value must be a string (or null) wherever they appear.
-const STRING_KEYS: [&str; 5] = ["camera_model", "file_path", "depth_file_path", "clear_file_path", "split"];
+pub const STRING_KEYS: [&str; 5] = ["camera_model", "file_path", "depth_file_path", "clear_file_path", "split"];
 
 /// Checks the JSON types of the keys this loader reads, so that a wrong type names its key
 /// (serde's own message gives only a line and column).
