@@ -81,7 +81,7 @@ pub use crate::rng::Lcg;
 use crate::gpu::{Arena, BufferId, BufferKind, MemoryPlan, Program};
 use crate::kernels::mlp_weight_grad::GradReduce;
 use crate::model::MlpShape;
-use crate::network::{Adam, AdamBuffers, AdamConfig, Mlp, MlpBuffers};
+use crate::network::{Adam, AdamBuffers, AdamConfig, Mlp};
 
 /// One MLP with its own arena, parameters, gradients and Adam state: the rig that the kernel
 /// tests and the micro-benchmark drive.
@@ -125,19 +125,10 @@ impl MlpFixture {
         let adam_v = plan.add("net.adam_v", pbytes, BufferKind::Storage)?;
         let norm = plan.add("optim.norm_partials", AdamBuffers::NORM_PARTIALS_BYTES, BufferKind::Storage)?;
         let state = plan.add("optim.state", crate::kernels::optim_schedule::STATE_BYTES, BufferKind::Storage)?;
-        Mlp::plan(&mut plan, "net", &layout, capacity, reduce)?;
+        let net = Mlp::plan(&mut plan, "net", &layout, capacity, reduce)?;
         let staging = plan.add("staging", 4 << 20, BufferKind::Staging)?;
         let arena = Arena::new(ctx, plan, 1 << 30)?;
-        let s = |name: &str| arena.id(name).map(|id| arena.slice(id));
-        let buffers = MlpBuffers {
-            input: s("net.input")?,
-            d_input: s("net.d_input")?,
-            acts: s("net.acts")?,
-            act_grads: s("net.act_grads")?,
-            params: arena.slice(params),
-            param_grads: arena.slice(grads),
-            partials: s("net.wgrad_partials")?,
-        };
+        let buffers = net.buffers(&arena, arena.slice(params), arena.slice(grads));
         let mlp = Mlp::new(ctx, layout.clone(), capacity, 0, reduce, buffers)?;
         let adam = Adam::new(
             ctx,

@@ -9,7 +9,7 @@
 //! Which path runs is measured on the device ([`Mlp::choose_path`]) unless forced.
 
 use crate::error::{Error, Result};
-use crate::gpu::{BoundKernel, BufferKind, BufferSlice, Context, MemoryPlan, Program, Recorder};
+use crate::gpu::{Arena, BoundKernel, BufferId, BufferKind, BufferSlice, Context, MemoryPlan, Program, Recorder};
 use crate::kernels::mlp_weight_grad::{self as wgrad, GradReduce};
 use crate::kernels::{
     self, mlp_fused_backward, mlp_fused_forward, mlp_layer_backward, mlp_layer_forward, reduce_partials, PushConstants,
@@ -50,6 +50,36 @@ pub struct PathMeasurement {
     pub fused_ms: Option<f64>,
     /// The path chosen.
     pub chosen: MlpPath,
+}
+
+/// The ids of the buffers [`Mlp::plan`] adds.
+#[derive(Debug, Clone, Copy)]
+pub struct MlpIds {
+    /// Input rows.
+    pub input: BufferId,
+    /// Input gradients.
+    pub d_input: BufferId,
+    /// Activations kept for backward.
+    pub acts: BufferId,
+    /// Activation gradients.
+    pub act_grads: BufferId,
+    /// Weight-gradient partial sums.
+    pub partials: BufferId,
+}
+
+impl MlpIds {
+    /// The network's buffers in `arena`, with the shared parameter and gradient slices.
+    pub fn buffers(&self, arena: &Arena, params: BufferSlice, param_grads: BufferSlice) -> MlpBuffers {
+        MlpBuffers {
+            input: arena.slice(self.input),
+            d_input: arena.slice(self.d_input),
+            acts: arena.slice(self.acts),
+            act_grads: arena.slice(self.act_grads),
+            params,
+            param_grads,
+            partials: arena.slice(self.partials),
+        }
+    }
 }
 
 /// Buffers one MLP works on. `params` and `param_grads` are the scene's flat buffers (the
@@ -110,26 +140,28 @@ impl Mlp {
     }
 
     /// Adds the network's own buffers (`{name}.input`, `.d_input`, `.acts`, `.act_grads`,
-    /// `.wgrad_partials`) to a plan.
+    /// `.wgrad_partials`) to a plan and returns their ids.
     pub fn plan(
         plan: &mut MemoryPlan,
         name: &str,
         layout: &MlpLayout,
         capacity: u32,
         reduce: GradReduce,
-    ) -> Result<()> {
+    ) -> Result<MlpIds> {
         let capacity = Self::round_capacity(capacity);
         let io = u64::from(capacity) * u64::from(layout.shape.in_padded()) * F32;
-        plan.add(format!("{name}.input"), io, BufferKind::Storage)?;
-        plan.add(format!("{name}.d_input"), io, BufferKind::Storage)?;
-        plan.add(format!("{name}.acts"), layout.act_floats(capacity) * F32, BufferKind::Storage)?;
-        plan.add(format!("{name}.act_grads"), layout.act_floats(capacity) * F32, BufferKind::Storage)?;
-        plan.add(
-            format!("{name}.wgrad_partials"),
-            Self::partials_bytes(layout, capacity, reduce).max(256),
-            BufferKind::Storage,
-        )?;
-        Ok(())
+        let acts = layout.act_floats(capacity) * F32;
+        Ok(MlpIds {
+            input: plan.add(format!("{name}.input"), io, BufferKind::Storage)?,
+            d_input: plan.add(format!("{name}.d_input"), io, BufferKind::Storage)?,
+            acts: plan.add(format!("{name}.acts"), acts, BufferKind::Storage)?,
+            act_grads: plan.add(format!("{name}.act_grads"), acts, BufferKind::Storage)?,
+            partials: plan.add(
+                format!("{name}.wgrad_partials"),
+                Self::partials_bytes(layout, capacity, reduce).max(256),
+                BufferKind::Storage,
+            )?,
+        })
     }
 
     /// Binds both paths. `capacity` is the largest row count any recorded pass will use;

@@ -5,4 +5,4 @@ mod adam;
 mod mlp;
 
 pub use adam::{Adam, AdamBuffers, AdamConfig};
-pub use mlp::{Mlp, MlpBuffers, MlpPath, PathChoice, PathMeasurement};
+pub use mlp::{Mlp, MlpBuffers, MlpIds, MlpPath, PathChoice, PathMeasurement};

@@ -14,36 +14,6 @@ use crate::model::{FieldLayout, MediumKind};
 use crate::network::Mlp;
 use std::sync::Arc;
 
-impl Ids {
-    /// The ids of the buffers [`super::GpuScene::plan_capacity`] names.
-    pub(super) fn of(arena: &Arena) -> Result<Ids> {
-        Ok(Ids {
-            cameras: arena.id("data.cameras")?,
-            pixels: arena.id("data.pixels")?,
-            depth: arena.id("data.depth")?,
-            train_frames: arena.id("data.train_frames")?,
-            samples: arena.id("batch.samples")?,
-            rays: arena.id("batch.rays")?,
-            positions: arena.id("batch.positions")?,
-            dirs: arena.id("batch.dirs")?,
-            sample_grads: arena.id("batch.sample_grads")?,
-            ray_out: arena.id("batch.ray_out")?,
-            ray_grads: arena.id("batch.ray_grads")?,
-            levels: arena.id("field.grid_levels")?,
-            params: arena.id("field.params")?,
-            grads: arena.id("field.grads")?,
-            adam_m: arena.id("field.adam_m")?,
-            adam_v: arena.id("field.adam_v")?,
-            norm_partials: arena.id("optim.norm_partials")?,
-            state: arena.id("optim.state")?,
-            head_partials: arena.id("field.head_partials")?,
-            render_params: arena.id("batch.render_params")?,
-            occupancy: arena.id("field.occupancy")?,
-            staging: arena.id("staging")?,
-        })
-    }
-}
-
 impl Kernels {
     /// Binds every kernel of the scene to its buffers (pipelines come from the context's cache).
     pub(super) fn bind(

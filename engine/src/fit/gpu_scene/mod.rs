@@ -20,7 +20,7 @@ use crate::gpu::{Arena, BoundKernel, BufferId, Context, Program};
 use crate::kernels::mlp_weight_grad::GradReduce;
 use crate::kernels::{hash_encode as k_enc, sample_rays as k_rays};
 use crate::model::FieldLayout;
-use crate::network::{Adam, AdamBuffers, Mlp, MlpBuffers};
+use crate::network::{Adam, AdamBuffers, Mlp, MlpIds};
 use std::sync::Arc;
 
 const F32: u64 = 4;
@@ -49,6 +49,8 @@ struct Ids {
     render_params: BufferId,
     occupancy: BufferId,
     staging: BufferId,
+    density: MlpIds,
+    color: MlpIds,
 }
 
 /// Everything of one scene on the GPU. Field order is drop order: programs and kernels first.
@@ -119,35 +121,27 @@ impl GpuScene {
     /// Allocates every buffer of a scene of `cap` and binds every kernel; no frames yet. Nothing
     /// is allocated on the device after this.
     pub fn create(ctx: &Arc<Context>, cap: Capacity, config: &FitConfig) -> Result<GpuScene> {
-        let (plan, layout) = Self::plan_capacity(cap, config)?;
+        let (plan, layout, ids) = Self::plan_with_ids(cap, config)?;
         let arena = Arena::new(ctx, plan, config.memory_budget)?;
-        let ids = Ids::of(&arena)?;
-
         let (r, s) = (config.rays_per_step, config.samples_per_ray);
         let n = r * s;
-        let sl = |id: BufferId| arena.slice(id);
-        let mlp_buffers = |name: &str| -> Result<MlpBuffers> {
-            let g = |k: &str| arena.id(&format!("{name}.{k}")).map(|i| arena.slice(i));
-            Ok(MlpBuffers {
-                input: g("input")?,
-                d_input: g("d_input")?,
-                acts: g("acts")?,
-                act_grads: g("act_grads")?,
-                params: sl(ids.params),
-                param_grads: sl(ids.grads),
-                partials: g("wgrad_partials")?,
-            })
-        };
+        let (params, grads) = (arena.slice(ids.params), arena.slice(ids.grads));
         let density = Mlp::new(
             ctx,
             layout.density.clone(),
             n,
             layout.density_offset,
             GradReduce::Partials,
-            mlp_buffers("density")?,
+            ids.density.buffers(&arena, params, grads),
         )?;
-        let color =
-            Mlp::new(ctx, layout.color.clone(), n, layout.color_offset, GradReduce::Partials, mlp_buffers("color")?)?;
+        let color = Mlp::new(
+            ctx,
+            layout.color.clone(),
+            n,
+            layout.color_offset,
+            GradReduce::Partials,
+            ids.color.buffers(&arena, params, grads),
+        )?;
         let adam = Adam::new(ctx, config.adam, layout.param_floats, &adam_buffers(&arena, &ids))?;
         let kernels = Kernels::bind(ctx, &arena, &ids, &layout, config, &density, &color)?;
         let param_capacity = layout.param_floats;

@@ -2,7 +2,7 @@
 //! the buffers hold, every buffer sized from them and the config, and the one rule that shrinks
 //! a default capacity to a memory budget.
 
-use super::{GpuScene, F32};
+use super::{GpuScene, Ids, F32};
 use crate::data::scene::Scene;
 use crate::error::{Error, Result};
 use crate::fit::config::FitConfig;
@@ -78,6 +78,12 @@ impl GpuScene {
 
     /// Plans every buffer for a scene of `cap` under `config` (no allocation).
     pub fn plan_capacity(cap: Capacity, config: &FitConfig) -> Result<(MemoryPlan, FieldLayout)> {
+        Self::plan_with_ids(cap, config).map(|(plan, layout, _)| (plan, layout))
+    }
+
+    /// [`GpuScene::plan_capacity`] with the id of every buffer, as the arena made from the plan
+    /// will hold them (no lookup by name).
+    pub(super) fn plan_with_ids(cap: Capacity, config: &FitConfig) -> Result<(MemoryPlan, FieldLayout, Ids)> {
         config.validate()?;
         if cap.frames == 0 || cap.pixels == 0 {
             return Err(Error::Config("a scene needs room for at least one frame of one pixel".into()));
@@ -88,41 +94,43 @@ impl GpuScene {
         let pixels = cap.pixels;
         let frames = u64::from(cap.frames);
         let p = u64::from(layout.param_floats) * F32;
-        let mut plan = MemoryPlan::new();
-        plan.add("data.cameras", (frames + 1) * k_rays::CAM as u64 * F32, BufferKind::Storage)?;
-        plan.add("data.pixels", pixels * 4, BufferKind::Storage)?;
-        plan.add("data.depth", pixels * F32, BufferKind::Storage)?;
-        plan.add("data.train_frames", frames * 4, BufferKind::Storage)?;
-        plan.add("batch.samples", n * SAMPLE_IN as u64 * F32, BufferKind::Storage)?;
-        plan.add("batch.rays", r * RAY_IN as u64 * F32, BufferKind::Storage)?;
-        plan.add("batch.positions", n * 3 * F32, BufferKind::Storage)?;
-        plan.add("batch.dirs", r * 4 * F32, BufferKind::Storage)?;
-        plan.add("batch.sample_grads", n * SAMPLE_GRAD as u64 * F32, BufferKind::Storage)?;
-        plan.add("batch.ray_out", r * RAY_OUT as u64 * F32, BufferKind::Storage)?;
-        plan.add("batch.ray_grads", r * RAY_GRAD as u64 * F32, BufferKind::Storage)?;
-        plan.add("batch.render_params", k_rays::RENDER_PARAMS_BYTES, BufferKind::Storage)?;
-        // Without cleared sampling the sampler still binds the grid: one cell, never read.
         let cells = u64::from(config.occupancy_res()).pow(3).max(1);
-        plan.add("field.occupancy", cells * F32, BufferKind::Storage)?;
-        plan.add("field.grid_levels", layout.levels.len() as u64 * 16, BufferKind::Storage)?;
-        plan.add("field.params", p, BufferKind::StorageUniform)?;
-        plan.add("field.grads", p, BufferKind::Storage)?;
-        plan.add("field.adam_m", p, BufferKind::Storage)?;
-        plan.add("field.adam_v", p, BufferKind::Storage)?;
-        plan.add("optim.norm_partials", AdamBuffers::NORM_PARTIALS_BYTES, BufferKind::Storage)?;
-        plan.add("optim.state", optim_schedule::STATE_BYTES, BufferKind::Storage)?;
-        plan.add(
-            "field.head_partials",
-            u64::from(kernels::groups_for(n as u32, k_headb::WG)) * u64::from(k_headb::PARTIAL_FLOATS) * F32,
-            BufferKind::Storage,
-        )?;
-        Mlp::plan(&mut plan, "density", &layout.density, n as u32, GradReduce::Partials)?;
-        Mlp::plan(&mut plan, "color", &layout.color, n as u32, GradReduce::Partials)?;
+        let head_partials =
+            u64::from(kernels::groups_for(n as u32, k_headb::WG)) * u64::from(k_headb::PARTIAL_FLOATS) * F32;
         let readback = r * RAY_OUT as u64 * F32 + optim_schedule::STATE_BYTES;
         // Readback, then (256-aligned) the render parameters and the new camera's words.
-        let render_region = 256 + 256 + k_rays::CAM as u64 * F32;
-        plan.add("staging", (readback.div_ceil(256) * 256 + render_region).max(4 << 20), BufferKind::Staging)?;
-        Ok((plan, layout))
+        let staging = (readback.div_ceil(256) * 256 + 256 + 256 + k_rays::CAM as u64 * F32).max(4 << 20);
+        let mut plan = MemoryPlan::new();
+        let mut add = |name: &str, size: u64, kind: BufferKind| plan.add(name, size, kind);
+        use BufferKind::{Staging, Storage, StorageUniform};
+        let ids = Ids {
+            cameras: add("data.cameras", (frames + 1) * k_rays::CAM as u64 * F32, Storage)?,
+            pixels: add("data.pixels", pixels * 4, Storage)?,
+            depth: add("data.depth", pixels * F32, Storage)?,
+            train_frames: add("data.train_frames", frames * 4, Storage)?,
+            samples: add("batch.samples", n * SAMPLE_IN as u64 * F32, Storage)?,
+            rays: add("batch.rays", r * RAY_IN as u64 * F32, Storage)?,
+            positions: add("batch.positions", n * 3 * F32, Storage)?,
+            dirs: add("batch.dirs", r * 4 * F32, Storage)?,
+            sample_grads: add("batch.sample_grads", n * SAMPLE_GRAD as u64 * F32, Storage)?,
+            ray_out: add("batch.ray_out", r * RAY_OUT as u64 * F32, Storage)?,
+            ray_grads: add("batch.ray_grads", r * RAY_GRAD as u64 * F32, Storage)?,
+            render_params: add("batch.render_params", k_rays::RENDER_PARAMS_BYTES, Storage)?,
+            // Without cleared sampling the sampler still binds the grid: one cell, never read.
+            occupancy: add("field.occupancy", cells * F32, Storage)?,
+            levels: add("field.grid_levels", layout.levels.len() as u64 * 16, Storage)?,
+            params: add("field.params", p, StorageUniform)?,
+            grads: add("field.grads", p, Storage)?,
+            adam_m: add("field.adam_m", p, Storage)?,
+            adam_v: add("field.adam_v", p, Storage)?,
+            norm_partials: add("optim.norm_partials", AdamBuffers::NORM_PARTIALS_BYTES, Storage)?,
+            state: add("optim.state", optim_schedule::STATE_BYTES, Storage)?,
+            head_partials: add("field.head_partials", head_partials, Storage)?,
+            density: Mlp::plan(&mut plan, "density", &layout.density, n as u32, GradReduce::Partials)?,
+            color: Mlp::plan(&mut plan, "color", &layout.color, n as u32, GradReduce::Partials)?,
+            staging: plan.add("staging", staging, Staging)?,
+        };
+        Ok((plan, layout, ids))
     }
 }
 
