@@ -154,7 +154,7 @@ impl Evaluator {
         }
         let clear = f.clear.as_ref()?;
         self.dehazed.push((dehazed.clone(), clear.clone()));
-        self.render.push((r.dehazed.clone(), clear.clone()));
+        self.render.push((r.clear.clone(), clear.clone()));
         let baseline = dehaze::dehaze(&f.image).image;
         self.dcp.push((baseline.clone(), clear.clone()));
         self.input.push((f.image.clone(), clear.clone()));
@@ -223,7 +223,7 @@ pub fn write_outputs(session: &mut Session, outcome: &FitOutcome, out: &Path) ->
         let stem = &f.stem;
         save_rgb8(&frames_dir.join(format!("{stem}_foggy.png")), &r.foggy)?;
         save_rgb8(&frames_dir.join(format!("{stem}_dehazed.png")), &dehazed)?;
-        save_rgb8(&frames_dir.join(format!("{stem}_clear_render.png")), &r.dehazed)?;
+        save_rgb8(&frames_dir.join(format!("{stem}_clear_render.png")), &r.clear)?;
         let raw = depth_u16(&r.depth, scene.depth_unit_scale);
         save_gray16(&frames_dir.join(format!("{stem}_depth.png")), w, h, &raw)?;
         let dc = depth_color(&r.depth, w, h);

@@ -63,10 +63,10 @@ fn homogeneous_fog_is_recovered_and_dehazing_beats_the_foggy_input() {
     for &i in &test {
         let f = &scene.frames[i];
         let r = render_frame(&mut gpu, f, i, 1.0).unwrap();
-        assert!(r.dehazed.is_finite() && r.foggy.is_finite());
+        assert!(r.clear.is_finite() && r.foggy.is_finite());
         assert!(r.transmission.iter().all(|t| (0.0..=1.0 + 1e-5).contains(t)));
         let clear = f.clear.as_ref().unwrap();
-        dehazed += psnr(&r.dehazed, clear);
+        dehazed += psnr(&r.clear, clear);
         input += psnr(&f.image, clear);
         foggy += psnr(&r.foggy, &f.image);
     }

@@ -46,7 +46,7 @@ fn fit_finite(scene: &Scene, config: &FitConfig) -> f64 {
     assert!(params.iter().all(|v| v.is_finite()), "non-finite parameters");
     for (i, f) in scene.frames.iter().enumerate().take(2) {
         let r = render_frame(&mut gpu, f, i, 1.0).unwrap();
-        assert!(r.foggy.is_finite() && r.dehazed.is_finite(), "frame {i}: non-finite render");
+        assert!(r.foggy.is_finite() && r.clear.is_finite(), "frame {i}: non-finite render");
         assert!(r.depth.iter().chain(&r.transmission).all(|v| v.is_finite()), "frame {i}: depth or transmission");
         let (fitted, constant) = (psnr(&r.foggy, &f.image), psnr(&flat(&f.image), &f.image));
         eprintln!("frame {i}: foggy re-render {fitted:.2} dB, flat mean colour {constant:.2} dB");
@@ -95,7 +95,7 @@ fn extreme_fog_far_field() -> Option<FarField> {
     let out = FarField {
         transmission: far.iter().map(|&i| f64::from(r.transmission[i])).sum::<f64>() / far.len() as f64,
         dehazed_mse: mse(&d),
-        render_mse: mse(&r.dehazed),
+        render_mse: mse(&r.clear),
         input_mse: mse(&f.image),
     };
     let hidden = far.iter().filter(|&&i| r.transmission[i] < 0.01).count();

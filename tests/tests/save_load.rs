@@ -38,7 +38,7 @@ fn saved_scenes_reload_bit_identically_and_bad_files_are_errors() {
     let (mut gpu2, cams) = loaded.to_gpu(&ctx, &[]).unwrap();
     let after = render_frame(&mut gpu2, &cams.frames[1], 1, 0.5).unwrap();
     assert_eq!(before.foggy.data, after.foggy.data, "foggy render differs after reload");
-    assert_eq!(before.dehazed.data, after.dehazed.data);
+    assert_eq!(before.clear.data, after.clear.data);
     assert_eq!(before.depth, after.depth);
     assert_eq!(before.transmission, after.transmission);
     drop(gpu2);

@@ -66,17 +66,17 @@ pub fn run(ctx: &Arc<Context>, scene: &Scene, base: &FitConfig, budget_s: f64) -
         let r = session.render_frame(i, 1.0)?;
         // NeRF + Koschmieder: the global fog of the data (multi-view sigma_p, DCP airlight)
         // removed along the NeRF's depth: J = (I - A (1 - T)) / T, T = exp(-sigma_p distance).
-        let mut j = r.dehazed.clone();
+        let mut j = r.clear.clone();
         for p in 0..r.depth.len() {
             let (x, y) = ((p as u32 % f.image.width) as f64 + 0.5, (p as u32 / f.image.width) as f64 + 0.5);
             let dist = f64::from(r.depth[p]) * ray(&f.intrinsics, &f.pose, x, y).z_to_distance;
             let tr = (-init.sigma_init * dist).exp().max(1e-3);
             for ch in 0..3 {
-                let v = dec(f64::from(r.dehazed.data[p * 3 + ch]));
+                let v = dec(f64::from(r.clear.data[p * 3 + ch]));
                 j.data[p * 3 + ch] = enc(((v - a[ch] * (1.0 - tr)) / tr).clamp(0.0, 1.0)) as f32;
             }
         }
-        nerf.push((r.dehazed, c.clone()));
+        nerf.push((r.clear, c.clone()));
         kosch.push((j, c.clone()));
     }
     let render_s = t.elapsed().as_secs_f64();

@@ -338,7 +338,7 @@ fn render_cmd(a: &mut Args) -> Result<(), String> {
         let (stem, w, h) = (&f.stem, f.image.width, f.image.height);
         save_rgb8(&out.join(format!("{stem}_foggy_k{k}.png")), &r.foggy).map_err(err)?;
         // No observation to see through here: the fitted clear scene, named as fit names it.
-        save_rgb8(&out.join(format!("{stem}_clear_render.png")), &r.dehazed).map_err(err)?;
+        save_rgb8(&out.join(format!("{stem}_clear_render.png")), &r.clear).map_err(err)?;
         let raw = depth_u16(&r.depth, saved.header.depth_unit_scale);
         save_gray16(&out.join(format!("{stem}_depth.png")), w, h, &raw).map_err(err)?;
         save_rgb8(&out.join(format!("{stem}_transmission.png")), &scatternerf::render::gray(&r.transmission, w, h))

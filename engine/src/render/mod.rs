@@ -13,8 +13,9 @@ use crate::fit::GpuScene;
 pub struct FrameRender {
     /// Foggy render at the requested fog scale, input encoding.
     pub foggy: RgbImage,
-    /// Dehazed render (medium removed), input encoding.
-    pub dehazed: RgbImage,
+    /// The fitted clear scene rendered alone (medium removed), input encoding: not the
+    /// frame dehazed through its observation ([`dehaze_observed`] is).
+    pub clear: RgbImage,
     /// z-depth (along the camera axis), scene units.
     pub depth: Vec<f32>,
     /// Koschmieder transmission l per pixel.
@@ -36,21 +37,21 @@ pub fn z_depth(intr: &Intrinsics, pose: &Pose, index: usize, distance: f32) -> f
 pub fn render_frame(gpu: &mut GpuScene, frame: &Frame, index: usize, fog_scale: f32) -> crate::Result<FrameRender> {
     let (w, h) = (frame.intrinsics.width, frame.intrinsics.height);
     let mut foggy = RgbImage::new(w, h);
-    let mut dehazed = RgbImage::new(w, h);
+    let mut clear = RgbImage::new(w, h);
     let n = (w * h) as usize;
     let (mut depth, mut transmission, mut opacity) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
     gpu.render_into(index as u32, fog_scale, &mut |i, o| {
         foggy.data[i * 3..i * 3 + 3].copy_from_slice(&o.foggy);
-        dehazed.data[i * 3..i * 3 + 3].copy_from_slice(&o.clear);
+        clear.data[i * 3..i * 3 + 3].copy_from_slice(&o.clear);
         depth[i] = z_depth(&frame.intrinsics, &frame.pose, i, o.distance);
         transmission[i] = o.transmission;
         opacity[i] = o.opacity;
     })?;
     if gpu.config.color_space == ColorSpace::Linear {
         foggy = foggy.to_srgb();
-        dehazed = dehazed.to_srgb();
+        clear = clear.to_srgb();
     }
-    Ok(FrameRender { foggy, dehazed, depth, transmission, opacity })
+    Ok(FrameRender { foggy, clear, depth, transmission, opacity })
 }
 
 /// A perceptual-ish colour map of inverse depth (near = warm, far = dark blue).
@@ -121,7 +122,7 @@ pub fn dehaze_observed(
     let mut out = RgbImage::new(observed.width, observed.height);
     for (i, &l) in render.transmission.iter().enumerate() {
         let px = |img: &RgbImage| [0, 1, 2].map(|c| dec(f64::from(img.data[i * 3 + c])));
-        let j = blend_observation(px(observed), px(&render.dehazed), f64::from(l), a, tau);
+        let j = blend_observation(px(observed), px(&render.clear), f64::from(l), a, tau);
         for c in 0..3 {
             out.data[i * 3 + c] = enc(j[c]) as f32;
         }

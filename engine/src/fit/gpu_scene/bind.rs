@@ -6,9 +6,8 @@ use crate::error::Result;
 use crate::fit::config::FitConfig;
 use crate::gpu::{Arena, BoundKernel, BufferId, BufferSlice, Context};
 use crate::kernels::{
-    field_color_input as k_cin, field_color_input_backward as k_cinb, field_head as k_head,
-    field_head_backward as k_headb, hash_encode as k_enc, hash_encode_backward as k_encb, occupancy_update as k_occ,
-    reduce_partials, render_loss as k_rl, sample_rays as k_rays,
+    field_color_input, field_color_input_backward, field_head, field_head_backward, hash_encode, hash_encode_backward,
+    occupancy_update, reduce_partials, render_loss, sample_rays,
 };
 use crate::model::{FieldLayout, MediumKind};
 use crate::network::Mlp;
@@ -43,7 +42,7 @@ impl Kernels {
         let bind = |decl, spec: &[i32], slices: &[BufferSlice], label| -> Result<BoundKernel> {
             BoundKernel::new(ctx, ctx.pipeline(decl, spec)?, slices, label)
         };
-        let ray_bindings = k_rays::Bindings {
+        let ray_bindings = sample_rays::Bindings {
             cameras: sl(ids.cameras),
             pixels: sl(ids.pixels),
             depth: sl(ids.depth),
@@ -57,7 +56,7 @@ impl Kernels {
             occupancy: sl(ids.occupancy),
         }
         .slices();
-        let head_bindings = k_head::Bindings {
+        let head_bindings = field_head::Bindings {
             d_out,
             c_out,
             params: sl(ids.params),
@@ -67,7 +66,7 @@ impl Kernels {
             render_params: sl(ids.render_params),
         }
         .slices();
-        let head_backward_bindings = k_headb::Bindings {
+        let head_backward_bindings = field_head_backward::Bindings {
             d_out,
             sample_grads: sl(ids.sample_grads),
             ray_grads: sl(ids.ray_grads),
@@ -81,7 +80,7 @@ impl Kernels {
         .slices();
         let (head, head_backward) = medium_kernels(ctx, s, medium, &head_bindings, &head_backward_bindings)?;
         let occ_res = config.occupancy_res();
-        let occ_bindings = k_occ::Bindings {
+        let occ_bindings = occupancy_update::Bindings {
             positions: sl(ids.positions),
             density_out: d_out,
             grid: sl(ids.occupancy),
@@ -90,8 +89,18 @@ impl Kernels {
         .slices();
         let occupancy = if occ_res > 0 {
             Some((
-                bind(&k_occ::DECL, &k_occ::spec(occ_res, k_occ::MODE_POINTS), &occ_bindings, "occupancy_update")?,
-                bind(&k_occ::DECL, &k_occ::spec(occ_res, k_occ::MODE_UPDATE), &occ_bindings, "occupancy_update")?,
+                bind(
+                    &occupancy_update::DECL,
+                    &occupancy_update::spec(occ_res, occupancy_update::MODE_POINTS),
+                    &occ_bindings,
+                    "occupancy_update",
+                )?,
+                bind(
+                    &occupancy_update::DECL,
+                    &occupancy_update::spec(occ_res, occupancy_update::MODE_UPDATE),
+                    &occ_bindings,
+                    "occupancy_update",
+                )?,
             ))
         } else {
             None
@@ -99,21 +108,21 @@ impl Kernels {
         let kernels = Kernels {
             occupancy,
             sample_train: bind(
-                &k_rays::DECL,
-                &k_rays::spec(s, k_rays::MODE_TRAIN, linear, config.occupancy_res()),
+                &sample_rays::DECL,
+                &sample_rays::spec(s, sample_rays::MODE_TRAIN, linear, config.occupancy_res()),
                 &ray_bindings,
                 "sample_rays",
             )?,
             sample_render: bind(
-                &k_rays::DECL,
-                &k_rays::spec(s, k_rays::MODE_RENDER, linear, config.occupancy_res()),
+                &sample_rays::DECL,
+                &sample_rays::spec(s, sample_rays::MODE_RENDER, linear, config.occupancy_res()),
                 &ray_bindings,
                 "sample_rays",
             )?,
             encode: bind(
-                &k_enc::DECL,
-                &k_enc::spec(layout),
-                &k_enc::Bindings {
+                &hash_encode::DECL,
+                &hash_encode::spec(layout),
+                &hash_encode::Bindings {
                     pos: sl(ids.positions),
                     levels: sl(ids.levels),
                     params: sl(ids.params),
@@ -123,9 +132,9 @@ impl Kernels {
                 "hash_encode",
             )?,
             encode_backward: bind(
-                k_encb::decl(ctx.caps().float32_atomic_add),
-                &k_encb::spec(layout),
-                &k_encb::Bindings {
+                hash_encode_backward::decl(ctx.caps().float32_atomic_add),
+                &hash_encode_backward::spec(layout),
+                &hash_encode_backward::Bindings {
                     pos: sl(ids.positions),
                     levels: sl(ids.levels),
                     d_enc: density.buffers().d_input,
@@ -135,23 +144,23 @@ impl Kernels {
                 "hash_encode_backward",
             )?,
             color_input: bind(
-                &k_cin::DECL,
-                &k_cin::spec(layout.config.geo_features, s, layout.config.view_dependent),
-                &k_cin::Bindings { d_out, dirs: sl(ids.dirs), c_in: color.buffers().input }.slices(),
+                &field_color_input::DECL,
+                &field_color_input::spec(layout.config.geo_features, s, layout.config.view_dependent),
+                &field_color_input::Bindings { d_out, dirs: sl(ids.dirs), c_in: color.buffers().input }.slices(),
                 "field_color_input",
             )?,
             color_input_backward: bind(
-                &k_cinb::DECL,
-                &k_cinb::spec(layout.config.geo_features),
-                &k_cinb::Bindings { c_din: color.buffers().d_input, d_grads }.slices(),
+                &field_color_input_backward::DECL,
+                &field_color_input_backward::spec(layout.config.geo_features),
+                &field_color_input_backward::Bindings { c_din: color.buffers().d_input, d_grads }.slices(),
                 "field_color_input_backward",
             )?,
             head,
             head_backward,
             render_loss: bind(
-                &k_rl::DECL,
-                &k_rl::spec(s),
-                &k_rl::Bindings {
+                &render_loss::DECL,
+                &render_loss::spec(s),
+                &render_loss::Bindings {
                     samples: sl(ids.samples),
                     rays: sl(ids.rays),
                     sample_grads: sl(ids.sample_grads),
@@ -182,10 +191,18 @@ pub(super) fn medium_kernels(
     head_backward: &[BufferSlice],
 ) -> Result<(BoundKernel, BoundKernel)> {
     Ok((
-        BoundKernel::new(ctx, ctx.pipeline(&k_head::DECL, &k_head::spec(samples, medium))?, head, "field_head")?,
         BoundKernel::new(
             ctx,
-            ctx.pipeline(k_headb::decl(ctx.caps().float32_atomic_add), &k_headb::spec(samples, medium))?,
+            ctx.pipeline(&field_head::DECL, &field_head::spec(samples, medium))?,
+            head,
+            "field_head",
+        )?,
+        BoundKernel::new(
+            ctx,
+            ctx.pipeline(
+                field_head_backward::decl(ctx.caps().float32_atomic_add),
+                &field_head_backward::spec(samples, medium),
+            )?,
             head_backward,
             "field_head_backward",
         )?,

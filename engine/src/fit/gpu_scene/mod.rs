@@ -18,7 +18,7 @@ use crate::data::scene::{Scene, Split};
 use crate::error::{Error, Result};
 use crate::gpu::{Arena, BoundKernel, BufferId, Context, Program};
 use crate::kernels::mlp_weight_grad::GradReduce;
-use crate::kernels::{hash_encode as k_enc, sample_rays as k_rays};
+use crate::kernels::{hash_encode, sample_rays};
 use crate::model::FieldLayout;
 use crate::network::{Adam, AdamBuffers, Mlp, MlpIds};
 use std::sync::Arc;
@@ -81,7 +81,7 @@ pub struct GpuScene {
     capacity: Capacity,
     /// The camera in the new-camera slot, once set: its size and words (copied into the slot
     /// by the render program itself, so that setting a camera creates nothing).
-    new_camera: Option<((u32, u32), [f32; k_rays::CAM])>,
+    new_camera: Option<((u32, u32), [f32; sample_rays::CAM])>,
     /// Parameters the buffers hold (the layout may use fewer: see [`GpuScene::set_medium`]).
     param_capacity: u32,
     /// The optimiser's step counter as last read back.
@@ -166,7 +166,7 @@ impl GpuScene {
             param_capacity,
             steps_done: 0,
         };
-        let table = k_enc::level_table(&gs.layout.levels, 0);
+        let table = hash_encode::level_table(&gs.layout.levels, 0);
         gs.upload(gs.ids.levels, &table.iter().flat_map(|v| v.to_le_bytes()).collect::<Vec<u8>>())?;
         gs.clear_optimizer()?;
         Ok(gs)
@@ -212,7 +212,7 @@ impl GpuScene {
         let mut train = Vec::new();
         for (i, f) in scene.frames.iter().enumerate() {
             let first = (pixels.len() / 4) as u32;
-            cams.extend_from_slice(&k_rays::camera_words(&f.intrinsics, &f.pose, first));
+            cams.extend_from_slice(&sample_rays::camera_words(&f.intrinsics, &f.pose, first));
             for px in f.image.data.chunks_exact(3) {
                 pixels.extend(px.iter().map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8));
                 pixels.push(255);

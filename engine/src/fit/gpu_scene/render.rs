@@ -8,7 +8,7 @@ use crate::data::camera::{check_pose, Intrinsics, Pose};
 use crate::error::{Error, Result};
 use crate::gpu::Program;
 use crate::kernels::render_loss::{RayOut, RAY_OUT};
-use crate::kernels::{self, optim_schedule, sample_rays as k_rays, PushConstants};
+use crate::kernels::{self, optim_schedule, sample_rays, PushConstants};
 
 /// Where the render program's inputs sit in the staging buffer (after the readback region).
 struct StagingLayout {
@@ -36,7 +36,7 @@ impl GpuScene {
         }
         check_pose(pose).map_err(Error::Config)?;
         // The renderer reads (and ignores) a pixel per ray: point it at the first frame's.
-        self.new_camera = Some(((intr.width, intr.height), k_rays::camera_words(intr, pose, 0)));
+        self.new_camera = Some(((intr.width, intr.height), sample_rays::camera_words(intr, pose, 0)));
         Ok(())
     }
 
@@ -63,25 +63,29 @@ impl GpuScene {
             let out = self.arena.slice(self.ids.ray_out);
             let staging = self.arena.slice(self.ids.staging);
             let params = self.arena.slice(self.ids.render_params);
-            let cam_bytes = k_rays::CAM as u64 * F32;
+            let cam_bytes = sample_rays::CAM as u64 * F32;
             let slot = self.arena.slice(self.ids.cameras).sub(u64::from(self.new_camera_slot()) * cam_bytes, cam_bytes);
             let push = self.sampler_push(0);
             let prog = Program::record(&self.ctx, 32, false, |rec| {
                 rec.copy(staging.sub(at.params, params.range), params, "render_params")?;
                 rec.copy(staging.sub(at.camera, cam_bytes), slot, "new_camera")?;
-                rec.dispatch(&self.kernels.sample_render, push.bytes(), [kernels::groups_for(r, k_rays::WG), 1, 1])?;
+                rec.dispatch(
+                    &self.kernels.sample_render,
+                    push.bytes(),
+                    [kernels::groups_for(r, sample_rays::WG), 1, 1],
+                )?;
                 self.record_forward(rec, &self.kernels.head, None)?;
                 rec.copy(out, staging.sub(0, out.range), "readback")
             })?;
             self.render = Some(prog);
         }
         // The slot's words are copied in by every run; without a new camera they are never read.
-        let camera = self.new_camera.map(|c| c.1).unwrap_or([0.0; k_rays::CAM]);
+        let camera = self.new_camera.map(|c| c.1).unwrap_or([0.0; sample_rays::CAM]);
         let mut first = 0u32;
         while first < total {
             let m = self.arena.mapped_mut(self.ids.staging)?;
             let p = at.params as usize;
-            m[p..p + 16].copy_from_slice(&k_rays::render_params(index, first, fog_scale));
+            m[p..p + 16].copy_from_slice(&sample_rays::render_params(index, first, fog_scale));
             for (k, v) in camera.iter().enumerate() {
                 let c = at.camera as usize + 4 * k;
                 m[c..c + 4].copy_from_slice(&v.to_le_bytes());

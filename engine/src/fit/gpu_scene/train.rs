@@ -8,15 +8,14 @@ use crate::error::{Error, Result};
 use crate::gpu::{BoundKernel, Program, Recorder};
 use crate::kernels::render_loss::{RayOut, RAY_OUT};
 use crate::kernels::{
-    self, field_color_input as k_cin, field_color_input_backward as k_cinb, field_head as k_head,
-    field_head_backward as k_headb, hash_encode as k_enc, hash_encode_backward as k_encb, occupancy_update as k_occ,
-    optim_schedule, reduce_partials, render_loss as k_rl, sample_rays as k_rays, PushConstants,
+    self, field_color_input, field_color_input_backward, field_head, field_head_backward, hash_encode,
+    hash_encode_backward, occupancy_update, optim_schedule, reduce_partials, render_loss, sample_rays, PushConstants,
 };
 
 impl GpuScene {
-    pub(super) fn sampler_push(&self, seed: u32) -> k_rays::Push {
+    pub(super) fn sampler_push(&self, seed: u32) -> sample_rays::Push {
         let n = &self.norm;
-        k_rays::Push {
+        sample_rays::Push {
             rays: self.config.rays_per_step,
             seed,
             n_train: self.n_train,
@@ -44,17 +43,17 @@ impl GpuScene {
         let c_stride = self.layout.color.shape.out_padded();
         rec.dispatch(
             &self.kernels.encode,
-            k_enc::Push { points: n, out_stride: self.layout.density.shape.in_padded() }.bytes(),
-            g(k_enc::WG),
+            hash_encode::Push { points: n, out_stride: self.layout.density.shape.in_padded() }.bytes(),
+            g(hash_encode::WG),
         )?;
         self.density.record_forward(rec, n)?;
         rec.dispatch(
             &self.kernels.color_input,
-            k_cin::Push { samples: n, d_stride, in_stride: self.layout.color.shape.in_padded() }.bytes(),
-            g(k_cin::WG),
+            field_color_input::Push { samples: n, d_stride, in_stride: self.layout.color.shape.in_padded() }.bytes(),
+            g(field_color_input::WG),
         )?;
         self.color.record_forward(rec, n)?;
-        let push = k_head::Push {
+        let push = field_head::Push {
             samples: n,
             d_stride,
             c_stride,
@@ -64,9 +63,9 @@ impl GpuScene {
             grid: self.layout.config.medium_grid,
             fog_from_render_params: u32::from(fog_scale.is_none()),
         };
-        rec.dispatch(head, push.bytes(), g(k_head::WG))?;
-        let rl = k_rl::Push::new(r, 1.0 / r as f32, &self.config.loss, self.airlight_prior());
-        rec.dispatch(&self.kernels.render_loss, rl.bytes(), [kernels::groups_for(r, k_rl::WG), 1, 1])
+        rec.dispatch(head, push.bytes(), g(field_head::WG))?;
+        let rl = render_loss::Push::new(r, 1.0 / r as f32, &self.config.loss, self.airlight_prior());
+        rec.dispatch(&self.kernels.render_loss, rl.bytes(), [kernels::groups_for(r, render_loss::WG), 1, 1])
     }
 
     fn record_step(&self, rec: &mut Recorder<'_>) -> Result<()> {
@@ -76,12 +75,12 @@ impl GpuScene {
         rec.dispatch(
             &self.kernels.sample_train,
             self.sampler_push(self.config.seed as u32).bytes(),
-            [kernels::groups_for(r, k_rays::WG), 1, 1],
+            [kernels::groups_for(r, sample_rays::WG), 1, 1],
         )?;
         self.record_forward(rec, &self.kernels.head, Some(1.0))?;
         let d_stride = self.layout.density.shape.out_padded();
         let c_stride = self.layout.color.shape.out_padded();
-        let push = k_headb::Push {
+        let push = field_head_backward::Push {
             samples: n,
             d_stride,
             c_stride,
@@ -89,10 +88,10 @@ impl GpuScene {
             grid_offset: self.layout.medium_grid_offset,
             grid: self.layout.config.medium_grid,
         };
-        rec.dispatch(&self.kernels.head_backward, push.bytes(), g(k_headb::WG))?;
-        let groups = kernels::groups_for(n, k_headb::WG);
+        rec.dispatch(&self.kernels.head_backward, push.bytes(), g(field_head_backward::WG))?;
+        let groups = kernels::groups_for(n, field_head_backward::WG);
         let push = reduce_partials::Push {
-            count: k_headb::PARTIAL_FLOATS,
+            count: field_head_backward::PARTIAL_FLOATS,
             chunks: groups,
             dst_offset: self.layout.medium_offset,
         };
@@ -100,14 +99,15 @@ impl GpuScene {
         self.color.record_backward(rec, n, true)?;
         rec.dispatch(
             &self.kernels.color_input_backward,
-            k_cinb::Push { samples: n, d_stride, in_stride: self.layout.color.shape.in_padded() }.bytes(),
-            g(k_cinb::WG),
+            field_color_input_backward::Push { samples: n, d_stride, in_stride: self.layout.color.shape.in_padded() }
+                .bytes(),
+            g(field_color_input_backward::WG),
         )?;
         self.density.record_backward(rec, n, true)?;
         rec.dispatch(
             &self.kernels.encode_backward,
-            k_encb::Push { points: n, in_stride: self.layout.density.shape.in_padded() }.bytes(),
-            g(k_encb::WG),
+            hash_encode_backward::Push { points: n, in_stride: self.layout.density.shape.in_padded() }.bytes(),
+            g(hash_encode_backward::WG),
         )?;
         self.adam.record_step(rec)
     }
@@ -160,20 +160,20 @@ impl GpuScene {
     fn record_occupancy(&self, rec: &mut Recorder<'_>) -> Result<()> {
         let Some((points, update)) = &self.kernels.occupancy else { return Ok(()) };
         let cells = self.occupancy_cells() as u32;
-        let push = k_occ::Push {
+        let push = occupancy_update::Push {
             d_stride: self.layout.density.shape.out_padded(),
             warmup: self.config.occupancy_warmup,
-            decay: k_occ::DECAY,
+            decay: occupancy_update::DECAY,
         };
         let g = |wg| [kernels::groups_for(cells, wg), 1, 1];
-        rec.dispatch(points, push.bytes(), g(k_occ::WG))?;
+        rec.dispatch(points, push.bytes(), g(occupancy_update::WG))?;
         rec.dispatch(
             &self.kernels.encode,
-            k_enc::Push { points: cells, out_stride: self.layout.density.shape.in_padded() }.bytes(),
-            g(k_enc::WG),
+            hash_encode::Push { points: cells, out_stride: self.layout.density.shape.in_padded() }.bytes(),
+            g(hash_encode::WG),
         )?;
         self.density.record_forward(rec, cells)?;
-        rec.dispatch(update, push.bytes(), g(k_occ::WG))
+        rec.dispatch(update, push.bytes(), g(occupancy_update::WG))
     }
 
     /// Runs one submit of `steps_per_submit` training steps (`single`: of one step, for the
