@@ -151,7 +151,7 @@ void snf_engine_destroy(snf_engine *engine);
 /** @name Scenes: creation and footprint */
 /**@{*/
 /** Medium model. */
-#define SNF_MEDIUM_AUTO 0        /**< Chosen from the frames at the first fit (see snf_fog_estimate::medium). */
+#define SNF_MEDIUM_AUTO 0        /**< Chosen from the frames' multi-view fog estimate at the first fit (see snf_fog_estimate::medium); frames without depth give no estimate, and then no medium. */
 #define SNF_MEDIUM_NONE 1        /**< Plain NeRF, no fog. */
 #define SNF_MEDIUM_HOMOGENEOUS 2 /**< One sigma_p and airlight (Koschmieder). */
 #define SNF_MEDIUM_FIELD 3       /**< Spatially varying sigma_p(x) and airlight c_p(x) (a coarse grid). */
@@ -292,7 +292,9 @@ typedef struct snf_progress {
     uint32_t reserved;
 } snf_progress;
 
-/** Called after every submit; return nonzero to cancel. Must not throw or longjmp. */
+/** Called after every submit (a submit runs 10 steps; the last steps of a step budget run one
+ *  per submit, so that the budget holds exactly); return nonzero to cancel, which stops the fit
+ *  after that submit (a cancel latency of at most 10 steps). Must not throw or longjmp. */
 typedef int (*snf_progress_fn)(const snf_progress *progress, void *user_data);
 
 /** How long to fit. At least one of steps and time_limit_s must be nonzero. */

@@ -71,6 +71,9 @@ pub struct Report {
     pub frames_train: usize,
     /// Test frames.
     pub frames_test: usize,
+    /// What the loader skipped or ignored, each with its count and names (frames whose image
+    /// is missing, ground truth it cannot use).
+    pub warnings: Vec<String>,
     /// Which values were composited.
     pub color_space: crate::data::color::ColorSpace,
     /// The fitted fog.
@@ -256,6 +259,7 @@ pub fn write_outputs(session: &mut Session, outcome: &FitOutcome, out: &Path) ->
         scene: scene.root.display().to_string(),
         frames_train: scene.split(Split::Train).count(),
         frames_test: scene.split(Split::Test).count(),
+        warnings: scene.warnings.clone(),
         color_space: gpu.config.color_space,
         fog,
         medium_reason,

@@ -105,9 +105,22 @@ fn bad_inputs_are_clear_errors_naming_file_and_field() {
     let pristine = std::fs::read_to_string(dir.join("transforms.json")).unwrap();
     let reset = || std::fs::write(dir.join("transforms.json"), &pristine).unwrap();
 
+    // A missing image skips its frame with a warning naming it; with none left it is an error.
     edit(&dir, |v| v["frames"][2]["file_path"] = "images/missing.png".into());
+    let s = load(&dir).unwrap();
+    assert_eq!(s.frames.len(), 4);
+    let w = s.warnings.join("\n");
+    assert!(
+        w.contains("1 of 5 frames skipped") && w.contains("frames[2].file_path") && w.contains("missing.png"),
+        "{w}"
+    );
+    edit(&dir, |v| {
+        for f in v["frames"].as_array_mut().unwrap() {
+            f["file_path"] = "images/gone.png".into();
+        }
+    });
     let e = load_err(&dir);
-    assert!(e.contains("transforms.json") && e.contains("frames[2].file_path") && e.contains("missing.png"), "{e}");
+    assert!(e.contains("transforms.json") && e.contains("none of the 5 frames") && e.contains("gone.png"), "{e}");
     reset();
 
     edit(&dir, |v| v["frames"][1]["transform_matrix"][0][0] = 2.0.into());

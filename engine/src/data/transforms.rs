@@ -6,6 +6,9 @@
 //!
 //! Split when no frame names one: with 4 or more frames every 8th frame (index 7, 15, ...) is
 //! held out for testing, otherwise all frames train.
+//!
+//! A frame whose image file does not exist is skipped with a warning naming it (as instant-ngp
+//! does: published captures lose images); the scene is refused only when none remains.
 
 use super::camera::{check_intrinsics, check_pose, Distortion, Intrinsics, Pose};
 use super::files;
@@ -259,10 +262,19 @@ pub fn load(path: &Path) -> Result<Scene> {
     let n = tf.frames.len();
     let mut frames = Vec::with_capacity(n);
     let mut pixels = 0u64;
+    let mut skipped = Vec::new();
     for (i, fe) in tf.frames.iter().enumerate() {
         let field = |k: &str| format!("frames[{i}].{k}");
-        let img_path =
-            resolve(&root, &fe.file_path).map_err(|m| err(&file, field("file_path"), format!("image {m}")))?;
+        let img_path = match resolve(&root, &fe.file_path) {
+            Ok(p) => p,
+            // instant-ngp skips frames whose image is missing (published captures lose some):
+            // so does this loader, naming each; anything else in its place is an error.
+            Err(m) if m.ends_with("not found") => {
+                skipped.push(format!("{} ({})", field("file_path"), root.join(&fe.file_path).display()));
+                continue;
+            }
+            Err(m) => return Err(err(&file, field("file_path"), format!("image {m}"))),
+        };
         // The declared size is checked against w/h and the limits before anything is decoded.
         let size = image_size(&img_path, &field("file_path"))?;
         let (w, h) = (fe.camera.w.or(tf.camera.w), fe.camera.h.or(tf.camera.h));
@@ -319,6 +331,17 @@ pub fn load(path: &Path) -> Result<Scene> {
             .map(|s| files::safe_stem(&s.to_string_lossy()))
             .unwrap_or_else(|| format!("frame{i:04}"));
         frames.push(Frame { stem, image, intrinsics, pose, depth, clear, split });
+    }
+    if frames.is_empty() {
+        return Err(err(&file, "frames", format!("none of the {n} frames' images exists (first: {})", skipped[0])));
+    }
+    if !skipped.is_empty() {
+        warnings.push(format!(
+            "{}: {} of {n} frames skipped, their image is missing: {}",
+            file.display(),
+            skipped.len(),
+            skipped.join(", ")
+        ));
     }
     let mut seen = std::collections::HashSet::new();
     for f in &frames {

@@ -428,7 +428,10 @@ pub const AUTO_FIELD_RATIO: f64 = 1.5;
 /// the scene radius is below [`AUTO_NONE_OPTICAL_DEPTH`]; `field` when the median estimate over
 /// the lower half of the scene (heights along the cameras' mean up axis) and over the upper half
 /// differ by more than [`AUTO_FIELD_RATIO`] (ground fog, fog banks); else `homogeneous`. Without
-/// depth, fog cannot be ruled out and `homogeneous` is chosen. Returns the reason with numbers.
+/// depth or parallax there is no measurement of fog, and a fog that is assumed rather than
+/// measured makes the "dehazed" output worse than its input (a clear capture came out in false
+/// colours): `none`, saying so (a fixed medium can still be asked for). Returns the reason with
+/// numbers.
 pub fn choose_medium(scene: &Scene, color_space: ColorSpace) -> (MediumKind, String) {
     choose_medium_from(&Priors::of(scene, color_space), scene)
 }
@@ -439,8 +442,8 @@ pub fn choose_medium_from(priors: &Priors, scene: &Scene) -> (MediumKind, String
     let est = priors.estimates.clone();
     let Some(s) = priors.sigma_multiview else {
         return (
-            MediumKind::Homogeneous,
-            "auto: no depth or parallax for a multi-view fog estimate; homogeneous fog assumed".into(),
+            MediumKind::None,
+            "auto: no depth or parallax for a multi-view fog estimate, so no evidence of fog: none modelled (--medium homogeneous fits one anyway)".into(),
         );
     };
     if s * norm.radius < AUTO_NONE_OPTICAL_DEPTH {
@@ -522,7 +525,7 @@ mod tests {
         let mut no_depth = scene(FogModel::Homogeneous { sigma_p: 0.04 }, ColorSpace::Linear);
         no_depth.frames.iter_mut().for_each(|f| f.depth = None);
         let (m, why) = choose_medium(&no_depth, ColorSpace::Linear);
-        assert!(m == MediumKind::Homogeneous && why.contains("no depth"), "{why}");
+        assert!(m == MediumKind::None && why.contains("no evidence of fog"), "{why}");
     }
 
     #[test]
