@@ -241,7 +241,8 @@ void main() {
     ro[ob + 4u] = clear.g;
     ro[ob + 5u] = clear.b;
     ro[ob + 6u] = depth;
-    ro[ob + 7u] = transmission;
+    // Without a medium the sum is 1 in exact arithmetic; f32 rounding must not report l > 1.
+    ro[ob + 7u] = clamp(transmission, 0.0, 1.0);
     ro[ob + 8u] = opacity;
     ro[ob + 9u] = loss_rgb;
     ro[ob + 10u] = loss_air;

@@ -443,7 +443,7 @@ pub fn choose_medium_from(priors: &Priors, scene: &Scene) -> (MediumKind, String
     let Some(s) = priors.sigma_multiview else {
         return (
             MediumKind::None,
-            "auto: no depth or parallax for a multi-view fog estimate, so no evidence of fog: none modelled (--medium homogeneous fits one anyway)".into(),
+            "auto: too few multi-view fog estimates (frames without depth, or too little parallax between them), so no evidence of fog: none modelled (--medium homogeneous fits one anyway)".into(),
         );
     };
     if s * norm.radius < AUTO_NONE_OPTICAL_DEPTH {

@@ -238,7 +238,8 @@ pub fn render(ray: &RaySamples, tail: &Tail, k: f64) -> RayRender {
         foggy,
         clear,
         depth,
-        transmission,
+        // As the kernel reports it: at most 1 (the sum is 1 without a medium).
+        transmission: transmission.clamp(0.0, 1.0),
         opacity,
         clear_weights,
         foggy_weights,
