@@ -274,8 +274,11 @@ typedef struct snf_frame {
 } snf_frame;
 
 /** Adds a frame (copied). Non-finite colours are ::SNF_ERROR_INVALID_ARGUMENT naming the pixel;
- *  non-finite or non-positive depth values are holes. Adding frames after a fit restarts the
- *  next fit from a fresh initialisation. */
+ *  non-finite or non-positive depth values are holes. A frame added after a fit joins it: it
+ *  renders (and its `dehazed` output is the frame seen through the fitted fog) at once, without
+ *  refitting, and the next snf_scene_fit continues from the fitted state (the parameters, the
+ *  optimiser, the medium and the scene's normalisation stay). A full scene (max_frames) is
+ *  ::SNF_ERROR_INVALID_ARGUMENT; a loaded scene is ::SNF_ERROR_STATE. */
 snf_status snf_scene_add_frame(snf_scene *scene, const snf_frame *frame);
 /**@}*/
 
@@ -317,9 +320,11 @@ typedef struct snf_fit_result {
     double psnr;           /**< Last batch PSNR, dB. */
 } snf_fit_result;
 
-/** Fits the scene to its frames (the first call after frames were added initialises from the
- *  data: dark-channel airlight, multi-view fog estimate, the medium under ::SNF_MEDIUM_AUTO;
- *  later calls continue). `steps` are run exactly (0: until `time_limit_s`). Returns
+/** Fits the scene to its frames (the first call initialises from the data: dark-channel
+ *  airlight, multi-view fog estimate, the medium under ::SNF_MEDIUM_AUTO; later calls, also
+ *  after frames were added, continue). Held-out frames (::SNF_FRAME_HOLDOUT) are never fitted
+ *  and do not feed the fog estimates; their camera positions and depth do enter the scene's
+ *  normalisation (its centre and radius), and they take a frame slot. `steps` are run exactly (0: until `time_limit_s`). Returns
  *  ::SNF_CANCELLED when the callback cancelled, ::SNF_ERROR_DATA without a training frame,
  *  ::SNF_ERROR_STATE for a loaded scene (it holds no frames), ::SNF_ERROR_DIVERGED when every
  *  step turns non-finite. `result` may be NULL. */

@@ -118,3 +118,40 @@ fn a_fit_continues_from_where_it_stopped_and_call_order_mistakes_are_state_error
     drop((s, more, loaded));
     testing::assert_no_validation_messages(&ctx);
 }
+
+#[test]
+fn frames_added_after_a_fit_join_it_and_render_without_refitting() {
+    let Some(ctx) = testing::context(ContextOptions::default()) else { return };
+    let config = scatternerf_tests::short_fit(200, 7, 16, 16);
+    let street = scene(FogModel::Homogeneous { sigma_p: 0.04 });
+    let cap = scatternerf::fit::gpu_scene::Capacity::of(&street);
+    let fixed = Medium::Fixed(MediumKind::Homogeneous);
+    let mut s = Session::create(&ctx, cap, &config, fixed, BudgetPolicy::Exact).unwrap();
+    for f in &street.frames[..6] {
+        s.add_frame(f.clone()).unwrap();
+    }
+    let first = s.fit(Some(80), 0.0, &mut |_| Control::Continue).unwrap();
+    let (norm, fog) = (s.gpu().norm, s.fog().unwrap());
+    for f in &street.frames[6..] {
+        s.add_frame(f.clone()).unwrap();
+    }
+    // The new frames render, and dehaze through their own pixels, before any refit.
+    let mut observed = 0;
+    s.render(Target::Frame(7), 1.0, &mut |p| observed += usize::from(p.observed.is_some())).unwrap();
+    assert_eq!(observed, street.frames[7].image.pixels());
+    assert_eq!(s.gpu().norm, norm, "joining frames moved the fit's coordinates");
+    assert_eq!(s.fog().unwrap(), fog, "joining frames changed the fitted fog");
+    assert_eq!(s.steps_done(), 80, "joining frames reset the optimiser");
+    // The next fit continues: its first loss is near the last one, not the initial one.
+    let mut losses = Vec::new();
+    s.fit(Some(20), 0.0, &mut |p| {
+        losses.push(p.loss);
+        Control::Continue
+    })
+    .unwrap();
+    eprintln!("last loss before the frames joined {}, first after {}", first.last.loss, losses[0]);
+    assert!(losses[0] < 2.0 * first.last.loss, "{} after {}", losses[0], first.last.loss);
+    assert_eq!(s.steps_done(), 100);
+    drop(s);
+    testing::assert_no_validation_messages(&ctx);
+}

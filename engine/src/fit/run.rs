@@ -313,8 +313,9 @@ impl Priors {
 }
 
 /// Uploads `scene`'s frames to `gpu` (non-finite colours are an error naming the frame and
-/// pixel; non-finite depth values are holes, masked by set_frames).
-pub fn upload_frames(gpu: &mut GpuScene, scene: &Scene) -> Result<()> {
+/// pixel; non-finite depth values are holes, masked by set_frames); `keep_normalization` for
+/// frames joining a fitted scene.
+pub fn upload_frames(gpu: &mut GpuScene, scene: &Scene, keep_normalization: bool) -> Result<()> {
     if let Some(f) = scene.frames.iter().find(|f| !f.image.is_finite()) {
         let i = f.image.data.iter().position(|v| !v.is_finite()).unwrap_or(0) / 3;
         return Err(crate::Error::Data {
@@ -323,13 +324,17 @@ pub fn upload_frames(gpu: &mut GpuScene, scene: &Scene) -> Result<()> {
             msg: format!("pixel ({}, {}) is not finite", i as u32 % f.image.width, i as u32 / f.image.width),
         });
     }
-    gpu.set_frames(scene)
+    if keep_normalization {
+        gpu.add_frames(scene)
+    } else {
+        gpu.set_frames(scene)
+    }
 }
 
 /// Uploads `scene`'s frames to `gpu` and starts its parameters from the data (METHOD.md 2b).
 /// Clears the optimiser. Allocates no device memory.
 pub fn initialise(gpu: &mut GpuScene, scene: &Scene) -> Result<Initialisation> {
-    upload_frames(gpu, scene)?;
+    upload_frames(gpu, scene, false)?;
     let priors = Priors::of(scene, gpu.config.color_space);
     start_from_priors(gpu, &priors)
 }

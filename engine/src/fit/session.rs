@@ -7,8 +7,10 @@
 //! (nothing is allocated on the device afterwards); frames arrive by [`Session::add_frame`]
 //! (or all at once, [`Session::from_scene`]); [`Session::fit`] prepares on first use after new
 //! frames (uploads them, computes the priors, chooses the medium, starts the parameters) and
-//! then continues the optimiser from where it stopped, call after call; render, fog and save
-//! need a fit (or a loaded scene), and a loaded scene renders but holds no frames to fit.
+//! then continues the optimiser from where it stopped, call after call; frames added after a
+//! fit join it (warm start: uploaded with the fit's normalisation, nothing reset) and render
+//! without refitting; render, fog and save need a fit (or a loaded scene), and a loaded scene
+//! renders but holds no frames to fit.
 
 use super::gpu_scene::{Capacity, GpuScene};
 use super::run::{
@@ -170,15 +172,23 @@ impl Session {
         Ok(())
     }
 
-    /// Uploads the frames, computes the priors once, chooses the medium (under
-    /// [`Medium::Auto`]) and starts the parameters from the priors, if frames changed since
-    /// the last time; otherwise nothing. [`Session::fit`] calls it; call it first to read the
-    /// medium choice before fitting.
+    /// Brings the GPU up to date with the frames, if they changed since the last time;
+    /// otherwise nothing. The first time, it uploads them, computes the priors once, chooses the
+    /// medium (under [`Medium::Auto`]) and starts the parameters from the priors. Once fitted,
+    /// new frames join the fit instead: they are uploaded with the fit's normalisation and the
+    /// parameters, the optimiser and the medium stay (a warm start; the next fit continues).
+    /// [`Session::fit`] calls it, and so does rendering a frame added since; call it first to
+    /// read the medium choice before fitting.
     pub fn prepare(&mut self) -> Result<()> {
         if self.loaded {
             return Err(Error::State("a loaded scene holds no frames to fit; it renders and reports its fog".into()));
         }
         if !self.dirty {
+            return Ok(());
+        }
+        if self.init.is_some() {
+            upload_frames(&mut self.gpu, &self.scene, true)?;
+            self.dirty = false;
             return Ok(());
         }
         if !self.scene.frames.iter().any(|f| f.split == Split::Train) {
@@ -188,7 +198,7 @@ impl Session {
                 msg: "no training frame: add frames that are not held out first".into(),
             });
         }
-        upload_frames(&mut self.gpu, &self.scene)?;
+        upload_frames(&mut self.gpu, &self.scene, false)?;
         let priors = Priors::of(&self.scene, self.gpu.config.color_space);
         let (medium, reason) = match self.medium {
             Medium::Auto => choose_medium_from(&priors, &self.scene),
@@ -240,6 +250,8 @@ impl Session {
     /// each pixel (no allocation per pixel or chunk).
     pub fn render(&mut self, target: Target<'_>, fog_scale: f32, sink: &mut dyn FnMut(Pixel)) -> Result<()> {
         self.initialisation()?;
+        // A frame added since the fit is rendered (and dehazed) without refitting.
+        self.prepare_if_changed()?;
         if !(fog_scale.is_finite() && fog_scale >= 0.0) {
             return Err(Error::Config(format!("fog scale {fog_scale} must be finite and >= 0")));
         }
@@ -265,9 +277,17 @@ impl Session {
         })
     }
 
+    fn prepare_if_changed(&mut self) -> Result<()> {
+        if self.dirty && !self.loaded {
+            self.prepare()?;
+        }
+        Ok(())
+    }
+
     /// Renders frame `index` into images (input encoding).
     pub fn render_frame(&mut self, index: usize, fog_scale: f32) -> Result<FrameRender> {
         self.initialisation()?;
+        self.prepare_if_changed()?;
         let frame = self.scene.frames.get(index).ok_or_else(|| Error::Config(format!("no frame {index}")))?.clone();
         crate::render::render_frame(&mut self.gpu, &frame, index, fog_scale)
     }
@@ -275,6 +295,7 @@ impl Session {
     /// The fitted scene, for saving.
     pub fn save(&mut self) -> Result<SavedScene> {
         self.initialisation()?;
+        self.prepare_if_changed()?;
         SavedScene::from_fit(&mut self.gpu, &self.scene)
     }
 

@@ -186,6 +186,16 @@ impl GpuScene {
     /// sampler's normalisation from them. Recorded programs are dropped (they carry the
     /// normalisation) and recorded again on next use.
     pub fn set_frames(&mut self, scene: &Scene) -> Result<()> {
+        self.upload_frames(scene, Normalization::of(scene))
+    }
+
+    /// Uploads the frames of `scene` keeping the normalisation a fit started with (frames that
+    /// join a fitted scene must not move its coordinates). Parameters and optimiser stay.
+    pub fn add_frames(&mut self, scene: &Scene) -> Result<()> {
+        self.upload_frames(scene, self.norm)
+    }
+
+    fn upload_frames(&mut self, scene: &Scene, norm: Normalization) -> Result<()> {
         let cap = self.capacity;
         let bad = |m: String| Err(Error::Config(m));
         if scene.frames.len() as u64 > u64::from(cap.frames) || scene.pixel_count() > cap.pixels {
@@ -237,7 +247,7 @@ impl GpuScene {
         self.upload(self.ids.pixels, &pixels)?;
         self.upload(self.ids.depth, &depth.iter().flat_map(|v| v.to_le_bytes()).collect::<Vec<u8>>())?;
         self.upload(self.ids.train_frames, &train.iter().flat_map(|v| v.to_le_bytes()).collect::<Vec<u8>>())?;
-        self.norm = Normalization::of(scene);
+        self.norm = norm;
         self.frames = frames;
         self.n_train = train.len() as u32;
         self.train = None;
