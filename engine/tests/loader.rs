@@ -268,3 +268,95 @@ fn hostile_inputs_are_refused_before_they_cost_anything_and_errors_name_the_key(
     let s = load(&dir).unwrap();
     assert!(s.fog_truth.is_none() && s.warnings.iter().any(|w| w.contains("fog_ground_truth")), "{:?}", s.warnings);
 }
+
+/// The layouts other tools publish, written from our own synthetic scene (no copied data):
+/// instant-ngp on Windows (CRLF, `./` paths, frames out of order, zero k3/k4, `is_fisheye:
+/// false`, aabb_scale 32, w/h as floats, a `sharpness` per frame, no split) and nerfstudio's
+/// ns-process-data (`camera_model: OPENCV`, per-frame intrinsics only, depth files, extra
+/// keys). Each loads, and fits a few steps where a device exists.
+#[test]
+fn published_layouts_load_and_fit_a_few_steps() {
+    let dir = temp_dir("published");
+    synthetic::write(&small(), &dir).unwrap();
+    let tf = dir.join("transforms.json");
+    let pristine: Value = serde_json::from_str(&std::fs::read_to_string(&tf).unwrap()).unwrap();
+    let mut ngp = pristine.clone();
+    {
+        let o = ngp.as_object_mut().unwrap();
+        o.insert("aabb_scale".into(), 32.into());
+        o.insert("k3".into(), 0.0.into());
+        o.insert("k4".into(), 0.0.into());
+        o.insert("is_fisheye".into(), false.into());
+        o.insert("w".into(), 40.0.into());
+        o.insert("h".into(), 24.0.into());
+        let frames = o["frames"].as_array_mut().unwrap();
+        frames.reverse();
+        for (i, f) in frames.iter_mut().enumerate() {
+            let f = f.as_object_mut().unwrap();
+            f.remove("split");
+            let p = format!("./{}", f["file_path"].as_str().unwrap());
+            f.insert("file_path".into(), p.into());
+            f.insert("sharpness".into(), (30.0 + i as f64).into());
+        }
+    }
+    let mut ns = pristine.clone();
+    {
+        let o = ns.as_object_mut().unwrap();
+        let global: Vec<(String, Value)> = ["fl_x", "fl_y", "cx", "cy", "w", "h"]
+            .iter()
+            .filter_map(|k| o.remove(*k).map(|v| (k.to_string(), v)))
+            .collect();
+        o.insert("camera_model".into(), "OPENCV".into());
+        o.insert("applied_transform".into(), serde_json::json!([[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0]]));
+        for f in o["frames"].as_array_mut().unwrap() {
+            let f = f.as_object_mut().unwrap();
+            for (k, v) in &global {
+                f.insert(k.clone(), v.clone());
+            }
+            f.insert("colmap_im_id".into(), 3.into());
+        }
+    }
+    let ctx = scatternerf::testing::context(Default::default());
+    for (name, v, crlf) in [("instant-ngp (Windows)", &ngp, true), ("nerfstudio", &ns, false)] {
+        let mut text = serde_json::to_string_pretty(v).unwrap();
+        if crlf {
+            text = text.replace('\n', "\r\n");
+        }
+        std::fs::write(&tf, text).unwrap();
+        let scene = load(&dir).unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert_eq!(scene.frames.len(), 5, "{name}");
+        assert!(scene.frames.iter().all(|f| f.depth.is_some()), "{name}: depth files");
+        let Some(ctx) = &ctx else { continue };
+        let config = scatternerf::fit::FitConfig {
+            field: scatternerf::model::FieldConfig {
+                grid: scatternerf::model::HashGridConfig {
+                    levels: 4,
+                    features: 2,
+                    log2_table: 12,
+                    base_resolution: 8,
+                    max_resolution: 64,
+                },
+                width: 16,
+                ..Default::default()
+            },
+            rays_per_step: 128,
+            samples_per_ray: 16,
+            ..Default::default()
+        };
+        use scatternerf::fit::{BudgetPolicy, Control, Medium, Session};
+        let mut s = Session::from_scene(ctx, scene, &config, Medium::Auto, BudgetPolicy::Exact).unwrap();
+        let end = s.fit(Some(5), 0.0, &mut |_| Control::Continue).unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert!(end.last.step == 5 && end.last.loss.is_finite(), "{name}: {:?}", end.last);
+    }
+    if let Some(ctx) = &ctx {
+        scatternerf::testing::assert_no_validation_messages(ctx);
+    }
+    // Lenses this camera model cannot represent are refused, naming the key.
+    for (key, value, wants) in [("k3", Value::from(0.01), "k3"), ("is_fisheye", Value::from(true), "fisheye")] {
+        let mut v = pristine.clone();
+        v[key] = value;
+        std::fs::write(&tf, serde_json::to_string(&v).unwrap()).unwrap();
+        let e = load_err(&dir);
+        assert!(e.contains(wants), "{key}: {e}");
+    }
+}

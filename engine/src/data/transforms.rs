@@ -34,6 +34,9 @@ struct CameraKeys {
     k2: Option<f64>,
     p1: Option<f64>,
     p2: Option<f64>,
+    k3: Option<f64>,
+    k4: Option<f64>,
+    is_fisheye: Option<bool>,
     camera_model: Option<String>,
 }
 
@@ -59,7 +62,7 @@ struct TransformsFile {
 }
 
 /// Keys whose value must be a number (or null) wherever they appear.
-pub const NUMBER_KEYS: [&str; 13] = [
+pub const NUMBER_KEYS: [&str; 15] = [
     "fl_x",
     "fl_y",
     "cx",
@@ -70,6 +73,8 @@ pub const NUMBER_KEYS: [&str; 13] = [
     "camera_angle_y",
     "k1",
     "k2",
+    "k3",
+    "k4",
     "p1",
     "p2",
     "depth_unit_scale_factor",
@@ -178,6 +183,20 @@ fn intrinsics(global: &CameraKeys, local: &CameraKeys, size: (u32, u32), file: &
         return Err(err(file, key("fl_x", false), "no focal length: give fl_x (and fl_y) or camera_angle_x"));
     };
     let model = local.camera_model.as_deref().or(global.camera_model.as_deref()).unwrap_or("OPENCV");
+    // Written as zero by instant-ngp and nerfstudio for pinhole/OPENCV cameras; anything else is
+    // a lens this camera model cannot represent, and ignoring it would bend every ray.
+    for (name, a, g) in [("k3", local.k3, global.k3), ("k4", local.k4, global.k4)] {
+        if let Some(v) = a.or(g).filter(|v| *v != 0.0) {
+            return Err(err(
+                file,
+                key(name, a.is_some()),
+                format!("{v}: radial terms beyond k2 are not supported (OPENCV: k1, k2, p1, p2)"),
+            ));
+        }
+    }
+    if local.is_fisheye.or(global.is_fisheye) == Some(true) {
+        return Err(err(file, key("is_fisheye", local.is_fisheye.is_some()), "fisheye cameras are not supported"));
+    }
     let d = Distortion {
         k1: pick(local.k1, global.k1).unwrap_or(0.0),
         k2: pick(local.k2, global.k2).unwrap_or(0.0),
