@@ -155,3 +155,32 @@ fn frames_added_after_a_fit_join_it_and_render_without_refitting() {
     drop(s);
     testing::assert_no_validation_messages(&ctx);
 }
+
+#[test]
+fn a_clear_capture_without_depth_gets_no_fog_and_dehazing_returns_the_input() {
+    // Cameras only (most dashcams): no multi-view estimate, so no evidence of fog, so no medium,
+    // and the dehazed frames are the input within 8-bit noise (once a fog assumed rather than
+    // measured made them worse than the input).
+    let Some(ctx) = testing::context(ContextOptions::default()) else { return };
+    let mut street = scene(FogModel::None);
+    street.frames.iter_mut().for_each(|f| f.depth = None);
+    let config = scatternerf_tests::short_fit(60, 8, 16, 16);
+    let mut s = Session::from_scene(&ctx, street, &config, Medium::Auto, BudgetPolicy::Exact).unwrap();
+    s.fit(Some(60), 0.0, &mut |_| Control::Continue).unwrap();
+    assert_eq!(s.config().field.medium, MediumKind::None, "{}", s.medium_reason());
+    let fog = s.fog().unwrap();
+    assert!(fog.sigma_p == 0.0 && fog.visibility.is_infinite());
+    for i in 0..s.scene().frames.len() {
+        if s.scene().frames[i].split != Split::Test {
+            continue;
+        }
+        let r = s.render_frame(i, 1.0).unwrap();
+        let f = &s.scene().frames[i];
+        let d = dehaze_observed(&f.image, &r, fog.airlight, s.config().color_space, OBSERVATION_TAU);
+        let (to_input, rerender) = (psnr(&d, &f.image), psnr(&r.foggy, &f.image));
+        eprintln!("clear capture, no depth, frame {i}: dehazed vs input {to_input:.1} dB; held-out re-render {rerender:.2} dB");
+        assert!(to_input > 40.0, "frame {i}: the dehazed frame departs from the input ({to_input:.1} dB)");
+    }
+    drop(s);
+    testing::assert_no_validation_messages(&ctx);
+}
