@@ -376,7 +376,20 @@ fn a_scene_being_rewritten_always_loads_whole() {
 fn each_forgery_of_the_fault_campaign_is_refused() {
     let base = small_saved_scene();
     type Forgery = (&'static str, fn(&mut SavedScene));
-    let forgeries: [Forgery; 14] = [
+    let forgeries: [Forgery; 15] = [
+        ("pixels in all", |s| {
+            let big = scatternerf::data::camera::Intrinsics {
+                width: 8192,
+                height: 8192,
+                fx: 4096.0,
+                fy: 4096.0,
+                cx: 4096.0,
+                cy: 4096.0,
+                distortion: None,
+            };
+            let cam = SavedCamera { stem: "big".into(), intrinsics: big, pose: s.header.cameras[0].pose };
+            s.header.cameras = (0..10).map(|i| SavedCamera { stem: format!("big{i}"), ..cam.clone() }).collect();
+        }),
         ("size", |s| {
             (s.header.cameras[0].intrinsics.width, s.header.cameras[0].intrinsics.height) = (100_000, 100_000)
         }),

@@ -170,6 +170,9 @@ impl SavedScene {
 /// The largest saved scene read: 4 GiB.
 pub const MAX_FILE_BYTES: u64 = 4 << 30;
 
+/// The most pixels all cameras of a saved scene together may have (as for a loaded scene).
+pub const MAX_SCENE_PIXELS: u64 = 1 << 28;
+
 /// The most cameras a saved scene may hold.
 pub const MAX_CAMERAS: usize = 100_000;
 
@@ -196,9 +199,14 @@ fn validate(h: &SavedHeader, s: &Snapshot) -> std::result::Result<(), String> {
     if h.cameras.is_empty() || h.cameras.len() > MAX_CAMERAS {
         return Err(format!("{} cameras: needs 1..={MAX_CAMERAS}", h.cameras.len()));
     }
+    let mut pixels = 0u64;
     for (i, c) in h.cameras.iter().enumerate() {
         check_intrinsics(&c.intrinsics).map_err(|e| format!("cameras[{i}].intrinsics: {e}"))?;
         check_pose(&c.pose).map_err(|e| format!("cameras[{i}].pose: {e}"))?;
+        pixels += u64::from(c.intrinsics.width) * u64::from(c.intrinsics.height);
+    }
+    if pixels > MAX_SCENE_PIXELS {
+        return Err(format!("the cameras hold {pixels} pixels in all, more than the {MAX_SCENE_PIXELS} allowed"));
     }
     let p = layout.param_floats as usize;
     if s.params.len() != p {
@@ -251,6 +259,18 @@ impl SavedScene {
         extra: &[SavedCamera],
     ) -> Result<(super::GpuScene, crate::data::Scene)> {
         use crate::data::{image::RgbImage, Frame, Scene, Split};
+        // The device plan is checked against the budget before any host image is made.
+        let cams: Vec<&SavedCamera> = self.header.cameras.iter().chain(extra).collect();
+        let cap = super::gpu_scene::Capacity {
+            frames: cams.len() as u32,
+            pixels: cams.iter().map(|c| u64::from(c.intrinsics.width) * u64::from(c.intrinsics.height)).sum(),
+            max_size: (
+                cams.iter().map(|c| c.intrinsics.width).max().unwrap_or(1),
+                cams.iter().map(|c| c.intrinsics.height).max().unwrap_or(1),
+            ),
+        };
+        let (plan, _) = super::GpuScene::plan_capacity(cap, &self.header.config)?;
+        plan.check(self.header.config.memory_budget, ctx.caps().max_storage_range)?;
         let frames = self
             .header
             .cameras
