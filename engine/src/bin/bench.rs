@@ -83,11 +83,6 @@ fn parse_args() -> Result<Args, String> {
     Ok(a)
 }
 
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
-}
-
 /// Median milliseconds of `prog` after one warm-up run: GPU time from timestamps (when the
 /// program has them and `wall` is false), else wall-clock time including the submit.
 fn median_ms(prog: &mut Program, repeats: usize, wall: bool) -> scatternerf::Result<f64> {
@@ -99,7 +94,7 @@ fn median_ms(prog: &mut Program, repeats: usize, wall: bool) -> scatternerf::Res
         let elapsed = start.elapsed().as_secs_f64() * 1e3;
         t.push(if wall { elapsed } else { prog.gpu_ms().unwrap_or(elapsed) });
     }
-    Ok(median(t))
+    Ok(scatternerf::stats::median(&mut t).unwrap_or(f64::NAN))
 }
 
 fn time_ms(prog: &mut Program, repeats: usize) -> scatternerf::Result<f64> {

@@ -432,8 +432,7 @@ impl Mlp {
                 prog.run()?;
                 times.push(prog.gpu_ms().unwrap_or_else(|| start.elapsed().as_secs_f64() * 1e3));
             }
-            times.sort_by(f64::total_cmp);
-            Ok(times[times.len() / 2])
+            Ok(crate::stats::median(&mut times).unwrap_or(f64::INFINITY))
         };
         let per_layer = measure(MlpPath::PerLayer)?;
         let fused = measure(MlpPath::Fused)?;
