@@ -113,29 +113,51 @@ pub fn check_size(width: u64, height: u64) -> Result<(), String> {
 /// lengths finite and within a factor [`MAX_FOCAL_PER_SIDE`] of the larger side, the
 /// principal point finite and within one image size of the image, distortion finite and
 /// bounded by [`MAX_DISTORTION`]. The message names the key.
-pub fn check_intrinsics(c: &Intrinsics) -> Result<(), String> {
-    check_size(u64::from(c.width), u64::from(c.height))?;
+pub fn check_intrinsics(c: &Intrinsics) -> Result<(), IntrinsicsError> {
+    let bad = |key: &'static str, msg: String| Err(IntrinsicsError { key, msg });
+    if let Err(m) = check_size(u64::from(c.width), u64::from(c.height)) {
+        return bad("w", m);
+    }
     let side = f64::from(c.width.max(c.height));
     for (name, v) in [("fl_x", c.fx), ("fl_y", c.fy)] {
         if !(v.is_finite() && v >= side / MAX_FOCAL_PER_SIDE && v <= MAX_FOCAL_PER_SIDE * side) {
-            return Err(format!(
-                "{name} {v} must be finite and within 1/{MAX_FOCAL_PER_SIDE} .. {MAX_FOCAL_PER_SIDE} x the larger side ({side} pixels)"
-            ));
+            return bad(
+                name,
+                format!(
+                    "{name} {v} must be finite and within 1/{MAX_FOCAL_PER_SIDE} .. {MAX_FOCAL_PER_SIDE} x the larger side ({side} pixels)"
+                ),
+            );
         }
     }
     for (name, v, n) in [("cx", c.cx, f64::from(c.width)), ("cy", c.cy, f64::from(c.height))] {
         if !(v.is_finite() && v >= -n && v <= 2.0 * n) {
-            return Err(format!("{name} {v} must be finite and within one image size of the image"));
+            return bad(name, format!("{name} {v} must be finite and within one image size of the image"));
         }
     }
     if let Some(d) = &c.distortion {
         for (name, v) in [("k1", d.k1), ("k2", d.k2), ("p1", d.p1), ("p2", d.p2)] {
             if !(v.is_finite() && v.abs() <= MAX_DISTORTION) {
-                return Err(format!("{name} {v} must be finite with |{name}| <= {MAX_DISTORTION}"));
+                return bad(name, format!("{name} {v} must be finite with |{name}| <= {MAX_DISTORTION}"));
             }
         }
     }
     Ok(())
+}
+
+/// What [`check_intrinsics`] found wrong: the transforms.json key it is about (`w` for the
+/// size) and the message.
+#[derive(Debug, Clone, PartialEq)]
+pub struct IntrinsicsError {
+    /// The key: `w`, `fl_x`, `fl_y`, `cx`, `cy`, `k1`, `k2`, `p1` or `p2`.
+    pub key: &'static str,
+    /// What is wrong, naming the value.
+    pub msg: String,
+}
+
+impl std::fmt::Display for IntrinsicsError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.msg)
+    }
 }
 
 /// Why a pose is not a rigid camera-to-world transform, if it is not (including a
@@ -258,7 +280,7 @@ mod tests {
             (Intrinsics { distortion: Some(Distortion { k1: 1e308, ..Default::default() }), ..ok }, "k1"),
         ];
         for (c, key) in cases {
-            let e = check_intrinsics(&c).unwrap_err();
+            let e = check_intrinsics(&c).unwrap_err().to_string();
             assert!(e.contains(key), "{c:?}: {e}");
         }
         assert!(check_size(8192, 8192).is_ok() && check_size(16384, 16384).is_err());

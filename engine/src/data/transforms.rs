@@ -219,10 +219,8 @@ fn intrinsics(global: &CameraKeys, local: &CameraKeys, size: (u32, u32), file: &
         cy: pick(local.cy, global.cy).unwrap_or(h / 2.0),
         distortion: (!d.is_identity()).then_some(d),
     };
-    check_intrinsics(&c).map_err(|m| {
-        // The message starts with the key it is about.
-        let name = m.split(' ').next().unwrap_or("").to_string();
-        let here = match name.as_str() {
+    check_intrinsics(&c).map_err(|e| {
+        let here = match e.key {
             "fl_x" => local.fl_x.is_some() || local.camera_angle_x.is_some(),
             "fl_y" => local.fl_y.is_some() || local.camera_angle_y.is_some(),
             "cx" => local.cx.is_some(),
@@ -233,7 +231,7 @@ fn intrinsics(global: &CameraKeys, local: &CameraKeys, size: (u32, u32), file: &
             "p2" => local.p2.is_some(),
             _ => local.w.is_some() || local.h.is_some(),
         };
-        err(file, key(&name, here), m)
+        err(file, key(e.key, here), e.msg)
     })?;
     Ok(c)
 }

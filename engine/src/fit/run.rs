@@ -325,7 +325,7 @@ pub fn upload_frames(gpu: &mut GpuScene, scene: &Scene, keep_normalization: bool
         });
     }
     if keep_normalization {
-        gpu.add_frames(scene)
+        gpu.set_frames_keeping_normalization(scene)
     } else {
         gpu.set_frames(scene)
     }
@@ -444,7 +444,6 @@ pub fn choose_medium(scene: &Scene, color_space: ColorSpace) -> (MediumKind, Str
 /// [`choose_medium`] from priors already computed.
 pub fn choose_medium_from(priors: &Priors, scene: &Scene) -> (MediumKind, String) {
     let norm = priors.norm;
-    let est = priors.estimates.clone();
     let Some(s) = priors.sigma_multiview else {
         return (
             MediumKind::None,
@@ -469,7 +468,8 @@ pub fn choose_medium_from(priors: &Priors, scene: &Scene) -> (MediumKind, String
     }
     let l = (up[0] * up[0] + up[1] * up[1] + up[2] * up[2]).sqrt().max(1e-12);
     let height = |p: &[f64; 3]| (p[0] * up[0] + p[1] * up[1] + p[2] * up[2]) / l;
-    let est: Vec<_> = est.into_iter().filter(|e| e.0.is_finite() && e.1.iter().all(|x| x.is_finite())).collect();
+    let est: Vec<&(f64, [f64; 3])> =
+        priors.estimates.iter().filter(|e| e.0.is_finite() && e.1.iter().all(|x| x.is_finite())).collect();
     let h_mid = median(&mut est.iter().map(|e| height(&e.1)).collect::<Vec<_>>()).unwrap_or(0.0);
     let mut low: Vec<f64> = est.iter().filter(|e| height(&e.1) <= h_mid).map(|e| e.0).collect();
     let mut high: Vec<f64> = est.iter().filter(|e| height(&e.1) > h_mid).map(|e| e.0).collect();

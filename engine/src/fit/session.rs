@@ -288,8 +288,8 @@ impl Session {
     pub fn render_frame(&mut self, index: usize, fog_scale: f32) -> Result<FrameRender> {
         self.initialisation()?;
         self.prepare_if_changed()?;
-        let frame = self.scene.frames.get(index).ok_or_else(|| Error::Config(format!("no frame {index}")))?.clone();
-        crate::render::render_frame(&mut self.gpu, &frame, index, fog_scale)
+        let frame = self.scene.frames.get(index).ok_or_else(|| Error::Config(format!("no frame {index}")))?;
+        crate::render::render_frame(&mut self.gpu, frame, index, fog_scale)
     }
 
     /// The fitted scene, for saving.

@@ -191,7 +191,7 @@ impl GpuScene {
 
     /// Uploads the frames of `scene` keeping the normalisation a fit started with (frames that
     /// join a fitted scene must not move its coordinates). Parameters and optimiser stay.
-    pub fn add_frames(&mut self, scene: &Scene) -> Result<()> {
+    pub fn set_frames_keeping_normalization(&mut self, scene: &Scene) -> Result<()> {
         self.upload_frames(scene, self.norm)
     }
 
