@@ -3,8 +3,9 @@
 //! time, and (where ground truth exists) the quality of the fit against it, next to the dark
 //! channel prior baseline and the unprocessed foggy input.
 //!
-//! Layout under `<out>/`: `frames/<stem>_foggy.png`, `_dehazed.png` (the frame through the
-//! fitted fog), `_clear_render.png` (the fitted clear scene alone), `_depth.png` (16-bit,
+//! Layout under `<out>/`: `frames/<stem>_foggy.png`, `_dehazed.png` (fused from every frame
+//! that sees each pixel's surface), `_dehazed_pixel.png` (the frame through the fitted fog
+//! alone, per pixel), `_clear_render.png` (the fitted clear scene alone), `_depth.png` (16-bit,
 //! value x depth_unit_scale = z-depth; 0 = nothing; out-of-range saturates), `_depth_color.png`,
 //! `_transmission.png`; `contact_sheet.png`; `fog_estimate.json`; `report.json`.
 //! Metrics: PSNR/SSIM on the held-out test frames (all frames when there are none), on the
@@ -17,6 +18,7 @@ use crate::dehaze;
 use crate::error::{Error, Result};
 use crate::fit::{fog_estimate, FitOutcome, FogEstimate, Session};
 use crate::metrics::{depth_mae, psnr, ssim};
+use crate::render::fused::{dehaze_fitted, FusedFrame};
 use crate::render::{contact_sheet, dehaze_observed, depth_color, gray, render_frame, FrameRender, OBSERVATION_TAU};
 use serde::Serialize;
 use std::path::Path;
@@ -39,9 +41,20 @@ pub struct Evaluation {
     pub held_out: bool,
     /// Foggy render vs the input frame.
     pub foggy: Option<Quality>,
-    /// Dehazed frame (the observed frame through the fitted fog and geometry,
-    /// [`crate::render::dehaze_observed`]) vs the clear ground truth.
+    /// Dehazed frame, fused from every frame that sees each pixel's surface
+    /// ([`crate::render::fused`]), vs the clear ground truth.
     pub dehazed: Option<Quality>,
+    /// The frame dehazed through its own observation alone, per pixel
+    /// ([`crate::render::dehaze_observed`]), vs the clear ground truth.
+    pub dehazed_per_pixel: Option<Quality>,
+    /// PSNR (dB) of each output on the pixels with input depth (near) and without (far: the
+    /// sky, the field beyond the sensor, all of a clip without depth).
+    pub near_far: Vec<NearFar>,
+    /// Per evaluated frame: the fused output's mean per-pixel standard deviation (compositing
+    /// space, from the stated noise model; lower is surer) and the mean number of views fused.
+    pub fused_confidence: Vec<(String, f64, f64)>,
+    /// How `dehazed` was made (fused, or per pixel and why).
+    pub dehazed_method: String,
     /// The fitted clear scene rendered alone (no observation; what a new pose gets) vs the clear
     /// ground truth.
     pub clear_render: Option<Quality>,
@@ -56,6 +69,17 @@ pub struct Evaluation {
     pub sigma_p_error: Option<f64>,
     /// Largest per-channel |airlight - truth|, input encoding.
     pub airlight_error: Option<f64>,
+}
+
+/// One output's PSNR on the near and the far pixels.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct NearFar {
+    /// Which output: input, dcp, per_pixel, fused, clear_render.
+    pub output: &'static str,
+    /// dB over pixels with input depth (None: there are none).
+    pub near: Option<f64>,
+    /// dB over pixels without.
+    pub far: Option<f64>,
 }
 
 /// The whole report.
@@ -94,19 +118,23 @@ pub struct Report {
     pub evaluation: Evaluation,
 }
 
+/// The outputs compared on near and far pixels, in [`Evaluation::near_far`]'s order.
+pub const NEAR_FAR_OUTPUTS: [&str; 5] = ["input", "dcp", "per_pixel", "fused", "clear_render"];
+
+/// An image on 8-bit quantised values, as it is written.
+fn quantised(i: &RgbImage) -> RgbImage {
+    RgbImage { data: i.data.iter().map(|v| (v.clamp(0.0, 1.0) * 255.0).round() / 255.0).collect(), ..*i }
+}
+
 /// Mean PSNR and SSIM of (image, reference) pairs, on 8-bit quantised values; None when empty.
 pub fn quality(pairs: &[(RgbImage, RgbImage)]) -> Option<Quality> {
     if pairs.is_empty() {
         return None;
     }
     let n = pairs.len() as f64;
-    let q8 = |i: &RgbImage| RgbImage {
-        data: i.data.iter().map(|v| (v.clamp(0.0, 1.0) * 255.0).round() / 255.0).collect(),
-        ..*i
-    };
     let (mut p, mut s) = (0.0, 0.0);
     for (a, b) in pairs {
-        let (a, b) = (q8(a), q8(b));
+        let (a, b) = (quantised(a), quantised(b));
         p += psnr(&a, &b).min(100.0);
         s += ssim(&a, &b);
     }
@@ -124,6 +152,9 @@ pub struct Evaluator {
     eval: Evaluation,
     foggy: Vec<(RgbImage, RgbImage)>,
     dehazed: Vec<(RgbImage, RgbImage)>,
+    per_pixel: Vec<(RgbImage, RgbImage)>,
+    /// Sums of squared error and counts, near then far, per output of [`NEAR_FAR_OUTPUTS`].
+    near_far: [[(f64, usize); 2]; 5],
     render: Vec<(RgbImage, RgbImage)>,
     dcp: Vec<(RgbImage, RgbImage)>,
     input: Vec<(RgbImage, RgbImage)>,
@@ -143,10 +174,13 @@ impl Evaluator {
         f.split == Split::Test || !self.eval.held_out
     }
 
-    /// Adds an evaluated frame: its renders and dehazed frame. Returns the DCP baseline image
-    /// when the frame has a clear ground truth.
-    pub fn add(&mut self, f: &Frame, r: &FrameRender, dehazed: &RgbImage) -> Option<RgbImage> {
+    /// Adds an evaluated frame: its renders, fused and per-pixel dehazed frames. Returns the
+    /// DCP baseline image when the frame has a clear ground truth.
+    pub fn add(&mut self, f: &Frame, r: &FrameRender, dehazed: &FusedFrame, per_pixel: &RgbImage) -> Option<RgbImage> {
         self.eval.frames.push(f.stem.clone());
+        self.eval.fused_confidence.push((f.stem.clone(), dehazed.mean_std, dehazed.mean_views));
+        self.eval.dehazed_method = dehazed.method.to_string();
+        let dehazed = &dehazed.image;
         self.foggy.push((r.foggy.clone(), f.image.clone()));
         if let Some(gt) = &f.depth {
             let (mae, n) = depth_mae(&r.depth, gt);
@@ -157,8 +191,21 @@ impl Evaluator {
         }
         let clear = f.clear.as_ref()?;
         self.dehazed.push((dehazed.clone(), clear.clone()));
+        self.per_pixel.push((per_pixel.clone(), clear.clone()));
         self.render.push((r.clear.clone(), clear.clone()));
         let baseline = dehaze::dehaze(&f.image).image;
+        let near: Vec<bool> = (0..f.image.pixels()).map(|i| f.depth.as_ref().is_some_and(|d| d[i] > 0.0)).collect();
+        let outputs = [&f.image, &baseline, per_pixel, dehazed, &r.clear];
+        for (sums, img) in self.near_far.iter_mut().zip(outputs) {
+            let (a, b) = (quantised(img), quantised(clear));
+            for (i, &is_near) in near.iter().enumerate() {
+                let e: f64 =
+                    (0..3).map(|c| (f64::from(a.data[i * 3 + c]) - f64::from(b.data[i * 3 + c])).powi(2)).sum();
+                let s = &mut sums[usize::from(!is_near)];
+                s.0 += e;
+                s.1 += 3;
+            }
+        }
         self.dcp.push((baseline.clone(), clear.clone()));
         self.input.push((f.image.clone(), clear.clone()));
         Some(baseline)
@@ -170,6 +217,15 @@ impl Evaluator {
         let mut eval = self.eval;
         eval.foggy = quality(&self.foggy);
         eval.dehazed = quality(&self.dehazed);
+        eval.dehazed_per_pixel = quality(&self.per_pixel);
+        let db = |(sum, n): (f64, usize)| (n > 0).then(|| -10.0 * (sum / n as f64).max(1e-10).log10());
+        if !self.dehazed.is_empty() {
+            eval.near_far = NEAR_FAR_OUTPUTS
+                .iter()
+                .zip(self.near_far)
+                .map(|(&output, [near, far])| NearFar { output, near: db(near), far: db(far) })
+                .collect();
+        }
         eval.clear_render = quality(&self.render);
         eval.dcp_baseline = quality(&self.dcp);
         eval.foggy_input = quality(&self.input);
@@ -193,12 +249,15 @@ pub fn evaluate(session: &mut Session) -> Result<(Evaluation, FogEstimate)> {
     let params = gpu.params()?;
     let fog = fog_estimate(&gpu.layout, &params, gpu.config.color_space);
     let mut ev = Evaluator::new(scene);
-    for (i, f) in scene.frames.iter().enumerate() {
-        if ev.evaluates(f) {
-            let r = render_frame(gpu, f, i, 1.0)?;
-            let dehazed = dehaze_observed(&f.image, &r, fog.airlight, gpu.config.color_space, OBSERVATION_TAU);
-            ev.add(f, &r, &dehazed);
-        }
+    // Every frame's geometry takes part in the fusion of the evaluated ones.
+    let renders =
+        scene.frames.iter().enumerate().map(|(i, f)| render_frame(gpu, f, i, 1.0)).collect::<Result<Vec<_>>>()?;
+    let targets: Vec<usize> = (0..scene.frames.len()).filter(|&i| ev.evaluates(&scene.frames[i])).collect();
+    let fused = dehaze_fitted(gpu, &scene.frames, &renders, &targets)?;
+    for (&i, d) in targets.iter().zip(&fused) {
+        let (f, r) = (&scene.frames[i], &renders[i]);
+        let per_pixel = dehaze_observed(&f.image, r, fog.airlight, gpu.config.color_space, OBSERVATION_TAU);
+        ev.add(f, r, d, &per_pixel);
     }
     Ok((ev.finish(scene, &fog, gpu.norm.centre[1]), fog))
 }
@@ -219,13 +278,18 @@ pub fn write_outputs(session: &mut Session, outcome: &FitOutcome, out: &Path) ->
     let fog = fog_estimate(&gpu.layout, &params, gpu.config.color_space);
     let mut ev = Evaluator::new(scene);
     let mut sheet_rows = Vec::new();
-    for (i, f) in scene.frames.iter().enumerate() {
-        let r = render_frame(gpu, f, i, 1.0)?;
-        let dehazed = dehaze_observed(&f.image, &r, fog.airlight, gpu.config.color_space, OBSERVATION_TAU);
+    let renders =
+        scene.frames.iter().enumerate().map(|(i, f)| render_frame(gpu, f, i, 1.0)).collect::<Result<Vec<_>>>()?;
+    let all: Vec<usize> = (0..scene.frames.len()).collect();
+    let fused = dehaze_fitted(gpu, &scene.frames, &renders, &all)?;
+    for ((f, r), fused) in scene.frames.iter().zip(&renders).zip(&fused) {
+        let per_pixel = dehaze_observed(&f.image, r, fog.airlight, gpu.config.color_space, OBSERVATION_TAU);
+        let dehazed = &fused.image;
         let (w, h) = (f.image.width, f.image.height);
         let stem = &f.stem;
         save_rgb8(&frames_dir.join(format!("{stem}_foggy.png")), &r.foggy)?;
-        save_rgb8(&frames_dir.join(format!("{stem}_dehazed.png")), &dehazed)?;
+        save_rgb8(&frames_dir.join(format!("{stem}_dehazed.png")), dehazed)?;
+        save_rgb8(&frames_dir.join(format!("{stem}_dehazed_pixel.png")), &per_pixel)?;
         save_rgb8(&frames_dir.join(format!("{stem}_clear_render.png")), &r.clear)?;
         let raw = depth_u16(&r.depth, scene.depth_unit_scale);
         save_gray16(&frames_dir.join(format!("{stem}_depth.png")), w, h, &raw)?;
@@ -237,7 +301,7 @@ pub fn write_outputs(session: &mut Session, outcome: &FitOutcome, out: &Path) ->
             continue;
         }
         let mut row = vec![f.image.clone(), dehazed.clone()];
-        if let Some(baseline) = ev.add(f, &r, &dehazed) {
+        if let Some(baseline) = ev.add(f, r, fused, &per_pixel) {
             row.push(baseline);
             row.extend(f.clear.clone());
         }

@@ -39,7 +39,7 @@ fn outputs_of_one_fit(out: &Path) -> u32 {
     let state = scatternerf::kernels::optim_schedule::State::from_bytes(&saved.snapshot.state);
     assert_eq!(state.step, steps, "scene.snf and report.json come from different fits");
     let frames = std::fs::read_dir(out.join("frames")).unwrap().count();
-    assert_eq!(frames, 5 * 6, "every frame's six outputs, of one fit");
+    assert_eq!(frames, 5 * 7, "every frame's seven outputs, of one fit");
     steps
 }
 

@@ -5,6 +5,7 @@
 
 pub mod ablation;
 pub mod curves;
+pub mod dehaze;
 pub mod scaling;
 
 use crate::data::synthetic::{generate, FogModel, SyntheticConfig};

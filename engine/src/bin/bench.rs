@@ -10,7 +10,11 @@
 //!   plots of error against time.
 //! - `ablation`: the paper's Tab. 3 in our terms, each row with its time (`ablation.md`).
 //! - `scaling`: ms per step and memory as frames, resolution and fog density grow (`scaling.md`).
-//! - `all`: the four in turn.
+//! - `dehaze`: dehazing where it is hard: fog densities, ground fog, display-space fog and
+//!   depth conditions (exact, stereo-like, none), `--seeds N` seeds each, every output (input,
+//!   DCP, per pixel, fused, clear render, single-frame oracle) on all, near and far pixels
+//!   (`dehaze.md`); `--cells FOG:DEPTH[:display],...` picks cells.
+//! - `all`: the five in turn.
 //!
 //! `cargo run --release --bin bench -- [MODE] [--rows N --repeats R --csv PATH] [--seconds S
 //! --every S --out DIR]`; pick the device with `SNF_DEVICE`.
@@ -34,12 +38,16 @@ struct Args {
     seconds: f64,
     every: f64,
     out: std::path::PathBuf,
+    seeds: u64,
+    cells: Option<String>,
 }
 
-const USAGE: &str = "usage: bench [micro|fits|ablation|scaling|all]
+const USAGE: &str = "usage: bench [micro|fits|ablation|scaling|dehaze|all]
   micro:    [--rows N (65536)] [--repeats R (5)] [--csv PATH]
   fits, ablation, scaling: [--seconds S (60): fit budget] [--every S (10): evaluation interval]
-            [--out DIR (out/bench)]";
+            [--out DIR (out/bench)]
+  dehaze:   [--seconds S] [--seeds N (2)] [--cells FOG:DEPTH[:display],... (all)]
+            FOG: light, moderate, dense, ground; DEPTH: exact, stereo, none";
 
 fn parse_args() -> Result<Args, String> {
     let mut a = Args {
@@ -50,6 +58,8 @@ fn parse_args() -> Result<Args, String> {
         seconds: 60.0,
         every: 10.0,
         out: "out/bench".into(),
+        seeds: 2,
+        cells: None,
     };
     let mut it = std::env::args().skip(1).peekable();
     if let Some(m) = it.next_if(|m| !m.starts_with('-')) {
@@ -64,6 +74,8 @@ fn parse_args() -> Result<Args, String> {
             "--seconds" => a.seconds = val()?.parse().map_err(|e| format!("--seconds: {e}"))?,
             "--every" => a.every = val()?.parse().map_err(|e| format!("--every: {e}"))?,
             "--out" => a.out = val()?.into(),
+            "--seeds" => a.seeds = val()?.parse().map_err(|e| format!("--seeds: {e}"))?,
+            "--cells" => a.cells = Some(val()?),
             "-h" | "--help" => {
                 println!("{USAGE}");
                 std::process::exit(0);
@@ -77,7 +89,7 @@ fn parse_args() -> Result<Args, String> {
     if !(a.seconds > 0.0 && a.every > 0.0) {
         return Err("--seconds and --every must be > 0".into());
     }
-    if !["micro", "fits", "ablation", "scaling", "all"].contains(&a.mode.as_str()) {
+    if !["micro", "fits", "ablation", "scaling", "dehaze", "all"].contains(&a.mode.as_str()) {
         return Err(format!("unknown mode {}\n{USAGE}", a.mode));
     }
     Ok(a)
@@ -134,6 +146,9 @@ fn main() {
         if m == "scaling" || m == "all" {
             suite::scaling(&ctx, &args)?;
         }
+        if m == "dehaze" || m == "all" {
+            suite::dehaze(&ctx, &args)?;
+        }
         Ok(())
     });
     if let Err(e) = result {
@@ -145,7 +160,9 @@ fn main() {
 /// The fit-level benchmarks: run, print, write files.
 mod suite {
     use super::Args;
-    use scatternerf::bench::{self, curves};
+    use scatternerf::bench::{self, curves, dehaze};
+    use scatternerf::data::color::ColorSpace;
+    use scatternerf::data::synthetic::DepthCondition;
     use scatternerf::gpu::Context;
     use scatternerf::{Error, Result};
     use std::sync::Arc;
@@ -229,6 +246,45 @@ mod suite {
         let md = bench::ablation::markdown(&rows);
         println!("{md}");
         write(args, "ablation.md", &md)
+    }
+
+    /// The cells of `--cells` (all by default).
+    fn cells(args: &Args) -> Result<Vec<(&'static str, DepthCondition, ColorSpace)>> {
+        let default = "light:exact,light:stereo,light:none,moderate:exact,moderate:stereo,moderate:none,\
+                       moderate:exact:display,dense:exact,dense:stereo,dense:none,ground:exact,ground:none";
+        let spec = args.cells.as_deref().unwrap_or(default);
+        spec.split(',')
+            .map(|c| {
+                let parts: Vec<&str> = c.trim().split(':').collect();
+                let fog = ["light", "moderate", "dense", "ground"].into_iter().find(|f| Some(f) == parts.first());
+                let depth = DepthCondition::ALL.into_iter().find(|d| Some(&d.name()) == parts.get(1));
+                let space = match parts.get(2) {
+                    None => Some(ColorSpace::Linear),
+                    Some(&"display") => Some(ColorSpace::Display),
+                    Some(_) => None,
+                };
+                match (fog, depth, space, parts.len() <= 3) {
+                    (Some(f), Some(d), Some(s), true) => Ok((f, d, s)),
+                    _ => Err(Error::Config(format!("--cells: {c:?} is not FOG:DEPTH[:display]"))),
+                }
+            })
+            .collect()
+    }
+
+    pub fn dehaze(ctx: &Arc<Context>, args: &Args) -> Result<()> {
+        header(ctx, "dehazing where it is hard", args);
+        let mut rows = Vec::new();
+        for (fog, depth, color_space) in cells(args)? {
+            for seed in 1..=args.seeds {
+                let cell = dehaze::Cell { fog, color_space, depth, seed };
+                let row = dehaze::run_cell(ctx, cell, args.seconds)?;
+                println!("{}", dehaze::markdown(std::slice::from_ref(&row)).lines().last().unwrap_or_default());
+                rows.push(row);
+            }
+        }
+        let md = dehaze::markdown(&rows);
+        println!("\n{md}");
+        write(args, "dehaze.md", &md)
     }
 
     pub fn scaling(ctx: &Arc<Context>, args: &Args) -> Result<()> {

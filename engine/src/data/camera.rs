@@ -219,6 +219,24 @@ pub fn ray(intr: &Intrinsics, pose: &Pose, u: f64, v: f64) -> Ray {
     Ray { origin: [pose[0][3], pose[1][3], pose[2][3]], dir, z_to_distance: norm }
 }
 
+/// Where world point `p` appears in a camera: continuous pixel coordinates (u, v) (pixel
+/// centres at +0.5, distortion applied) and its z-depth, or None behind the camera or outside
+/// the image. The inverse of [`ray`].
+pub fn project(intr: &Intrinsics, pose: &Pose, p: [f64; 3]) -> Option<(f64, f64, f64)> {
+    // World to camera: R^T (p - o); the camera looks down -z.
+    let q = [0, 1, 2].map(|k| p[k] - pose[k][3]);
+    let cam = [0, 1, 2].map(|c| (0..3).map(|k| pose[k][c] * q[k]).sum::<f64>());
+    let z = -cam[2];
+    if z <= 1e-9 {
+        return None;
+    }
+    let (xn, yn) = (cam[0] / z, -cam[1] / z);
+    let (xd, yd) = intr.distortion.map(|d| d.apply(xn, yn)).unwrap_or((xn, yn));
+    let (u, v) = (intr.fx * xd + intr.cx, intr.fy * yd + intr.cy);
+    let inside = u >= 0.0 && v >= 0.0 && u < f64::from(intr.width) && v < f64::from(intr.height);
+    inside.then_some((u, v, z))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -233,6 +251,30 @@ mod tests {
         let top_right = ray(&intr, &IDENTITY, 100.0, 0.0);
         assert!(top_right.dir[0] > 0.0 && top_right.dir[1] > 0.0 && top_right.dir[2] < 0.0);
         assert!((top_right.z_to_distance - (1.0f64 + 0.25 + 1.0).sqrt()).abs() < 1e-12);
+    }
+
+    #[test]
+    fn project_inverts_ray() {
+        let intr = Intrinsics {
+            width: 64,
+            height: 40,
+            fx: 50.0,
+            fy: 52.0,
+            cx: 31.0,
+            cy: 21.0,
+            distortion: Some(Distortion { k1: 0.05, k2: -0.02, p1: 0.001, p2: -0.002 }),
+        };
+        let (c, s) = (0.3f64.cos(), 0.3f64.sin());
+        let pose = [[c, 0.0, s, 1.0], [0.0, 1.0, 0.0, 2.0], [-s, 0.0, c, -3.0], [0.0, 0.0, 0.0, 1.0]];
+        for (u, v) in [(0.5, 0.5), (31.0, 21.0), (63.2, 39.9), (10.3, 30.7)] {
+            let r = ray(&intr, &pose, u, v);
+            let p = [0, 1, 2].map(|k| r.origin[k] + 7.0 * r.dir[k]);
+            let (pu, pv, z) = project(&intr, &pose, p).unwrap();
+            assert!((pu - u).abs() < 1e-6 && (pv - v).abs() < 1e-6, "({u}, {v}) -> ({pu}, {pv})");
+            assert!((z * r.z_to_distance - 7.0).abs() < 1e-9);
+        }
+        let behind = [0, 1, 2].map(|k| pose[k][3] + pose[k][2]);
+        assert!(project(&intr, &pose, behind).is_none());
     }
 
     #[test]

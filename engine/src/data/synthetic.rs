@@ -425,6 +425,70 @@ pub fn generate(cfg: &SyntheticConfig) -> Scene {
     }
 }
 
+/// What a depth sensor gives of a generated street.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DepthCondition {
+    /// Exact z-depth to 65.535 m (a LiDAR's range and the 16-bit millimetre PNG's), none for
+    /// the sky or beyond.
+    Exact,
+    /// Stereo-like: noise growing as z^2 (1% of z at 10 m), nothing beyond 40 m, and 10% of the
+    /// pixels missing at random (matching failures).
+    Stereo,
+    /// No depth at all (cameras only).
+    None,
+}
+
+impl DepthCondition {
+    /// Every condition, for tables.
+    pub const ALL: [DepthCondition; 3] = [DepthCondition::Exact, DepthCondition::Stereo, DepthCondition::None];
+
+    /// Its name in tables and on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            DepthCondition::Exact => "exact",
+            DepthCondition::Stereo => "stereo",
+            DepthCondition::None => "none",
+        }
+    }
+
+    /// Replaces the exact depth of `scene`'s frames by what this sensor would give.
+    pub fn apply(self, scene: &mut Scene, seed: u64) {
+        let mut rng = crate::rng::Lcg(seed ^ 0xde97);
+        for f in &mut scene.frames {
+            match self {
+                DepthCondition::None => f.depth = None,
+                DepthCondition::Exact => {
+                    if let Some(d) = &mut f.depth {
+                        d.iter_mut().filter(|z| **z > 65.535).for_each(|z| *z = 0.0);
+                    }
+                }
+                DepthCondition::Stereo => {
+                    if let Some(d) = &mut f.depth {
+                        for z in d.iter_mut() {
+                            let keep = *z > 0.0 && *z <= 40.0 && rng.next_signed() > -0.8;
+                            let noise = 0.001 * f64::from(*z).powi(2) * 1.732 * rng.next_signed();
+                            *z = if keep { (f64::from(*z) + noise).max(0.01) as f32 } else { 0.0 };
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// What a camera adds to the rendered frames: noise of standard deviation `std` on the encoded
+/// values (uniform, so bounded), then 8-bit quantisation, as a PNG stores them.
+pub fn add_sensor_noise(scene: &mut Scene, std: f64, seed: u64) {
+    let mut rng = crate::rng::Lcg(seed ^ 0x5e45);
+    for f in &mut scene.frames {
+        for v in &mut f.image.data {
+            let noisy = f64::from(*v) + std * 3f64.sqrt() * rng.next_signed();
+            *v = ((noisy.clamp(0.0, 1.0) * 255.0).round() / 255.0) as f32;
+        }
+    }
+}
+
 /// The ground truth the generator used, as written to transforms.json.
 pub fn fog_truth(cfg: &SyntheticConfig) -> Option<FogTruth> {
     match cfg.fog {

@@ -2,7 +2,7 @@
 
 use super::config::FitConfig;
 use super::gpu_scene::{GpuScene, StepReport};
-use crate::data::camera::ray;
+use crate::data::camera::{project, ray};
 use crate::data::color::{linear_to_srgb, ColorSpace};
 use crate::data::scene::{Scene, Split};
 use crate::dehaze;
@@ -168,22 +168,12 @@ pub fn multiview_estimates(
                     let r = ray(&fi.intrinsics, &fi.pose, f64::from(x) + 0.5, f64::from(y) + 0.5);
                     let d_i = f64::from(di[i]) * r.z_to_distance;
                     let p = [0, 1, 2].map(|k| r.origin[k] + d_i * r.dir[k]);
-                    // World to camera j: R^T (p - o).
-                    let q = [0, 1, 2].map(|k| p[k] - oj[k]);
-                    let cam = [0, 1, 2].map(|c| (0..3).map(|k| pj[k][c] * q[k]).sum::<f64>());
-                    if cam[2] >= -1e-6 {
-                        continue;
-                    }
-                    let (xn, yn) = (cam[0] / -cam[2], -cam[1] / -cam[2]);
-                    let (xd, yd) = fj.intrinsics.distortion.map(|d| d.apply(xn, yn)).unwrap_or((xn, yn));
-                    let (u, v) = (fj.intrinsics.fx * xd + fj.intrinsics.cx, fj.intrinsics.fy * yd + fj.intrinsics.cy);
-                    if u < 0.0 || v < 0.0 || u >= f64::from(fj.image.width) || v >= f64::from(fj.image.height) {
-                        continue;
-                    }
+                    let Some((u, v, z)) = project(&fj.intrinsics, pj, p) else { continue };
                     let j = (v as u32 * fj.image.width + u as u32) as usize;
-                    if dj[j] <= 0.0 || (f64::from(dj[j]) - -cam[2]).abs() > 0.02 * -cam[2] {
+                    if dj[j] <= 0.0 || (f64::from(dj[j]) - z).abs() > 0.02 * z {
                         continue;
                     }
+                    let q = [0, 1, 2].map(|k| p[k] - oj[k]);
                     let d_j = (q[0] * q[0] + q[1] * q[1] + q[2] * q[2]).sqrt();
                     if (d_i - d_j).abs() < 0.05 * radius {
                         continue;

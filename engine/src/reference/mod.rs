@@ -4,6 +4,7 @@
 
 pub mod adam;
 pub mod field;
+pub mod fusion;
 pub mod mlp;
 pub mod render;
 pub mod sampling;

@@ -81,7 +81,10 @@ pub struct LossConfig {
     pub fog_entropy: f64,
     /// psi5, depth loss.
     pub depth: f64,
-    /// lambda of Eq. 20.
+    /// lambda of Eq. 20. The default 100 leaves the target at c_p0 until l < 0.09 (z^2 > 100):
+    /// with lambda = 1 every half-transmitting ray pulled the airlight halfway to its own pixel,
+    /// so the dark road biased it 0.02 low, and every inversion through l amplified that
+    /// bias by (1 - l) / l.
     pub airlight_lambda: f64,
     /// Which z of Eq. 20.
     pub airlight_weighting: AirlightWeighting,
@@ -93,11 +96,11 @@ impl Default for LossConfig {
     fn default() -> Self {
         LossConfig {
             rgb: 1.0,
-            airlight: 0.1,
+            airlight: 1.0,
             clear_entropy: 1e-3,
             fog_entropy: 1e-4,
             depth: 1e-3,
-            airlight_lambda: 1.0,
+            airlight_lambda: 100.0,
             airlight_weighting: AirlightWeighting::Physical,
             entropy_mask: 0.05,
         }

@@ -2,6 +2,8 @@
 //! z-depth, transmission and accumulated opacity for any fitted camera, in the input's colour
 //! encoding; plus the colour map and contact sheet the command line writes.
 
+pub mod fused;
+
 use crate::data::camera::{ray, Intrinsics, Pose};
 use crate::data::color::ColorSpace;
 use crate::data::image::RgbImage;

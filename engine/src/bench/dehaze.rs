@@ -1,0 +1,189 @@
+//! Dehazing where it is hard: generated streets over fog densities, compositing spaces, ground
+//! fog and depth conditions (exact, stereo-like, none), each fitted with the defaults for a
+//! time budget (frames with sensor noise 0.01 and 8-bit values) and evaluated on the held-out
+//! frames: the foggy input, the dark channel prior,
+//! the per-pixel inversion, the fused output, the fitted clear render alone, and the
+//! single-frame oracle (true depth, true fog, one frame), each on all pixels and on the near
+//! (with input depth) and far (without) pixels, with the seconds and steps that produced them.
+
+use crate::data::camera::ray;
+use crate::data::color::ColorSpace;
+use crate::data::image::RgbImage;
+use crate::data::scene::Split;
+use crate::data::synthetic::{add_sensor_noise, generate, optical_depth, DepthCondition, FogModel, SyntheticConfig};
+use crate::error::Result;
+use crate::fit::{BudgetPolicy, Control, FitConfig, Medium, Session};
+use crate::gpu::Context;
+use crate::metrics::psnr_masked;
+use crate::report::{evaluate, quality};
+use std::sync::Arc;
+use std::time::Instant;
+
+/// Standard deviation of the sensor noise added to every frame (then quantised to 8 bits).
+pub const SENSOR_NOISE: f64 = 0.01;
+
+/// One cell of the table.
+#[derive(Debug, Clone, Copy)]
+pub struct Cell {
+    /// Fog name: light, moderate, dense, ground.
+    pub fog: &'static str,
+    /// Which values the generator composited the fog on.
+    pub color_space: ColorSpace,
+    /// What the depth sensor gave.
+    pub depth: DepthCondition,
+    /// Scene seed.
+    pub seed: u64,
+}
+
+/// The fog of a named cell.
+pub fn fog_model(name: &str) -> Option<FogModel> {
+    Some(match name {
+        "light" => FogModel::Homogeneous { sigma_p: 0.015 },
+        "moderate" => FogModel::Homogeneous { sigma_p: 0.04 },
+        "dense" => FogModel::Homogeneous { sigma_p: 0.08 },
+        "ground" => FogModel::Height { sigma_p: 0.15, height_scale: 3.0 },
+        _ => return None,
+    })
+}
+
+/// PSNR of one output: all, near and far pixels (None where there are none).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Scores {
+    /// All pixels.
+    pub all: f64,
+    /// Pixels with input depth.
+    pub near: Option<f64>,
+    /// Pixels without.
+    pub far: Option<f64>,
+}
+
+/// One measured cell.
+#[derive(Debug, Clone)]
+pub struct Row {
+    /// The cell.
+    pub cell: Cell,
+    /// Fit seconds (initialisation and training).
+    pub seconds: f64,
+    /// Steps fitted.
+    pub steps: u32,
+    /// |sigma_p - truth| / truth.
+    pub sigma_p_error: f64,
+    /// Scores in [`OUTPUTS`] order.
+    pub scores: Vec<Scores>,
+}
+
+/// The outputs compared, in [`Row::scores`] order.
+pub const OUTPUTS: [&str; 6] = ["input", "dcp", "per_pixel", "fused", "clear_render", "oracle"];
+
+/// The single-frame oracle: each pixel with a true surface inverted through the true fog and
+/// the true airlight (in the space the fog was composited in); the input elsewhere.
+fn oracle(cfg: &SyntheticConfig, frame: &crate::data::Frame, truth_depth: &[f32]) -> RgbImage {
+    let mut out = frame.image.clone();
+    let w = frame.intrinsics.width as usize;
+    let (dec, enc) = crate::render::codec(cfg.color_space);
+    let a = cfg.airlight_srgb.map(dec);
+    for (i, &z) in truth_depth.iter().enumerate() {
+        if z <= 0.0 {
+            continue;
+        }
+        let r = ray(&frame.intrinsics, &frame.pose, (i % w) as f64 + 0.5, (i / w) as f64 + 0.5);
+        let l = (-optical_depth(&cfg.fog, r.origin, r.dir, f64::from(z) * r.z_to_distance)).exp();
+        for c in 0..3 {
+            let obs = dec(f64::from(frame.image.data[i * 3 + c]));
+            out.data[i * 3 + c] = enc(((obs - a[c] * (1.0 - l)) / l.max(1e-6)).clamp(0.0, 1.0)) as f32;
+        }
+    }
+    out
+}
+
+/// Fits one cell for `seconds` with the default configuration and measures every output.
+pub fn run_cell(ctx: &Arc<Context>, cell: Cell, seconds: f64) -> Result<Row> {
+    let fog = fog_model(cell.fog).ok_or_else(|| crate::Error::Config(format!("unknown fog {}", cell.fog)))?;
+    let cfg = SyntheticConfig { fog, seed: cell.seed, color_space: cell.color_space, ..Default::default() };
+    let truth = generate(&cfg);
+    let mut scene = truth.clone();
+    cell.depth.apply(&mut scene, cell.seed);
+    add_sensor_noise(&mut scene, SENSOR_NOISE, cell.seed);
+    let start = Instant::now();
+    let mut s = Session::from_scene(ctx, scene.clone(), &FitConfig::default(), Medium::Auto, BudgetPolicy::Exact)?;
+    let end = s.fit(None, seconds, &mut |_| Control::Continue)?;
+    let fit_seconds = start.elapsed().as_secs_f64();
+    let (eval, fog_fit) = evaluate(&mut s)?;
+    let nf = |name: &str| eval.near_far.iter().find(|n| n.output == name).cloned().unwrap_or_default();
+    let all = |q: Option<crate::report::Quality>| q.map_or(f64::NAN, |q| q.psnr);
+    let mut scores: Vec<Scores> = [
+        ("input", all(eval.foggy_input)),
+        ("dcp", all(eval.dcp_baseline)),
+        ("per_pixel", all(eval.dehazed_per_pixel)),
+        ("fused", all(eval.dehazed)),
+        ("clear_render", all(eval.clear_render)),
+    ]
+    .iter()
+    .map(|&(name, all)| {
+        let n = nf(name);
+        Scores { all, near: n.near, far: n.far }
+    })
+    .collect();
+    // The oracle on the same frames and masks, against the same clear frames.
+    let mut pairs = Vec::new();
+    let (mut near_img, mut far_img) = (Vec::new(), Vec::new());
+    for (f, t) in scene.frames.iter().zip(&truth.frames).filter(|(f, _)| f.split == Split::Test) {
+        let (Some(clear), Some(td)) = (&t.clear, &t.depth) else { continue };
+        let o = oracle(&cfg, f, td);
+        let near: Vec<bool> = (0..f.image.pixels()).map(|i| f.depth.as_ref().is_some_and(|d| d[i] > 0.0)).collect();
+        let far: Vec<bool> = near.iter().map(|m| !m).collect();
+        near_img.extend(psnr_masked(&o, clear, &near));
+        far_img.extend(psnr_masked(&o, clear, &far));
+        pairs.push((o, clear.clone()));
+    }
+    let mean = |v: &[f64]| (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64);
+    scores.push(Scores {
+        all: quality(&pairs).map_or(f64::NAN, |q| q.psnr),
+        near: mean(&near_img),
+        far: mean(&far_img),
+    });
+    let truth_sigma = match fog {
+        FogModel::Homogeneous { sigma_p } => sigma_p,
+        FogModel::Height { sigma_p, height_scale } => sigma_p * (-s.gpu().norm.centre[1] / height_scale).exp(),
+        FogModel::None => 0.0,
+    };
+    Ok(Row {
+        cell,
+        seconds: fit_seconds,
+        steps: end.last.step,
+        sigma_p_error: (fog_fit.sigma_p - truth_sigma).abs() / truth_sigma.max(1e-12),
+        scores,
+    })
+}
+
+/// The table: one line per cell, PSNR of every output as all / near / far.
+pub fn markdown(rows: &[Row]) -> String {
+    let mut md = String::from("| fog | space | depth | seed | s | steps | sigma_p err |");
+    for o in OUTPUTS {
+        md.push_str(&format!(" {o} all / near / far |"));
+    }
+    md.push_str("\n|---|---|---|---|---|---|---|");
+    md.push_str(&"---|".repeat(OUTPUTS.len()));
+    md.push('\n');
+    let f = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.2}"));
+    for r in rows {
+        let space = match r.cell.color_space {
+            ColorSpace::Linear => "linear",
+            ColorSpace::Display => "display",
+        };
+        md.push_str(&format!(
+            "| {} | {space} | {} | {} | {:.0} | {} | {:.1}% |",
+            r.cell.fog,
+            r.cell.depth.name(),
+            r.cell.seed,
+            r.seconds,
+            r.steps,
+            100.0 * r.sigma_p_error
+        ));
+        for s in &r.scores {
+            md.push_str(&format!(" {:.2} / {} / {} |", s.all, f(s.near), f(s.far)));
+        }
+        md.push('\n');
+    }
+    md
+}

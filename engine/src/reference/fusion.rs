@@ -1,0 +1,436 @@
+//! Multi-view fused dehazing, the specification of `dehaze_fused.comp`: a surface point seen
+//! by many frames, from many distances, is recovered from all of them, each observation
+//! inverted through its own path's transmission and weighted by the inverse of its variance.
+//!
+//! For an output pixel with surface distance t (the best depth available), X = o + t d. Every
+//! view g whose image contains X, whose own depth there agrees with |X - o_g| (the occlusion
+//! test) and whose pixel footprint at X is not much coarser than the output's, gives
+//!
+//!   J_g = (I_g(X) - A (1 - l_g)) / l_g,   l_g = exp(-tau_g),  tau_g = optical depth o_g -> X,
+//!   var_g = (s_obs^2 + (k_r r_g)^2) / l_g^2 + ((I_g - A) / l_g)^2 (k_tau tau_g)^2 + s_A^2 ((1 - l_g) / l_g)^2
+//!
+//! (observation noise and misregistration, k_r times the range r_g of the pixels interpolated,
+//! amplified by 1 / l, plus the fog's own uncertainty: a relative error
+//! k_tau in tau moves J by (I - A) / l times k_tau tau, an airlight error s_A by s_A (1 - l) / l). The fitted clear render J_fit is one
+//! more estimate with variance s_render^2. The output is the inverse-variance mean, per
+//! channel, clamped to [0, 1]; its standard deviation is the confidence the caller reports.
+//! Pixels with no measured surface (sky, beyond the sensor, a clip without depth) are left to
+//! the caller ([`fuse_pixel`] returns None).
+
+use crate::data::camera::{project, ray, Intrinsics, Pose};
+use crate::reference::field::{contract, medium_airlight, medium_log_sigma};
+
+/// One frame as the fusion reads it.
+#[derive(Debug, Clone, Copy)]
+pub struct View<'a> {
+    /// Its camera.
+    pub intrinsics: &'a Intrinsics,
+    /// Its pose.
+    pub pose: &'a Pose,
+    /// Observed colour, compositing space, row-major RGB; None for a camera without an image
+    /// (a new pose: only its geometry is used).
+    pub image: Option<&'a [f32]>,
+    /// Distance along each pixel's ray to the surface, scene units; 0 where nothing is known.
+    pub distance: &'a [f32],
+    /// Per pixel: whether `distance` was measured (a depth sensor) rather than fitted. Only
+    /// measured pixels are fused: a fitted surface in the sky or the far field is consistent
+    /// across views yet wrong, the views found through it see other things, and its own
+    /// inversion is better left to the caller's per-pixel blend with the render's
+    /// transmission (measured: fused 14.9 dB on the sky of a dense-fog street, per pixel 20.0).
+    pub measured: &'a [bool],
+}
+
+/// The medium the light crosses between a surface point and a camera.
+#[derive(Debug, Clone, Copy)]
+pub enum PathMedium<'a> {
+    /// Constant extinction (1 / scene unit) and airlight (compositing space).
+    Homogeneous {
+        /// sigma_p.
+        sigma_p: f64,
+        /// c_p.
+        airlight: [f64; 3],
+    },
+    /// The `field` medium: log sigma_p and the airlight logit offsets on a `grid`^3 lattice in
+    /// contracted coordinates (the parameters' four planes), integrated along the path by the
+    /// midpoint rule in `steps` steps.
+    Grid {
+        /// Vertices per side.
+        grid: u32,
+        /// The four planes: log sigma_p, then the r, g, b airlight logit offsets.
+        planes: &'a [f64],
+        /// The global airlight logits the offsets add to.
+        global_logits: [f64; 3],
+        /// Contraction centre.
+        centre: [f64; 3],
+        /// Contraction radius.
+        radius: f64,
+        /// Integration steps.
+        steps: u32,
+    },
+}
+
+/// What the medium does to light along one path: its optical depth and the airlight it
+/// scatters into the path (compositing space): I = J exp(-tau) + inscatter.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Path {
+    /// Optical depth.
+    pub tau: f64,
+    /// In-scattered light.
+    pub inscatter: [f64; 3],
+}
+
+impl PathMedium<'_> {
+    /// The path from camera `a` to surface point `b`.
+    pub fn path(&self, a: [f64; 3], b: [f64; 3]) -> Path {
+        let len = dist(a, b);
+        match *self {
+            PathMedium::Homogeneous { sigma_p, airlight } => {
+                let tau = sigma_p * len;
+                Path { tau, inscatter: airlight.map(|c| c * -(-tau).exp_m1()) }
+            }
+            PathMedium::Grid { grid, planes, global_logits, centre, radius, steps } => {
+                let n = steps.max(1);
+                let step = len / f64::from(n);
+                let (mut tau, mut inscatter) = (0.0f64, [0.0; 3]);
+                for i in 0..n {
+                    let s = (f64::from(i) + 0.5) / f64::from(n);
+                    let u = contract([0, 1, 2].map(|k| a[k] + s * (b[k] - a[k])), centre, radius);
+                    let d = medium_log_sigma(grid, planes, u).exp() * step;
+                    let c = medium_airlight(grid, planes, global_logits, u);
+                    let lit = (-tau).exp() * -(-d).exp_m1();
+                    for k in 0..3 {
+                        inscatter[k] += c[k] * lit;
+                    }
+                    tau += d;
+                }
+                Path { tau, inscatter }
+            }
+        }
+    }
+}
+
+/// The stated noise model of the fusion.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NoiseModel {
+    /// Standard deviation of an observed pixel (compositing space).
+    pub observation: f64,
+    /// Relative uncertainty of a path's optical depth.
+    pub optical_depth_rel: f64,
+    /// Standard deviation of the airlight (compositing space): an error dA moves an inversion
+    /// by dA (1 - l) / l.
+    pub airlight: f64,
+    /// A resampled observation's misregistration error, as a fraction of the range of the
+    /// pixels it interpolates (0 on flat surfaces, large on edges).
+    pub resampling: f64,
+    /// Standard deviation of the fitted clear render's error.
+    pub render: f64,
+    /// The occlusion test: a view sees X when its own distance there is within this fraction
+    /// of |X - o_g|.
+    pub occlusion_rel: f64,
+    /// Views whose pixel footprint at X exceeds the output's by more than this factor are
+    /// skipped: their pixel is a blur of the output's.
+    pub max_footprint_ratio: f64,
+    /// Views with a transmission below this are skipped (they carry no signal).
+    pub min_transmission: f64,
+    /// A view is fused only where its inversion lies within this many combined standard
+    /// deviations of the target's own (when the target has an observation).
+    pub consistency_sigmas: f64,
+}
+
+/// One fused pixel.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Fused {
+    /// The clear colour, compositing space.
+    pub color: [f64; 3],
+    /// Its standard deviation per channel (from the noise model).
+    pub std: [f64; 3],
+    /// Observations fused (the render not counted).
+    pub views: u32,
+}
+
+fn dist(a: [f64; 3], b: [f64; 3]) -> f64 {
+    (0..3).map(|k| (a[k] - b[k]).powi(2)).sum::<f64>().sqrt()
+}
+
+/// Bilinear sample of an RGB image at continuous pixel coordinates (centres at +0.5), edges
+/// clamped, and the range (max - min) of the four pixels it reads, per channel: how much a
+/// small misregistration can move it.
+pub fn bilinear(image: &[f32], width: u32, height: u32, u: f64, v: f64) -> ([f64; 3], [f64; 3]) {
+    let (x, y) = ((u - 0.5).clamp(0.0, f64::from(width - 1)), (v - 0.5).clamp(0.0, f64::from(height - 1)));
+    let (x0, y0) = (x.floor() as u32, y.floor() as u32);
+    let (x1, y1) = ((x0 + 1).min(width - 1), (y0 + 1).min(height - 1));
+    let (fx, fy) = (x - f64::from(x0), y - f64::from(y0));
+    let at = |xx: u32, yy: u32, c: usize| f64::from(image[((yy * width + xx) * 3) as usize + c]);
+    let value = [0, 1, 2].map(|c| {
+        let top = at(x0, y0, c) * (1.0 - fx) + at(x1, y0, c) * fx;
+        let bottom = at(x0, y1, c) * (1.0 - fx) + at(x1, y1, c) * fx;
+        top * (1.0 - fy) + bottom * fy
+    });
+    let range = [0, 1, 2].map(|c| {
+        let taps = [at(x0, y0, c), at(x1, y0, c), at(x0, y1, c), at(x1, y1, c)];
+        taps.iter().fold(f64::MIN, |m, &t| m.max(t)) - taps.iter().fold(f64::MAX, |m, &t| m.min(t))
+    });
+    (value, range)
+}
+
+/// One view's inversion of surface point `x`: colour and variance per channel.
+#[derive(Debug, Clone, Copy)]
+struct Observation {
+    color: [f64; 3],
+    /// Variance of the error independent between views (the pixel's noise).
+    var: [f64; 3],
+    /// Standard deviation of the error all views share (the fog's and the airlight's).
+    shared: [f64; 3],
+}
+
+/// Pixel footprint of `view` at `x`: distance over focal length.
+fn d_ratio(view: &View<'_>, x: [f64; 3]) -> f64 {
+    dist([view.pose[0][3], view.pose[1][3], view.pose[2][3]], x) / view.intrinsics.fx
+}
+
+/// Inverts `view`'s observation of `x` through its own path: None where it has no image, does
+/// not see `x` (outside, behind, occluded: its own distance there disagrees) or the fog hides
+/// it. `own_pixel`: the view's pixel whose surface `x` is (no projection, no occlusion test).
+fn observe(
+    view: &View<'_>,
+    x: [f64; 3],
+    medium: &PathMedium<'_>,
+    noise: &NoiseModel,
+    own_pixel: Option<usize>,
+) -> Option<Observation> {
+    let image = view.image?;
+    let o = [view.pose[0][3], view.pose[1][3], view.pose[2][3]];
+    let d = dist(o, x);
+    let (obs, range) = match own_pixel {
+        Some(i) => ([0, 1, 2].map(|c| f64::from(image[i * 3 + c])), [0.0; 3]),
+        None => {
+            let (u, v, _) = project(view.intrinsics, view.pose, x)?;
+            let (vw, vh) = (view.intrinsics.width, view.intrinsics.height);
+            let seen = f64::from(view.distance[(v as u32 * vw + u as u32) as usize]);
+            if seen.is_nan() || seen <= 0.0 || (seen - d).abs() > noise.occlusion_rel * d {
+                return None;
+            }
+            bilinear(image, vw, vh, u, v)
+        }
+    };
+    let Path { tau, inscatter } = medium.path(o, x);
+    let l = (-tau).exp();
+    if l < noise.min_transmission {
+        return None;
+    }
+    let mut out = Observation { color: [0.0; 3], var: [0.0; 3], shared: [0.0; 3] };
+    for c in 0..3 {
+        // (I - S) / l, written as the excess over the path's mean airlight (S = A (1 - l) for
+        // a homogeneous medium) so the fog's error term reads (I - A) / l.
+        let a = if l < 1.0 { inscatter[c] / (1.0 - l) } else { 0.0 };
+        let excess = (obs[c] - a) / l;
+        out.color[c] = excess + a;
+        out.var[c] = (noise.observation.powi(2) + (noise.resampling * range[c]).powi(2)) / (l * l);
+        out.shared[c] = (excess * noise.optical_depth_rel * tau).hypot(noise.airlight * (1.0 - l) / l);
+    }
+    Some(out)
+}
+
+/// Fuses pixel `index` of `views[target]`: the inverse-variance mean of every view's
+/// inversion at the pixel's surface point and of the fitted clear render `render` (compositing
+/// space). None where the pixel has no measured surface distance.
+pub fn fuse_pixel(
+    views: &[View<'_>],
+    target: usize,
+    index: usize,
+    render: [f64; 3],
+    medium: &PathMedium<'_>,
+    noise: &NoiseModel,
+) -> Option<Fused> {
+    let t_view = &views[target];
+    let t = f64::from(t_view.distance[index]);
+    if !(t > 0.0 && t.is_finite() && t_view.measured[index]) {
+        return None;
+    }
+    let w = t_view.intrinsics.width as usize;
+    let r = ray(t_view.intrinsics, t_view.pose, (index % w) as f64 + 0.5, (index / w) as f64 + 0.5);
+    let x = [0, 1, 2].map(|k| r.origin[k] + t * r.dir[k]);
+    let footprint = t / t_view.intrinsics.fx;
+    // The target's own observation, when it has one, is the anchor of the consistency test.
+    let anchor = observe(t_view, x, medium, noise, Some(index));
+    let (mut sum, mut weight, mut shared) = ([0.0; 3], [0.0; 3], [0.0; 3]);
+    let mut used = 0;
+    for (g, view) in views.iter().enumerate() {
+        let obs = if g == target { anchor } else { observe(view, x, medium, noise, None) };
+        let Some(obs) = obs else { continue };
+        if g != target {
+            if d_ratio(view, x) > noise.max_footprint_ratio * footprint {
+                continue;
+            }
+            // A view whose inversion disagrees with the anchor beyond the gate sees something
+            // else there (a wrong depth, a moving object, a missed occlusion). The shared error
+            // moves both alike; only its difference counts.
+            if let Some(a) = anchor {
+                let k2 = noise.consistency_sigmas.powi(2);
+                let off = |c: usize| (obs.color[c] - a.color[c]).powi(2);
+                if (0..3).any(|c| off(c) > k2 * (obs.var[c] + a.var[c] + (obs.shared[c] - a.shared[c]).powi(2))) {
+                    continue;
+                }
+            }
+        }
+        for c in 0..3 {
+            sum[c] += obs.color[c] / obs.var[c];
+            weight[c] += 1.0 / obs.var[c];
+            shared[c] += obs.shared[c] / obs.var[c];
+        }
+        used += 1;
+    }
+    // The views' mean: the independent noise falls with their number, the shared error does
+    // not (it is the weighted mean of theirs). Then the render joins as one more estimate.
+    let render_w = 1.0 / noise.render.powi(2);
+    let (mut color, mut std) = (render, [noise.render; 3]);
+    for c in 0..3 {
+        if weight[c] > 0.0 {
+            let var = 1.0 / weight[c] + (shared[c] / weight[c]).powi(2);
+            let (mean, w) = (sum[c] / weight[c], 1.0 / var);
+            color[c] = (mean * w + render[c] * render_w) / (w + render_w);
+            std[c] = (w + render_w).recip().sqrt();
+        }
+        color[c] = color[c].clamp(0.0, 1.0);
+    }
+    Some(Fused { color, std, views: used })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn camera(z: f64) -> (Intrinsics, Pose) {
+        let intr = Intrinsics { width: 32, height: 24, fx: 30.0, fy: 30.0, cx: 16.0, cy: 12.0, distortion: None };
+        (intr, [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, z], [0.0, 0.0, 0.0, 1.0]])
+    }
+
+    /// Cameras at z = 0, -5, -10 facing a wall at z = -30 of colour J, in fog sigma: every
+    /// view's distance map and image exact.
+    fn wall(sigma: f64, j: [f64; 3], a: [f64; 3], noise: f64) -> Vec<(Intrinsics, Pose, Vec<f32>, Vec<f32>)> {
+        let mut rng = crate::rng::Lcg(7);
+        [0.0, -5.0, -10.0]
+            .iter()
+            .map(|&z| {
+                let (intr, pose) = camera(z);
+                let n = (intr.width * intr.height) as usize;
+                let (mut dist, mut img) = (vec![0.0f32; n], vec![0.0f32; n * 3]);
+                for i in 0..n {
+                    let r = ray(&intr, &pose, (i % 32) as f64 + 0.5, (i / 32) as f64 + 0.5);
+                    let t = (z + 30.0) * r.z_to_distance;
+                    dist[i] = t as f32;
+                    let l = (-sigma * t).exp();
+                    for c in 0..3 {
+                        img[i * 3 + c] = (j[c] * l + a[c] * (1.0 - l) + noise * rng.next_signed()) as f32;
+                    }
+                }
+                (intr, pose, dist, img)
+            })
+            .collect()
+    }
+
+    fn views(w: &[(Intrinsics, Pose, Vec<f32>, Vec<f32>)]) -> Vec<View<'_>> {
+        w.iter()
+            .map(|(intr, pose, d, img)| View {
+                intrinsics: intr,
+                pose,
+                image: Some(img),
+                distance: d,
+                measured: &[true; 768],
+            })
+            .collect()
+    }
+
+    fn model() -> NoiseModel {
+        NoiseModel {
+            observation: 0.01,
+            optical_depth_rel: 0.0,
+            airlight: 0.0,
+            resampling: 0.0,
+            render: 1.0,
+            occlusion_rel: 0.05,
+            max_footprint_ratio: 1.5,
+            min_transmission: 1e-3,
+            consistency_sigmas: 3.0,
+        }
+    }
+
+    #[test]
+    fn exact_observations_fuse_to_the_clear_colour_and_closer_views_weigh_more() {
+        let (j, a) = ([0.2, 0.5, 0.7], [0.8, 0.8, 0.85]);
+        let w = wall(0.05, j, a, 0.0);
+        let v = views(&w);
+        let medium = PathMedium::Homogeneous { sigma_p: 0.05, airlight: a };
+        let f = fuse_pixel(&v, 0, 12 * 32 + 16, [0.0; 3], &medium, &model()).unwrap();
+        assert_eq!(f.views, 3);
+        for c in 0..3 {
+            // The render (variance 1) pulls by about 1e-4 / (1 + 1e-4 ...): negligible.
+            assert!((f.color[c] - j[c]).abs() < 1e-3, "{:?}", f.color);
+        }
+        // The std is that of the three inversions combined: 1 / sqrt(sum l_g^2) x 0.01.
+        let expect = 0.01 / [30.0, 25.0, 20.0].iter().map(|d: &f64| (-0.1 * d).exp()).sum::<f64>().sqrt();
+        assert!((f.std[0] - expect).abs() < 0.02 * expect, "{} vs {expect}", f.std[0]);
+    }
+
+    #[test]
+    fn fusion_beats_the_single_frame_inversion_on_noisy_views() {
+        let (j, a) = ([0.2, 0.5, 0.7], [0.8, 0.8, 0.85]);
+        let w = wall(0.06, j, a, 0.02);
+        let v = views(&w);
+        let medium = PathMedium::Homogeneous { sigma_p: 0.06, airlight: a };
+        let (mut fused, mut single) = (0.0, 0.0);
+        for y in 6..18 {
+            for x in 8..24 {
+                let i = y * 32 + x;
+                let f = fuse_pixel(&v, 0, i, [0.5; 3], &medium, &model()).unwrap();
+                let l = (-0.06 * f64::from(w[0].2[i])).exp();
+                for c in 0..3 {
+                    fused += (f.color[c] - j[c]).powi(2);
+                    single += ((f64::from(w[0].3[i * 3 + c]) - a[c] * (1.0 - l)) / l - j[c]).powi(2);
+                }
+            }
+        }
+        // Views at 30, 25 and 20 m: the variance falls by sum(l^2) / l_0^2 = 1 + e^0.6 + e^1.2.
+        assert!(fused < single / 3.0, "fused {fused} vs single {single}");
+    }
+
+    #[test]
+    fn occluded_and_unseen_points_are_not_fused() {
+        let (j, a) = ([0.2, 0.5, 0.7], [0.8, 0.8, 0.85]);
+        let mut w = wall(0.05, j, a, 0.0);
+        // View 1 sees something 10 m in front of the wall everywhere: an occluder.
+        w[1].2.iter_mut().for_each(|d| *d -= 10.0);
+        let medium = PathMedium::Homogeneous { sigma_p: 0.05, airlight: a };
+        let f = fuse_pixel(&views(&w), 0, 12 * 32 + 16, [0.0; 3], &medium, &model()).unwrap();
+        assert_eq!(f.views, 2);
+        // A corner pixel of view 0 lies outside the closer views' images.
+        let f = fuse_pixel(&views(&w), 0, 0, [0.0; 3], &medium, &model()).unwrap();
+        assert_eq!(f.views, 1);
+        // No surface: left to the caller.
+        w[0].2[5] = 0.0;
+        assert!(fuse_pixel(&views(&w), 0, 5, [0.0; 3], &medium, &model()).is_none());
+    }
+
+    #[test]
+    fn the_grid_medium_integrates_a_constant_field_like_the_homogeneous_one() {
+        // Four planes of a 2^3 grid: log 0.04, then airlight offsets 0 on global logits.
+        let mut planes = vec![0.04f64.ln(); 8];
+        planes.extend([0.0; 24]);
+        let logits = [0.2f64, 0.5, 0.9].map(|p| (p / (1.0 - p)).ln());
+        let grid = PathMedium::Grid {
+            grid: 2,
+            planes: &planes,
+            global_logits: logits,
+            centre: [0.0; 3],
+            radius: 10.0,
+            steps: 16,
+        };
+        let (a, b) = ([0.0, 1.0, 0.0], [3.0, 1.0, -40.0]);
+        let got = grid.path(a, b);
+        let want = PathMedium::Homogeneous { sigma_p: 0.04, airlight: [0.2, 0.5, 0.9] }.path(a, b);
+        assert!((got.tau - 0.04 * 1609f64.sqrt()).abs() < 1e-9, "{got:?}");
+        for c in 0..3 {
+            assert!((got.inscatter[c] - want.inscatter[c]).abs() < 1e-9, "{got:?} vs {want:?}");
+        }
+    }
+}
