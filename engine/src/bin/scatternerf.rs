@@ -357,10 +357,19 @@ fn print_table(r: &Report) {
     println!("\n| {} frames ({}) | PSNR / SSIM |", e.frames.len(), if e.held_out { "held out" } else { "all" });
     println!("|---|---|");
     println!("| foggy re-render vs input | {} |", q(&e.foggy));
-    println!("| dehazed (frame through the fitted fog) vs clear | {} |", q(&e.dehazed));
+    println!("| dehazed (fused from every frame that sees it) vs clear | {} |", q(&e.dehazed));
+    println!("| dehazed per pixel (the frame alone through the fitted fog) vs clear | {} |", q(&e.dehazed_per_pixel));
     println!("| fitted clear scene rendered alone vs clear | {} |", q(&e.clear_render));
     println!("| dark channel prior vs clear | {} |", q(&e.dcp_baseline));
     println!("| foggy input vs clear | {} |", q(&e.foggy_input));
+    if !e.near_far.is_empty() {
+        let db = |v: Option<f64>| v.map_or("n/a".to_string(), |v| format!("{v:.2} dB"));
+        println!("\n| PSNR | near (with input depth) | far (without) |\n|---|---|---|");
+        for n in &e.near_far {
+            println!("| {} | {} | {} |", n.output, db(n.near), db(n.far));
+        }
+    }
+    println!("dehazed: {}", e.dehazed_method);
     let f = &r.fog;
     println!(
         "\nfog: sigma_p {:.4} /unit (visibility {:.1}), airlight [{:.3}, {:.3}, {:.3}], medium {:?}",

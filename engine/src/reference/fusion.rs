@@ -7,10 +7,11 @@
 //! test) and whose pixel footprint at X is not much coarser than the output's, gives
 //!
 //!   J_g = (I_g(X) - A (1 - l_g)) / l_g,   l_g = exp(-tau_g),  tau_g = optical depth o_g -> X,
-//!   var_g = (s_obs^2 + (k_r r_g)^2) / l_g^2 + ((I_g - A) / l_g)^2 (k_tau tau_g)^2 + s_A^2 ((1 - l_g) / l_g)^2
+//!   var_g = (s_obs^2 + (r_g (k_r + m_g))^2) / l_g^2 + ((I_g - A) / l_g)^2 (k_tau tau_g)^2 + s_A^2 ((1 - l_g) / l_g)^2
 //!
-//! (observation noise and misregistration, k_r times the range r_g of the pixels interpolated,
-//! amplified by 1 / l, plus the fog's own uncertainty: a relative error
+//! (observation noise and misregistration: the range r_g of the pixels interpolated times k_r
+//! plus m_g, the pixels one standard deviation of the output pixel's depth moves the point in
+//! view g; all amplified by 1 / l; plus the fog's own uncertainty: a relative error
 //! k_tau in tau moves J by (I - A) / l times k_tau tau, an airlight error s_A by s_A (1 - l) / l). The fitted clear render J_fit is one
 //! more estimate with variance s_render^2. The output is the inverse-variance mean, per
 //! channel, clamped to [0, 1]; its standard deviation is the confidence the caller reports.
@@ -38,6 +39,8 @@ pub struct View<'a> {
     /// inversion is better left to the caller's per-pixel blend with the render's
     /// transmission (measured: fused 14.9 dB on the sky of a dense-fog street, per pixel 20.0).
     pub measured: &'a [bool],
+    /// Per pixel: the standard deviation of `distance` (scene units).
+    pub distance_std: &'a [f32],
 }
 
 /// The medium the light crosses between a surface point and a camera.
@@ -188,29 +191,45 @@ fn d_ratio(view: &View<'_>, x: [f64; 3]) -> f64 {
     dist([view.pose[0][3], view.pose[1][3], view.pose[2][3]], x) / view.intrinsics.fx
 }
 
+/// Where a view finds the output pixel's surface point: its own pixel (no projection, no
+/// occlusion test), or by projecting it, which a depth error `std` along the output ray
+/// `dir` moves.
+#[derive(Debug, Clone, Copy)]
+enum Finding {
+    Own(usize),
+    Projected { dir: [f64; 3], std: f64 },
+}
+
 /// Inverts `view`'s observation of `x` through its own path: None where it has no image, does
 /// not see `x` (outside, behind, occluded: its own distance there disagrees) or the fog hides
-/// it. `own_pixel`: the view's pixel whose surface `x` is (no projection, no occlusion test).
+/// it.
 fn observe(
     view: &View<'_>,
     x: [f64; 3],
     medium: &PathMedium<'_>,
     noise: &NoiseModel,
-    own_pixel: Option<usize>,
+    finding: Finding,
 ) -> Option<Observation> {
     let image = view.image?;
     let o = [view.pose[0][3], view.pose[1][3], view.pose[2][3]];
     let d = dist(o, x);
-    let (obs, range) = match own_pixel {
-        Some(i) => ([0, 1, 2].map(|c| f64::from(image[i * 3 + c])), [0.0; 3]),
-        None => {
+    let (obs, slack) = match finding {
+        Finding::Own(i) => ([0, 1, 2].map(|c| f64::from(image[i * 3 + c])), [0.0; 3]),
+        Finding::Projected { dir, std } => {
             let (u, v, _) = project(view.intrinsics, view.pose, x)?;
             let (vw, vh) = (view.intrinsics.width, view.intrinsics.height);
             let seen = f64::from(view.distance[(v as u32 * vw + u as u32) as usize]);
             if seen.is_nan() || seen <= 0.0 || (seen - d).abs() > noise.occlusion_rel * d {
                 return None;
             }
-            bilinear(image, vw, vh, u, v)
+            // How far (pixels) one standard deviation of depth error moves the point here.
+            let moved = [0, 1, 2].map(|k| x[k] + std * dir[k]);
+            let shift = match project(view.intrinsics, view.pose, moved) {
+                Some((mu, mv, _)) => (mu - u).hypot(mv - v),
+                None => view.intrinsics.fx * std / d,
+            };
+            let (value, range) = bilinear(image, vw, vh, u, v);
+            (value, range.map(|r| r * (noise.resampling + shift)))
         }
     };
     let Path { tau, inscatter } = medium.path(o, x);
@@ -225,7 +244,7 @@ fn observe(
         let a = if l < 1.0 { inscatter[c] / (1.0 - l) } else { 0.0 };
         let excess = (obs[c] - a) / l;
         out.color[c] = excess + a;
-        out.var[c] = (noise.observation.powi(2) + (noise.resampling * range[c]).powi(2)) / (l * l);
+        out.var[c] = (noise.observation.powi(2) + slack[c].powi(2)) / (l * l);
         out.shared[c] = (excess * noise.optical_depth_rel * tau).hypot(noise.airlight * (1.0 - l) / l);
     }
     Some(out)
@@ -252,11 +271,12 @@ pub fn fuse_pixel(
     let x = [0, 1, 2].map(|k| r.origin[k] + t * r.dir[k]);
     let footprint = t / t_view.intrinsics.fx;
     // The target's own observation, when it has one, is the anchor of the consistency test.
-    let anchor = observe(t_view, x, medium, noise, Some(index));
+    let anchor = observe(t_view, x, medium, noise, Finding::Own(index));
+    let projected = Finding::Projected { dir: r.dir, std: f64::from(t_view.distance_std[index]) };
     let (mut sum, mut weight, mut shared) = ([0.0; 3], [0.0; 3], [0.0; 3]);
     let mut used = 0;
     for (g, view) in views.iter().enumerate() {
-        let obs = if g == target { anchor } else { observe(view, x, medium, noise, None) };
+        let obs = if g == target { anchor } else { observe(view, x, medium, noise, projected) };
         let Some(obs) = obs else { continue };
         if g != target {
             if d_ratio(view, x) > noise.max_footprint_ratio * footprint {

@@ -49,6 +49,24 @@ pub fn best_distance(frame: &Frame, render: &FrameRender) -> Vec<f32> {
         .collect()
 }
 
+/// The uncertainty of [`best_distance`] per pixel: where the input depth and the fitted depth
+/// both exist, their disagreement (at least 1% of the distance, the sensor's own floor);
+/// where only one exists, 5% of the distance.
+pub fn distance_std(frame: &Frame, render: &FrameRender, distance: &[f32]) -> Vec<f32> {
+    (0..distance.len())
+        .map(|i| {
+            let fitted = render.opacity[i] >= MIN_OPACITY;
+            match &frame.depth {
+                Some(d) if d[i] > 0.0 && d[i].is_finite() && fitted => {
+                    let rel = ((d[i] - render.depth[i]) / d[i]).abs();
+                    distance[i] * rel.max(0.01)
+                }
+                _ => 0.05 * distance[i],
+            }
+        })
+        .collect()
+}
+
 /// The decoded (compositing-space) pixels of an image.
 fn decoded(img: &RgbImage, color_space: ColorSpace) -> Vec<f32> {
     let (dec, _) = codec(color_space);
@@ -127,15 +145,19 @@ pub fn dehaze_fused(
             None => vec![false; f.image.pixels()],
         })
         .collect();
+    let stds: Vec<Vec<f32>> =
+        frames.iter().zip(renders).zip(&distances).map(|((f, r), d)| distance_std(f, r, d)).collect();
     let views: Vec<View<'_>> = frames
         .iter()
         .zip(images.iter().zip(distances.iter().zip(&measured)))
-        .map(|(f, (img, (d, m)))| View {
+        .zip(&stds)
+        .map(|((f, (img, (d, m))), sd)| View {
             intrinsics: &f.intrinsics,
             pose: &f.pose,
             image: Some(img),
             distance: d,
             measured: m,
+            distance_std: sd,
         })
         .collect();
     let s = observation_std(frames, renders, color_space);
