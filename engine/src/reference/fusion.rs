@@ -357,6 +357,7 @@ mod tests {
                 image: Some(img),
                 distance: d,
                 measured: &[true; 768],
+                distance_std: &[0.0; 768],
             })
             .collect()
     }
