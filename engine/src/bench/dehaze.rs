@@ -68,6 +68,8 @@ pub struct Row {
     pub steps: u32,
     /// |sigma_p - truth| / truth.
     pub sigma_p_error: f64,
+    /// The medium `auto` chose.
+    pub medium: crate::model::MediumKind,
     /// Scores in [`OUTPUTS`] order.
     pub scores: Vec<Scores>,
 }
@@ -108,6 +110,8 @@ pub fn run_cell(ctx: &Arc<Context>, cell: Cell, seconds: f64) -> Result<Row> {
     let mut s = Session::from_scene(ctx, scene.clone(), &FitConfig::default(), Medium::Auto, BudgetPolicy::Exact)?;
     let end = s.fit(None, seconds, &mut |_| Control::Continue)?;
     let fit_seconds = start.elapsed().as_secs_f64();
+    // Without a modelled medium, the fog measured (on sensor or fitted depth) is the estimate.
+    let measured = s.outcome(end)?.sigma_multiview;
     let (eval, fog_fit) = evaluate(&mut s)?;
     let nf = |name: &str| eval.near_far.iter().find(|n| n.output == name).cloned().unwrap_or_default();
     let all = |q: Option<crate::report::Quality>| q.map_or(f64::NAN, |q| q.psnr);
@@ -151,18 +155,20 @@ pub fn run_cell(ctx: &Arc<Context>, cell: Cell, seconds: f64) -> Result<Row> {
         cell,
         seconds: fit_seconds,
         steps: end.last.step,
-        sigma_p_error: (fog_fit.sigma_p - truth_sigma).abs() / truth_sigma.max(1e-12),
+        sigma_p_error: (measured.filter(|_| fog_fit.sigma_p == 0.0).unwrap_or(fog_fit.sigma_p) - truth_sigma).abs()
+            / truth_sigma.max(1e-12),
+        medium: fog_fit.medium,
         scores,
     })
 }
 
 /// The table: one line per cell, PSNR of every output as all / near / far.
 pub fn markdown(rows: &[Row]) -> String {
-    let mut md = String::from("| fog | space | depth | seed | s | steps | sigma_p err |");
+    let mut md = String::from("| fog | space | depth | seed | s | steps | medium | sigma_p err |");
     for o in OUTPUTS {
         md.push_str(&format!(" {o} all / near / far |"));
     }
-    md.push_str("\n|---|---|---|---|---|---|---|");
+    md.push_str("\n|---|---|---|---|---|---|---|---|");
     md.push_str(&"---|".repeat(OUTPUTS.len()));
     md.push('\n');
     let f = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.2}"));
@@ -172,12 +178,13 @@ pub fn markdown(rows: &[Row]) -> String {
             ColorSpace::Display => "display",
         };
         md.push_str(&format!(
-            "| {} | {space} | {} | {} | {:.0} | {} | {:.1}% |",
+            "| {} | {space} | {} | {} | {:.0} | {} | {:?} | {:.1}% |",
             r.cell.fog,
             r.cell.depth.name(),
             r.cell.seed,
             r.seconds,
             r.steps,
+            r.medium,
             100.0 * r.sigma_p_error
         ));
         for s in &r.scores {

@@ -333,6 +333,13 @@ pub fn initialise(gpu: &mut GpuScene, scene: &Scene) -> Result<Initialisation> {
 /// multi-view sigma_p (or the configured `sigma_p_init`, or the dark-channel one) and, for the
 /// field medium, its per-vertex estimates. Clears the optimiser.
 pub fn start_from_priors(gpu: &mut GpuScene, priors: &Priors) -> Result<Initialisation> {
+    let params = initial_params(&gpu.layout, gpu.config.seed, 0.0, [0.5; 3]);
+    start_medium_from_priors(gpu, priors, params)
+}
+
+/// Starts the medium of `gpu` from the priors on the clear-scene parameters `params` (the
+/// current layout's length; its medium part is overwritten) and clears the optimiser.
+pub fn start_medium_from_priors(gpu: &mut GpuScene, priors: &Priors, mut params: Vec<f32>) -> Result<Initialisation> {
     let config = gpu.config;
     let layout = gpu.layout.clone();
     let a_space = priors.airlight;
@@ -341,7 +348,10 @@ pub fn start_from_priors(gpu: &mut GpuScene, priors: &Priors) -> Result<Initiali
         ColorSpace::Linear => a_space.map(linear_to_srgb),
         ColorSpace::Display => a_space,
     };
-    let mut params = initial_params(&layout, config.seed, sigma_init, a_space);
+    // The medium's block and grid start from the priors alone (a grid that was not part of
+    // the previous layout holds nothing meaningful).
+    params[layout.medium_offset as usize..].iter_mut().for_each(|v| *v = 0.0);
+    medium::start(&layout, &mut params, sigma_init, a_space);
     if layout.config.medium == MediumKind::Field {
         let grid = medium::field_initial_grid(&priors.estimates, &priors.norm, layout.config.medium_grid, sigma_init);
         medium::start_grid(&layout, &mut params, &grid);
@@ -408,6 +418,51 @@ pub fn train(
         }
     }
     Ok(TrainEnd { last, seconds: start.elapsed().as_secs_f64(), cancelled, time_limited })
+}
+
+/// Steps of the warm-up that gives a clip without depth its geometry, from which its fog is
+/// then measured ([`fog_from_geometry`]).
+pub const GEOMETRY_WARMUP_STEPS: u32 = 60;
+
+/// The priors of a clip without depth, from the geometry a short fit found: `gpu` is fitted
+/// [`GEOMETRY_WARMUP_STEPS`] with a homogeneous medium at the dark-channel sigma_p; the
+/// training frames are rendered and their fitted depth (where the fitted scene is opaque)
+/// stands in for a sensor's in the multi-view Koschmieder estimate (METHOD.md 2b), with the
+/// fitted airlight. The same surface seen from two distances fixes sigma_p whether its depth
+/// was measured or fitted, and the estimate does not depend on the sigma_p the warm-up
+/// assumed (on the built-in street, a 1/radius = 0.04 start gave 0.066 for 0.08, 0.036 for
+/// 0.04, 0.018 for 0.015).
+pub fn fog_from_geometry(gpu: &mut GpuScene, scene: &Scene, mut priors: Priors) -> Result<Priors> {
+    if gpu.config.field.medium != MediumKind::Homogeneous {
+        gpu.set_medium(MediumKind::Homogeneous)?;
+    }
+    start_from_priors(gpu, &priors)?;
+    train(gpu, GEOMETRY_WARMUP_STEPS, 0.0, &mut |_| Control::Continue)?;
+    let params = gpu.params()?;
+    let fog = fog_estimate(&gpu.layout, &params, gpu.config.color_space);
+    let mut fitted = Scene {
+        root: scene.root.clone(),
+        frames: Vec::new(),
+        fog_truth: None,
+        depth_unit_scale: scene.depth_unit_scale,
+        warnings: Vec::new(),
+        inputs: Vec::new(),
+    };
+    for (i, f) in scene.frames.iter().enumerate() {
+        if f.split != Split::Train {
+            continue;
+        }
+        let r = crate::render::render_frame(gpu, f, i, 1.0)?;
+        let depth = r.depth.iter().zip(&r.opacity).map(|(&z, &o)| if o >= 0.5 { z } else { 0.0 }).collect();
+        fitted.frames.push(crate::data::Frame { depth: Some(depth), ..f.clone() });
+    }
+    let airlight = match gpu.config.color_space {
+        ColorSpace::Linear => fog.airlight.map(crate::data::color::srgb_to_linear),
+        ColorSpace::Display => fog.airlight,
+    };
+    priors.estimates = multiview_estimates(&fitted, gpu.config.color_space, airlight, priors.norm.radius);
+    priors.sigma_multiview = median_sigma(&priors.estimates);
+    Ok(priors)
 }
 
 /// Optical depth across the scene radius below which fog is not worth modelling (it changes

@@ -14,8 +14,8 @@
 
 use super::gpu_scene::{Capacity, GpuScene};
 use super::run::{
-    choose_medium_from, start_from_priors, train, upload_frames, Control, FitOutcome, FogEstimate, Initialisation,
-    Priors, Progress, TrainEnd,
+    choose_medium_from, fog_from_geometry, start_from_priors, train, upload_frames, Control, FitOutcome, FogEstimate,
+    Initialisation, Priors, Progress, TrainEnd, GEOMETRY_WARMUP_STEPS,
 };
 use super::{fog_estimate, FitConfig, SavedCamera, SavedScene};
 use crate::data::camera::{Intrinsics, Pose};
@@ -199,11 +199,30 @@ impl Session {
             });
         }
         upload_frames(&mut self.gpu, &self.scene, false)?;
-        let priors = Priors::of(&self.scene, self.gpu.config.color_space);
-        let (medium, reason) = match self.medium {
+        let mut priors = Priors::of(&self.scene, self.gpu.config.color_space);
+        // Cameras only: the fog is measured on the geometry a short warm-up fit finds.
+        let warmed = self.medium == Medium::Auto && self.scene.frames.iter().all(|f| f.depth.is_none());
+        if warmed {
+            priors = fog_from_geometry(&mut self.gpu, &self.scene, priors)?;
+        }
+        let (mut medium, mut reason) = match self.medium {
             Medium::Auto => choose_medium_from(&priors, &self.scene),
             Medium::Fixed(m) => (m, format!("requested: {m:?}")),
         };
+        if warmed {
+            // Measured, the fog is reported (the initial multi-view estimate); not modelled:
+            // dehazed through a geometry fitted without depth, the frames came out worse than
+            // their input (moderate fog: 11.6 dB vs 14.4, light: 8.8 vs 18.6).
+            medium = MediumKind::None;
+            reason = match priors.sigma_multiview {
+                Some(s) => format!(
+                    "auto: no depth; the fog measured on the fitted depth of a {GEOMETRY_WARMUP_STEPS}-step warm-up is sigma_p {s:.4}/unit (visibility {:.1}), from {} estimates; not modelled: without depth the fitted geometry is too uncertain to dehaze through, so none (the frames are returned as they are)",
+                    3.0 / s,
+                    priors.estimates.len()
+                ),
+                None => format!("auto: no depth, and too few multi-view estimates on the fitted depth of a {GEOMETRY_WARMUP_STEPS}-step warm-up: no evidence of fog, none modelled"),
+            };
+        }
         if medium != self.gpu.config.field.medium {
             self.gpu.set_medium(medium)?;
         }
