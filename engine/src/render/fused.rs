@@ -218,7 +218,7 @@ pub const FIELD_MEDIUM_METHOD: &str =
 
 /// Fuses the frames `targets` of a fitted scene from all of its `frames` (their `renders` in
 /// the same order), with the fitted fog; with the `field` medium, dehazes them per pixel
-/// instead ([`FIELD_MEDIUM_METHOD`]).
+/// instead ([`FIELD_MEDIUM_METHOD`]); with no medium, returns them as they are.
 pub fn dehaze_fitted(
     gpu: &mut crate::fit::GpuScene,
     frames: &[Frame],
@@ -227,6 +227,17 @@ pub fn dehaze_fitted(
 ) -> crate::Result<Vec<FusedFrame>> {
     let params = gpu.params()?;
     let fog = crate::fit::fog_estimate(&gpu.layout, &params, gpu.config.color_space);
+    if gpu.layout.config.medium == MediumKind::None {
+        // No fog modelled, nothing to remove: the frame as it is (a blend with the render
+        // would only add the render's error).
+        let as_is = |&t: &usize| FusedFrame {
+            image: frames[t].image.clone(),
+            mean_std: 0.0,
+            mean_views: 1.0,
+            method: "none: no fog modelled, the frames as they are",
+        };
+        return Ok(targets.iter().map(as_is).collect());
+    }
     if gpu.layout.config.medium == MediumKind::Field {
         let per_pixel = |&t: &usize| FusedFrame {
             image: super::dehaze_observed(
