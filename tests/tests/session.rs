@@ -184,3 +184,28 @@ fn a_clear_capture_without_depth_gets_no_fog_and_dehazing_returns_the_input() {
     drop(s);
     testing::assert_no_validation_messages(&ctx);
 }
+
+#[test]
+fn a_foggy_clip_without_depth_has_its_fog_measured_on_the_fitted_geometry_and_returned_as_it_is() {
+    // Cameras only, in fog: the warm-up's fitted depth stands in for a sensor's in the
+    // multi-view estimate, which is reported; no medium is modelled, so the dehazed frames are
+    // the input exactly (a geometry fitted without depth made them worse than the input).
+    let Some(ctx) = testing::context(ContextOptions::default()) else { return };
+    for (sigma, seed) in [(0.04, 3), (0.08, 5)] {
+        let cfg = SyntheticConfig { fog: FogModel::Homogeneous { sigma_p: sigma }, seed, ..Default::default() };
+        let mut street = synthetic::generate(&cfg);
+        street.frames.iter_mut().for_each(|f| f.depth = None);
+        let config = FitConfig { steps: 20, ..FitConfig::default() };
+        let mut s = Session::from_scene(&ctx, street, &config, Medium::Auto, BudgetPolicy::Exact).unwrap();
+        let end = s.fit(Some(20), 0.0, &mut |_| Control::Continue).unwrap();
+        assert_eq!(s.config().field.medium, MediumKind::None, "{}", s.medium_reason());
+        assert!(s.medium_reason().contains("fitted depth"), "{}", s.medium_reason());
+        let measured = s.outcome(end).unwrap().sigma_multiview.expect("a fog measured on the fitted geometry");
+        eprintln!("no depth, sigma_p {sigma}: measured {measured:.4} ({})", s.medium_reason());
+        assert!((measured - sigma).abs() < 0.25 * sigma, "measured {measured} for {sigma}");
+        let (eval, _) = scatternerf::report::evaluate(&mut s).unwrap();
+        let (d, i) = (eval.dehazed.unwrap(), eval.foggy_input.unwrap());
+        assert!(d.psnr == i.psnr && d.ssim == i.ssim, "dehazed {d:?} vs input {i:?}");
+    }
+    testing::assert_no_validation_messages(&ctx);
+}
