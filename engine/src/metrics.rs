@@ -16,20 +16,6 @@ pub fn psnr(a: &RgbImage, b: &RgbImage) -> f64 {
     }
 }
 
-/// PSNR in dB over the pixels where `mask` holds (all three channels); None where it holds
-/// nowhere.
-pub fn psnr_masked(a: &RgbImage, b: &RgbImage, mask: &[bool]) -> Option<f64> {
-    assert_eq!((a.width, a.height), (b.width, b.height), "psnr_masked: image sizes differ");
-    let (mut sum, mut n) = (0.0, 0usize);
-    for (i, _) in mask.iter().enumerate().filter(|(_, &m)| m) {
-        for c in 0..3 {
-            sum += (f64::from(a.data[i * 3 + c]) - f64::from(b.data[i * 3 + c])).powi(2);
-        }
-        n += 3;
-    }
-    (n > 0).then(|| if sum == 0.0 { f64::INFINITY } else { -10.0 * (sum / n as f64).log10() })
-}
-
 fn gaussian_window() -> [f64; 11] {
     let mut w = [0.0; 11];
     for (i, v) in w.iter_mut().enumerate() {

@@ -126,6 +126,34 @@ fn quantised(i: &RgbImage) -> RgbImage {
     RgbImage { data: i.data.iter().map(|v| (v.clamp(0.0, 1.0) * 255.0).round() / 255.0).collect(), ..*i }
 }
 
+/// Squared error pooled over frames, separately on the near pixels (the frame has input depth
+/// there) and the far ones, on 8-bit quantised values: the near/far PSNR of every output.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct NearFarError {
+    /// (sum of squared error, values) near, then far.
+    sums: [(f64, usize); 2],
+}
+
+impl NearFarError {
+    /// Adds `img` against `clear`, split by `frame`'s input depth.
+    pub fn add(&mut self, frame: &Frame, img: &RgbImage, clear: &RgbImage) {
+        let (a, b) = (quantised(img), quantised(clear));
+        for i in 0..frame.image.pixels() {
+            let near = frame.depth.as_ref().is_some_and(|d| d[i] > 0.0);
+            let e: f64 = (0..3).map(|c| (f64::from(a.data[i * 3 + c]) - f64::from(b.data[i * 3 + c])).powi(2)).sum();
+            let s = &mut self.sums[usize::from(!near)];
+            s.0 += e;
+            s.1 += 3;
+        }
+    }
+
+    /// PSNR (dB) near and far; None where there were no such pixels.
+    pub fn db(&self) -> (Option<f64>, Option<f64>) {
+        let db = |(sum, n): (f64, usize)| (n > 0).then(|| -10.0 * (sum / n as f64).max(1e-10).log10());
+        (db(self.sums[0]), db(self.sums[1]))
+    }
+}
+
 /// Mean PSNR and SSIM of (image, reference) pairs, on 8-bit quantised values; None when empty.
 pub fn quality(pairs: &[(RgbImage, RgbImage)]) -> Option<Quality> {
     if pairs.is_empty() {
@@ -153,8 +181,8 @@ pub struct Evaluator {
     foggy: Vec<(RgbImage, RgbImage)>,
     dehazed: Vec<(RgbImage, RgbImage)>,
     per_pixel: Vec<(RgbImage, RgbImage)>,
-    /// Sums of squared error and counts, near then far, per output of [`NEAR_FAR_OUTPUTS`].
-    near_far: [[(f64, usize); 2]; 5],
+    /// Per output of [`NEAR_FAR_OUTPUTS`].
+    near_far: [NearFarError; 5],
     render: Vec<(RgbImage, RgbImage)>,
     dcp: Vec<(RgbImage, RgbImage)>,
     input: Vec<(RgbImage, RgbImage)>,
@@ -194,17 +222,9 @@ impl Evaluator {
         self.per_pixel.push((per_pixel.clone(), clear.clone()));
         self.render.push((r.clear.clone(), clear.clone()));
         let baseline = dehaze::dehaze(&f.image).image;
-        let near: Vec<bool> = (0..f.image.pixels()).map(|i| f.depth.as_ref().is_some_and(|d| d[i] > 0.0)).collect();
         let outputs = [&f.image, &baseline, per_pixel, dehazed, &r.clear];
-        for (sums, img) in self.near_far.iter_mut().zip(outputs) {
-            let (a, b) = (quantised(img), quantised(clear));
-            for (i, &is_near) in near.iter().enumerate() {
-                let e: f64 =
-                    (0..3).map(|c| (f64::from(a.data[i * 3 + c]) - f64::from(b.data[i * 3 + c])).powi(2)).sum();
-                let s = &mut sums[usize::from(!is_near)];
-                s.0 += e;
-                s.1 += 3;
-            }
+        for (errors, img) in self.near_far.iter_mut().zip(outputs) {
+            errors.add(f, img, clear);
         }
         self.dcp.push((baseline.clone(), clear.clone()));
         self.input.push((f.image.clone(), clear.clone()));
@@ -218,12 +238,14 @@ impl Evaluator {
         eval.foggy = quality(&self.foggy);
         eval.dehazed = quality(&self.dehazed);
         eval.dehazed_per_pixel = quality(&self.per_pixel);
-        let db = |(sum, n): (f64, usize)| (n > 0).then(|| -10.0 * (sum / n as f64).max(1e-10).log10());
         if !self.dehazed.is_empty() {
             eval.near_far = NEAR_FAR_OUTPUTS
                 .iter()
                 .zip(self.near_far)
-                .map(|(&output, [near, far])| NearFar { output, near: db(near), far: db(far) })
+                .map(|(&output, e)| {
+                    let (near, far) = e.db();
+                    NearFar { output, near, far }
+                })
                 .collect();
         }
         eval.clear_render = quality(&self.render);
@@ -249,17 +271,33 @@ pub fn evaluate(session: &mut Session) -> Result<(Evaluation, FogEstimate)> {
     let params = gpu.params()?;
     let fog = fog_estimate(&gpu.layout, &params, gpu.config.color_space);
     let mut ev = Evaluator::new(scene);
-    // Every frame's geometry takes part in the fusion of the evaluated ones.
-    let renders =
-        scene.frames.iter().enumerate().map(|(i, f)| render_frame(gpu, f, i, 1.0)).collect::<Result<Vec<_>>>()?;
     let targets: Vec<usize> = (0..scene.frames.len()).filter(|&i| ev.evaluates(&scene.frames[i])).collect();
-    let fused = dehaze_fitted(gpu, &scene.frames, &renders, &targets)?;
-    for (&i, d) in targets.iter().zip(&fused) {
-        let (f, r) = (&scene.frames[i], &renders[i]);
-        let per_pixel = dehaze_observed(&f.image, r, fog.airlight, gpu.config.color_space, OBSERVATION_TAU);
-        ev.add(f, r, d, &per_pixel);
+    let (renders, dehazed) = dehazed_frames(gpu, scene, &fog, &targets)?;
+    for (&i, (fused, per_pixel)) in targets.iter().zip(&dehazed) {
+        ev.add(&scene.frames[i], &renders[i], fused, per_pixel);
     }
     Ok((ev.finish(scene, &fog, gpu.norm.centre[1]), fog))
+}
+
+/// A frame dehazed both ways: fused, and per pixel.
+type Dehazed = (FusedFrame, RgbImage);
+
+/// Every frame rendered (each one's geometry takes part in the fusion), and the frames
+/// `targets` dehazed: fused, and per pixel.
+fn dehazed_frames(
+    gpu: &mut crate::fit::GpuScene,
+    scene: &Scene,
+    fog: &FogEstimate,
+    targets: &[usize],
+) -> Result<(Vec<FrameRender>, Vec<Dehazed>)> {
+    let renders =
+        scene.frames.iter().enumerate().map(|(i, f)| render_frame(gpu, f, i, 1.0)).collect::<Result<Vec<_>>>()?;
+    let fused = dehaze_fitted(gpu, &scene.frames, &renders, targets)?;
+    let per_pixel = |&i: &usize| {
+        dehaze_observed(&scene.frames[i].image, &renders[i], fog.airlight, gpu.config.color_space, OBSERVATION_TAU)
+    };
+    let dehazed = fused.into_iter().zip(targets.iter().map(per_pixel)).collect();
+    Ok((renders, dehazed))
 }
 
 /// z-depth in the 16-bit PNG encoding: value x `unit_scale` = scene units, 0 = nothing,
@@ -278,18 +316,15 @@ pub fn write_outputs(session: &mut Session, outcome: &FitOutcome, out: &Path) ->
     let fog = fog_estimate(&gpu.layout, &params, gpu.config.color_space);
     let mut ev = Evaluator::new(scene);
     let mut sheet_rows = Vec::new();
-    let renders =
-        scene.frames.iter().enumerate().map(|(i, f)| render_frame(gpu, f, i, 1.0)).collect::<Result<Vec<_>>>()?;
     let all: Vec<usize> = (0..scene.frames.len()).collect();
-    let fused = dehaze_fitted(gpu, &scene.frames, &renders, &all)?;
-    for ((f, r), fused) in scene.frames.iter().zip(&renders).zip(&fused) {
-        let per_pixel = dehaze_observed(&f.image, r, fog.airlight, gpu.config.color_space, OBSERVATION_TAU);
+    let (renders, dehazed) = dehazed_frames(gpu, scene, &fog, &all)?;
+    for ((f, r), (fused, per_pixel)) in scene.frames.iter().zip(&renders).zip(&dehazed) {
         let dehazed = &fused.image;
         let (w, h) = (f.image.width, f.image.height);
         let stem = &f.stem;
         save_rgb8(&frames_dir.join(format!("{stem}_foggy.png")), &r.foggy)?;
         save_rgb8(&frames_dir.join(format!("{stem}_dehazed.png")), dehazed)?;
-        save_rgb8(&frames_dir.join(format!("{stem}_dehazed_pixel.png")), &per_pixel)?;
+        save_rgb8(&frames_dir.join(format!("{stem}_dehazed_pixel.png")), per_pixel)?;
         save_rgb8(&frames_dir.join(format!("{stem}_clear_render.png")), &r.clear)?;
         let raw = depth_u16(&r.depth, scene.depth_unit_scale);
         save_gray16(&frames_dir.join(format!("{stem}_depth.png")), w, h, &raw)?;
@@ -301,7 +336,7 @@ pub fn write_outputs(session: &mut Session, outcome: &FitOutcome, out: &Path) ->
             continue;
         }
         let mut row = vec![f.image.clone(), dehazed.clone()];
-        if let Some(baseline) = ev.add(f, r, fused, &per_pixel) {
+        if let Some(baseline) = ev.add(f, r, fused, per_pixel) {
             row.push(baseline);
             row.extend(f.clear.clone());
         }

@@ -14,8 +14,7 @@ use crate::data::synthetic::{add_sensor_noise, generate, optical_depth, DepthCon
 use crate::error::Result;
 use crate::fit::{BudgetPolicy, Control, FitConfig, Medium, Session};
 use crate::gpu::Context;
-use crate::metrics::psnr_masked;
-use crate::report::{evaluate, quality};
+use crate::report::{evaluate, quality, NearFarError};
 use std::sync::Arc;
 use std::time::Instant;
 
@@ -79,7 +78,7 @@ pub const OUTPUTS: [&str; 6] = ["input", "dcp", "per_pixel", "fused", "clear_ren
 
 /// The single-frame oracle: each pixel with a true surface inverted through the true fog and
 /// the true airlight (in the space the fog was composited in); the input elsewhere.
-fn oracle(cfg: &SyntheticConfig, frame: &crate::data::Frame, truth_depth: &[f32]) -> RgbImage {
+pub fn oracle(cfg: &SyntheticConfig, frame: &crate::data::Frame, truth_depth: &[f32]) -> RgbImage {
     let mut out = frame.image.clone();
     let w = frame.intrinsics.width as usize;
     let (dec, enc) = crate::render::codec(cfg.color_space);
@@ -128,24 +127,16 @@ pub fn run_cell(ctx: &Arc<Context>, cell: Cell, seconds: f64) -> Result<Row> {
         Scores { all, near: n.near, far: n.far }
     })
     .collect();
-    // The oracle on the same frames and masks, against the same clear frames.
-    let mut pairs = Vec::new();
-    let (mut near_img, mut far_img) = (Vec::new(), Vec::new());
+    // The oracle on the same frames and masks, against the same clear frames, measured alike.
+    let (mut pairs, mut errors) = (Vec::new(), NearFarError::default());
     for (f, t) in scene.frames.iter().zip(&truth.frames).filter(|(f, _)| f.split == Split::Test) {
         let (Some(clear), Some(td)) = (&t.clear, &t.depth) else { continue };
         let o = oracle(&cfg, f, td);
-        let near: Vec<bool> = (0..f.image.pixels()).map(|i| f.depth.as_ref().is_some_and(|d| d[i] > 0.0)).collect();
-        let far: Vec<bool> = near.iter().map(|m| !m).collect();
-        near_img.extend(psnr_masked(&o, clear, &near));
-        far_img.extend(psnr_masked(&o, clear, &far));
+        errors.add(f, &o, clear);
         pairs.push((o, clear.clone()));
     }
-    let mean = |v: &[f64]| (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64);
-    scores.push(Scores {
-        all: quality(&pairs).map_or(f64::NAN, |q| q.psnr),
-        near: mean(&near_img),
-        far: mean(&far_img),
-    });
+    let (near, far) = errors.db();
+    scores.push(Scores { all: quality(&pairs).map_or(f64::NAN, |q| q.psnr), near, far });
     let truth_sigma = match fog {
         FogModel::Homogeneous { sigma_p } => sigma_p,
         FogModel::Height { sigma_p, height_scale } => sigma_p * (-s.gpu().norm.centre[1] / height_scale).exp(),

@@ -187,7 +187,7 @@ struct Observation {
 }
 
 /// Pixel footprint of `view` at `x`: distance over focal length.
-fn d_ratio(view: &View<'_>, x: [f64; 3]) -> f64 {
+fn footprint_at(view: &View<'_>, x: [f64; 3]) -> f64 {
     dist([view.pose[0][3], view.pose[1][3], view.pose[2][3]], x) / view.intrinsics.fx
 }
 
@@ -279,7 +279,7 @@ pub fn fuse_pixel(
         let obs = if g == target { anchor } else { observe(view, x, medium, noise, projected) };
         let Some(obs) = obs else { continue };
         if g != target {
-            if d_ratio(view, x) > noise.max_footprint_ratio * footprint {
+            if footprint_at(view, x) > noise.max_footprint_ratio * footprint {
                 continue;
             }
             // A view whose inversion disagrees with the anchor beyond the gate sees something

@@ -73,12 +73,13 @@ fn decoded(img: &RgbImage, color_space: ColorSpace) -> Vec<f32> {
     img.data.iter().map(|&v| dec(f64::from(v)) as f32).collect()
 }
 
-/// Root-mean-square difference of the foggy re-render and the observed frame, compositing
-/// space: the observation noise (plus what the fit could not explain) of the noise model.
-pub fn observation_std(frames: &[Frame], renders: &[FrameRender], color_space: ColorSpace) -> f64 {
+/// Root-mean-square difference of the foggy re-renders and the observed frames (`observed`:
+/// already decoded), compositing space: the observation noise (plus what the fit could not
+/// explain) of the noise model.
+pub fn observation_std(observed: &[Vec<f32>], renders: &[FrameRender], color_space: ColorSpace) -> f64 {
     let (mut sum, mut n) = (0.0, 0usize);
-    for (f, r) in frames.iter().zip(renders) {
-        let (a, b) = (decoded(&f.image, color_space), decoded(&r.foggy, color_space));
+    for (a, r) in observed.iter().zip(renders) {
+        let b = decoded(&r.foggy, color_space);
         sum += a.iter().zip(&b).map(|(x, y)| f64::from(x - y).powi(2)).sum::<f64>();
         n += a.len();
     }
@@ -160,7 +161,7 @@ pub fn dehaze_fused(
             distance_std: sd,
         })
         .collect();
-    let s = observation_std(frames, renders, color_space);
+    let s = observation_std(&images, renders, color_space);
     let noise = NoiseModel {
         observation: s,
         optical_depth_rel: OPTICAL_DEPTH_REL,
