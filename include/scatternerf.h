@@ -349,9 +349,17 @@ typedef struct snf_render_request {
 typedef struct snf_render_output {
     uint32_t struct_size;   /**< sizeof(snf_render_output). */
     uint32_t reserved;      /**< Zero. */
-    /** The clear scene, a colour format. For an added frame: the frame itself seen through the
-     *  fitted fog and depth (the fog inverted where it lets the surface through, the fitted clear
-     *  scene where it hides it); for a new camera or a loaded scene, or with
+    /** The clear scene, a colour format. For an added frame: the frame itself dehazed. With a
+     *  homogeneous medium, each pixel with measured depth is fused from every frame that sees
+     *  its surface (each observation inverted through its own path, occlusion-tested against
+     *  that frame's depth, weighted by the inverse of its variance, with the fitted clear scene
+     *  as one more estimate); other pixels, and every pixel with the FIELD medium, invert the
+     *  frame's own observation where the fog lets the surface through and lean on the fitted
+     *  clear scene where it hides it; with no medium fitted (SNF_MEDIUM_NONE, also what AUTO
+     *  chooses without evidence of fog) the frame is returned exactly as it is. The first
+     *  dehazed output after a fit or after frames were added renders every frame once (the
+     *  fusion needs each frame's surface); at fog_scale 1 the frame's own render is shared
+     *  with `foggy`, `depth` and `transmission`. For a new camera or a loaded scene, or with
      *  ::SNF_RENDER_CLEAR_SCENE_ONLY: the fitted clear scene rendered alone. */
     snf_image dehazed;
     snf_image foggy;        /**< The scene in fog at fog_scale: a colour format. */

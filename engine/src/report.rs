@@ -292,7 +292,7 @@ fn dehazed_frames(
 ) -> Result<(Vec<FrameRender>, Vec<Dehazed>)> {
     let renders =
         scene.frames.iter().enumerate().map(|(i, f)| render_frame(gpu, f, i, 1.0)).collect::<Result<Vec<_>>>()?;
-    let fused = dehaze_fitted(gpu, &scene.frames, &renders, targets)?;
+    let fused = dehaze_fitted(gpu, &scene.frames, targets)?;
     let per_pixel = |&i: &usize| {
         dehaze_observed(&scene.frames[i].image, &renders[i], fog.airlight, gpu.config.color_space, OBSERVATION_TAU)
     };

@@ -12,7 +12,7 @@ use scatternerf::fit::gpu_scene::Capacity;
 use scatternerf::fit::{BudgetPolicy, Control, FitConfig, Medium, SavedScene, Session, Target};
 use scatternerf::gpu::{Context, MemoryPlan};
 use scatternerf::model::MediumKind;
-use scatternerf::render::{blend_observation, codec, OBSERVATION_TAU};
+use scatternerf::render::codec;
 use std::ffi::{c_char, c_void, CStr};
 use std::sync::Arc;
 
@@ -415,27 +415,20 @@ pub unsafe extern "C" fn snf_scene_render(
         let mut foggy = Writer::new(&o.foggy, "output->foggy", &COLOR_FORMATS, size)?;
         let mut depth = Writer::new(&o.depth, "output->depth", &[SNF_FORMAT_F32, SNF_FORMAT_U16_MM], size)?;
         let mut trans = Writer::new(&o.transmission, "output->transmission", &[SNF_FORMAT_F32], size)?;
-        let (dec, enc) = codec(s.session.config().color_space);
+        let enc = codec(s.session.config().color_space).1;
         let encode = |c: [f32; 3]| c.map(|v| enc(f64::from(v)) as f32);
-        // Added frames are dehazed through their own pixels (render::blend_observation).
+        // Frames are dehazed through their own pixels and the other frames' (Session::dehaze),
+        // after the render (at fog scale 1 it leaves the frame's render for the fusion).
         let through_observation = r.frame >= 0 && !s.session.is_loaded() && r.flags & SNF_RENDER_CLEAR_SCENE_ONLY == 0;
-        let airlight = if through_observation { s.session.fog()?.airlight.map(dec) } else { [0.0; 3] };
         let target = if r.frame >= 0 { Target::Frame(r.frame as usize) } else { Target::Camera(&camera.0, &camera.1) };
+        let mut clear = dehazed.as_mut().filter(|_| !through_observation);
         s.session.render(target, r.fog_scale, &mut |px| {
             let p = px.index;
             if let Some(wr) = foggy.as_mut() {
                 wr.color(p, encode(px.out.foggy));
             }
-            if let Some(wr) = dehazed.as_mut() {
-                let clear = px.out.clear.map(f64::from);
-                let clear = match px.observed.filter(|_| through_observation) {
-                    Some(obs) => {
-                        let obs = obs.map(|v| dec(f64::from(v)));
-                        blend_observation(obs, clear, f64::from(px.out.transmission), airlight, OBSERVATION_TAU)
-                    }
-                    None => clear,
-                };
-                wr.color(p, clear.map(|v| enc(v) as f32));
+            if let Some(wr) = clear.as_mut() {
+                wr.color(p, encode(px.out.clear));
             }
             if let Some(wr) = depth.as_mut() {
                 wr.scalar(p, px.z_depth);
@@ -444,6 +437,9 @@ pub unsafe extern "C" fn snf_scene_render(
                 wr.scalar(p, px.out.transmission);
             }
         })?;
+        if let Some(wr) = dehazed.as_mut().filter(|_| through_observation) {
+            s.session.dehaze(r.frame as usize, &mut |p, c| wr.color(p, c))?;
+        }
         Ok(SNF_OK)
     })
 }

@@ -39,7 +39,6 @@ layout(constant_id = 5) const int CANDIDATES = 128;
 const float FLOOR = 0.2;
 layout(local_size_x_id = 0) in;
 
-const uint CAM = 24u;
 const uint SAMPLE_IN = 10u;
 const uint RAY_IN = 16u;
 
@@ -54,6 +53,8 @@ layout(std430, set = 0, binding = 7) writeonly buffer Pos { float pos[]; };
 layout(std430, set = 0, binding = 8) writeonly buffer Dirs { float dirs[]; };
 layout(std430, set = 0, binding = 9) readonly buffer RenderParams { uint frame; uint first_ray; } rp;
 layout(std430, set = 0, binding = 10) readonly buffer Occupancy { float occ[]; };
+
+#include "camera.glsl"
 
 layout(push_constant) uniform Push {
     uint rays;
@@ -76,32 +77,6 @@ uint pcg(uint v) {
 float unit_float(inout uint h) {
     h = pcg(h);
     return float(h >> 8u) * (1.0 / 16777216.0);
-}
-
-float srgb_to_linear(float c) {
-    return c <= 0.04045 ? c / 12.92 : pow((c + 0.055) / 1.055, 2.4);
-}
-
-vec2 distort(vec2 p, vec4 k) {
-    float r2 = dot(p, p);
-    float radial = 1.0 + k.x * r2 + k.y * r2 * r2;
-    return vec2(p.x * radial + 2.0 * k.z * p.x * p.y + k.w * (r2 + 2.0 * p.x * p.x),
-                p.y * radial + k.z * (r2 + 2.0 * p.y * p.y) + 2.0 * k.w * p.x * p.y);
-}
-
-vec2 undistort(vec2 d, vec4 k) {
-    if (k == vec4(0.0)) return d;
-    vec2 p = d;
-    for (int it = 0; it < 10; ++it) {
-        vec2 f = distort(p, k) - d;
-        float h = 1e-4;
-        vec2 jx = (distort(p + vec2(h, 0.0), k) - distort(p - vec2(h, 0.0), k)) / (2.0 * h);
-        vec2 jy = (distort(p + vec2(0.0, h), k) - distort(p - vec2(0.0, h), k)) / (2.0 * h);
-        float det = jx.x * jy.y - jy.x * jx.y;
-        if (abs(det) < 1e-12) break;
-        p -= vec2(jy.y * f.x - jy.x * f.y, -jx.y * f.x + jx.x * f.y) / det;
-    }
-    return p;
 }
 
 vec3 contract(vec3 p) {
@@ -177,22 +152,11 @@ void main() {
         px = p % w;
         py = p / w;
     }
-    uint w = floatBitsToUint(cam[c + 20u]);
-    uint pixel_index = floatBitsToUint(cam[c + 22u]) + py * w + px;
-
-    vec2 d = vec2((float(px) + 0.5 - cam[c + 14u]) / cam[c + 12u], (float(py) + 0.5 - cam[c + 15u]) / cam[c + 13u]);
-    vec2 u = undistort(d, vec4(cam[c + 16u], cam[c + 17u], cam[c + 18u], cam[c + 19u]));
-    vec3 dc = vec3(u.x, -u.y, -1.0);
-    float z_to_distance = length(dc);
-    dc /= z_to_distance;
-    vec3 dir = vec3(cam[c + 0u] * dc.x + cam[c + 1u] * dc.y + cam[c + 2u] * dc.z,
-                    cam[c + 4u] * dc.x + cam[c + 5u] * dc.y + cam[c + 6u] * dc.z,
-                    cam[c + 8u] * dc.x + cam[c + 9u] * dc.y + cam[c + 10u] * dc.z);
-    vec3 origin = vec3(cam[c + 3u], cam[c + 7u], cam[c + 11u]);
-
-    uint rgba = pixels[pixel_index];
-    vec3 col = vec3(float(rgba & 255u), float((rgba >> 8u) & 255u), float((rgba >> 16u) & 255u)) / 255.0;
-    if (LINEAR != 0) col = vec3(srgb_to_linear(col.r), srgb_to_linear(col.g), srgb_to_linear(col.b));
+    uint pixel_index = camera_first_pixel(c) + py * camera_width(c) + px;
+    float z_to_distance;
+    vec3 dir = camera_ray(c, vec2(float(px) + 0.5, float(py) + 0.5), z_to_distance);
+    vec3 origin = camera_origin(c);
+    vec3 col = decode_pixel(pixels[pixel_index], LINEAR != 0);
     float z = depth[pixel_index];
 
     uint rb = r * RAY_IN;

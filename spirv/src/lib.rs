@@ -41,6 +41,8 @@ pub const VARIANTS: &[Variant] = &[
     plain("render_loss", "render_loss.comp"),
     plain("hash_encode", "hash_encode.comp"),
     plain("sample_rays", "sample_rays.comp"),
+    plain("render_surface", "render_surface.comp"),
+    plain("dehaze_fused", "dehaze_fused.comp"),
     plain("occupancy_update", "occupancy_update.comp"),
     plain("field_color_input", "field_color_input.comp"),
     plain("field_color_input_backward", "field_color_input_backward.comp"),

@@ -135,10 +135,18 @@ fn frames_added_after_a_fit_join_it_and_render_without_refitting() {
     for f in &street.frames[6..] {
         s.add_frame(f.clone()).unwrap();
     }
-    // The new frames render, and dehaze through their own pixels, before any refit.
-    let mut observed = 0;
-    s.render(Target::Frame(7), 1.0, &mut |p| observed += usize::from(p.observed.is_some())).unwrap();
-    assert_eq!(observed, street.frames[7].image.pixels());
+    // The new frames render, and dehaze (fused with every frame's), before any refit.
+    let mut rendered = 0;
+    s.render(Target::Frame(7), 1.0, &mut |_| rendered += 1).unwrap();
+    assert_eq!(rendered, street.frames[7].image.pixels());
+    let (mut dehazed, mut finite) = (0, true);
+    let method = s
+        .dehaze(7, &mut |_, c| {
+            dehazed += 1;
+            finite &= c.iter().all(|v| v.is_finite() && (0.0..=1.0).contains(v));
+        })
+        .unwrap();
+    assert!(dehazed == rendered && finite && method.starts_with("fused"), "{dehazed} pixels, {method}");
     assert_eq!(s.gpu().norm, norm, "joining frames moved the fit's coordinates");
     assert_eq!(s.fog().unwrap(), fog, "joining frames changed the fitted fog");
     assert_eq!(s.steps_done(), 80, "joining frames reset the optimiser");

@@ -76,9 +76,6 @@ pub struct Pixel {
     pub out: RayOut,
     /// z-depth along the camera axis, scene units.
     pub z_depth: f32,
-    /// The frame's own pixel (input encoding), for dehazing through the observation: None
-    /// for a new camera and for a loaded scene (it holds no pixels).
-    pub observed: Option<[f32; 3]>,
 }
 
 /// A scene being fitted (or a fitted one loaded from a file). Field order is drop order.
@@ -286,13 +283,8 @@ impl Session {
                 (self.gpu.new_camera_slot(), *intr, *pose)
             }
         };
-        let image = match target {
-            Target::Frame(i) if !self.loaded => Some(&self.scene.frames[i].image),
-            _ => None,
-        };
         self.gpu.render_into(slot, fog_scale, &mut |index, out| {
-            let observed = image.map(|img| [0, 1, 2].map(|c| img.data[index * 3 + c]));
-            sink(Pixel { index, out: *out, z_depth: z_depth(&intr, &pose, index, out.distance), observed })
+            sink(Pixel { index, out: *out, z_depth: z_depth(&intr, &pose, index, out.distance) })
         })
     }
 
@@ -301,6 +293,33 @@ impl Session {
             self.prepare()?;
         }
         Ok(())
+    }
+
+    /// Dehazes frame `index` through its own pixels and every other frame's
+    /// ([`crate::render::fused`]: fused where it has a measured surface and the medium is
+    /// homogeneous, per pixel with the `field` medium, the frame exactly as it is with none),
+    /// handing `sink` each pixel's index and colour (input encoding). Returns how it was made.
+    /// The first call after a fit or after new frames renders every frame once (the fusion
+    /// needs each one's surface); a render of this frame at fog scale 1 just before makes its
+    /// own render free. A loaded scene holds no pixels to dehaze: [`Error::State`].
+    pub fn dehaze(&mut self, index: usize, sink: &mut dyn FnMut(usize, [f32; 3])) -> Result<&'static str> {
+        self.initialisation()?;
+        if self.loaded {
+            return Err(Error::State("a loaded scene holds no pixels to dehaze: render its clear scene".into()));
+        }
+        self.prepare_if_changed()?;
+        let frame = self.scene.frames.get(index).ok_or_else(|| Error::Config(format!("no frame {index}")))?;
+        let (fusion, method) = crate::render::fused::fusion(&mut self.gpu)?;
+        if fusion.mode == crate::reference::fusion::Mode::AsIs {
+            for (i, c) in frame.image.data.chunks_exact(3).enumerate() {
+                sink(i, [c[0], c[1], c[2]]);
+            }
+            return Ok(method);
+        }
+        let enc = crate::render::codec(self.gpu.config.color_space).1;
+        self.gpu
+            .dehaze_into(index as u32, &fusion, &mut |i, px| sink(i, px.color.map(|v| enc(f64::from(v)) as f32)))?;
+        Ok(method)
     }
 
     /// Renders frame `index` into images (input encoding).

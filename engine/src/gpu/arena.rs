@@ -280,11 +280,9 @@ impl Arena {
 impl Drop for Arena {
     fn drop(&mut self) {
         let dev = &self.ctx.device;
-        // SAFETY: callers drop programs using these buffers first (they borrow the arena);
-        // waiting for idle makes sure no submitted work still reads them.
-        unsafe {
-            let _ = dev.device_wait_idle();
-        }
+        // Callers drop programs using these buffers first (they borrow the arena); waiting for
+        // idle makes sure no submitted work still reads them.
+        self.ctx.wait_idle();
         if let Ok(mut guard) = self.allocator.lock() {
             if let Some(allocator) = guard.as_mut() {
                 for b in &mut self.buffers {

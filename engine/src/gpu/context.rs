@@ -361,6 +361,16 @@ impl Context {
         self.validation.as_deref()
     }
 
+    /// Waits until the device is idle. vkDeviceWaitIdle uses every queue of the device, so it
+    /// holds the queue's lock like a submit (another thread's scene may be submitting).
+    pub(crate) fn wait_idle(&self) {
+        let _queue = self.queue.lock();
+        // SAFETY: the queue, the only one of this device, is externally synchronised by the lock.
+        unsafe {
+            let _ = self.device.device_wait_idle();
+        }
+    }
+
     /// Submits one command buffer and waits for it; `batch` labels the work for a device-lost
     /// report.
     pub(crate) fn submit_and_wait(

@@ -3,6 +3,7 @@
 //! constants and the dispatch size. Callers pass named buffers, never positional lists.
 
 pub mod adam;
+pub mod dehaze_fused;
 pub mod empty;
 pub mod field_color_input;
 pub mod field_color_input_backward;
@@ -21,6 +22,7 @@ pub mod occupancy_update;
 pub mod optim_schedule;
 pub mod reduce_partials;
 pub mod render_loss;
+pub mod render_surface;
 pub mod sample_rays;
 
 use crate::gpu::KernelDecl;
@@ -82,6 +84,8 @@ pub fn all() -> Vec<&'static KernelDecl> {
         &field_head::DECL,
         &field_head_backward::DECL,
         &field_head_backward::DECL_ATOMIC_FLOAT,
+        &render_surface::DECL,
+        &dehaze_fused::DECL,
     ]
 }
 

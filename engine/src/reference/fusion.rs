@@ -316,6 +316,84 @@ pub fn fuse_pixel(
     Some(Fused { color, std, views: used })
 }
 
+/// A fitted surface is taken where the fitted clear opacity is at least this.
+pub const MIN_OPACITY: f64 = 0.5;
+
+/// One pixel's surface for the fusion (the spec of `render_surface.comp`): its distance along
+/// the ray, the measured one (`measured`: the depth sensor's, as a distance; None for a hole)
+/// where there is one, else the fitted one where the fitted clear scene is opaque, else 0
+/// (nothing); and that distance's standard deviation: where both exist, their disagreement
+/// (at least 1%, the sensor's own floor); where only one does, 5% of it.
+pub fn surface(measured: Option<f64>, fitted: f64, opacity: f64) -> (f64, f64) {
+    let opaque = opacity >= MIN_OPACITY;
+    match measured.filter(|m| *m > 0.0 && m.is_finite()) {
+        Some(m) if opaque => (m, m * ((m - fitted) / m).abs().max(0.01)),
+        Some(m) => (m, 0.05 * m),
+        None if opaque => (fitted, 0.05 * fitted),
+        None => (0.0, 0.0),
+    }
+}
+
+/// What [`dehaze_pixel`] does with a pixel.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Mode {
+    /// The observation as it is (no fog modelled: nothing to remove).
+    AsIs,
+    /// Per pixel: the observation inverted through the render's transmission, blended with
+    /// the render where the fog hides the surface ([`crate::render::blend_observation`]).
+    PerPixel,
+    /// Fused from every view where the pixel has a measured surface ([`fuse_pixel`]), per
+    /// pixel elsewhere.
+    Fused,
+}
+
+/// One dehazed pixel.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Dehazed {
+    /// The clear colour, compositing space.
+    pub color: [f64; 3],
+    /// Its standard deviation, mean over the channels (from the noise model).
+    pub std: f64,
+    /// Observations fused (0 unless fused).
+    pub views: u32,
+    /// Whether it went through the fusion (a measured surface).
+    pub fused: bool,
+}
+
+/// Dehazes pixel `index` of `views[target]` (the spec of `dehaze_fused.comp`): `render` is
+/// the fitted clear render there and `transmission` the render's medium transmission to its
+/// surface (compositing space), `airlight` the fitted airlight. A pixel dehazed per pixel has
+/// the standard deviation of the blend of its inversion (variance s^2 / l^2) with the render
+/// (s_render^2): 1 / sqrt(l^2 / s^2 + 1 / s_render^2).
+#[allow(clippy::too_many_arguments)]
+pub fn dehaze_pixel(
+    views: &[View<'_>],
+    target: usize,
+    index: usize,
+    render: [f64; 3],
+    transmission: f64,
+    airlight: [f64; 3],
+    medium: &PathMedium<'_>,
+    noise: &NoiseModel,
+    mode: Mode,
+) -> Dehazed {
+    let obs = views[target].image.map(|img| [0, 1, 2].map(|c| f64::from(img[index * 3 + c])));
+    if mode == Mode::AsIs {
+        return Dehazed { color: obs.unwrap_or(render), std: 0.0, views: 0, fused: false };
+    }
+    if mode == Mode::Fused {
+        if let Some(f) = fuse_pixel(views, target, index, render, medium, noise) {
+            return Dehazed { color: f.color, std: f.std.iter().sum::<f64>() / 3.0, views: f.views, fused: true };
+        }
+    }
+    let Some(obs) = obs else { return Dehazed { color: render, std: noise.render, views: 0, fused: false } };
+    let l = if transmission.is_finite() { transmission.clamp(0.0, 1.0) } else { 0.0 };
+    let tau = noise.observation / noise.render;
+    let color = crate::render::blend_observation(obs, render, l, airlight, tau);
+    let std = ((l / noise.observation).powi(2) + noise.render.powi(-2)).sqrt().recip();
+    Dehazed { color, std, views: 0, fused: false }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -6,8 +6,8 @@ use crate::error::Result;
 use crate::fit::config::FitConfig;
 use crate::gpu::{Arena, BoundKernel, BufferId, BufferSlice, Context};
 use crate::kernels::{
-    field_color_input, field_color_input_backward, field_head, field_head_backward, hash_encode, hash_encode_backward,
-    occupancy_update, reduce_partials, render_loss, sample_rays,
+    dehaze_fused, field_color_input, field_color_input_backward, field_head, field_head_backward, hash_encode,
+    hash_encode_backward, occupancy_update, reduce_partials, render_loss, render_surface, sample_rays,
 };
 use crate::model::{FieldLayout, MediumKind};
 use crate::network::Mlp;
@@ -175,6 +175,35 @@ impl Kernels {
                 &[reduce_partials::WG as i32],
                 &reduce_partials::Bindings { partials: sl(ids.head_partials), dst: sl(ids.grads) }.slices(),
                 "reduce_partials",
+            )?,
+            surface: bind(
+                &render_surface::DECL,
+                &[render_surface::WG as i32],
+                &render_surface::Bindings {
+                    cameras: sl(ids.cameras),
+                    rays: sl(ids.rays),
+                    ray_out: sl(ids.ray_out),
+                    render_params: sl(ids.render_params),
+                    surfaces: sl(ids.surfaces),
+                    target: sl(ids.target),
+                }
+                .slices(),
+                "render_surface",
+            )?,
+            dehaze: bind(
+                &dehaze_fused::DECL,
+                &dehaze_fused::spec(linear),
+                &dehaze_fused::Bindings {
+                    cameras: sl(ids.cameras),
+                    pixels: sl(ids.pixels),
+                    depth: sl(ids.depth),
+                    surfaces: sl(ids.surfaces),
+                    target: sl(ids.target),
+                    params: sl(ids.dehaze_params),
+                    out: sl(ids.ray_out),
+                }
+                .slices(),
+                "dehaze_fused",
             )?,
         };
         Ok(kernels)

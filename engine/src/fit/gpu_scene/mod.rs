@@ -10,6 +10,7 @@ mod snapshot;
 mod train;
 
 pub use plan::{Capacity, Normalization};
+pub use render::DehazedPixel;
 pub use snapshot::Snapshot;
 pub use train::StepReport;
 
@@ -47,6 +48,9 @@ struct Ids {
     state: BufferId,
     head_partials: BufferId,
     render_params: BufferId,
+    surfaces: BufferId,
+    target: BufferId,
+    dehaze_params: BufferId,
     occupancy: BufferId,
     staging: BufferId,
     density: MlpIds,
@@ -60,6 +64,8 @@ pub struct GpuScene {
     /// The render program, recorded on the first render after a change of frames, parameters
     /// or medium and reused for every chunk, frame, camera and fog scale after that.
     render: Option<Program>,
+    /// The dehaze program, recorded on first use like `render`.
+    dehaze: Option<Program>,
     kernels: Kernels,
     density: Mlp,
     color: Mlp,
@@ -86,6 +92,8 @@ pub struct GpuScene {
     param_capacity: u32,
     /// The optimiser's step counter as last read back.
     steps_done: u32,
+    /// What the renders since the last change of parameters left for the fusion.
+    rendered: render::Rendered,
 }
 
 struct Kernels {
@@ -101,6 +109,9 @@ struct Kernels {
     head_backward: BoundKernel,
     render_loss: BoundKernel,
     reduce_head: BoundKernel,
+    /// The fusion's inputs kept from every render, and the fusion.
+    surface: BoundKernel,
+    dehaze: BoundKernel,
 }
 
 impl GpuScene {
@@ -148,6 +159,7 @@ impl GpuScene {
         let mut gs = GpuScene {
             train: None,
             render: None,
+            dehaze: None,
             kernels,
             density,
             color,
@@ -165,6 +177,7 @@ impl GpuScene {
             new_camera: None,
             param_capacity,
             steps_done: 0,
+            rendered: render::Rendered::new(cap.frames),
         };
         let table = hash_encode::level_table(&gs.layout.levels, 0);
         gs.upload(gs.ids.levels, &table.iter().flat_map(|v| v.to_le_bytes()).collect::<Vec<u8>>())?;
@@ -252,6 +265,7 @@ impl GpuScene {
         self.n_train = train.len() as u32;
         self.train = None;
         self.render = None;
+        self.rendered.clear();
         Ok(())
     }
 
@@ -265,6 +279,7 @@ impl GpuScene {
         self.prior = airlight_prior;
         self.train = None;
         self.render = None;
+        self.rendered.clear();
         self.clear_optimizer()
     }
 
@@ -289,6 +304,7 @@ impl GpuScene {
         self.layout = layout;
         self.train = None;
         self.render = None;
+        self.rendered.clear();
         Ok(())
     }
 

@@ -9,7 +9,7 @@ use crate::fit::config::FitConfig;
 use crate::gpu::{BufferKind, MemoryPlan};
 use crate::kernels::mlp_weight_grad::GradReduce;
 use crate::kernels::render_loss::{RAY_GRAD, RAY_IN, RAY_OUT, SAMPLE_GRAD, SAMPLE_IN};
-use crate::kernels::{self, field_head_backward, optim_schedule, sample_rays};
+use crate::kernels::{self, dehaze_fused, field_head_backward, optim_schedule, render_surface, sample_rays};
 use crate::model::FieldLayout;
 use crate::network::{AdamBuffers, Mlp};
 
@@ -93,14 +93,16 @@ impl GpuScene {
         let n = r * s;
         let pixels = cap.pixels;
         let frames = u64::from(cap.frames);
+        let max_pixels = u64::from(cap.max_size.0) * u64::from(cap.max_size.1);
         let p = u64::from(layout.param_floats) * F32;
         let cells = u64::from(config.occupancy_res()).pow(3).max(1);
         let head_partials = u64::from(kernels::groups_for(n as u32, field_head_backward::WG))
             * u64::from(field_head_backward::PARTIAL_FLOATS)
             * F32;
         let readback = r * RAY_OUT as u64 * F32 + optim_schedule::STATE_BYTES;
-        // Readback, then (256-aligned) the render parameters and the new camera's words.
-        let staging = (readback.div_ceil(256) * 256 + 256 + 256 + sample_rays::CAM as u64 * F32).max(4 << 20);
+        // Readback, then (256-aligned) the render parameters, the new camera's words and the
+        // dehaze parameters.
+        let staging = (readback.div_ceil(256) * 256 + 3 * 256 + dehaze_fused::PARAMS_BYTES).max(4 << 20);
         let mut plan = MemoryPlan::new();
         let mut add = |name: &str, size: u64, kind: BufferKind| plan.add(name, size, kind);
         use BufferKind::{Staging, Storage, StorageUniform};
@@ -117,6 +119,9 @@ impl GpuScene {
             ray_out: add("batch.ray_out", r * RAY_OUT as u64 * F32, Storage)?,
             ray_grads: add("batch.ray_grads", r * RAY_GRAD as u64 * F32, Storage)?,
             render_params: add("batch.render_params", sample_rays::RENDER_PARAMS_BYTES, Storage)?,
+            surfaces: add("dehaze.surfaces", pixels * render_surface::SURFACE as u64 * F32, Storage)?,
+            target: add("dehaze.target", max_pixels * render_surface::TARGET as u64 * F32, Storage)?,
+            dehaze_params: add("dehaze.params", dehaze_fused::PARAMS_BYTES, Storage)?,
             // Without cleared sampling the sampler still binds the grid: one cell, never read.
             occupancy: add("field.occupancy", cells * F32, Storage)?,
             levels: add("field.grid_levels", layout.levels.len() as u64 * 16, Storage)?,

@@ -1,26 +1,64 @@
 //! Rendering a fitted scene: every pixel of a frame's camera or of the reserved new-camera
 //! slot, chunk by chunk through one recorded program (frame, first ray, fog scale and the new
 //! camera travel through mapped staging memory that the program copies in), handed out from
-//! mapped memory. Nothing is created per chunk, frame, camera or fog scale.
+//! mapped memory; and dehazing a frame from what the renders keep on the GPU (each frame's
+//! surfaces, the last camera's clear render), by the same means. Nothing is created per
+//! chunk, frame, camera or fog scale.
 
 use super::{GpuScene, F32};
 use crate::data::camera::{check_pose, Intrinsics, Pose};
 use crate::error::{Error, Result};
 use crate::gpu::Program;
+use crate::kernels::dehaze_fused::{self, Fusion};
 use crate::kernels::render_loss::{RayOut, RAY_OUT};
-use crate::kernels::{self, optim_schedule, sample_rays, PushConstants};
+use crate::kernels::{self, optim_schedule, render_surface, sample_rays, PushConstants};
 
 /// Where the render program's inputs sit in the staging buffer (after the readback region).
 struct StagingLayout {
     params: u64,
     camera: u64,
+    dehaze: u64,
+}
+
+/// What the renders since the last change of parameters left on the GPU for the fusion.
+#[derive(Debug, Clone)]
+pub(super) struct Rendered {
+    /// Per frame: once rendered at fog scale 1 (its surfaces are current), the mean squared
+    /// difference of its foggy render and its pixels (mean over channels).
+    residual: Vec<Option<f64>>,
+    /// The camera whose clear render and transmission at fog scale 1 the target buffer holds.
+    target: Option<u32>,
+}
+
+impl Rendered {
+    pub(super) fn new(frames: u32) -> Rendered {
+        Rendered { residual: vec![None; frames as usize], target: None }
+    }
+
+    pub(super) fn clear(&mut self) {
+        self.residual.iter_mut().for_each(|r| *r = None);
+        self.target = None;
+    }
+}
+
+/// One dehazed pixel as the kernel hands it out.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DehazedPixel {
+    /// Clear colour, compositing space.
+    pub color: [f32; 3],
+    /// Its standard deviation (mean over channels).
+    pub std: f32,
+    /// Observations fused.
+    pub views: u32,
+    /// Whether it was fused (it has a measured surface).
+    pub fused: bool,
 }
 
 impl GpuScene {
     fn render_staging(&self) -> StagingLayout {
         let readback = self.arena.slice(self.ids.ray_out).range + optim_schedule::STATE_BYTES;
         let params = readback.div_ceil(256) * 256;
-        StagingLayout { params, camera: params + 256 }
+        StagingLayout { params, camera: params + 256, dehaze: params + 512 }
     }
 
     /// Places a new camera in the slot reserved for it (after the frames' slots); render it with
@@ -66,6 +104,7 @@ impl GpuScene {
             let cam_bytes = sample_rays::CAM as u64 * F32;
             let slot = self.arena.slice(self.ids.cameras).sub(u64::from(self.new_camera_slot()) * cam_bytes, cam_bytes);
             let push = self.sampler_push(0);
+            let surface = render_surface::Push { rays: r, frames: self.new_camera_slot() };
             let prog = Program::record(&self.ctx, 32, false, |rec| {
                 rec.copy(staging.sub(at.params, params.range), params, "render_params")?;
                 rec.copy(staging.sub(at.camera, cam_bytes), slot, "new_camera")?;
@@ -75,13 +114,18 @@ impl GpuScene {
                     [kernels::groups_for(r, sample_rays::WG), 1, 1],
                 )?;
                 self.record_forward(rec, &self.kernels.head, None)?;
+                rec.dispatch(
+                    &self.kernels.surface,
+                    surface.bytes(),
+                    [kernels::groups_for(r, render_surface::WG), 1, 1],
+                )?;
                 rec.copy(out, staging.sub(0, out.range), "readback")
             })?;
             self.render = Some(prog);
         }
         // The slot's words are copied in by every run; without a new camera they are never read.
         let camera = self.new_camera.map(|c| c.1).unwrap_or([0.0; sample_rays::CAM]);
-        let mut first = 0u32;
+        let (mut first, mut residual) = (0u32, 0.0f64);
         while first < total {
             let m = self.arena.mapped_mut(self.ids.staging)?;
             let p = at.params as usize;
@@ -94,9 +138,91 @@ impl GpuScene {
             let m = self.arena.mapped(self.ids.staging)?;
             let n = (total - first).min(r) as usize;
             for (ray, bytes) in m.chunks_exact(RAY_OUT * 4).take(n).enumerate() {
-                sink(first as usize + ray, &RayOut::from_le_bytes(bytes));
+                let out = RayOut::from_le_bytes(bytes);
+                residual += f64::from(out.loss_rgb);
+                sink(first as usize + ray, &out);
             }
             first += r;
+        }
+        if fog_scale == 1.0 {
+            if let Some(slot) = self.rendered.residual.get_mut(index as usize) {
+                *slot = Some(residual / f64::from(total));
+            }
+            self.rendered.target = Some(index);
+        } else {
+            self.rendered.target = None;
+        }
+        Ok(())
+    }
+
+    /// Root-mean-square difference of the foggy renders at fog scale 1 and the frames' pixels
+    /// (compositing space), over every frame: the observation noise (and what the fit could
+    /// not explain) of the fusion's noise model. Renders the frames not rendered since the
+    /// parameters last changed.
+    pub fn observation_std(&mut self) -> Result<f64> {
+        self.render_stale_surfaces()?;
+        let n = self.frames.len().max(1) as f64;
+        let mean: f64 = self.rendered.residual.iter().take(self.frames.len()).flatten().sum::<f64>() / n;
+        Ok(mean.sqrt().max(0.5 / 255.0))
+    }
+
+    fn render_stale_surfaces(&mut self) -> Result<()> {
+        for i in 0..self.frames.len() {
+            if self.rendered.residual[i].is_none() {
+                self.render_into(i as u32, 1.0, &mut |_, _| {})?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Dehazes every pixel of frame `index` as `fusion` says ([`crate::kernels::dehaze_fused`]),
+    /// handing `sink` each pixel's index and result straight from mapped memory. Renders first
+    /// what the fusion needs and the renders since the last change of parameters did not leave:
+    /// every frame's surfaces, then this frame's clear render (so a render of this frame at fog
+    /// scale 1 just before costs nothing more). Creates nothing after the first call.
+    pub fn dehaze_into(
+        &mut self,
+        index: u32,
+        fusion: &Fusion,
+        sink: &mut dyn FnMut(usize, &DehazedPixel),
+    ) -> Result<()> {
+        let (w, h, _) = *self.frames.get(index as usize).ok_or_else(|| Error::Config(format!("no frame {index}")))?;
+        self.render_stale_surfaces()?;
+        if self.rendered.target != Some(index) {
+            self.render_into(index, 1.0, &mut |_, _| {})?;
+        }
+        let at = self.render_staging();
+        // The output shares the ray outputs' buffer and readback: OUT floats per pixel.
+        let chunk = self.config.rays_per_step * RAY_OUT as u32 / dehaze_fused::OUT as u32;
+        if self.dehaze.is_none() {
+            let out = self.arena.slice(self.ids.ray_out);
+            let staging = self.arena.slice(self.ids.staging);
+            let params = self.arena.slice(self.ids.dehaze_params);
+            let push = dehaze_fused::Push { count: chunk };
+            let prog = Program::record(&self.ctx, 4, false, |rec| {
+                rec.copy(staging.sub(at.dehaze, params.range), params, "dehaze_params")?;
+                rec.dispatch(&self.kernels.dehaze, push.bytes(), [kernels::groups_for(chunk, dehaze_fused::WG), 1, 1])?;
+                rec.copy(out, staging.sub(0, out.range), "readback")
+            })?;
+            self.dehaze = Some(prog);
+        }
+        let (total, frames) = (w * h, self.frames.len() as u32);
+        let mut first = 0u32;
+        while first < total {
+            let m = self.arena.mapped_mut(self.ids.staging)?;
+            let p = at.dehaze as usize;
+            m[p..p + dehaze_fused::PARAMS_BYTES as usize]
+                .copy_from_slice(&dehaze_fused::params(index, first, frames, fusion));
+            self.dehaze.as_mut().ok_or_else(|| Error::State("no dehaze program".into()))?.run()?;
+            let m = self.arena.mapped(self.ids.staging)?;
+            let n = (total - first).min(chunk) as usize;
+            for (i, bytes) in m.chunks_exact(dehaze_fused::OUT * 4).take(n).enumerate() {
+                let f =
+                    |k: usize| f32::from_le_bytes([bytes[4 * k], bytes[4 * k + 1], bytes[4 * k + 2], bytes[4 * k + 3]]);
+                let px = DehazedPixel { color: [f(0), f(1), f(2)], std: f(3), views: f(4) as u32, fused: f(5) > 0.5 };
+                sink(first as usize + i, &px);
+            }
+            first += chunk;
         }
         Ok(())
     }

@@ -69,6 +69,7 @@ impl GpuScene {
             self.arena.upload_f32(st, dst, &s.occupancy)?;
         }
         self.steps_done = optim_schedule::State::from_bytes(&s.state).step;
+        self.rendered.clear();
         Ok(())
     }
 }

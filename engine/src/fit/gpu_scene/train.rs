@@ -181,6 +181,7 @@ impl GpuScene {
     pub fn run_steps(&mut self, single: bool) -> Result<StepReport> {
         let (many, one) = self.train.as_mut().ok_or_else(|| Error::Config("prepare_training was not called".into()))?;
         if single { one } else { many }.run()?;
+        self.rendered.clear();
         let r = self.config.rays_per_step as usize;
         let m = self.arena.mapped(self.ids.staging)?;
         let (mut loss, mut mse) = (0.0f64, 0.0f64);

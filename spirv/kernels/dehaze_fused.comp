@@ -1,0 +1,203 @@
+#version 450
+// dehaze_fused: every pixel of a frame dehazed (reference::fusion::dehaze_pixel is the spec).
+// Where the frame measured the pixel's surface (MODE_FUSED), its point X = o + t d is found in
+// every frame that sees it (its own distance there agrees: the occlusion test; its pixel
+// footprint at X is not much coarser; its inversion agrees with the frame's own within
+// `consistency` combined sigma), each observation is inverted through its own path in the
+// homogeneous fog, and they are fused by inverse variance with the clear render (the noise
+// model of reference::fusion). Elsewhere (and everywhere in MODE_PER_PIXEL) the observation is
+// inverted through the render's transmission and blended with the render where the fog hides
+// the surface; MODE_AS_IS returns the observation. Output per pixel (8 floats): colour
+// (compositing space), its standard deviation (mean over channels), views fused, 1 if fused.
+//
+// Dispatch: one invocation per output pixel of the chunk, ceil(count / WG) workgroups.
+// Bindings: 0 cameras (read, see camera.glsl), 1 pixels (read, RGBA8), 2 depth (read, z-depth,
+//           0 = none), 3 surfaces (read: distance and its std per pixel of every frame, from
+//           render_surface), 4 target (read: the target frame's clear render and transmission,
+//           from render_surface), 5 params (read: the record below), 6 out (write).
+// Specialization: 0 WG, 1 LINEAR. Push: count (pixels in this chunk).
+#extension GL_GOOGLE_include_directive : require
+layout(constant_id = 0) const int WG = 64;
+layout(constant_id = 1) const int LINEAR = 1;
+layout(local_size_x_id = 0) in;
+
+const uint MODE_AS_IS = 0u;
+const uint MODE_PER_PIXEL = 1u;
+const uint MODE_FUSED = 2u;
+
+layout(std430, set = 0, binding = 0) readonly buffer Cameras { float cam[]; };
+layout(std430, set = 0, binding = 1) readonly buffer Pixels { uint pixels[]; };
+layout(std430, set = 0, binding = 2) readonly buffer Depth { float depth[]; };
+layout(std430, set = 0, binding = 3) readonly buffer Surfaces { float surfaces[]; };
+layout(std430, set = 0, binding = 4) readonly buffer Target { float target[]; };
+layout(std430, set = 0, binding = 5) readonly buffer Params {
+    uint frame;        // the frame dehazed
+    uint first;        // its first pixel of this chunk
+    uint frames;       // views
+    uint mode;
+    float sigma_p;     // homogeneous extinction, 1 / scene unit
+    float airlight_r;  // airlight, compositing space
+    float airlight_g;
+    float airlight_b;
+    float observation; // the noise model (reference::fusion::NoiseModel)
+    float optical_depth_rel;
+    float airlight_std;
+    float resampling;
+    float render_std;
+    float occlusion_rel;
+    float max_footprint_ratio;
+    float min_transmission;
+    float consistency;
+} prm;
+layout(std430, set = 0, binding = 6) writeonly buffer Out { float outv[]; };
+
+layout(push_constant) uniform Push {
+    uint count;
+} pc;
+
+#include "camera.glsl"
+
+vec3 pixel_color(uint index) { return decode_pixel(pixels[index], LINEAR != 0); }
+
+// One inversion: colour, independent variance, shared standard deviation (per channel).
+struct Observation {
+    vec3 color;
+    vec3 var;
+    vec3 shared_std;
+};
+
+// Inverts observation `obs` (misregistration `slack`) of a point at distance d.
+bool invert(vec3 obs, vec3 slack, float d, vec3 a, out Observation o) {
+    float tau = prm.sigma_p * d;
+    float l = exp(-tau);
+    o.color = vec3(0.0);
+    o.var = vec3(1.0);
+    o.shared_std = vec3(0.0);
+    if (l < prm.min_transmission) return false;
+    vec3 mean_a = l < 1.0 ? a : vec3(0.0);
+    vec3 excess = (obs - mean_a) / l;
+    o.color = excess + mean_a;
+    o.var = (prm.observation * prm.observation + slack * slack) / (l * l);
+    vec3 fog_err = excess * (prm.optical_depth_rel * tau);
+    float air_err = prm.airlight_std * (1.0 - l) / l;
+    o.shared_std = sqrt(fog_err * fog_err + air_err * air_err);
+    return true;
+}
+
+// Bilinear sample at continuous pixel coordinates (edges clamped) and the range of its taps.
+vec3 bilinear(uint c, vec2 uv, out vec3 range) {
+    uint w = camera_width(c);
+    uint h = camera_height(c);
+    uint first = camera_first_pixel(c);
+    vec2 q = clamp(uv - 0.5, vec2(0.0), vec2(float(w - 1u), float(h - 1u)));
+    uint x0 = uint(floor(q.x));
+    uint y0 = uint(floor(q.y));
+    uint x1 = min(x0 + 1u, w - 1u);
+    uint y1 = min(y0 + 1u, h - 1u);
+    vec2 f = q - vec2(float(x0), float(y0));
+    vec3 a = pixel_color(first + y0 * w + x0);
+    vec3 b = pixel_color(first + y0 * w + x1);
+    vec3 cc = pixel_color(first + y1 * w + x0);
+    vec3 d = pixel_color(first + y1 * w + x1);
+    range = max(max(a, b), max(cc, d)) - min(min(a, b), min(cc, d));
+    return mix(mix(a, b, f.x), mix(cc, d, f.x), f.y);
+}
+
+void write_out(uint i, vec3 color, float sd, float views, float fused) {
+    uint o = 8u * i;
+    outv[o] = color.r;
+    outv[o + 1u] = color.g;
+    outv[o + 2u] = color.b;
+    outv[o + 3u] = sd;
+    outv[o + 4u] = views;
+    outv[o + 5u] = fused;
+    outv[o + 6u] = 0.0;
+    outv[o + 7u] = 0.0;
+}
+
+void main() {
+    uint i = gl_GlobalInvocationID.x;
+    if (i >= pc.count) return;
+    uint tc = prm.frame * CAM;
+    uint w = camera_width(tc);
+    uint p = prm.first + i;
+    if (p >= w * camera_height(tc)) return;
+    uint index = camera_first_pixel(tc) + p;
+    vec3 obs = pixel_color(index);
+    if (prm.mode == MODE_AS_IS) {
+        write_out(i, obs, 0.0, 0.0, 0.0);
+        return;
+    }
+    vec3 render = vec3(target[4u * p], target[4u * p + 1u], target[4u * p + 2u]);
+    vec3 a = vec3(prm.airlight_r, prm.airlight_g, prm.airlight_b);
+    float t = surfaces[2u * index];
+    if (prm.mode == MODE_FUSED && depth[index] > 0.0 && t > 0.0) {
+        float z_to_distance;
+        vec3 dir = camera_ray(tc, vec2(float(p % w) + 0.5, float(p / w) + 0.5), z_to_distance);
+        vec3 x = camera_origin(tc) + t * dir;
+        float footprint = t / cam[tc + 12u];
+        float t_std = surfaces[2u * index + 1u];
+        Observation anchor;
+        bool has_anchor = invert(obs, vec3(0.0), t, a, anchor);
+        vec3 sum = vec3(0.0);
+        vec3 weight = vec3(0.0);
+        vec3 shared_sum = vec3(0.0);
+        uint used = 0u;
+        float k2 = prm.consistency * prm.consistency;
+        for (uint g = 0u; g < prm.frames; ++g) {
+            Observation ob;
+            if (g == prm.frame) {
+                if (!has_anchor) continue;
+                ob = anchor;
+            } else {
+                uint gc = g * CAM;
+                vec2 uv;
+                if (!camera_project(gc, x, uv)) continue;
+                vec3 og = camera_origin(gc);
+                float d = distance(og, x);
+                uint gw = camera_width(gc);
+                float seen = surfaces[2u * (camera_first_pixel(gc) + uint(uv.y) * gw + uint(uv.x))];
+                if (!(seen > 0.0) || abs(seen - d) > prm.occlusion_rel * d) continue;
+                if (d / cam[gc + 12u] > prm.max_footprint_ratio * footprint) continue;
+                vec2 muv;
+                float shift = camera_project(gc, x + t_std * dir, muv) ? distance(muv, uv) : cam[gc + 12u] * t_std / d;
+                vec3 range;
+                vec3 value = bilinear(gc, uv, range);
+                if (!invert(value, range * (prm.resampling + shift), d, a, ob)) continue;
+                if (has_anchor) {
+                    vec3 off = ob.color - anchor.color;
+                    vec3 ds = ob.shared_std - anchor.shared_std;
+                    bvec3 far_off = greaterThan(off * off, k2 * (ob.var + anchor.var + ds * ds));
+                    if (any(far_off)) continue;
+                }
+            }
+            sum += ob.color / ob.var;
+            weight += 1.0 / ob.var;
+            shared_sum += ob.shared_std / ob.var;
+            used += 1u;
+        }
+        float render_w = 1.0 / (prm.render_std * prm.render_std);
+        vec3 color = render;
+        vec3 sd = vec3(prm.render_std);
+        for (int k = 0; k < 3; ++k) {
+            if (weight[k] > 0.0) {
+                float sh = shared_sum[k] / weight[k];
+                float wv = 1.0 / (1.0 / weight[k] + sh * sh);
+                color[k] = (sum[k] / weight[k] * wv + render[k] * render_w) / (wv + render_w);
+                sd[k] = sqrt(1.0 / (wv + render_w));
+            }
+        }
+        write_out(i, clamp(color, 0.0, 1.0), (sd.r + sd.g + sd.b) / 3.0, float(used), 1.0);
+        return;
+    }
+    float tr = target[4u * p + 3u];
+    float l = clamp(tr, 0.0, 1.0);
+    if (!(tr == tr)) l = 0.0;
+    float tau = prm.observation / prm.render_std;
+    float wb = l > 0.0 ? l * l / (l * l + tau * tau) : 0.0;
+    vec3 inverted = wb > 0.0 ? (obs - a * (1.0 - l)) / l : render;
+    vec3 color = clamp(wb * inverted + (1.0 - wb) * render, 0.0, 1.0);
+    float lo = l / prm.observation;
+    float sd = 1.0 / sqrt(lo * lo + 1.0 / (prm.render_std * prm.render_std));
+    write_out(i, color, sd, 0.0, 0.0);
+}
