@@ -1,12 +1,12 @@
 //! Rendering after the fit reuses one recorded program: once anything has been rendered,
 //! rendering more frames, at another fog scale or from a new camera creates no Vulkan object
-//! and allocates no device memory. (Alone in its binary: the object counter is process-wide.)
+//! and allocates no device memory; so does dehazing frames once one has been dehazed. (Alone in its binary: the object counter is process-wide.)
 
 use scatternerf::data::synthetic::{self, SyntheticConfig};
 use scatternerf::fit::{fit, Control, FitConfig};
 use scatternerf::gpu::{self, ContextOptions};
 use scatternerf::model::{FieldConfig, HashGridConfig};
-use scatternerf::render::render_frame;
+use scatternerf::render::{fused, render_frame};
 use scatternerf::testing;
 
 #[test]
@@ -54,6 +54,19 @@ fn rendering_more_frames_fog_scales_and_cameras_creates_nothing() {
     let linear =
         if config.color_space == scatternerf::data::color::ColorSpace::Linear { linear.to_srgb() } else { linear };
     assert_eq!(linear.data, at_frame.foggy.data, "the new-camera slot renders what the frame's slot renders");
+    // Dehazing records its program once; dehazing every frame after that (with the renders it
+    // needs of them) creates nothing either.
+    let (fusion, method) = fused::fusion(&mut gpu).unwrap();
+    let first = fused::dehaze_frame(&mut gpu, 0, &fusion, method).unwrap();
+    let before = gpu::objects_created();
+    for i in (0..scene.frames.len()).rev() {
+        let d = fused::dehaze_frame(&mut gpu, i, &fusion, method).unwrap();
+        assert!(d.image.is_finite() && d.mean_std.is_finite(), "frame {i}");
+        if i == 0 {
+            assert_eq!(d.image.data, first.image.data, "the same frame dehazes the same");
+        }
+    }
+    assert_eq!(gpu::objects_created(), before, "dehazing frames created Vulkan objects");
     drop(gpu);
     testing::assert_no_validation_messages(&ctx);
 }
