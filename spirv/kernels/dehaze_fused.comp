@@ -190,6 +190,11 @@ void main() {
         write_out(i, clamp(color, 0.0, 1.0), (sd.r + sd.g + sd.b) / 3.0, float(used), 1.0);
         return;
     }
+    if (!(t > 0.0)) {
+        // No surface, measured or fitted: the observation as it is (dehaze less).
+        write_out(i, obs, prm.render_std, 0.0, 0.0);
+        return;
+    }
     float tr = target[4u * p + 3u];
     float l = clamp(tr, 0.0, 1.0);
     if (!(tr == tr)) l = 0.0;

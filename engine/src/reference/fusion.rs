@@ -387,6 +387,12 @@ pub fn dehaze_pixel(
         }
     }
     let Some(obs) = obs else { return Dehazed { color: render, std: noise.render, views: 0, fused: false } };
+    if views[target].distance[index] <= 0.0 {
+        // No surface, measured or fitted (the sky, a far field the fit left empty): nothing to
+        // see through, and the render there is a guess the fog never constrained. Dehaze less:
+        // the observation as it is.
+        return Dehazed { color: obs, std: noise.render, views: 0, fused: false };
+    }
     let l = if transmission.is_finite() { transmission.clamp(0.0, 1.0) } else { 0.0 };
     let tau = noise.observation / noise.render;
     let color = crate::render::blend_observation(obs, render, l, airlight, tau);
