@@ -1,4 +1,5 @@
-//! Order statistics over sets that may be empty.
+//! Order statistics over sets that may be empty, and the 3x3 linear algebra of the scene's
+//! normalisation.
 
 /// The median (the upper one of an even count) of `v`, reordering it; `None` when `v` is empty
 /// or holds a NaN.
@@ -11,6 +12,43 @@ pub fn median(v: &mut [f64]) -> Option<f64> {
     Some(v[k])
 }
 
+/// The least eigenvalue of a symmetric 3x3 matrix (the closed form by the characteristic
+/// polynomial's trigonometric roots).
+pub fn symmetric_min_eigenvalue(a: [[f64; 3]; 3]) -> f64 {
+    let p1 = a[0][1].powi(2) + a[0][2].powi(2) + a[1][2].powi(2);
+    let q = (a[0][0] + a[1][1] + a[2][2]) / 3.0;
+    if p1 == 0.0 {
+        return a[0][0].min(a[1][1]).min(a[2][2]);
+    }
+    let p2 = (a[0][0] - q).powi(2) + (a[1][1] - q).powi(2) + (a[2][2] - q).powi(2) + 2.0 * p1;
+    let p = (p2 / 6.0).sqrt();
+    let b = [0, 1, 2].map(|i| [0, 1, 2].map(|j| (a[i][j] - if i == j { q } else { 0.0 }) / p));
+    let det = b[0][0] * (b[1][1] * b[2][2] - b[1][2] * b[2][1]) - b[0][1] * (b[1][0] * b[2][2] - b[1][2] * b[2][0])
+        + b[0][2] * (b[1][0] * b[2][1] - b[1][1] * b[2][0]);
+    let phi = (det / 2.0).clamp(-1.0, 1.0).acos() / 3.0;
+    // The roots are q + 2p cos(phi + 2k pi / 3); k = 1 gives the least.
+    q + 2.0 * p * (phi + 2.0 * std::f64::consts::PI / 3.0).cos()
+}
+
+/// Solves the 3x3 system a x = b (Cramer's rule); None when a is singular.
+pub fn solve3(a: [[f64; 3]; 3], b: [f64; 3]) -> Option<[f64; 3]> {
+    let det3 = |m: [[f64; 3]; 3]| {
+        m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1]) - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+            + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
+    };
+    let d = det3(a);
+    if d.is_nan() || d.abs() <= 1e-12 {
+        return None;
+    }
+    Some([0, 1, 2].map(|k| {
+        let mut m = a;
+        for i in 0..3 {
+            m[i][k] = b[i];
+        }
+        det3(m) / d
+    }))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -21,5 +59,19 @@ mod tests {
         assert_eq!(median(&mut [f64::NAN, 1.0]), None);
         assert_eq!(median(&mut [3.0, 1.0, 2.0]), Some(2.0));
         assert_eq!(median(&mut [4.0, 1.0, 3.0, 2.0]), Some(3.0));
+    }
+
+    #[test]
+    fn least_eigenvalue_and_solve_agree_with_known_matrices() {
+        assert!((symmetric_min_eigenvalue([[2.0, 0.0, 0.0], [0.0, 5.0, 0.0], [0.0, 0.0, 3.0]]) - 2.0).abs() < 1e-12);
+        // [[2, 1, 0], [1, 2, 0], [0, 0, 4]]: eigenvalues 1, 3, 4.
+        assert!((symmetric_min_eigenvalue([[2.0, 1.0, 0.0], [1.0, 2.0, 0.0], [0.0, 0.0, 4.0]]) - 1.0).abs() < 1e-12);
+        let a = [[4.0, 1.0, 0.5], [1.0, 3.0, 0.2], [0.5, 0.2, 2.0]];
+        let x = solve3(a, [1.0, 2.0, 3.0]).unwrap();
+        for i in 0..3 {
+            let r: f64 = (0..3).map(|j| a[i][j] * x[j]).sum();
+            assert!((r - [1.0, 2.0, 3.0][i]).abs() < 1e-12);
+        }
+        assert!(solve3([[1.0, 2.0, 3.0], [2.0, 4.0, 6.0], [0.0, 0.0, 1.0]], [1.0; 3]).is_none());
     }
 }

@@ -78,12 +78,25 @@ pub struct Normalization {
     pub far: f64,
 }
 
+/// The smallest spread of the cameras' viewing directions, as the least eigenvalue of the mean
+/// of I - d d^T over their optical axes d, above which a capture counts as object-centric
+/// (cameras around a subject): about 8 degrees rms either way. A driving clip's axes sway by a
+/// degree or two.
+pub const OBJECT_CENTRIC_SPREAD: f64 = 0.02;
+
 impl Normalization {
-    /// From the camera path and the depth maps: centre = mean camera position; radius = the
-    /// path's half extent plus the median measured ray distance; without depth, three times the
-    /// path's half extent (scenes in arbitrary units, e.g. COLMAP's, then still get a radius of
-    /// their own scale). near = 1% of the radius, far = 20 radii.
+    /// Where the scene sits. A driving clip (the cameras look one way): centre = mean camera
+    /// position; radius = the path's half extent plus the median measured ray distance, or
+    /// without depth twice the path's half extent (scenes in arbitrary units, e.g. COLMAP's,
+    /// then still get a radius of their own scale). An object-centric capture ([`look_at`]: the
+    /// cameras' axes converge in front of them): centre = the point nearest to every axis,
+    /// radius = the median camera distance to it, so that the subject is inside, at the inner
+    /// region's full resolution, and the room around it is contracted (instant-ngp's unit cube
+    /// and aabb play this part). near = 1% of the radius, far = 20 radii.
     pub fn of(scene: &Scene) -> Normalization {
+        if let Some((centre, radius)) = look_at(scene) {
+            return Normalization { centre, radius, near: 0.01 * radius, far: 20.0 * radius };
+        }
         let n = scene.frames.len().max(1) as f64;
         let mut centre = [0.0; 3];
         for f in &scene.frames {
@@ -110,6 +123,48 @@ impl Normalization {
         let radius = (spread + median).max(1e-3);
         Normalization { centre, radius, near: 0.01 * radius, far: 20.0 * radius }
     }
+}
+
+/// For an object-centric capture, the point nearest (least squares) to every camera's optical
+/// axis and the median camera distance to it: when the axes spread by more than
+/// [`OBJECT_CENTRIC_SPREAD`] and the point lies in front of at least 90% of the cameras. None
+/// for a clip whose cameras look one way (the point is then ill-determined) or away from each
+/// other.
+pub fn look_at(scene: &Scene) -> Option<([f64; 3], f64)> {
+    let n = scene.frames.len();
+    if n < 3 {
+        return None;
+    }
+    let (mut a, mut b) = ([[0.0f64; 3]; 3], [0.0f64; 3]);
+    let axis = |f: &Frame| [0, 1, 2].map(|k| -f.pose[k][2]);
+    let origin = |f: &Frame| [0, 1, 2].map(|k| f.pose[k][3]);
+    for f in &scene.frames {
+        let (d, o) = (axis(f), origin(f));
+        for i in 0..3 {
+            for j in 0..3 {
+                let m = f64::from(u8::from(i == j)) - d[i] * d[j];
+                a[i][j] += m / n as f64;
+                b[i] += m * o[j] / n as f64;
+            }
+        }
+    }
+    if crate::stats::symmetric_min_eigenvalue(a) < OBJECT_CENTRIC_SPREAD {
+        return None;
+    }
+    let x = crate::stats::solve3(a, b)?;
+    let mut distances = Vec::with_capacity(n);
+    let mut in_front = 0;
+    for f in &scene.frames {
+        let (d, o) = (axis(f), origin(f));
+        let v = [0, 1, 2].map(|k| x[k] - o[k]);
+        in_front += usize::from((0..3).map(|k| v[k] * d[k]).sum::<f64>() > 0.0);
+        distances.push((0..3).map(|k| v[k] * v[k]).sum::<f64>().sqrt());
+    }
+    if in_front * 10 < n * 9 {
+        return None;
+    }
+    let radius = crate::stats::median(&mut distances)?;
+    (radius.is_finite() && radius > 1e-6).then_some((x, radius))
 }
 
 /// The accepted range of `depth_unit_scale_factor` (scene units per depth-PNG step): from a
@@ -213,7 +268,43 @@ impl Scene {
 
 #[cfg(test)]
 mod tests {
+    use super::{look_at, Normalization};
     use crate::data::synthetic::{generate, SyntheticConfig};
+
+    #[test]
+    fn cameras_around_a_subject_centre_on_it_and_a_driving_clip_on_its_path() {
+        for seed in 1..=6 {
+            let street = generate(&SyntheticConfig { width: 16, height: 8, frames: 12, seed, ..Default::default() });
+            assert!(look_at(&street).is_none(), "seed {seed}: a street clip is not object-centric");
+        }
+        // 10 cameras on a 100-degree arc of radius 4 around (1, 2, -3), up +z, looking at it.
+        let mut ring = generate(&SyntheticConfig { width: 16, height: 8, frames: 10, ..Default::default() });
+        let subject = [1.0, 2.0, -3.0];
+        for (k, f) in ring.frames.iter_mut().enumerate() {
+            let a = (k as f64 / 9.0 - 0.5) * 100f64.to_radians();
+            let o = [subject[0] + 4.0 * a.cos(), subject[1] + 4.0 * a.sin(), subject[2] + 0.5];
+            let back = [0, 1, 2].map(|i| o[i] - subject[i]);
+            let norm = back.iter().map(|v| v * v).sum::<f64>().sqrt();
+            let z = back.map(|v| v / norm);
+            let x = [-z[1], z[0], 0.0].map(|v| v / z[0].hypot(z[1]));
+            let y = [z[1] * x[2] - z[2] * x[1], z[2] * x[0] - z[0] * x[2], z[0] * x[1] - z[1] * x[0]];
+            f.pose =
+                [[x[0], y[0], z[0], o[0]], [x[1], y[1], z[1], o[1]], [x[2], y[2], z[2], o[2]], [0.0, 0.0, 0.0, 1.0]];
+        }
+        let (c, r) = look_at(&ring).expect("an arc of cameras around a subject");
+        assert!((0..3).all(|k| (c[k] - subject[k]).abs() < 1e-9), "{c:?}");
+        assert!((r - 16.25f64.sqrt()).abs() < 1e-9, "{r}");
+        let n = Normalization::of(&ring);
+        assert_eq!((n.centre, n.radius), (c, r));
+        // Turned around (looking away from the centre), they are not.
+        for f in &mut ring.frames {
+            for row in 0..3 {
+                f.pose[row][2] = -f.pose[row][2];
+                f.pose[row][0] = -f.pose[row][0];
+            }
+        }
+        assert!(look_at(&ring).is_none());
+    }
 
     #[test]
     fn downscaling_keeps_the_rays_through_block_centres() {
