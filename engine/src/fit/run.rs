@@ -66,6 +66,9 @@ pub struct FitOutcome {
     pub sigma_dcp: f64,
     /// The dark-channel airlight prior c_p0, input encoding.
     pub airlight_prior: [f64; 3],
+    /// sigma_p measured on the fitted geometry after the warm-up, when the fit did not start
+    /// from a measurement (a given sigma_p_init, or none from the sensor's depth).
+    pub sigma_remeasured: Option<f64>,
 }
 
 /// A fitted scene.
@@ -242,6 +245,9 @@ pub struct Initialisation {
     pub sigma_dcp: f64,
     /// The airlight prior, input encoding.
     pub airlight_prior: [f64; 3],
+    /// sigma_p measured on the fitted geometry after the warm-up, when the fit did not start
+    /// from a measurement (a given sigma_p_init, or none from the sensor's depth).
+    pub sigma_remeasured: Option<f64>,
 }
 
 /// How a [`train`] call ended.
@@ -271,6 +277,7 @@ impl FitOutcome {
             sigma_multiview: init.sigma_multiview,
             sigma_dcp: init.sigma_dcp,
             airlight_prior: init.airlight_prior,
+            sigma_remeasured: init.sigma_remeasured,
         }
     }
 }
@@ -360,6 +367,7 @@ pub fn start_medium_from_priors(gpu: &mut GpuScene, priors: &Priors, mut params:
     Ok(Initialisation {
         sigma_init,
         sigma_multiview: priors.sigma_multiview,
+        sigma_remeasured: None,
         sigma_dcp: priors.sigma_dcp,
         airlight_prior: a_enc,
     })
@@ -432,12 +440,20 @@ pub const GEOMETRY_WARMUP_STEPS: u32 = 60;
 /// was measured or fitted, and the estimate does not depend on the sigma_p the warm-up
 /// assumed (on the built-in street, a 1/radius = 0.04 start gave 0.066 for 0.08, 0.036 for
 /// 0.04, 0.018 for 0.015).
-pub fn fog_from_geometry(gpu: &mut GpuScene, scene: &Scene, mut priors: Priors) -> Result<Priors> {
+pub fn fog_from_geometry(gpu: &mut GpuScene, scene: &Scene, priors: Priors) -> Result<Priors> {
     if gpu.config.field.medium != MediumKind::Homogeneous {
         gpu.set_medium(MediumKind::Homogeneous)?;
     }
     start_from_priors(gpu, &priors)?;
     train(gpu, GEOMETRY_WARMUP_STEPS, 0.0, &mut |_| Control::Continue)?;
+    measure_on_geometry(gpu, scene, priors, usize::MAX)
+}
+
+/// The priors with the multi-view Koschmieder estimates measured on the fitted geometry of
+/// `gpu`: at most `max_frames` training frames, evenly spread over the clip (each is rendered),
+/// their depth the sensor's where measured and the fitted one where the fitted scene is
+/// opaque, with the fitted airlight.
+pub fn measure_on_geometry(gpu: &mut GpuScene, scene: &Scene, mut priors: Priors, max_frames: usize) -> Result<Priors> {
     let params = gpu.params()?;
     let fog = fog_estimate(&gpu.layout, &params, gpu.config.color_space);
     let mut fitted = Scene {
@@ -448,12 +464,19 @@ pub fn fog_from_geometry(gpu: &mut GpuScene, scene: &Scene, mut priors: Priors) 
         warnings: Vec::new(),
         inputs: Vec::new(),
     };
-    for (i, f) in scene.frames.iter().enumerate() {
-        if f.split != Split::Train {
-            continue;
-        }
+    let train: Vec<usize> = (0..scene.frames.len()).filter(|&i| scene.frames[i].split == Split::Train).collect();
+    let stride = train.len().div_ceil(max_frames.max(1)).max(1);
+    for &i in train.iter().step_by(stride) {
+        let f = &scene.frames[i];
         let r = crate::render::render_frame(gpu, f, i, 1.0)?;
-        let depth = r.depth.iter().zip(&r.opacity).map(|(&z, &o)| if o >= 0.5 { z } else { 0.0 }).collect();
+        let measured = |k: usize| f.depth.as_ref().map_or(0.0, |d| d[k]);
+        let depth = (0..r.depth.len())
+            .map(|k| match measured(k) {
+                z if z > 0.0 => z,
+                _ if r.opacity[k] >= 0.5 => r.depth[k],
+                _ => 0.0,
+            })
+            .collect();
         fitted.frames.push(crate::data::Frame { depth: Some(depth), ..f.clone() });
     }
     let airlight = match gpu.config.color_space {

@@ -14,8 +14,8 @@
 
 use super::gpu_scene::{Capacity, GpuScene};
 use super::run::{
-    choose_medium_from, fog_from_geometry, start_from_priors, train, upload_frames, Control, FitOutcome, FogEstimate,
-    Initialisation, Priors, Progress, TrainEnd, GEOMETRY_WARMUP_STEPS,
+    choose_medium_from, fog_from_geometry, measure_on_geometry, start_from_priors, train, upload_frames, Control,
+    FitOutcome, FogEstimate, Initialisation, Priors, Progress, TrainEnd, GEOMETRY_WARMUP_STEPS,
 };
 use super::{fog_estimate, FitConfig, SavedCamera, SavedScene};
 use crate::data::camera::{Intrinsics, Pose};
@@ -26,6 +26,13 @@ use crate::kernels::render_loss::RayOut;
 use crate::model::MediumKind;
 use crate::render::{z_depth, FrameRender};
 use std::sync::Arc;
+
+/// Frames rendered to measure the fog of a fit that did not start from a measurement (each
+/// costs a render: 0.5 s for 128x80 on lavapipe).
+pub const MEASURED_FOG_FRAMES: usize = 8;
+
+/// Steps a fog measured after the warm-up is held at while the clear scene adapts to it.
+pub const MEASURED_FOG_HOLD_STEPS: u32 = 60;
 
 /// Which medium model a session fits.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -85,6 +92,9 @@ pub struct Session {
     medium: Medium,
     reason: String,
     init: Option<Initialisation>,
+    /// The priors of a fit that did not start from a measured sigma_p, kept until the warm-up
+    /// has fitted a geometry to measure it on ([`Session::fit`]).
+    unmeasured: Option<Priors>,
     /// Frames were added since the last preparation.
     dirty: bool,
     /// Loaded from a saved scene: cameras only, no pixels to fit.
@@ -132,7 +142,17 @@ impl Session {
             Medium::Auto => "auto: not chosen yet (the first fit chooses)".to_string(),
             Medium::Fixed(m) => format!("requested: {m:?}"),
         };
-        Ok(Session { gpu, scene, medium, reason, init: None, dirty: true, loaded: false, changes: plan.changes })
+        Ok(Session {
+            gpu,
+            scene,
+            medium,
+            reason,
+            init: None,
+            unmeasured: None,
+            dirty: true,
+            loaded: false,
+            changes: plan.changes,
+        })
     }
 
     /// A session sized for `scene` exactly, holding its frames.
@@ -223,10 +243,43 @@ impl Session {
         if medium != self.gpu.config.field.medium {
             self.gpu.set_medium(medium)?;
         }
-        self.init = Some(start_from_priors(&mut self.gpu, &priors)?);
+        let init = start_from_priors(&mut self.gpu, &priors)?;
+        // A homogeneous fog that did not start from the data's multi-view measurement (a given
+        // sigma_p_init, or no measurement from the sensor's depth) is measured on the fitted
+        // geometry after the warm-up: the fit itself does not move sigma_p far from where it
+        // starts (its clear scene adapts to whatever fog it is given; README, issue 11).
+        let measured = priors.sigma_multiview.is_some_and(|m| m == init.sigma_init);
+        if medium == MediumKind::Homogeneous && !measured && !warmed {
+            self.unmeasured = Some(priors);
+        }
+        self.init = Some(init);
         self.reason = reason;
         self.dirty = false;
         Ok(())
+    }
+
+    /// Measures the fog of a fit that did not start from a measurement on the geometry fitted so
+    /// far (the sensor's depth where measured, the fitted one elsewhere) and restarts sigma_p
+    /// there, keeping everything else; says so in the medium reason. Returns the log sigma_p
+    /// set, if it was measured.
+    fn measure_started_fog(&mut self) -> Result<Option<f32>> {
+        let Some(priors) = self.unmeasured.take() else { return Ok(None) };
+        let started = self.initialisation()?.sigma_init;
+        let measured = measure_on_geometry(&mut self.gpu, &self.scene, priors, MEASURED_FOG_FRAMES)?;
+        let Some(s) = measured.sigma_multiview else {
+            self.reason += "; too few multi-view estimates on the fitted geometry to measure sigma_p: kept as started";
+            return Ok(None);
+        };
+        let at = self.gpu.layout.medium_offset + crate::model::medium::LOG_SIGMA as u32;
+        self.gpu.set_param(at, s.ln() as f32)?;
+        if let Some(init) = self.init.as_mut() {
+            init.sigma_remeasured = Some(s);
+        }
+        self.reason += &format!(
+            "; sigma_p started at {started:.4} (not measured) and was measured on the geometry of the first {GEOMETRY_WARMUP_STEPS} steps: {s:.4}/unit, from {} estimates, held there for {MEASURED_FOG_HOLD_STEPS} steps",
+            measured.estimates.len()
+        );
+        Ok(Some(s.ln() as f32))
     }
 
     /// Fits `steps` more steps (None: until the time limit) or for `time_limit_s` seconds
@@ -243,7 +296,43 @@ impl Session {
         }
         self.prepare()?;
         let until = steps.map_or(u32::MAX, |s| self.gpu.steps_done().saturating_add(s));
-        train(&mut self.gpu, until, time_limit_s, progress)
+        if self.unmeasured.is_none() || self.gpu.steps_done() >= until {
+            return train(&mut self.gpu, until, time_limit_s, progress);
+        }
+        // The warm-up, the measurement, the hold, then the rest of the budget: one time budget
+        // and one clock for the progress over all of them.
+        let start = std::time::Instant::now();
+        let mut leg = |gpu: &mut GpuScene, to: u32| -> Result<TrainEnd> {
+            let t0 = start.elapsed().as_secs_f64();
+            let left = if time_limit_s > 0.0 { (time_limit_s - t0).max(1e-3) } else { 0.0 };
+            let end =
+                train(gpu, to, left, &mut |p| progress(&Progress { seconds: p.seconds + t0, steps: until, ..*p }))?;
+            Ok(TrainEnd {
+                seconds: start.elapsed().as_secs_f64(),
+                last: Progress { seconds: end.last.seconds + t0, ..end.last },
+                ..end
+            })
+        };
+        let warm = until.min(GEOMETRY_WARMUP_STEPS.max(self.gpu.steps_done()));
+        let mut end = leg(&mut self.gpu, warm)?;
+        if end.cancelled || end.time_limited || self.gpu.steps_done() >= until {
+            return Ok(end);
+        }
+        let Some(log_sigma) = self.measure_started_fog()? else { return leg(&mut self.gpu, until) };
+        // Held at the measurement, one submit at a time, while the clear scene (adapted to the
+        // fog it started with) adapts to it; released, the gradient pulled it back towards the
+        // start (0.0405 -> 0.0475 in 40 steps from a start at 0.08).
+        let at = self.gpu.layout.medium_offset + crate::model::medium::LOG_SIGMA as u32;
+        let hold = self.gpu.steps_done().saturating_add(MEASURED_FOG_HOLD_STEPS).min(until);
+        while self.gpu.steps_done() < hold && !(end.cancelled || end.time_limited) {
+            let to = (self.gpu.steps_done() + self.gpu.config.steps_per_submit).min(hold);
+            end = leg(&mut self.gpu, to)?;
+            self.gpu.set_param(at, log_sigma)?;
+        }
+        if end.cancelled || end.time_limited || self.gpu.steps_done() >= until {
+            return Ok(end);
+        }
+        leg(&mut self.gpu, until)
     }
 
     /// The fit's record for a report: how `end` went and the initialisation it started from.
@@ -344,6 +433,7 @@ impl Session {
         let init = Initialisation {
             sigma_init: f64::NAN,
             sigma_multiview: None,
+            sigma_remeasured: None,
             sigma_dcp: f64::NAN,
             airlight_prior: saved.header.airlight_prior,
         };
@@ -354,6 +444,7 @@ impl Session {
             medium: Medium::Fixed(medium),
             reason: format!("loaded: {medium:?}"),
             init: Some(init),
+            unmeasured: None,
             dirty: false,
             loaded: true,
             changes: Vec::new(),
