@@ -45,11 +45,13 @@ pub fn fog_model(name: &str) -> Option<FogModel> {
     })
 }
 
-/// PSNR of one output: all, near and far pixels (None where there are none).
+/// PSNR of one output: all, near and far pixels (None where there are none), and SSIM on all.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct Scores {
     /// All pixels.
     pub all: f64,
+    /// SSIM, all pixels.
+    pub ssim: f64,
     /// Pixels with input depth.
     pub near: Option<f64>,
     /// Pixels without.
@@ -113,18 +115,18 @@ pub fn run_cell(ctx: &Arc<Context>, cell: Cell, seconds: f64) -> Result<Row> {
     let measured = s.outcome(end)?.sigma_multiview;
     let (eval, fog_fit) = evaluate(&mut s)?;
     let nf = |name: &str| eval.near_far.iter().find(|n| n.output == name).cloned().unwrap_or_default();
-    let all = |q: Option<crate::report::Quality>| q.map_or(f64::NAN, |q| q.psnr);
     let mut scores: Vec<Scores> = [
-        ("input", all(eval.foggy_input)),
-        ("dcp", all(eval.dcp_baseline)),
-        ("per_pixel", all(eval.dehazed_per_pixel)),
-        ("fused", all(eval.dehazed)),
-        ("clear_render", all(eval.clear_render)),
+        ("input", eval.foggy_input),
+        ("dcp", eval.dcp_baseline),
+        ("per_pixel", eval.dehazed_per_pixel),
+        ("fused", eval.dehazed),
+        ("clear_render", eval.clear_render),
     ]
     .iter()
-    .map(|&(name, all)| {
+    .map(|&(name, q)| {
         let n = nf(name);
-        Scores { all, near: n.near, far: n.far }
+        let q = q.unwrap_or(crate::report::Quality { psnr: f64::NAN, ssim: f64::NAN });
+        Scores { all: q.psnr, ssim: q.ssim, near: n.near, far: n.far }
     })
     .collect();
     // The oracle on the same frames and masks, against the same clear frames, measured alike.
@@ -136,7 +138,8 @@ pub fn run_cell(ctx: &Arc<Context>, cell: Cell, seconds: f64) -> Result<Row> {
         pairs.push((o, clear.clone()));
     }
     let (near, far) = errors.db();
-    scores.push(Scores { all: quality(&pairs).map_or(f64::NAN, |q| q.psnr), near, far });
+    let q = quality(&pairs).unwrap_or(crate::report::Quality { psnr: f64::NAN, ssim: f64::NAN });
+    scores.push(Scores { all: q.psnr, ssim: q.ssim, near, far });
     let truth_sigma = match fog {
         FogModel::Homogeneous { sigma_p } => sigma_p,
         FogModel::Height { sigma_p, height_scale } => sigma_p * (-s.gpu().norm.centre[1] / height_scale).exp(),
@@ -153,11 +156,11 @@ pub fn run_cell(ctx: &Arc<Context>, cell: Cell, seconds: f64) -> Result<Row> {
     })
 }
 
-/// The table: one line per cell, PSNR of every output as all / near / far.
+/// The table: one line per cell, every output as PSNR all (SSIM all) / PSNR near / PSNR far.
 pub fn markdown(rows: &[Row]) -> String {
     let mut md = String::from("| fog | space | depth | seed | s | steps | medium | sigma_p err |");
     for o in OUTPUTS {
-        md.push_str(&format!(" {o} all / near / far |"));
+        md.push_str(&format!(" {o} all (SSIM) / near / far |"));
     }
     md.push_str("\n|---|---|---|---|---|---|---|---|");
     md.push_str(&"---|".repeat(OUTPUTS.len()));
@@ -179,7 +182,7 @@ pub fn markdown(rows: &[Row]) -> String {
             100.0 * r.sigma_p_error
         ));
         for s in &r.scores {
-            md.push_str(&format!(" {:.2} / {} / {} |", s.all, f(s.near), f(s.far)));
+            md.push_str(&format!(" {:.2} ({:.3}) / {} / {} |", s.all, s.ssim, f(s.near), f(s.far)));
         }
         md.push('\n');
     }
