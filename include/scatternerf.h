@@ -322,7 +322,10 @@ typedef struct snf_fit_result {
 
 /** Fits the scene to its frames (the first call initialises from the data: dark-channel
  *  airlight, multi-view fog estimate, the medium under ::SNF_MEDIUM_AUTO; later calls, also
- *  after frames were added, continue). Held-out frames (::SNF_FRAME_HOLDOUT) are never fitted
+ *  after frames were added, continue). A homogeneous fog that could not start from a multi-view
+ *  measurement (::SNF_MEDIUM_HOMOGENEOUS asked for on frames without depth) is measured on the
+ *  geometry of the first 60 steps and held there for 60 more; the fit alone does not move it
+ *  far from where it starts. Held-out frames (::SNF_FRAME_HOLDOUT) are never fitted
  *  and do not feed the fog estimates; their camera positions and depth do enter the scene's
  *  normalisation (its centre and radius), and they take a frame slot. `steps` are run exactly (0: until `time_limit_s`). Returns
  *  ::SNF_CANCELLED when the callback cancelled, ::SNF_ERROR_DATA without a training frame,
@@ -377,6 +380,15 @@ typedef struct snf_fog_estimate {
     double sigma_p;       /**< Extinction, 1/unit (for FIELD: at the centre of the cameras). */
     double airlight[3];   /**< Airlight, sRGB-encoded RGB in [0, 1]. */
     double visibility;    /**< Meteorological visibility 3 / sigma_p, units (INFINITY without fog). */
+    /** The fog measured from the data (multi-view Koschmieder, 1/unit): on the sensor's depth at
+     *  the start, on the fitted geometry after the warm-up when the fit could not start from it;
+     *  for frames without depth under ::SNF_MEDIUM_AUTO the fog measured on the fitted geometry
+     *  even though none is modelled (`medium` NONE, `sigma_p` 0). NAN when none could be made
+     *  (a loaded scene, too little parallax). */
+    double sigma_measured;
+    /** NUL-terminated: how the medium was chosen and the fog measured, and why, with the
+     *  numbers (truncated to fit). */
+    char reason[512];
 } snf_fog_estimate;
 
 /** Reads the fog estimate (::SNF_ERROR_STATE before any fit). */

@@ -465,6 +465,8 @@ pub unsafe extern "C" fn snf_scene_fog_estimate(scene: *mut SnfScene, fog: *mut 
         out.sigma_p = e.sigma_p;
         out.airlight = e.airlight;
         out.visibility = e.visibility;
+        out.sigma_measured = s.session.fog_measured().unwrap_or(f64::NAN);
+        write_c_string(&mut out.reason, s.session.medium_reason());
         Ok(SNF_OK)
     })
 }

@@ -286,6 +286,10 @@ pub struct snf_fog_estimate {
     pub airlight: [f64; 3],
     /// 3 / sigma_p.
     pub visibility: f64,
+    /// The fog measured from the data, or NAN.
+    pub sigma_measured: f64,
+    /// How the medium was chosen, NUL-terminated.
+    pub reason: [std::ffi::c_char; 512],
 }
 
 /// Every struct's size and field offsets, as the layout test compares them with the header's.
@@ -316,7 +320,7 @@ pub fn layout_table() -> Vec<(String, usize)> {
         snf_fit_result { steps, skipped, cancelled, seconds, loss, psnr }
         snf_render_request { frame, camera, fog_scale, flags }
         snf_render_output { dehazed, foggy, depth, transmission }
-        snf_fog_estimate { medium, sigma_p, airlight, visibility }
+        snf_fog_estimate { medium, sigma_p, airlight, visibility, sigma_measured, reason }
     }
 }
 

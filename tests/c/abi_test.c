@@ -359,7 +359,11 @@ int main(int argc, char **argv) {
         CHECK(fabs(fog.sigma_p - s.sigma_p) < 0.3 * s.sigma_p, "sigma_p %.4f vs %.4f", fog.sigma_p, s.sigma_p);
         for (i = 0; i < 3; ++i) CHECK(fabs(fog.airlight[i] - s.airlight[i]) < 0.1, "airlight[%u]", i);
         CHECK(fabs(fog.visibility - 3.0 / fog.sigma_p) < 1e-9 * fog.visibility, "visibility = 3 / sigma_p");
+        CHECK(fabs(fog.sigma_measured - s.sigma_p) < 0.3 * s.sigma_p, "measured sigma_p %.4f vs %.4f", fog.sigma_measured,
+              s.sigma_p);
     }
+    printf("fog reason: %s\n", fog.reason);
+    CHECK(strlen(fog.reason) > 0 && strlen(fog.reason) < sizeof fog.reason, "the fog estimate says why");
 
     /* Renders of held-out frames against their clear frames. */
     img = (uint8_t *)malloc(px * 3);
@@ -464,6 +468,8 @@ int main(int argc, char **argv) {
         f2.struct_size = sizeof f2;
         REQUIRE_OK(snf_scene_fog_estimate(loaded, &f2));
         CHECK(f2.sigma_p == fog.sigma_p && f2.medium == fog.medium, "loaded fog estimate");
+        CHECK(isnan(f2.sigma_measured) && strncmp(f2.reason, "loaded", 6) == 0, "a loaded scene measured nothing: %s",
+              f2.reason);
         EXPECT_STATUS(snf_scene_fit(loaded, &fo, NULL), SNF_ERROR_STATE);
     }
     saved[saved_size / 2] ^= 0x5a;

@@ -344,6 +344,14 @@ impl Session {
         self.init.ok_or_else(|| Error::State("the scene is not fitted yet: fit it first".into()))
     }
 
+    /// The fog measured from the data (multi-view Koschmieder): after the warm-up when the fit
+    /// could not start from a measurement, else at the start (on the sensor's depth, or on the
+    /// warm-up's fitted geometry for frames without depth); None before a fit, for a loaded
+    /// scene and where no measurement could be made.
+    pub fn fog_measured(&self) -> Option<f64> {
+        self.init.and_then(|i| i.sigma_remeasured.or(i.sigma_multiview))
+    }
+
     /// The fitted fog.
     pub fn fog(&mut self) -> Result<FogEstimate> {
         self.initialisation()?;
