@@ -283,17 +283,6 @@ impl GpuScene {
         self.clear_optimizer()
     }
 
-    /// Sets parameter `index` (of the current layout) to `value`, keeping the optimiser's state.
-    pub fn set_param(&mut self, index: u32, value: f32) -> Result<()> {
-        if index >= self.layout.param_floats {
-            return Err(Error::Config(format!("parameter {index} of {}", self.layout.param_floats)));
-        }
-        let dst = self.arena.slice(self.ids.params).sub(u64::from(index) * F32, F32);
-        self.arena.upload(self.ids.staging, dst, &value.to_le_bytes())?;
-        self.rendered.clear();
-        Ok(())
-    }
-
     /// Switches the medium model on buffers planned for a larger one (the `field` layout holds
     /// every other): re-binds the medium kernels and the optimiser, allocates no memory.
     pub fn set_medium(&mut self, medium: crate::model::MediumKind) -> Result<()> {

@@ -1,7 +1,7 @@
 //! The trainable state of a scene on the host: parameters, Adam moments, optimiser state and
-//! occupancy grid (what a saved scene holds).
+//! occupancy grid (what a saved scene holds), and one parameter set in place.
 
-use super::GpuScene;
+use super::{GpuScene, F32};
 use crate::error::{Error, Result};
 use crate::gpu::{Arena, BufferId};
 use crate::kernels::optim_schedule;
@@ -69,6 +69,17 @@ impl GpuScene {
             self.arena.upload_f32(st, dst, &s.occupancy)?;
         }
         self.steps_done = optim_schedule::State::from_bytes(&s.state).step;
+        self.rendered.clear();
+        Ok(())
+    }
+
+    /// Sets parameter `index` (of the current layout) to `value`, keeping the optimiser's state.
+    pub fn set_param(&mut self, index: u32, value: f32) -> Result<()> {
+        if index >= self.layout.param_floats {
+            return Err(Error::Config(format!("parameter {index} of {}", self.layout.param_floats)));
+        }
+        let dst = self.arena.slice(self.ids.params).sub(u64::from(index) * F32, F32);
+        self.arena.upload(self.ids.staging, dst, &value.to_le_bytes())?;
         self.rendered.clear();
         Ok(())
     }
