@@ -7,7 +7,8 @@
 // homogeneous fog, and they are fused by inverse variance with the clear render (the noise
 // model of reference::fusion). Elsewhere (and everywhere in MODE_PER_PIXEL) the observation is
 // inverted through the render's transmission and blended with the render where the fog hides
-// the surface; MODE_AS_IS returns the observation. Output per pixel (8 floats): colour
+// the surface, except where the pixel has no surface at all (measured or fitted: the sky),
+// which is returned as observed; MODE_AS_IS returns the observation. Output per pixel (8 floats): colour
 // (compositing space), its standard deviation (mean over channels), views fused, 1 if fused.
 //
 // Dispatch: one invocation per output pixel of the chunk, ceil(count / WG) workgroups.
