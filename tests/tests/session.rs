@@ -224,17 +224,25 @@ fn a_fit_started_from_a_wrong_fog_measures_it_after_the_warm_up() {
     // 0.085 on a 0.04 street in 30 s, README): a fit that did not start from the data's
     // measurement measures the fog on the geometry of its warm-up and continues from there.
     let Some(ctx) = testing::context(ContextOptions::default()) else { return };
-    for (seed, start) in [(3, 0.02), (5, 0.08)] {
+    // Seed 5 is fitted in calls of 25 steps, as a streaming caller would: the same warm-up and
+    // hold span the calls.
+    for (seed, start, chunk) in [(3, 0.02, 180), (5, 0.08, 25)] {
         let cfg = SyntheticConfig { fog: FogModel::Homogeneous { sigma_p: 0.04 }, seed, ..Default::default() };
         let street = synthetic::generate(&cfg);
         // 60 steps of warm-up, 60 held at the measurement, 60 free.
         let config = FitConfig { sigma_p_init: Some(start), steps: 180, ..FitConfig::default() };
         let fixed = Medium::Fixed(MediumKind::Homogeneous);
         let mut s = Session::from_scene(&ctx, street, &config, fixed, BudgetPolicy::Exact).unwrap();
-        let end = s.fit(Some(180), 0.0, &mut |_| Control::Continue).unwrap();
+        let mut end = s.fit(Some(chunk), 0.0, &mut |_| Control::Continue).unwrap();
+        while end.last.step < 180 {
+            end = s.fit(Some(chunk.min(180 - end.last.step)), 0.0, &mut |_| Control::Continue).unwrap();
+        }
         let outcome = s.outcome(end).unwrap();
         let fitted = s.fog().unwrap().sigma_p;
-        eprintln!("seed {seed}: started at {start}, measured {:?}, fitted {fitted:.4}", outcome.sigma_remeasured);
+        eprintln!(
+            "seed {seed} in calls of {chunk}: started at {start}, measured {:?}, fitted {fitted:.4}",
+            outcome.sigma_remeasured
+        );
         assert_eq!(outcome.steps, 180, "the budget holds across the measurement");
         assert!(s.medium_reason().contains("measured on the geometry"), "{}", s.medium_reason());
         assert!((fitted - 0.04).abs() < 0.1 * 0.04, "seed {seed}: started at {start}, ended at {fitted}");

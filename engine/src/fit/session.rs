@@ -95,6 +95,8 @@ pub struct Session {
     /// The priors of a fit that did not start from a measured sigma_p, kept until the warm-up
     /// has fitted a geometry to measure it on ([`Session::fit`]).
     unmeasured: Option<Priors>,
+    /// The step up to which sigma_p is held at its measurement, and its log.
+    held: Option<(u32, f32)>,
     /// Frames were added since the last preparation.
     dirty: bool,
     /// Loaded from a saved scene: cameras only, no pixels to fit.
@@ -149,6 +151,7 @@ impl Session {
             reason,
             init: None,
             unmeasured: None,
+            held: None,
             dirty: true,
             loaded: false,
             changes: plan.changes,
@@ -296,11 +299,12 @@ impl Session {
         }
         self.prepare()?;
         let until = steps.map_or(u32::MAX, |s| self.gpu.steps_done().saturating_add(s));
-        if self.unmeasured.is_none() || self.gpu.steps_done() >= until {
+        if (self.unmeasured.is_none() && self.held.is_none()) || self.gpu.steps_done() >= until {
             return train(&mut self.gpu, until, time_limit_s, progress);
         }
         // The warm-up, the measurement, the hold, then the rest of the budget: one time budget
-        // and one clock for the progress over all of them.
+        // and one clock for the progress over all of them (and over calls: a caller fitting in
+        // short calls gets the same warm-up and hold).
         let start = std::time::Instant::now();
         let mut leg = |gpu: &mut GpuScene, to: u32| -> Result<TrainEnd> {
             let t0 = start.elapsed().as_secs_f64();
@@ -313,24 +317,40 @@ impl Session {
                 ..end
             })
         };
-        let warm = until.min(GEOMETRY_WARMUP_STEPS.max(self.gpu.steps_done()));
-        let mut end = leg(&mut self.gpu, warm)?;
-        if end.cancelled || end.time_limited || self.gpu.steps_done() >= until {
-            return Ok(end);
+        let done = |e: &TrainEnd, gpu: &GpuScene| e.cancelled || e.time_limited || gpu.steps_done() >= until;
+        let mut end = None;
+        if self.unmeasured.is_some() {
+            let warm = until.min(GEOMETRY_WARMUP_STEPS.max(self.gpu.steps_done()));
+            let e = leg(&mut self.gpu, warm)?;
+            if done(&e, &self.gpu) {
+                return Ok(e);
+            }
+            end = Some(e);
+            if let Some(log_sigma) = self.measure_started_fog()? {
+                self.held = Some((self.gpu.steps_done().saturating_add(MEASURED_FOG_HOLD_STEPS), log_sigma));
+            }
         }
-        let Some(log_sigma) = self.measure_started_fog()? else { return leg(&mut self.gpu, until) };
-        // Held at the measurement, one submit at a time, while the clear scene (adapted to the
-        // fog it started with) adapts to it; released, the gradient pulled it back towards the
-        // start (0.0405 -> 0.0475 in 40 steps from a start at 0.08).
-        let at = self.gpu.layout.medium_offset + crate::model::medium::LOG_SIGMA as u32;
-        let hold = self.gpu.steps_done().saturating_add(MEASURED_FOG_HOLD_STEPS).min(until);
-        while self.gpu.steps_done() < hold && !(end.cancelled || end.time_limited) {
-            let to = (self.gpu.steps_done() + self.gpu.config.steps_per_submit).min(hold);
-            end = leg(&mut self.gpu, to)?;
-            self.gpu.set_param(at, log_sigma)?;
-        }
-        if end.cancelled || end.time_limited || self.gpu.steps_done() >= until {
-            return Ok(end);
+        if let Some((hold, log_sigma)) = self.held {
+            // Held at the measurement, one submit at a time, while the clear scene (adapted to
+            // the fog it started with) adapts to it; released at once, the gradient pulled it
+            // back towards the start (0.0405 -> 0.0475 in 40 steps from a start at 0.08).
+            let at = self.gpu.layout.medium_offset + crate::model::medium::LOG_SIGMA as u32;
+            while self.gpu.steps_done() < hold.min(until) {
+                let to = (self.gpu.steps_done() + self.gpu.config.steps_per_submit).min(hold.min(until));
+                let e = leg(&mut self.gpu, to)?;
+                self.gpu.set_param(at, log_sigma)?;
+                let stop = e.cancelled || e.time_limited;
+                end = Some(e);
+                if stop {
+                    break;
+                }
+            }
+            if self.gpu.steps_done() >= hold {
+                self.held = None;
+            }
+            if let Some(e) = end.filter(|e| done(e, &self.gpu)) {
+                return Ok(e);
+            }
         }
         leg(&mut self.gpu, until)
     }
@@ -453,6 +473,7 @@ impl Session {
             reason: format!("loaded: {medium:?}"),
             init: Some(init),
             unmeasured: None,
+            held: None,
             dirty: false,
             loaded: true,
             changes: Vec::new(),
