@@ -57,10 +57,11 @@ fn rendering_more_frames_fog_scales_and_cameras_creates_nothing() {
     // Dehazing records its program once; dehazing every frame after that (with the renders it
     // needs of them) creates nothing either.
     let (fusion, method) = fused::fusion(&mut gpu).unwrap();
-    let first = fused::dehaze_frame(&mut gpu, 0, &fusion, method).unwrap();
+    assert_eq!(fusion.mode, scatternerf::reference::fusion::Mode::Fused, "the kernel runs (homogeneous fog)");
+    let first = fused::dehaze_frame(&mut gpu, &scene.frames[0], 0, &fusion, method).unwrap();
     let before = gpu::objects_created();
     for i in (0..scene.frames.len()).rev() {
-        let d = fused::dehaze_frame(&mut gpu, i, &fusion, method).unwrap();
+        let d = fused::dehaze_frame(&mut gpu, &scene.frames[i], i, &fusion, method).unwrap();
         assert!(d.image.is_finite() && d.mean_std.is_finite(), "frame {i}");
         if i == 0 {
             assert_eq!(d.image.data, first.image.data, "the same frame dehazes the same");

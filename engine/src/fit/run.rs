@@ -340,13 +340,6 @@ pub fn initialise(gpu: &mut GpuScene, scene: &Scene) -> Result<Initialisation> {
 /// multi-view sigma_p (or the configured `sigma_p_init`, or the dark-channel one) and, for the
 /// field medium, its per-vertex estimates. Clears the optimiser.
 pub fn start_from_priors(gpu: &mut GpuScene, priors: &Priors) -> Result<Initialisation> {
-    let params = initial_params(&gpu.layout, gpu.config.seed, 0.0, [0.5; 3]);
-    start_medium_from_priors(gpu, priors, params)
-}
-
-/// Starts the medium of `gpu` from the priors on the clear-scene parameters `params` (the
-/// current layout's length; its medium part is overwritten) and clears the optimiser.
-pub fn start_medium_from_priors(gpu: &mut GpuScene, priors: &Priors, mut params: Vec<f32>) -> Result<Initialisation> {
     let config = gpu.config;
     let layout = gpu.layout.clone();
     let a_space = priors.airlight;
@@ -355,10 +348,7 @@ pub fn start_medium_from_priors(gpu: &mut GpuScene, priors: &Priors, mut params:
         ColorSpace::Linear => a_space.map(linear_to_srgb),
         ColorSpace::Display => a_space,
     };
-    // The medium's block and grid start from the priors alone (a grid that was not part of
-    // the previous layout holds nothing meaningful).
-    params[layout.medium_offset as usize..].iter_mut().for_each(|v| *v = 0.0);
-    medium::start(&layout, &mut params, sigma_init, a_space);
+    let mut params = initial_params(&layout, config.seed, sigma_init, a_space);
     if layout.config.medium == MediumKind::Field {
         let grid = medium::field_initial_grid(&priors.estimates, &priors.norm, layout.config.medium_grid, sigma_init);
         medium::start_grid(&layout, &mut params, &grid);
@@ -473,7 +463,7 @@ pub fn measure_on_geometry(gpu: &mut GpuScene, scene: &Scene, mut priors: Priors
         let depth = (0..r.depth.len())
             .map(|k| match measured(k) {
                 z if z > 0.0 => z,
-                _ if r.opacity[k] >= 0.5 => r.depth[k],
+                _ if f64::from(r.opacity[k]) >= crate::reference::fusion::MIN_OPACITY => r.depth[k],
                 _ => 0.0,
             })
             .collect();

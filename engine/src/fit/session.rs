@@ -427,15 +427,7 @@ impl Session {
         self.prepare_if_changed()?;
         let frame = self.scene.frames.get(index).ok_or_else(|| Error::Config(format!("no frame {index}")))?;
         let (fusion, method) = crate::render::fused::fusion(&mut self.gpu)?;
-        if fusion.mode == crate::reference::fusion::Mode::AsIs {
-            for (i, c) in frame.image.data.chunks_exact(3).enumerate() {
-                sink(i, [c[0], c[1], c[2]]);
-            }
-            return Ok(method);
-        }
-        let enc = crate::render::codec(self.gpu.config.color_space).1;
-        self.gpu
-            .dehaze_into(index as u32, &fusion, &mut |i, px| sink(i, px.color.map(|v| enc(f64::from(v)) as f32)))?;
+        crate::render::fused::dehaze_into(&mut self.gpu, frame, index, &fusion, &mut |i, c, _| sink(i, c))?;
         Ok(method)
     }
 

@@ -6,7 +6,8 @@
 use super::{codec, OBSERVATION_TAU};
 use crate::data::image::RgbImage;
 use crate::data::scene::Frame;
-use crate::error::{Error, Result};
+use crate::error::Result;
+use crate::fit::gpu_scene::DehazedPixel;
 use crate::fit::GpuScene;
 use crate::kernels::dehaze_fused::Fusion;
 use crate::model::MediumKind;
@@ -72,33 +73,53 @@ pub fn fusion(gpu: &mut GpuScene) -> Result<(Fusion, &'static str)> {
     Ok((Fusion { mode, sigma_p: fog.sigma_p, airlight, noise }, method))
 }
 
-/// Dehazes frame `index` of a fitted scene on the GPU as `fusion` says.
-pub fn dehaze_frame(gpu: &mut GpuScene, index: usize, fusion: &Fusion, method: &'static str) -> Result<FusedFrame> {
-    let (w, h, _) = *gpu.frames.get(index).ok_or_else(|| Error::Config(format!("no frame {index}")))?;
-    let enc = codec(gpu.config.color_space).1;
-    let mut image = RgbImage::new(w, h);
-    let (mut std_sum, mut views, mut surfaces) = (0.0f64, 0u64, 0u64);
-    gpu.dehaze_into(index as u32, fusion, &mut |i, px| {
-        for c in 0..3 {
-            image.data[i * 3 + c] = enc(f64::from(px.color[c])) as f32;
+/// Dehazes `frame` (frame `index` of a fitted scene) as `fusion` says, handing `sink` each
+/// pixel's index, colour (input encoding) and the kernel's record of it: on the GPU, or without
+/// a medium the frame exactly as it is (views 0, std 0). The one place both the command line's
+/// frames and the C ABI's streamed pixels are made.
+pub fn dehaze_into(
+    gpu: &mut GpuScene,
+    frame: &Frame,
+    index: usize,
+    fusion: &Fusion,
+    sink: &mut dyn FnMut(usize, [f32; 3], &DehazedPixel),
+) -> Result<()> {
+    if fusion.mode == Mode::AsIs {
+        for (i, c) in frame.image.data.chunks_exact(3).enumerate() {
+            let px = DehazedPixel { color: [c[0], c[1], c[2]], std: 0.0, views: 0, fused: false };
+            sink(i, px.color, &px);
         }
+        return Ok(());
+    }
+    let enc = codec(gpu.config.color_space).1;
+    gpu.dehaze_into(index as u32, fusion, &mut |i, px| sink(i, px.color.map(|v| enc(f64::from(v)) as f32), px))
+}
+
+/// Frame `index` of a fitted scene (`frame`) dehazed as `fusion` says ([`dehaze_into`]).
+pub fn dehaze_frame(
+    gpu: &mut GpuScene,
+    frame: &Frame,
+    index: usize,
+    fusion: &Fusion,
+    method: &'static str,
+) -> Result<FusedFrame> {
+    let mut image = RgbImage::new(frame.image.width, frame.image.height);
+    let (mut std_sum, mut views, mut surfaces) = (0.0f64, 0u64, 0u64);
+    dehaze_into(gpu, frame, index, fusion, &mut |i, color, px| {
+        image.data[i * 3..i * 3 + 3].copy_from_slice(&color);
         std_sum += f64::from(px.std);
         if px.fused {
             views += u64::from(px.views);
             surfaces += 1;
         }
     })?;
-    let n = f64::from((w * h).max(1));
+    let n = image.pixels().max(1) as f64;
     Ok(FusedFrame { image, mean_std: std_sum / n, mean_views: views as f64 / surfaces.max(1) as f64, method })
 }
 
-/// Dehazes the frames `targets` of a fitted scene ([`fusion`], [`dehaze_frame`]); `frames`
-/// are its frames (without a medium they are returned exactly as they are).
+/// Dehazes the frames `targets` of a fitted scene whose frames are `frames` ([`fusion`],
+/// [`dehaze_frame`]).
 pub fn dehaze_fitted(gpu: &mut GpuScene, frames: &[Frame], targets: &[usize]) -> Result<Vec<FusedFrame>> {
     let (f, method) = fusion(gpu)?;
-    let as_is = |&t: &usize| FusedFrame { image: frames[t].image.clone(), mean_std: 0.0, mean_views: 0.0, method };
-    match f.mode {
-        Mode::AsIs => Ok(targets.iter().map(as_is).collect()),
-        _ => targets.iter().map(|&t| dehaze_frame(gpu, t, &f, method)).collect(),
-    }
+    targets.iter().map(|&t| dehaze_frame(gpu, &frames[t], t, &f, method)).collect()
 }
