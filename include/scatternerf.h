@@ -160,6 +160,20 @@ void snf_engine_destroy(snf_engine *engine);
 #define SNF_COMPOSITE_LINEAR 0  /**< Decode sRGB, composite radiance (physically right; default). */
 #define SNF_COMPOSITE_DISPLAY 1 /**< Composite encoded values (as the paper's code). */
 
+/** A full scene (max_frames) takes a new frame in place of its oldest: a ring of the newest
+ *  frames in the scene's fixed memory, for a stream. Frame indices stay in age order: 0 is the
+ *  oldest frame held, snf_scene_frame_count() - 1 the newest (the one just added), so an index
+ *  names another frame after each add to a full ring. Adding a held-out frame that would
+ *  leave no training frame is ::SNF_ERROR_INVALID_ARGUMENT. */
+#define SNF_SCENE_RING 1u
+/** The same seed, input and device give the same bits, run after run (and process after
+ *  process): the hash grid's and the field medium's gradients are summed in 64-bit fixed
+ *  point (2^-36 resolution) instead of float atomics, whose order varies. Costs 8 bytes of
+ *  device memory per parameter (the footprint's field.grads_fixed) and a pass per step;
+ *  needs a device with 64-bit integer atomics (else ::SNF_ERROR_INVALID_ARGUMENT at
+ *  creation). Without it, two runs differ by float rounding (about 1 LSB on some pixels). */
+#define SNF_SCENE_DETERMINISTIC 2u
+
 /** How to create a scene. Zero fields take the default written beside them. When the
  *  footprint exceeds `memory_budget` and `grid_levels`, `grid_log2_table` and `rays_per_step`
  *  are all left at 0, the default capacity is reduced until it fits (the hash table down to
@@ -181,7 +195,7 @@ typedef struct snf_scene_config {
     uint32_t grid_log2_table; /**< log2 of each level's table size, 10..22 (0: 15). */
     uint32_t grid_max_resolution; /**< Finest grid resolution, cells per axis (0: 512). */
     uint32_t mlp_width;       /**< Hidden width of the MLPs: 16, 32, 64 or 128 (0: 32). */
-    uint32_t reserved;        /**< Zero. */
+    uint32_t flags;           /**< SNF_SCENE_* bits (0: none). */
     uint64_t seed;            /**< Seed of initialisation and pixel choice (0: 1). */
 } snf_scene_config;
 
@@ -277,8 +291,10 @@ typedef struct snf_frame {
  *  non-finite or non-positive depth values are holes. A frame added after a fit joins it: it
  *  renders (and its `dehazed` output is the frame seen through the fitted fog) at once, without
  *  refitting, and the next snf_scene_fit continues from the fitted state (the parameters, the
- *  optimiser, the medium and the scene's normalisation stay). A full scene (max_frames) is
- *  ::SNF_ERROR_INVALID_ARGUMENT; a loaded scene is ::SNF_ERROR_STATE. */
+ *  optimiser, the medium and the scene's normalisation stay). Only the new frame is uploaded
+ *  (one recorded program: no device memory and no Vulkan object is created). A full scene
+ *  (max_frames) drops its oldest frame for it when created with ::SNF_SCENE_RING, and is
+ *  ::SNF_ERROR_INVALID_ARGUMENT otherwise; a loaded scene is ::SNF_ERROR_STATE. */
 snf_status snf_scene_add_frame(snf_scene *scene, const snf_frame *frame);
 /**@}*/
 
@@ -327,7 +343,11 @@ typedef struct snf_fit_result {
  *  geometry of the first 60 steps and held there for 60 more; the fit alone does not move it
  *  far from where it starts. Held-out frames (::SNF_FRAME_HOLDOUT) are never fitted
  *  and do not feed the fog estimates; their camera positions and depth do enter the scene's
- *  normalisation (its centre and radius), and they take a frame slot. `steps` are run exactly (0: until `time_limit_s`). Returns
+ *  normalisation (its centre and radius) at the first fit, and they take a frame slot (in a
+ *  ::SNF_SCENE_RING, a ring slot, dropped in turn like any other frame). The normalisation is
+ *  fixed by the frames present at the first fit: frames streamed in later keep it, so a
+ *  camera that drives far beyond the first frames' extent is fitted in the contracted far
+ *  field (coarser). `steps` are run exactly (0: until `time_limit_s`). Returns
  *  ::SNF_CANCELLED when the callback cancelled, ::SNF_ERROR_DATA without a training frame,
  *  ::SNF_ERROR_STATE for a loaded scene (it holds no frames), ::SNF_ERROR_DIVERGED when every
  *  step turns non-finite. `result` may be NULL. */

@@ -9,7 +9,7 @@ use scatternerf::data::color::srgb_to_linear;
 use scatternerf::gpu::{BoundKernel, ContextOptions, Program};
 use scatternerf::kernels::{
     self, field_color_input as cin, field_color_input_backward as cinb, field_head as head,
-    field_head_backward as headb, sample_rays as sr, PushConstants,
+    field_head_backward as headb, fixed_to_float as ftf, sample_rays as sr, PushConstants,
 };
 use scatternerf::model::MediumKind;
 use scatternerf::reference::field::{
@@ -72,7 +72,7 @@ fn sample_rays_matches_the_camera_model_and_the_contraction() {
     sc.put_f32("cameras", &words).unwrap();
     sc.put_u32("pixels", &rgba).unwrap();
     sc.put_f32("depth", &depth).unwrap();
-    sc.put_u32("train", &[1, 0]).unwrap();
+    sc.put_u32("train", &[1, 1]).unwrap();
     sc.put_u32("state", &[7, 0, 0, 0]).unwrap();
     let b = sr::Bindings {
         cameras: sc.slice("cameras"),
@@ -98,7 +98,6 @@ fn sample_rays_matches_the_camera_model_and_the_contraction() {
     let push = |seed| sr::Push {
         rays,
         seed,
-        n_train: 1,
         near,
         far,
         radius,
@@ -290,7 +289,7 @@ fn field_head_and_colour_input_match_the_reference_forward_and_backward() {
         .slices(),
     );
     let k_headb = bind(
-        headb::decl(ctx.caps().float32_atomic_add),
+        headb::decl(ctx.caps().float32_atomic_add, false),
         &headb::spec(samples_per_ray, MediumKind::Homogeneous),
         &headb::Bindings {
             d_out: s("d_out"),
@@ -428,8 +427,14 @@ fn field_head_and_colour_input_match_the_reference_forward_and_backward() {
 
 #[test]
 fn the_field_medium_grid_matches_the_reference_forward_and_backward() {
-    for opts in [ContextOptions::default(), ContextOptions { disable_float_atomics: true, ..Default::default() }] {
+    // Float atomics, the compare-and-swap fallback, and the deterministic mode's fixed point.
+    let float = ContextOptions::default();
+    let cas = ContextOptions { disable_float_atomics: true, ..Default::default() };
+    for (opts, det) in [(float.clone(), false), (cas, false), (float, true)] {
         let Some(ctx) = testing::context(opts) else { return };
+        if det && !ctx.caps().int64_atomics {
+            continue;
+        }
         let (spr, rays, grid) = (4u32, 40u32, 5u32);
         let n = spr * rays;
         let (go, m) = (128u32, 64u32);
@@ -470,6 +475,7 @@ fn the_field_medium_grid_matches_the_reference_forward_and_backward() {
                 ("d_grads", (d_out.len() * 4) as u64),
                 ("partials", u64::from(groups) * 32),
                 ("render_params", 16),
+                ("acc", (np as u64 + 1) * ftf::ELEMENT_BYTES),
             ],
         )
         .unwrap();
@@ -484,6 +490,7 @@ fn the_field_medium_grid_matches_the_reference_forward_and_backward() {
         ] {
             sc.put_f32(name, data).unwrap();
         }
+        sc.put_u32("acc", &vec![0; 2 * np + 2]).unwrap();
         let s = |name| sc.slice(name);
         let kh = BoundKernel::new(
             &ctx,
@@ -503,7 +510,8 @@ fn the_field_medium_grid_matches_the_reference_forward_and_backward() {
         .unwrap();
         let kb = BoundKernel::new(
             &ctx,
-            ctx.pipeline(headb::decl(ctx.caps().float32_atomic_add), &headb::spec(spr, MediumKind::Field)).unwrap(),
+            ctx.pipeline(headb::decl(ctx.caps().float32_atomic_add, det), &headb::spec(spr, MediumKind::Field))
+                .unwrap(),
             &headb::Bindings {
                 d_out: s("d_out"),
                 sample_grads: s("sg"),
@@ -513,10 +521,17 @@ fn the_field_medium_grid_matches_the_reference_forward_and_backward() {
                 d_grads: s("d_grads"),
                 partials: s("partials"),
                 pos: s("pos"),
-                grads: s("grads"),
+                grads: s(if det { "acc" } else { "grads" }),
             }
             .slices(),
             "b",
+        )
+        .unwrap();
+        let convert = BoundKernel::new(
+            &ctx,
+            ctx.pipeline(&ftf::DECL, &[ftf::WG as i32]).unwrap(),
+            &ftf::Bindings { acc: s("acc"), grads: s("grads") }.slices(),
+            "ftf",
         )
         .unwrap();
         let g = [kernels::groups_for(n, 64), 1, 1];
@@ -540,7 +555,12 @@ fn the_field_medium_grid_matches_the_reference_forward_and_backward() {
                 &kb,
                 headb::Push { samples: n, d_stride: 16, c_stride: 4, medium_offset: m, grid_offset: go, grid }.bytes(),
                 g,
-            )
+            )?;
+            if det {
+                let count = np as u32;
+                r.dispatch(&convert, ftf::Push { count }.bytes(), [kernels::groups_for(count, ftf::WG), 1, 1])?;
+            }
+            Ok(())
         })
         .unwrap();
         p.run().unwrap();
@@ -583,7 +603,7 @@ fn the_field_medium_grid_matches_the_reference_forward_and_backward() {
         assert_close("field medium airlight c_p(x)", &gpu_cp, &want_cp, 1e-5, 1e-7);
         assert_close("field medium grid gradients", &grads, &want_grads, 1e-4, 1e-5 * max_abs(&want_grads));
         drop(p);
-        drop((kh, kb));
+        drop((kh, kb, convert));
         testing::assert_no_validation_messages(&ctx);
     }
 }

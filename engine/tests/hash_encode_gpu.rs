@@ -1,5 +1,7 @@
 //! The hash encoding and its backward scatter against the f64 reference, with dense and
-//! hashed levels, points on the unit cube's faces and corners, and both atomic variants.
+//! hashed levels, points on the unit cube's faces and corners, both atomic variants and the
+//! deterministic mode's fixed point (with fixed_to_float: the same bits run after run, and a
+//! non-finite contribution turns every gradient into NaN).
 //!
 //! Tolerance: in f32 the cell fraction f = u N - floor(u N) carries an absolute error of about
 //! N u 2^-24 (6e-6 at N = 96), which moves every trilinear weight by as much: the forward
@@ -8,13 +10,19 @@
 //! largest gradient. Wrong corners or indices give O(1) errors.
 
 use scatternerf::gpu::{BoundKernel, ContextOptions, Program};
-use scatternerf::kernels::{self, hash_encode as he, hash_encode_backward as heb, PushConstants};
+use scatternerf::kernels::{
+    self, fixed_to_float as ftf, hash_encode as he, hash_encode_backward as heb, PushConstants,
+};
 use scatternerf::model::field_layout::{FieldConfig, HashGridConfig};
 use scatternerf::reference::field;
 use scatternerf::testing::{self, assert_close, max_abs, Lcg, Scratch};
 
-fn run(opts: ContextOptions) {
+fn run(opts: ContextOptions, deterministic: bool) {
     let Some(ctx) = testing::context(opts) else { return };
+    if deterministic && !ctx.caps().int64_atomics {
+        eprintln!("skipped: no 64-bit integer atomics on this device");
+        return;
+    }
     let cfg = FieldConfig {
         grid: HashGridConfig { levels: 6, features: 2, log2_table: 12, base_resolution: 4, max_resolution: 96 },
         ..Default::default()
@@ -39,6 +47,7 @@ fn run(opts: ContextOptions) {
             ("params", (grid_floats * 4) as u64),
             ("enc", (n * stride * 4) as u64),
             ("grads", (grid_floats * 4) as u64),
+            ("acc", (grid_floats as u64 + 1) * ftf::ELEMENT_BYTES),
         ],
     )
     .unwrap();
@@ -81,7 +90,8 @@ fn run(opts: ContextOptions) {
     assert_close("hash encoding", &gpu_enc, &ref_enc, 1e-5, weight_err * max_abs(&p64));
 
     sc.put_f32("enc", &d_enc).unwrap();
-    let decl = heb::decl(ctx.caps().float32_atomic_add);
+    let decl = heb::decl(ctx.caps().float32_atomic_add, deterministic);
+    sc.put_u32("acc", &vec![0; 2 * grid_floats + 2]).unwrap();
     let bwd = BoundKernel::new(
         &ctx,
         ctx.pipeline(decl, &heb::spec(&layout)).unwrap(),
@@ -89,14 +99,26 @@ fn run(opts: ContextOptions) {
             pos: sc.slice("pos"),
             levels: sc.slice("levels"),
             d_enc: sc.slice("enc"),
-            grads: sc.slice("grads"),
+            grads: sc.slice(if deterministic { "acc" } else { "grads" }),
         }
         .slices(),
         "hash_encode_backward",
     )
     .unwrap();
-    let mut p = Program::record(&ctx, 1, false, |r| {
-        r.dispatch(&bwd, heb::Push { points: n as u32, in_stride: stride as u32 }.bytes(), groups)
+    let convert = BoundKernel::new(
+        &ctx,
+        ctx.pipeline(&ftf::DECL, &[ftf::WG as i32]).unwrap(),
+        &ftf::Bindings { acc: sc.slice("acc"), grads: sc.slice("grads") }.slices(),
+        "fixed_to_float",
+    )
+    .unwrap();
+    let mut p = Program::record(&ctx, 2, false, |r| {
+        r.dispatch(&bwd, heb::Push { points: n as u32, in_stride: stride as u32 }.bytes(), groups)?;
+        if deterministic {
+            let count = grid_floats as u32;
+            r.dispatch(&convert, ftf::Push { count }.bytes(), [kernels::groups_for(count, ftf::WG), 1, 1])?;
+        }
+        Ok(())
     })
     .unwrap();
     p.run().unwrap();
@@ -107,17 +129,38 @@ fn run(opts: ContextOptions) {
         field::hash_encode_backward(&layout, *u, &d, &mut want);
     }
     assert_close(&format!("grid gradients ({})", decl.name), &g, &want, 1e-5, 1e-4 * max_abs(&want));
+    if deterministic {
+        // The accumulator was zeroed by the conversion: a second run gives the same bits.
+        sc.put_f32("grads", &vec![0.0; grid_floats]).unwrap();
+        p.run().unwrap();
+        let again = sc.get_f32("grads", grid_floats).unwrap();
+        let differ = g.iter().zip(&again).filter(|(a, b)| a.to_bits() != b.to_bits()).count();
+        assert_eq!(differ, 0, "{differ} of {grid_floats} gradients differ between two runs");
+        // One non-finite contribution poisons every gradient (the optimiser then skips the step).
+        let mut bad = d_enc.clone();
+        bad[stride * 7] = f32::NAN;
+        sc.put_f32("enc", &bad).unwrap();
+        sc.put_f32("grads", &vec![0.0; grid_floats]).unwrap();
+        p.run().unwrap();
+        let poisoned = sc.get_f32("grads", grid_floats).unwrap();
+        assert!(poisoned.iter().all(|v| v.is_nan()), "a NaN contribution did not reach every gradient");
+    }
     drop(p);
-    drop((fwd, bwd));
+    drop((fwd, bwd, convert));
     testing::assert_no_validation_messages(&ctx);
 }
 
 #[test]
 fn hash_encoding_matches_the_reference_with_float_atomics() {
-    run(ContextOptions::default());
+    run(ContextOptions::default(), false);
+}
+
+#[test]
+fn hash_encoding_matches_the_reference_in_fixed_point_bit_for_bit() {
+    run(ContextOptions::default(), true);
 }
 
 #[test]
 fn hash_encoding_matches_the_reference_with_the_compare_and_swap_fallback() {
-    run(ContextOptions { disable_float_atomics: true, ..Default::default() });
+    run(ContextOptions { disable_float_atomics: true, ..Default::default() }, false);
 }

@@ -26,6 +26,10 @@ pub const SNF_MEDIUM_HOMOGENEOUS: u32 = 2;
 pub const SNF_MEDIUM_FIELD: u32 = 3;
 /// Frame flag: held out.
 pub const SNF_FRAME_HOLDOUT: u32 = 1;
+/// `SNF_SCENE_RING`: a full scene drops its oldest frame for a new one.
+pub const SNF_SCENE_RING: u32 = 1;
+/// `SNF_SCENE_DETERMINISTIC`: the same seed and input give the same bits.
+pub const SNF_SCENE_DETERMINISTIC: u32 = 2;
 /// Render flag: the clear scene alone.
 pub const SNF_RENDER_CLEAR_SCENE_ONLY: u32 = 1;
 
@@ -41,6 +45,8 @@ fn medium_code(m: MediumKind) -> u32 {
 /// order: the session before the context.
 pub struct SnfScene {
     session: Session,
+    /// Frames added so far (their names: a ring reuses slots, not names).
+    frames_added: u64,
     _ctx: Arc<Context>,
 }
 
@@ -64,7 +70,10 @@ fn fit_config(c: &snf_scene_config) -> Outcome<(FitConfig, Capacity, Medium, Bud
             c.max_frames, c.max_width, c.max_height
         )));
     }
-    let mut f = FitConfig::default();
+    if c.flags & !(SNF_SCENE_RING | SNF_SCENE_DETERMINISTIC) != 0 {
+        return Err(invalid(format!("config->flags {:#x} has unknown bits", c.flags)));
+    }
+    let mut f = FitConfig { deterministic: c.flags & SNF_SCENE_DETERMINISTIC != 0, ..FitConfig::default() };
     let medium = match c.medium {
         SNF_MEDIUM_AUTO => Medium::Auto,
         SNF_MEDIUM_NONE => Medium::Fixed(MediumKind::None),
@@ -186,8 +195,9 @@ pub unsafe extern "C" fn snf_scene_create(
         let fp = if footprint.is_null() { None } else { Some(unsafe { sized_mut(footprint, "footprint")? }) };
         plan_checked(e, c, fp)?;
         let (config, cap, medium, policy) = fit_config(c)?;
-        let session = Session::create(&e.ctx, cap, &config, medium, policy)?;
-        let s = SnfScene { session, _ctx: e.ctx.clone() };
+        let mut session = Session::create(&e.ctx, cap, &config, medium, policy)?;
+        session.set_ring(c.flags & SNF_SCENE_RING != 0);
+        let s = SnfScene { session, frames_added: 0, _ctx: e.ctx.clone() };
         *out = Box::into_raw(Box::new(s));
         Ok(SNF_OK)
     })
@@ -214,7 +224,7 @@ pub unsafe extern "C" fn snf_scene_frame_count(scene: *const SnfScene, count: *m
     guard(|| {
         // SAFETY: forwarded contract.
         let (s, count) = unsafe { (scene_mut(scene.cast_mut())?, out_ptr(count, "count")?) };
-        *count = s.session.scene().frames.len() as u32;
+        *count = s.session.frame_count() as u32;
         Ok(SNF_OK)
     })
 }
@@ -288,9 +298,6 @@ pub unsafe extern "C" fn snf_scene_add_frame(scene: *mut SnfScene, frame: *const
             });
         }
         let cap = s.session.gpu().capacity();
-        if s.session.scene().frames.len() as u32 >= cap.frames {
-            return Err(invalid(format!("the scene is full: it was created for max_frames = {}", cap.frames)));
-        }
         if f.flags & !SNF_FRAME_HOLDOUT != 0 {
             return Err(invalid(format!("frame->flags {:#x} has unknown bits", f.flags)));
         }
@@ -305,9 +312,9 @@ pub unsafe extern "C" fn snf_scene_add_frame(scene: *mut SnfScene, frame: *const
         let image = pixels::read_color(&f.image, "frame->image", size)?;
         let depth =
             if f.depth.data.is_null() { None } else { Some(pixels::read_depth(&f.depth, "frame->depth", size)?) };
-        let n = s.session.scene().frames.len();
+        s.frames_added += 1;
         s.session.add_frame(Frame {
-            stem: format!("frame_{n:04}"),
+            stem: format!("frame_{:04}", s.frames_added - 1),
             image,
             intrinsics: intr,
             pose,
@@ -396,10 +403,11 @@ pub unsafe extern "C" fn snf_scene_render(
             return Err(invalid(format!("request->fog_scale {} must be finite and >= 0", r.fog_scale)));
         }
         let camera = if r.frame >= 0 {
-            let frames = &s.session.scene().frames;
-            let f = frames
-                .get(r.frame as usize)
-                .ok_or_else(|| invalid(format!("request->frame {} out of range ({} frames)", r.frame, frames.len())))?;
+            let n = s.session.frame_count();
+            let f = s
+                .session
+                .frame(r.frame as usize)
+                .ok_or_else(|| invalid(format!("request->frame {} out of range ({n} frames)", r.frame)))?;
             (f.intrinsics, f.pose)
         } else if r.frame == -1 {
             if r.camera.is_null() {
@@ -538,7 +546,7 @@ unsafe fn c_path(path: *const c_char) -> Outcome<String> {
 }
 
 fn from_saved(e: &SnfEngine, saved: SavedScene) -> Outcome<SnfScene> {
-    Ok(SnfScene { session: Session::load(&e.ctx, &saved, &[])?, _ctx: e.ctx.clone() })
+    Ok(SnfScene { session: Session::load(&e.ctx, &saved, &[])?, frames_added: 0, _ctx: e.ctx.clone() })
 }
 
 /// See the header.

@@ -182,13 +182,11 @@ fn run(cmd: &mut Command, what: &str) -> String {
 }
 
 fn scene_file(dir: &Path, width: u32, height: u32, frames: u32) -> PathBuf {
-    let scene = synthetic::generate(&SyntheticConfig {
-        width,
-        height,
-        frames,
-        fog: FogModel::Homogeneous { sigma_p: 0.04 },
-        ..Default::default()
-    });
+    clip_file(dir, &SyntheticConfig { width, height, frames, ..Default::default() })
+}
+
+fn clip_file(dir: &Path, config: &SyntheticConfig) -> PathBuf {
+    let scene = synthetic::generate(&SyntheticConfig { fog: FogModel::Homogeneous { sigma_p: 0.04 }, ..*config });
     let p = dir.join("scene.bin");
     write_scene_file(&scene, &p);
     p
@@ -214,6 +212,30 @@ fn c_program_fits_renders_saves_and_rejects_bad_input() {
     compile("cc", "-std=c99", "abi_test.c", &exe);
     let text = run(Command::new(&exe).arg(&scene).arg(&dir).arg("200").arg("--floors"), "abi_test (C)");
     assert!(text.contains("all C ABI checks passed"));
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn c_program_streams_100_frames_through_a_20_frame_ring() {
+    if !have_device() {
+        return;
+    }
+    let dir = scratch("stream");
+    // A car at 15 m/s filmed at 30 frames/s: 0.5 m between frames, every frame fitted.
+    let clip = SyntheticConfig {
+        width: 32,
+        height: 20,
+        frames: 100,
+        spacing: 0.5,
+        test_every: 0,
+        seed: 3,
+        ..Default::default()
+    };
+    let scene = clip_file(&dir, &clip);
+    let exe = dir.join("stream_test");
+    compile("cc", "-std=c99", "stream_test.c", &exe);
+    let text = run(Command::new(&exe).arg(&scene).arg("20").arg("5"), "stream_test (C)");
+    assert!(text.contains("all stream checks passed"));
     std::fs::remove_dir_all(&dir).ok();
 }
 

@@ -1,8 +1,7 @@
 #version 450
 #extension GL_GOOGLE_include_directive : require
-#ifdef ATOMIC_FLOAT
-#extension GL_EXT_shader_atomic_float : require
-#endif
+#define GRAD_BINDING 8
+#include "grad_add.glsl"
 // field_head_backward: gradients through field_head. Per sample: d raw density
 // = d sigma_c * sigma_c (zero above the exponent clamp) into column 0 of the density MLP's
 // output gradients, d c_c into the colour MLP's output gradients. The medium and background
@@ -11,7 +10,8 @@
 //   d log sigma_p += d sigma_p * sigma_p (samples and tails), d c_p logit += d c_p c_p (1 - c_p),
 //   d bg logit += d c_bg bg (1 - bg).
 // MEDIUM 2: d log sigma_p of each sample (and of the tail, by the ray's last sample) is spread
-// over its 8 grid vertices with atomic adds into grads (ATOMIC_FLOAT, else compare-and-swap);
+// over its 8 grid vertices with atomic adds into grads (grad_add.glsl: float atomics, a
+// compare-and-swap loop, or the deterministic mode's fixed-point accumulator);
 // partials slot 0 stays 0. Its c_p logit gradient goes both to the global logits (partials)
 // and, spread the same way, to the vertices of the airlight offset planes 1..3.
 //
@@ -35,11 +35,6 @@ layout(std430, set = 0, binding = 4) writeonly buffer CGrads { float c_grads[]; 
 layout(std430, set = 0, binding = 5) writeonly buffer DGrads { float d_grads[]; };
 layout(std430, set = 0, binding = 6) writeonly buffer Partials { float partials[]; };
 layout(std430, set = 0, binding = 7) readonly buffer Pos { float pos[]; };
-#ifdef ATOMIC_FLOAT
-layout(std430, set = 0, binding = 8) buffer Grads { float grads[]; };
-#else
-layout(std430, set = 0, binding = 8) buffer Grads { uint grads[]; };
-#endif
 
 layout(push_constant) uniform Push {
     uint samples;
@@ -53,19 +48,6 @@ layout(push_constant) uniform Push {
 shared float part[8][WG];
 
 float sigmoid(float x) { return 1.0 / (1.0 + exp(-x)); }
-
-void add(uint index, float value) {
-#ifdef ATOMIC_FLOAT
-    atomicAdd(grads[index], value);
-#else
-    uint old = grads[index];
-    for (;;) {
-        uint seen = atomicCompSwap(grads[index], old, floatBitsToUint(uintBitsToFloat(old) + value));
-        if (seen == old) break;
-        old = seen;
-    }
-#endif
-}
 
 void main() {
     uint s = gl_GlobalInvocationID.x;

@@ -1,18 +1,18 @@
 #version 450
 // hash_encode_backward: scatters d(encoding) into the grid's parameter gradients,
 // grads[vertex feature] += weight * d_enc. Mirrors reference::field::hash_encode_backward.
-// Many points touch the same vertices, so the adds are atomic: float atomics where the device
-// has them (ATOMIC_FLOAT), else a compare-and-swap loop (core Vulkan). The sum order varies
-// between runs: grid gradients are not bit-reproducible.
+// Many points touch the same vertices, so the adds are atomic (grad_add.glsl): float atomics
+// where the device has them (ATOMIC_FLOAT), else a compare-and-swap loop (ATOMIC_CAS); both
+// sum in a varying order. FIXED_POINT accumulates in 64-bit integers instead, into a buffer
+// fixed_to_float adds to the gradients: the same bits every run.
 //
 // Dispatch: one invocation per point, ceil(points / WG) workgroups.
 // Bindings: 0 positions (read), 1 levels (read), 2 d_encoded (read, rows of in_stride floats),
-//           3 grads (read-write).
+//           3 grads (read-write; FIXED_POINT: the fixed-point accumulator).
 // Specialization: 0 WG, 1 LEVELS, 2 FEATURES. Push: points, in_stride.
 #extension GL_GOOGLE_include_directive : require
-#ifdef ATOMIC_FLOAT
-#extension GL_EXT_shader_atomic_float : require
-#endif
+#define GRAD_BINDING 3
+#include "grad_add.glsl"
 layout(constant_id = 0) const int WG = 64;
 layout(constant_id = 1) const int LEVELS = 12;
 layout(constant_id = 2) const int FEATURES = 2;
@@ -21,11 +21,6 @@ layout(local_size_x_id = 0) in;
 layout(std430, set = 0, binding = 0) readonly buffer Pos { float pos[]; };
 layout(std430, set = 0, binding = 1) readonly buffer Levels { uvec4 levels[]; };
 layout(std430, set = 0, binding = 2) readonly buffer DEnc { float d_enc[]; };
-#ifdef ATOMIC_FLOAT
-layout(std430, set = 0, binding = 3) buffer Grads { float grads[]; };
-#else
-layout(std430, set = 0, binding = 3) buffer Grads { uint grads[]; };
-#endif
 
 layout(push_constant) uniform Push {
     uint points;
@@ -33,19 +28,6 @@ layout(push_constant) uniform Push {
 } pc;
 
 #include "hash_grid.glsl"
-
-void add(uint index, float value) {
-#ifdef ATOMIC_FLOAT
-    atomicAdd(grads[index], value);
-#else
-    uint old = grads[index];
-    for (;;) {
-        uint seen = atomicCompSwap(grads[index], old, floatBitsToUint(uintBitsToFloat(old) + value));
-        if (seen == old) break;
-        old = seen;
-    }
-#endif
-}
 
 void main() {
     uint p = gl_GlobalInvocationID.x;

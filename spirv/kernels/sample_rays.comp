@@ -22,7 +22,9 @@
 // Bindings: 0 cameras (read, CAM words per frame: c2w rows 0..11, fx fy cx cy 12..15,
 //           k1 k2 p1 p2 16..19, then as uint bits: width 20, height 21, first pixel 22),
 //           1 pixels (read, RGBA8 per pixel),
-//           2 depth (read, z-depth per pixel, 0 = none), 3 train_frames (read, uint),
+//           2 depth (read, z-depth per pixel, 0 = none), 3 train_frames (read, uint: the
+//           count, then the frame indices; in a buffer, not the push constants, so that frames
+//           joining a fit need no new recording),
 //           4 optim_state (read: step + skipped seed the hash), 5 samples (write t, delta),
 //           6 rays (write count, pixel, depth target, and frame / x / y in slots 13..15),
 //           7 positions (write, 3 floats per sample), 8 dirs (write, 4 floats per ray),
@@ -59,7 +61,6 @@ layout(std430, set = 0, binding = 10) readonly buffer Occupancy { float occ[]; }
 layout(push_constant) uniform Push {
     uint rays;
     uint seed;
-    uint n_train;
     float near;
     float far;
     float radius;
@@ -135,7 +136,7 @@ void main() {
     uint py;
     uint c;
     if (MODE == 0) {
-        frame = train_frames[pcg(h) % pc.n_train];
+        frame = train_frames[1u + pcg(h) % train_frames[0]];
         h = pcg(h + 1u);
         c = frame * CAM;
         uint w = floatBitsToUint(cam[c + 20u]);

@@ -43,6 +43,7 @@ pub const VARIANTS: &[Variant] = &[
     plain("sample_rays", "sample_rays.comp"),
     plain("render_surface", "render_surface.comp"),
     plain("dehaze_fused", "dehaze_fused.comp"),
+    plain("frame_upload", "frame_upload.comp"),
     plain("occupancy_update", "occupancy_update.comp"),
     plain("field_color_input", "field_color_input.comp"),
     plain("field_color_input_backward", "field_color_input_backward.comp"),
@@ -59,6 +60,9 @@ pub const VARIANTS: &[Variant] = &[
         defines: &["ATOMIC_FLOAT"],
     },
     Variant { name: "hash_encode_backward_atomic_cas", source: "hash_encode_backward.comp", defines: &["ATOMIC_CAS"] },
+    Variant { name: "hash_encode_backward_fixed", source: "hash_encode_backward.comp", defines: &["FIXED_POINT"] },
+    Variant { name: "field_head_backward_fixed", source: "field_head_backward.comp", defines: &["FIXED_POINT"] },
+    plain("fixed_to_float", "fixed_to_float.comp"),
 ];
 
 /// The folder holding the GLSL sources and the committed `.spv` files.

@@ -7,6 +7,7 @@ pub mod ablation;
 pub mod curves;
 pub mod dehaze;
 pub mod scaling;
+pub mod stream;
 
 use crate::data::synthetic::{generate, FogModel, SyntheticConfig};
 use crate::data::Scene;

@@ -14,7 +14,10 @@
 //!   depth conditions (exact, stereo-like, none), `--seeds N` seeds each, every output (input,
 //!   DCP, per pixel, fused, clear render, single-frame oracle) on all, near and far pixels
 //!   (`dehaze.md`); `--cells FOG:DEPTH[:display],...` picks cells.
-//! - `all`: the five in turn.
+//! - `stream`: a stream of frames through a ring in fixed memory, each dehazed as it arrives
+//!   and followed by a short fit; seconds per frame and the dehazed error over time against a
+//!   fit from scratch (`stream.md`); `--frames N --ring R --steps K` shape it.
+//! - `all`: the six in turn.
 //!
 //! `cargo run --release --bin bench -- [MODE] [--rows N --repeats R --csv PATH] [--seconds S
 //! --every S --out DIR]`; pick the device with `SNF_DEVICE`.
@@ -40,14 +43,18 @@ struct Args {
     out: std::path::PathBuf,
     seeds: u64,
     cells: Option<String>,
+    frames: u32,
+    ring: u32,
+    steps: u32,
 }
 
-const USAGE: &str = "usage: bench [micro|fits|ablation|scaling|dehaze|all]
+const USAGE: &str = "usage: bench [micro|fits|ablation|scaling|dehaze|stream|all]
   micro:    [--rows N (65536)] [--repeats R (5)] [--csv PATH]
   fits, ablation, scaling: [--seconds S (60): fit budget] [--every S (10): evaluation interval]
             [--out DIR (out/bench)]
   dehaze:   [--seconds S] [--seeds N (2)] [--cells FOG:DEPTH[:display],... (all)]
-            FOG: light, moderate, dense, ground; DEPTH: exact, stereo, none";
+            FOG: light, moderate, dense, ground; DEPTH: exact, stereo, none
+  stream:   [--frames N (300)] [--ring R (20)] [--steps K (10): steps per new frame] [--seeds N]";
 
 fn parse_args() -> Result<Args, String> {
     let mut a = Args {
@@ -60,6 +67,9 @@ fn parse_args() -> Result<Args, String> {
         out: "out/bench".into(),
         seeds: 2,
         cells: None,
+        frames: 300,
+        ring: 20,
+        steps: 10,
     };
     let mut it = std::env::args().skip(1).peekable();
     if let Some(m) = it.next_if(|m| !m.starts_with('-')) {
@@ -76,6 +86,9 @@ fn parse_args() -> Result<Args, String> {
             "--out" => a.out = val()?.into(),
             "--seeds" => a.seeds = val()?.parse().map_err(|e| format!("--seeds: {e}"))?,
             "--cells" => a.cells = Some(val()?),
+            "--frames" => a.frames = val()?.parse().map_err(|e| format!("--frames: {e}"))?,
+            "--ring" => a.ring = val()?.parse().map_err(|e| format!("--ring: {e}"))?,
+            "--steps" => a.steps = val()?.parse().map_err(|e| format!("--steps: {e}"))?,
             "-h" | "--help" => {
                 println!("{USAGE}");
                 std::process::exit(0);
@@ -89,7 +102,7 @@ fn parse_args() -> Result<Args, String> {
     if !(a.seconds > 0.0 && a.every > 0.0) {
         return Err("--seconds and --every must be > 0".into());
     }
-    if !["micro", "fits", "ablation", "scaling", "dehaze", "all"].contains(&a.mode.as_str()) {
+    if !["micro", "fits", "ablation", "scaling", "dehaze", "stream", "all"].contains(&a.mode.as_str()) {
         return Err(format!("unknown mode {}\n{USAGE}", a.mode));
     }
     Ok(a)
@@ -148,6 +161,9 @@ fn main() {
         }
         if m == "dehaze" || m == "all" {
             suite::dehaze(&ctx, &args)?;
+        }
+        if m == "stream" || m == "all" {
+            suite::stream(&ctx, &args)?;
         }
         Ok(())
     });
@@ -285,6 +301,35 @@ mod suite {
         let md = dehaze::markdown(&rows);
         println!("\n{md}");
         write(args, "dehaze.md", &md)
+    }
+
+    pub fn stream(ctx: &Arc<Context>, args: &Args) -> Result<()> {
+        println!("\n# a stream of frames\ndevice: {}\n", ctx.describe());
+        if args.ring < 2 || args.frames <= args.ring {
+            return Err(Error::Config(format!("--frames {} must exceed --ring {} (>= 2)", args.frames, args.ring)));
+        }
+        let mut md = String::new();
+        for seed in 1..=args.seeds {
+            let c = bench::stream::StreamConfig {
+                frames: args.frames,
+                ring: args.ring,
+                steps_per_frame: args.steps,
+                seed,
+                ..Default::default()
+            };
+            let rows = bench::stream::run(ctx, &scatternerf::fit::FitConfig::default(), &c, &mut |r| {
+                let scratch =
+                    r.scratch.map(|(db, s)| format!("; from scratch {db:.2} dB in {s:.1} s")).unwrap_or_default();
+                println!(
+                    "frame {}: add {:.3} s, dehaze {:.2} s, fit {:.2} s; dehazed {:.2} dB, input {:.2} dB{scratch}",
+                    r.frame, r.add_s, r.dehaze_s, r.fit_s, r.dehazed_db, r.input_db
+                );
+            })?;
+            md += &format!("## seed {seed}\n\n{}\n", bench::stream::markdown(&c, &rows));
+        }
+        let md = format!("device: {}\n\n{md}", ctx.describe());
+        println!("\n{md}");
+        write(args, "stream.md", &md)
     }
 
     pub fn scaling(ctx: &Arc<Context>, args: &Args) -> Result<()> {

@@ -46,6 +46,12 @@ pub struct FitConfig {
     /// Steps before the occupancy grid is first filled (the sampler is uniform until then).
     /// Default 100.
     pub occupancy_warmup: u32,
+    /// Sum the grid gradients in 64-bit fixed point instead of float atomics, so that the same
+    /// seed, input and device give the same bits in every run (the MLPs' gradients are summed
+    /// in a fixed order always). Costs 8 bytes of device memory per parameter and an extra
+    /// pass per step; needs `shaderBufferInt64Atomics`. Default off.
+    #[serde(default)]
+    pub deterministic: bool,
 }
 
 impl Default for FitConfig {
@@ -66,6 +72,7 @@ impl Default for FitConfig {
             cleared_sampling: false,
             occupancy_grid: 32,
             occupancy_warmup: 100,
+            deterministic: false,
         }
     }
 }

@@ -444,8 +444,7 @@ pub fn fog_from_geometry(gpu: &mut GpuScene, scene: &Scene, priors: Priors) -> R
 /// their depth the sensor's where measured and the fitted one where the fitted scene is
 /// opaque, with the fitted airlight.
 pub fn measure_on_geometry(gpu: &mut GpuScene, scene: &Scene, mut priors: Priors, max_frames: usize) -> Result<Priors> {
-    let params = gpu.params()?;
-    let fog = fog_estimate(&gpu.layout, &params, gpu.config.color_space);
+    let fog = gpu.fog()?;
     let mut fitted = Scene {
         root: scene.root.clone(),
         frames: Vec::new(),

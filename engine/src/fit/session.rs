@@ -17,7 +17,7 @@ use super::run::{
     choose_medium_from, fog_from_geometry, measure_on_geometry, start_from_priors, train, upload_frames, Control,
     FitOutcome, FogEstimate, Initialisation, Priors, Progress, TrainEnd, GEOMETRY_WARMUP_STEPS,
 };
-use super::{fog_estimate, FitConfig, SavedCamera, SavedScene};
+use super::{FitConfig, SavedCamera, SavedScene};
 use crate::data::camera::{Intrinsics, Pose};
 use crate::data::scene::{Frame, Scene, Split};
 use crate::error::{Error, Result};
@@ -99,6 +99,13 @@ pub struct Session {
     held: Option<(u32, f32)>,
     /// Frames were added since the last preparation.
     dirty: bool,
+    /// Frame slots written since the last preparation of a fitted session.
+    changed: Vec<u32>,
+    /// Whether a full session drops its oldest frame for a new one ([`Session::set_ring`]).
+    ring: bool,
+    /// The slot holding the oldest frame (frames are kept in slot order; 0 until the ring
+    /// first wraps).
+    oldest: usize,
     /// Loaded from a saved scene: cameras only, no pixels to fit.
     loaded: bool,
     changes: Vec<String>,
@@ -153,6 +160,9 @@ impl Session {
             unmeasured: None,
             held: None,
             dirty: true,
+            changed: Vec::new(),
+            ring: false,
+            oldest: 0,
             loaded: false,
             changes: plan.changes,
         })
@@ -171,13 +181,23 @@ impl Session {
         Ok(s)
     }
 
-    /// Adds a frame (checked against the capacity). The next fit prepares again.
+    /// Makes a full session keep its newest frames: when it holds `max_frames`, adding one
+    /// drops the oldest (a ring in the fixed memory of the capacity). Frame indices stay in
+    /// age order: 0 is the oldest frame held, `frame_count() - 1` the newest.
+    pub fn set_ring(&mut self, on: bool) {
+        self.ring = on;
+    }
+
+    /// Adds a frame (checked against the capacity). The next fit prepares again; a fitted
+    /// session uploads just this frame's slot, keeping everything else. A full session takes
+    /// it only as a ring ([`Session::set_ring`]), in place of its oldest frame.
     pub fn add_frame(&mut self, frame: Frame) -> Result<()> {
         if self.loaded {
             return Err(Error::State("a loaded scene holds no frames and takes none".into()));
         }
         let cap = self.gpu.capacity();
-        if self.scene.frames.len() as u32 >= cap.frames {
+        let full = self.scene.frames.len() as u32 >= cap.frames;
+        if full && !self.ring {
             return Err(Error::Config(format!("the scene is full: it was created for max_frames = {}", cap.frames)));
         }
         let (w, h) = (frame.image.width, frame.image.height);
@@ -187,9 +207,48 @@ impl Session {
                 frame.stem, cap.max_size.0, cap.max_size.1
             )));
         }
-        self.scene.frames.push(frame);
+        let slot = if full {
+            let slot = self.oldest;
+            if self.scene.frames.iter().enumerate().all(|(i, f)| i == slot || f.split != Split::Train)
+                && frame.split != Split::Train
+            {
+                return Err(Error::Config(
+                    "dropping the oldest frame for this held-out one would leave no training frame".into(),
+                ));
+            }
+            self.scene.frames[slot] = frame;
+            self.oldest = (slot + 1) % self.scene.frames.len();
+            slot
+        } else {
+            self.scene.frames.push(frame);
+            self.scene.frames.len() - 1
+        };
+        if !self.changed.contains(&(slot as u32)) {
+            self.changed.push(slot as u32);
+        }
         self.dirty = true;
         Ok(())
+    }
+
+    /// Frames held.
+    pub fn frame_count(&self) -> usize {
+        self.scene.frames.len()
+    }
+
+    /// Frame `index` in age order (0: the oldest held).
+    pub fn frame(&self, index: usize) -> Option<&Frame> {
+        self.slot(index).map(|s| &self.scene.frames[s])
+    }
+
+    /// The slot of frame `index` (age order).
+    fn slot(&self, index: usize) -> Option<usize> {
+        let n = self.scene.frames.len();
+        (index < n).then(|| (self.oldest + index) % n)
+    }
+
+    fn frame_slot(&self, index: usize) -> Result<usize> {
+        self.slot(index)
+            .ok_or_else(|| Error::Config(format!("frame {index} out of range ({} frames)", self.scene.frames.len())))
     }
 
     /// Brings the GPU up to date with the frames, if they changed since the last time;
@@ -207,10 +266,13 @@ impl Session {
             return Ok(());
         }
         if self.init.is_some() {
-            upload_frames(&mut self.gpu, &self.scene, true)?;
+            for slot in std::mem::take(&mut self.changed) {
+                self.gpu.set_frame(slot, &self.scene.frames[slot as usize], &self.scene)?;
+            }
             self.dirty = false;
             return Ok(());
         }
+        self.changed.clear();
         if !self.scene.frames.iter().any(|f| f.split == Split::Train) {
             return Err(Error::Data {
                 file: self.scene.root.display().to_string(),
@@ -375,8 +437,7 @@ impl Session {
     /// The fitted fog.
     pub fn fog(&mut self) -> Result<FogEstimate> {
         self.initialisation()?;
-        let params = self.gpu.params()?;
-        Ok(fog_estimate(&self.gpu.layout, &params, self.gpu.config.color_space))
+        self.gpu.fog()
     }
 
     /// Renders every pixel of `target` with the medium scaled by `fog_scale`, handing `sink`
@@ -390,10 +451,9 @@ impl Session {
         }
         let (slot, intr, pose) = match target {
             Target::Frame(i) => {
-                let f = self.scene.frames.get(i).ok_or_else(|| {
-                    Error::Config(format!("frame {i} out of range ({} frames)", self.scene.frames.len()))
-                })?;
-                (i as u32, f.intrinsics, f.pose)
+                let slot = self.frame_slot(i)?;
+                let f = &self.scene.frames[slot];
+                (slot as u32, f.intrinsics, f.pose)
             }
             Target::Camera(intr, pose) => {
                 self.gpu.set_new_camera(intr, pose)?;
@@ -425,9 +485,10 @@ impl Session {
             return Err(Error::State("a loaded scene holds no pixels to dehaze: render its clear scene".into()));
         }
         self.prepare_if_changed()?;
-        let frame = self.scene.frames.get(index).ok_or_else(|| Error::Config(format!("no frame {index}")))?;
+        let slot = self.frame_slot(index)?;
+        let frame = &self.scene.frames[slot];
         let (fusion, method) = crate::render::fused::fusion(&mut self.gpu)?;
-        crate::render::fused::dehaze_into(&mut self.gpu, frame, index, &fusion, &mut |i, c, _| sink(i, c))?;
+        crate::render::fused::dehaze_into(&mut self.gpu, frame, slot, &fusion, &mut |i, c, _| sink(i, c))?;
         Ok(method)
     }
 
@@ -435,15 +496,18 @@ impl Session {
     pub fn render_frame(&mut self, index: usize, fog_scale: f32) -> Result<FrameRender> {
         self.initialisation()?;
         self.prepare_if_changed()?;
-        let frame = self.scene.frames.get(index).ok_or_else(|| Error::Config(format!("no frame {index}")))?;
-        crate::render::render_frame(&mut self.gpu, frame, index, fog_scale)
+        let slot = self.frame_slot(index)?;
+        crate::render::render_frame(&mut self.gpu, &self.scene.frames[slot], slot, fog_scale)
     }
 
     /// The fitted scene, for saving.
     pub fn save(&mut self) -> Result<SavedScene> {
         self.initialisation()?;
         self.prepare_if_changed()?;
-        SavedScene::from_fit(&mut self.gpu, &self.scene)
+        let mut saved = SavedScene::from_fit(&mut self.gpu, &self.scene)?;
+        // Saved in age order, as the frames are indexed (a wrapped ring keeps slot order).
+        saved.header.cameras.rotate_left(self.oldest);
+        Ok(saved)
     }
 
     /// A session rendering a saved scene's cameras followed by `extra` ones; it reports its
@@ -467,12 +531,16 @@ impl Session {
             unmeasured: None,
             held: None,
             dirty: false,
+            changed: Vec::new(),
+            ring: false,
+            oldest: 0,
             loaded: true,
             changes: Vec::new(),
         })
     }
 
-    /// The frames (or, for a loaded scene, its cameras with black images).
+    /// The frames in slot order (or, for a loaded scene, its cameras with black images);
+    /// [`Session::frame`] gives them in age order, which differs once a ring has wrapped.
     pub fn scene(&self) -> &Scene {
         &self.scene
     }

@@ -229,7 +229,12 @@ impl Context {
             unsafe { instance.get_physical_device_properties2(physical, &mut p2) };
         }
 
+        // SAFETY: physical came from this instance.
+        let core = unsafe { instance.get_physical_device_features(physical) };
+        let int64_atomics = core.shader_int64 == vk::TRUE && f12.shader_buffer_int64_atomics == vk::TRUE;
+
         let caps = Capabilities {
+            int64_atomics,
             float32_atomic_add: float_atomics,
             float32_atomic_add_hardware: has_atomic_ext && fatomic.shader_buffer_float32_atomic_add == vk::TRUE,
             subgroup_size: sg.subgroup_size,
@@ -260,9 +265,13 @@ impl Context {
         }
         let mut enable11 = vk::PhysicalDeviceVulkan11Features::default()
             .storage_buffer16_bit_access(f11.storage_buffer16_bit_access == vk::TRUE);
-        let mut enable12 = vk::PhysicalDeviceVulkan12Features::default().shader_float16(f12.shader_float16 == vk::TRUE);
+        let mut enable12 = vk::PhysicalDeviceVulkan12Features::default()
+            .shader_float16(f12.shader_float16 == vk::TRUE)
+            .shader_buffer_int64_atomics(int64_atomics);
+        let enable_core = vk::PhysicalDeviceFeatures::default().shader_int64(int64_atomics);
         let mut dci = vk::DeviceCreateInfo::default()
             .queue_create_infos(&queue_ci)
+            .enabled_features(&enable_core)
             .enabled_extension_names(&dev_exts)
             .push_next(&mut enable11)
             .push_next(&mut enable12);

@@ -21,6 +21,9 @@ use std::sync::atomic::{AtomicU64, Ordering};
 /// Optional features and limits of a device, as the engine uses them.
 #[derive(Debug, Clone)]
 pub struct Capabilities {
+    /// `shaderInt64` and `shaderBufferInt64Atomics`, enabled when present (the deterministic
+    /// mode's fixed-point gradient sums need them).
+    pub int64_atomics: bool,
     /// `shaderBufferFloat32AtomicAdd` is available and enabled.
     pub float32_atomic_add: bool,
     /// The device supports it, whether or not it was disabled by the caller.

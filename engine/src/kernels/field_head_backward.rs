@@ -38,12 +38,22 @@ pub static DECL_ATOMIC_FLOAT: KernelDecl = KernelDecl {
     spec_count: 3,
 };
 
-/// The variant for a device.
-pub fn decl(float_atomics: bool) -> &'static KernelDecl {
-    if float_atomics {
-        &DECL_ATOMIC_FLOAT
-    } else {
-        &DECL
+/// Fixed-point variant (binding 8 is the deterministic mode's accumulator).
+pub static DECL_FIXED: KernelDecl = KernelDecl {
+    name: "field_head_backward_fixed",
+    spirv: super::spv!("field_head_backward_fixed"),
+    bindings: BINDINGS,
+    push_size: 24,
+    spec_count: 3,
+};
+
+/// The variant for a device and mode: fixed point when deterministic, else float atomics
+/// when available, else compare-and-swap.
+pub fn decl(float_atomics: bool, deterministic: bool) -> &'static KernelDecl {
+    match (deterministic, float_atomics) {
+        (true, _) => &DECL_FIXED,
+        (false, true) => &DECL_ATOMIC_FLOAT,
+        (false, false) => &DECL,
     }
 }
 

@@ -30,12 +30,23 @@ pub static DECL_ATOMIC_CAS: KernelDecl = KernelDecl {
     spec_count: 3,
 };
 
-/// The variant for a device: float atomics when available.
-pub fn decl(float_atomics: bool) -> &'static KernelDecl {
-    if float_atomics {
-        &DECL_ATOMIC_FLOAT
-    } else {
-        &DECL_ATOMIC_CAS
+/// Fixed-point variant (64-bit integer atomics into an accumulator that
+/// [`super::fixed_to_float`] adds to the gradients): the deterministic mode.
+pub static DECL_FIXED: KernelDecl = KernelDecl {
+    name: "hash_encode_backward_fixed",
+    spirv: super::spv!("hash_encode_backward_fixed"),
+    bindings: BINDINGS,
+    push_size: 8,
+    spec_count: 3,
+};
+
+/// The variant for a device and mode: fixed point when deterministic, else float atomics
+/// when available.
+pub fn decl(float_atomics: bool, deterministic: bool) -> &'static KernelDecl {
+    match (deterministic, float_atomics) {
+        (true, _) => &DECL_FIXED,
+        (false, true) => &DECL_ATOMIC_FLOAT,
+        (false, false) => &DECL_ATOMIC_CAS,
     }
 }
 

@@ -9,7 +9,9 @@ pub mod field_color_input;
 pub mod field_color_input_backward;
 pub mod field_head;
 pub mod field_head_backward;
+pub mod fixed_to_float;
 pub mod fp32_peak;
+pub mod frame_upload;
 pub mod grad_norm;
 pub mod hash_encode;
 pub mod hash_encode_backward;
@@ -86,6 +88,10 @@ pub fn all() -> Vec<&'static KernelDecl> {
         &field_head_backward::DECL_ATOMIC_FLOAT,
         &render_surface::DECL,
         &dehaze_fused::DECL,
+        &frame_upload::DECL,
+        &fixed_to_float::DECL,
+        &hash_encode_backward::DECL_FIXED,
+        &field_head_backward::DECL_FIXED,
     ]
 }
 

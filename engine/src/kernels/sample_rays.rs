@@ -30,7 +30,7 @@ pub static DECL: KernelDecl = KernelDecl {
         BindingDecl { name: "render_params", kind: BindingKind::Storage, access: Access::Read },
         BindingDecl { name: "occupancy", kind: BindingKind::Storage, access: Access::Read },
     ],
-    push_size: 36,
+    push_size: 32,
     spec_count: 6,
 };
 
@@ -70,8 +70,6 @@ pub struct Push {
     pub rays: u32,
     /// Seed of the pixel choice.
     pub seed: u32,
-    /// Number of training frames.
-    pub n_train: u32,
     /// Nearest sample distance (metric).
     pub near: f32,
     /// Farthest sample distance (metric); the tail goes on from here.
@@ -85,7 +83,7 @@ pub struct Push {
     /// Contraction centre z.
     pub centre_z: f32,
 }
-super::push_size!(Push, 36);
+super::push_size!(Push, 32);
 
 /// Named buffers.
 pub struct Bindings {
@@ -95,7 +93,7 @@ pub struct Bindings {
     pub pixels: BufferSlice,
     /// z-depth per pixel.
     pub depth: BufferSlice,
-    /// Training frame indices.
+    /// Training frames: their count, then their indices.
     pub train_frames: BufferSlice,
     /// Optimiser state (step counter).
     pub optim_state: BufferSlice,

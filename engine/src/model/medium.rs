@@ -89,7 +89,13 @@ pub fn field_initial_grid(estimates: &[(f64, [f64; 3])], norm: &Normalization, g
 /// Reads the fitted fog from the parameters: for the `field` medium, its values at the scene
 /// centre (the cameras' mean position).
 pub fn readout(layout: &FieldLayout, params: &[f32], color_space: ColorSpace) -> FogEstimate {
-    let m = layout.medium_offset as usize;
+    readout_block(layout, &params[layout.medium_offset as usize..], color_space)
+}
+
+/// [`readout`] from the medium block alone (the parameters from `medium_offset` on).
+pub fn readout_block(layout: &FieldLayout, block: &[f32], color_space: ColorSpace) -> FogEstimate {
+    let params = block;
+    let m = 0;
     let medium = layout.config.medium;
     let logits = [0, 1, 2].map(|c| f64::from(params[m + AIRLIGHT + c]));
     let mut airlight = logits.map(sigmoid);
@@ -97,7 +103,7 @@ pub fn readout(layout: &FieldLayout, params: &[f32], color_space: ColorSpace) ->
         MediumKind::None => 0.0,
         MediumKind::Homogeneous => f64::from(params[m + LOG_SIGMA]).exp(),
         MediumKind::Field => {
-            let g = layout.medium_grid_offset as usize;
+            let g = (layout.medium_grid_offset - layout.medium_offset) as usize;
             let n = layout.config.medium_grid as usize;
             let planes = MEDIUM_GRID_PLANES as usize * n * n * n;
             let values: Vec<f64> = params[g..g + planes].iter().map(|&v| f64::from(v)).collect();

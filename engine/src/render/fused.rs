@@ -49,8 +49,7 @@ pub struct FusedFrame {
 /// rendered since the fit), the airlight's from its disagreement with the data's dark-channel
 /// prior, the render's 1 / [`OBSERVATION_TAU`] times the observation's.
 pub fn fusion(gpu: &mut GpuScene) -> Result<(Fusion, &'static str)> {
-    let params = gpu.params()?;
-    let fog = crate::fit::fog_estimate(&gpu.layout, &params, gpu.config.color_space);
+    let fog = gpu.fog()?;
     let (mode, method) = match gpu.layout.config.medium {
         MediumKind::None => (Mode::AsIs, AS_IS_METHOD),
         MediumKind::Field => (Mode::PerPixel, FIELD_MEDIUM_METHOD),

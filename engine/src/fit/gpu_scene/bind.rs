@@ -6,8 +6,9 @@ use crate::error::Result;
 use crate::fit::config::FitConfig;
 use crate::gpu::{Arena, BoundKernel, BufferId, BufferSlice, Context};
 use crate::kernels::{
-    dehaze_fused, field_color_input, field_color_input_backward, field_head, field_head_backward, hash_encode,
-    hash_encode_backward, occupancy_update, reduce_partials, render_loss, render_surface, sample_rays,
+    dehaze_fused, field_color_input, field_color_input_backward, field_head, field_head_backward, fixed_to_float,
+    frame_upload, hash_encode, hash_encode_backward, occupancy_update, reduce_partials, render_loss, render_surface,
+    sample_rays,
 };
 use crate::model::{FieldLayout, MediumKind};
 use crate::network::Mlp;
@@ -42,6 +43,14 @@ impl Kernels {
         let bind = |decl, spec: &[i32], slices: &[BufferSlice], label| -> Result<BoundKernel> {
             BoundKernel::new(ctx, ctx.pipeline(decl, spec)?, slices, label)
         };
+        let det = config.deterministic;
+        if det && !ctx.caps().int64_atomics {
+            return Err(crate::Error::Config(
+                "the deterministic mode needs 64-bit integer atomics (shaderInt64, shaderBufferInt64Atomics), which this device lacks".into(),
+            ));
+        }
+        // Where the grids' atomic gradient adds go: the gradients, or the fixed-point sums.
+        let atomic_grads = if det { sl(ids.grads_fixed) } else { sl(ids.grads) };
         let ray_bindings = sample_rays::Bindings {
             cameras: sl(ids.cameras),
             pixels: sl(ids.pixels),
@@ -75,10 +84,10 @@ impl Kernels {
             d_grads,
             partials: sl(ids.head_partials),
             pos: sl(ids.positions),
-            grads: sl(ids.grads),
+            grads: atomic_grads,
         }
         .slices();
-        let (head, head_backward) = medium_kernels(ctx, s, medium, &head_bindings, &head_backward_bindings)?;
+        let (head, head_backward) = medium_kernels(ctx, s, medium, det, &head_bindings, &head_backward_bindings)?;
         let occ_res = config.occupancy_res();
         let occ_bindings = occupancy_update::Bindings {
             positions: sl(ids.positions),
@@ -132,13 +141,13 @@ impl Kernels {
                 "hash_encode",
             )?,
             encode_backward: bind(
-                hash_encode_backward::decl(ctx.caps().float32_atomic_add),
+                hash_encode_backward::decl(ctx.caps().float32_atomic_add, det),
                 &hash_encode_backward::spec(layout),
                 &hash_encode_backward::Bindings {
                     pos: sl(ids.positions),
                     levels: sl(ids.levels),
                     d_enc: density.buffers().d_input,
-                    grads: sl(ids.grads),
+                    grads: atomic_grads,
                 }
                 .slices(),
                 "hash_encode_backward",
@@ -205,6 +214,29 @@ impl Kernels {
                 .slices(),
                 "dehaze_fused",
             )?,
+            upload: bind(
+                &frame_upload::DECL,
+                &[frame_upload::WG as i32],
+                &frame_upload::Bindings {
+                    source: sl(ids.staging),
+                    cameras: sl(ids.cameras),
+                    pixels: sl(ids.pixels),
+                    depth: sl(ids.depth),
+                    train_frames: sl(ids.train_frames),
+                }
+                .slices(),
+                "frame_upload",
+            )?,
+            fixed_to_float: if det {
+                Some(bind(
+                    &fixed_to_float::DECL,
+                    &[fixed_to_float::WG as i32],
+                    &fixed_to_float::Bindings { acc: sl(ids.grads_fixed), grads: sl(ids.grads) }.slices(),
+                    "fixed_to_float",
+                )?)
+            } else {
+                None
+            },
         };
         Ok(kernels)
     }
@@ -216,6 +248,7 @@ pub(super) fn medium_kernels(
     ctx: &Arc<Context>,
     samples: u32,
     medium: MediumKind,
+    deterministic: bool,
     head: &[BufferSlice],
     head_backward: &[BufferSlice],
 ) -> Result<(BoundKernel, BoundKernel)> {
@@ -229,7 +262,7 @@ pub(super) fn medium_kernels(
         BoundKernel::new(
             ctx,
             ctx.pipeline(
-                field_head_backward::decl(ctx.caps().float32_atomic_add),
+                field_head_backward::decl(ctx.caps().float32_atomic_add, deterministic),
                 &field_head_backward::spec(samples, medium),
             )?,
             head_backward,

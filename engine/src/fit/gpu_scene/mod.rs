@@ -19,7 +19,7 @@ use crate::data::scene::{Scene, Split};
 use crate::error::{Error, Result};
 use crate::gpu::{Arena, BoundKernel, BufferId, Context, Program};
 use crate::kernels::mlp_weight_grad::GradReduce;
-use crate::kernels::{hash_encode, sample_rays};
+use crate::kernels::{frame_upload, hash_encode, sample_rays, PushConstants};
 use crate::model::FieldLayout;
 use crate::network::{Adam, AdamBuffers, Mlp, MlpIds};
 use std::sync::Arc;
@@ -42,6 +42,7 @@ struct Ids {
     levels: BufferId,
     params: BufferId,
     grads: BufferId,
+    grads_fixed: BufferId,
     adam_m: BufferId,
     adam_v: BufferId,
     norm_partials: BufferId,
@@ -59,6 +60,13 @@ struct Ids {
 
 /// Everything of one scene on the GPU. Field order is drop order: programs and kernels first.
 pub struct GpuScene {
+    /// Moves a chunk of a frame from the staging buffer into the frame buffers (recorded at
+    /// creation: adding a frame creates nothing).
+    upload_program: Program,
+    upload_push: frame_upload::Push,
+    /// Copies the medium block of the parameters to the staging buffer (recorded at creation:
+    /// reading the fog creates nothing).
+    medium_program: Program,
     /// Training programs: `steps_per_submit` steps, and one step (for a budget's remainder).
     train: Option<(Program, Program)>,
     /// The render program, recorded on the first render after a change of frames, parameters
@@ -82,7 +90,6 @@ pub struct GpuScene {
     pub norm: Normalization,
     /// Frame sizes and first pixel, in scene order.
     pub frames: Vec<(u32, u32, u32)>,
-    n_train: u32,
     prior: [f64; 3],
     capacity: Capacity,
     /// The camera in the new-camera slot, once set: its size and words (copied into the slot
@@ -112,6 +119,9 @@ struct Kernels {
     /// The fusion's inputs kept from every render, and the fusion.
     surface: BoundKernel,
     dehaze: BoundKernel,
+    upload: BoundKernel,
+    /// The deterministic mode's conversion of the fixed-point gradient sums.
+    fixed_to_float: Option<BoundKernel>,
 }
 
 impl GpuScene {
@@ -156,7 +166,25 @@ impl GpuScene {
         let adam = Adam::new(ctx, config.adam, layout.param_floats, &adam_buffers(&arena, &ids))?;
         let kernels = Kernels::bind(ctx, &arena, &ids, &layout, config, &density, &color)?;
         let param_capacity = layout.param_floats;
+        let staging_words = (arena.slice(ids.staging).range / F32) as usize;
+        let train_capacity = cap.frames + 1;
+        let fixed = frame_upload::HEADER + sample_rays::CAM + train_capacity as usize;
+        let max_pixels = cap.max_size.0 as usize * cap.max_size.1 as usize;
+        let chunk = (staging_words.saturating_sub(fixed) / 2).min(max_pixels).max(1) as u32;
+        let upload_push = frame_upload::Push { train_capacity, chunk };
+        let groups =
+            crate::kernels::groups_for(chunk.max(train_capacity).max(sample_rays::CAM as u32), frame_upload::WG);
+        let upload_program =
+            Program::record(ctx, 1, false, |rec| rec.dispatch(&kernels.upload, upload_push.bytes(), [groups, 1, 1]))?;
+        let block = u64::from(param_capacity - layout.medium_offset) * F32;
+        let (params_slice, staging) = (arena.slice(ids.params), arena.slice(ids.staging));
+        let medium_program = Program::record(ctx, 1, false, |rec| {
+            rec.copy(params_slice.sub(u64::from(layout.medium_offset) * F32, block), staging.sub(0, block), "medium")
+        })?;
         let mut gs = GpuScene {
+            upload_program,
+            medium_program,
+            upload_push,
             train: None,
             render: None,
             dehaze: None,
@@ -171,7 +199,6 @@ impl GpuScene {
             config: *config,
             norm: Normalization { centre: [0.0; 3], radius: 1.0, near: 0.01, far: 20.0 },
             frames: Vec::new(),
-            n_train: 0,
             prior: [0.0; 3],
             capacity: cap,
             new_camera: None,
@@ -210,63 +237,120 @@ impl GpuScene {
 
     fn upload_frames(&mut self, scene: &Scene, norm: Normalization) -> Result<()> {
         let cap = self.capacity;
-        let bad = |m: String| Err(Error::Config(m));
         if scene.frames.len() as u64 > u64::from(cap.frames) || scene.pixel_count() > cap.pixels {
-            return bad(format!(
+            return Err(Error::Config(format!(
                 "{} frames of {} pixels do not fit a scene made for {} frames of {} pixels",
                 scene.frames.len(),
                 scene.pixel_count(),
                 cap.frames,
                 cap.pixels
-            ));
+            )));
         }
-        if let Some(f) = scene.frames.iter().find(|f| f.image.width > cap.max_size.0 || f.image.height > cap.max_size.1)
-        {
-            return bad(format!(
-                "frame {} is {}x{}, larger than the scene's maximum {}x{}",
-                f.stem, f.image.width, f.image.height, cap.max_size.0, cap.max_size.1
-            ));
-        }
-        // Frames: cameras, RGBA8 pixels (as loaded: sRGB-encoded), z-depth (0 = none).
-        let mut cams = Vec::new();
-        let mut pixels: Vec<u8> = Vec::new();
-        let mut depth: Vec<f32> = Vec::new();
-        let mut frames = Vec::new();
-        let mut train = Vec::new();
+        let train = train_list(scene)?;
+        self.frames.clear();
+        let mut packed = 0u64;
         for (i, f) in scene.frames.iter().enumerate() {
-            let first = (pixels.len() / 4) as u32;
-            cams.extend_from_slice(&sample_rays::camera_words(&f.intrinsics, &f.pose, first));
-            for px in f.image.data.chunks_exact(3) {
-                pixels.extend(px.iter().map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8));
-                pixels.push(255);
-            }
-            match &f.depth {
-                Some(d) => depth.extend(d.iter().map(|&z| if z.is_finite() && z > 0.0 { z } else { 0.0 })),
-                None => depth.extend(std::iter::repeat_n(0.0, f.image.pixels())),
-            }
-            frames.push((f.image.width, f.image.height, first));
-            if f.split == Split::Train {
-                train.push(i as u32);
-            }
+            let first = self.slot_first(i as u32, packed);
+            self.write_frame(i as u32, f, first)?;
+            packed = first + f.image.pixels() as u64;
         }
-        if train.is_empty() {
-            return Err(Error::Data {
-                file: scene.root.display().to_string(),
-                field: "split".into(),
-                msg: "no training frames".into(),
-            });
+        self.write_train(&train)?;
+        if norm != self.norm {
+            // The programs carry the normalisation in their push constants.
+            self.train = None;
+            self.render = None;
         }
-        self.upload(self.ids.cameras, &cams.iter().flat_map(|v| v.to_le_bytes()).collect::<Vec<u8>>())?;
-        self.upload(self.ids.pixels, &pixels)?;
-        self.upload(self.ids.depth, &depth.iter().flat_map(|v| v.to_le_bytes()).collect::<Vec<u8>>())?;
-        self.upload(self.ids.train_frames, &train.iter().flat_map(|v| v.to_le_bytes()).collect::<Vec<u8>>())?;
         self.norm = norm;
-        self.frames = frames;
-        self.n_train = train.len() as u32;
-        self.train = None;
-        self.render = None;
         self.rendered.clear();
         Ok(())
+    }
+
+    /// Puts `frame` into slot `slot` of a scene made for frames of up to a size (a new slot
+    /// after the last, or one a ring overwrites) and uploads `scene`'s training list, keeping
+    /// the normalisation, the parameters, the optimiser and the recorded programs: one run of
+    /// the upload program per chunk, nothing created. Only that slot's renders are stale.
+    pub fn set_frame(&mut self, slot: u32, frame: &crate::data::scene::Frame, scene: &Scene) -> Result<()> {
+        let cap = self.capacity;
+        let max_pixels = u64::from(cap.max_size.0) * u64::from(cap.max_size.1);
+        if cap.pixels < u64::from(cap.frames) * max_pixels {
+            return Err(Error::State("this scene was sized for its frames exactly: it takes no frame later".into()));
+        }
+        if slot as usize > self.frames.len() || slot >= cap.frames {
+            return Err(Error::Config(format!("no frame slot {slot} ({} frames)", self.frames.len())));
+        }
+        let train = train_list(scene)?;
+        self.write_frame(slot, frame, self.slot_first(slot, 0))?;
+        self.write_train(&train)?;
+        self.rendered.frame_changed(slot);
+        Ok(())
+    }
+
+    /// First pixel of slot `slot`: slots of the largest frame's size where the capacity holds
+    /// one per frame (any frame fits any slot, as a ring needs), else `packed` (right after the
+    /// frames before it, in a scene sized exactly for its frames).
+    fn slot_first(&self, slot: u32, packed: u64) -> u64 {
+        let cap = self.capacity;
+        let max_pixels = u64::from(cap.max_size.0) * u64::from(cap.max_size.1);
+        if cap.pixels >= u64::from(cap.frames) * max_pixels {
+            u64::from(slot) * max_pixels
+        } else {
+            packed
+        }
+    }
+
+    /// Uploads one frame's camera words, RGBA8 pixels (as loaded: sRGB-encoded) and z-depth
+    /// (0 = none) into slot `slot` from pixel `first` on, chunk by chunk through the upload
+    /// program.
+    fn write_frame(&mut self, slot: u32, f: &crate::data::scene::Frame, first: u64) -> Result<()> {
+        let (mw, mh) = self.capacity.max_size;
+        if f.image.width > mw || f.image.height > mh {
+            return Err(Error::Config(format!(
+                "frame {} is {}x{}, larger than the scene's maximum {mw}x{mh}",
+                f.stem, f.image.width, f.image.height
+            )));
+        }
+        let n = f.image.pixels();
+        let camera = sample_rays::camera_words(&f.intrinsics, &f.pose, first as u32);
+        let chunk = self.upload_push.chunk as usize;
+        let pw = self.upload_push.pixel_words();
+        let mut start = 0usize;
+        loop {
+            let count = (n - start).min(chunk);
+            let m = self.arena.mapped_mut(self.ids.staging)?;
+            let header = [slot, (first as usize + start) as u32, count as u32, 0];
+            put_words(m, 0, header.iter().copied());
+            put_words(m, frame_upload::HEADER, camera.iter().map(|v| v.to_bits()));
+            let px = f.image.data[3 * start..3 * (start + count)].chunks_exact(3).map(|c| {
+                let b = |v: f32| (v.clamp(0.0, 1.0) * 255.0).round() as u32;
+                b(c[0]) | (b(c[1]) << 8) | (b(c[2]) << 16) | (255 << 24)
+            });
+            put_words(m, pw, px);
+            let z = |z: f32| if z.is_finite() && z > 0.0 { z } else { 0.0 };
+            match &f.depth {
+                Some(d) => put_words(m, pw + chunk, d[start..start + count].iter().map(|&v| z(v).to_bits())),
+                None => put_words(m, pw + chunk, std::iter::repeat_n(0, count)),
+            }
+            self.upload_program.run()?;
+            start += count;
+            if start >= n {
+                break;
+            }
+        }
+        let entry = (f.image.width, f.image.height, first as u32);
+        match self.frames.get_mut(slot as usize) {
+            Some(e) => *e = entry,
+            None => self.frames.push(entry),
+        }
+        Ok(())
+    }
+
+    /// Uploads the training list (its count, then the frames' indices).
+    fn write_train(&mut self, train: &[u32]) -> Result<()> {
+        let m = self.arena.mapped_mut(self.ids.staging)?;
+        put_words(m, 0, [frame_upload::NO_SLOT, 0, 0, train.len() as u32 + 1].into_iter());
+        let list = std::iter::once(train.len() as u32).chain(train.iter().copied());
+        put_words(m, frame_upload::HEADER + sample_rays::CAM, list);
+        self.upload_program.run()
     }
 
     /// Uploads parameters (for the current layout), sets the airlight prior and clears the
@@ -298,7 +382,9 @@ impl GpuScene {
         let ctx = self.ctx.clone();
         let s = self.config.samples_per_ray;
         let (head, head_backward) = (self.kernels.head.slices.clone(), self.kernels.head_backward.slices.clone());
-        (self.kernels.head, self.kernels.head_backward) = bind::medium_kernels(&ctx, s, medium, &head, &head_backward)?;
+        let det = self.config.deterministic;
+        (self.kernels.head, self.kernels.head_backward) =
+            bind::medium_kernels(&ctx, s, medium, det, &head, &head_backward)?;
         self.adam = Adam::new(&ctx, self.config.adam, layout.param_floats, &adam_buffers(&self.arena, &self.ids))?;
         self.config.field = field;
         self.layout = layout;
@@ -310,7 +396,8 @@ impl GpuScene {
 
     /// Zeroes gradients, moments and the optimiser state.
     pub fn clear_optimizer(&mut self) -> Result<()> {
-        let slices: Vec<_> = [self.ids.grads, self.ids.adam_m, self.ids.adam_v, self.ids.state, self.ids.occupancy]
+        let ids = &self.ids;
+        let slices: Vec<_> = [ids.grads, ids.grads_fixed, ids.adam_m, ids.adam_v, ids.state, ids.occupancy]
             .iter()
             .map(|&i| self.arena.slice(i))
             .collect();
@@ -335,6 +422,17 @@ impl GpuScene {
         self.prior
     }
 
+    /// The fitted fog, read from the medium block of the parameters by a program recorded at
+    /// creation (nothing is created or allocated on the device).
+    pub fn fog(&mut self) -> Result<crate::model::medium::FogEstimate> {
+        self.medium_program.run()?;
+        let n = (self.layout.param_floats - self.layout.medium_offset) as usize;
+        let m = self.arena.mapped(self.ids.staging)?;
+        let block: Vec<f32> =
+            m[..4 * n].chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect();
+        Ok(crate::model::medium::readout_block(&self.layout, &block, self.config.color_space))
+    }
+
     /// Downloads the parameters.
     pub fn params(&mut self) -> Result<Vec<f32>> {
         let src = self.arena.slice(self.ids.params);
@@ -357,5 +455,27 @@ fn adam_buffers(arena: &Arena, ids: &Ids) -> AdamBuffers {
         adam_v: sl(ids.adam_v),
         norm_partials: sl(ids.norm_partials),
         state: sl(ids.state),
+    }
+}
+
+/// The training frames of `scene`, by index (at least one).
+fn train_list(scene: &Scene) -> Result<Vec<u32>> {
+    let train: Vec<u32> =
+        scene.frames.iter().enumerate().filter(|(_, f)| f.split == Split::Train).map(|(i, _)| i as u32).collect();
+    if train.is_empty() {
+        return Err(Error::Data {
+            file: scene.root.display().to_string(),
+            field: "split".into(),
+            msg: "no training frames".into(),
+        });
+    }
+    Ok(train)
+}
+
+/// Writes little-endian words into mapped memory from word `at` on.
+fn put_words(m: &mut [u8], at: usize, words: impl Iterator<Item = u32>) {
+    for (k, w) in words.enumerate() {
+        let b = 4 * (at + k);
+        m[b..b + 4].copy_from_slice(&w.to_le_bytes());
     }
 }

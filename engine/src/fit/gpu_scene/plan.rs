@@ -9,7 +9,9 @@ use crate::fit::config::FitConfig;
 use crate::gpu::{BufferKind, MemoryPlan};
 use crate::kernels::mlp_weight_grad::GradReduce;
 use crate::kernels::render_loss::{RAY_GRAD, RAY_IN, RAY_OUT, SAMPLE_GRAD, SAMPLE_IN};
-use crate::kernels::{self, dehaze_fused, field_head_backward, optim_schedule, render_surface, sample_rays};
+use crate::kernels::{
+    self, dehaze_fused, field_head_backward, fixed_to_float, optim_schedule, render_surface, sample_rays,
+};
 use crate::model::FieldLayout;
 use crate::network::{AdamBuffers, Mlp};
 
@@ -110,7 +112,7 @@ impl GpuScene {
             cameras: add("data.cameras", (frames + 1) * sample_rays::CAM as u64 * F32, Storage)?,
             pixels: add("data.pixels", pixels * 4, Storage)?,
             depth: add("data.depth", pixels * F32, Storage)?,
-            train_frames: add("data.train_frames", frames * 4, Storage)?,
+            train_frames: add("data.train_frames", (frames + 1) * 4, Storage)?,
             samples: add("batch.samples", n * SAMPLE_IN as u64 * F32, Storage)?,
             rays: add("batch.rays", r * RAY_IN as u64 * F32, Storage)?,
             positions: add("batch.positions", n * 3 * F32, Storage)?,
@@ -127,6 +129,16 @@ impl GpuScene {
             levels: add("field.grid_levels", layout.levels.len() as u64 * 16, Storage)?,
             params: add("field.params", p, StorageUniform)?,
             grads: add("field.grads", p, Storage)?,
+            // The deterministic mode's fixed-point sums and poison flag (else never bound).
+            grads_fixed: add(
+                "field.grads_fixed",
+                if config.deterministic {
+                    (u64::from(layout.param_floats) + 1) * fixed_to_float::ELEMENT_BYTES
+                } else {
+                    8
+                },
+                Storage,
+            )?,
             adam_m: add("field.adam_m", p, Storage)?,
             adam_v: add("field.adam_v", p, Storage)?,
             norm_partials: add("optim.norm_partials", AdamBuffers::NORM_PARTIALS_BYTES, Storage)?,

@@ -35,6 +35,16 @@ impl Rendered {
         Rendered { residual: vec![None; frames as usize], target: None }
     }
 
+    /// Frame `slot` holds another frame: its renders are stale.
+    pub(super) fn frame_changed(&mut self, slot: u32) {
+        if let Some(r) = self.residual.get_mut(slot as usize) {
+            *r = None;
+        }
+        if self.target == Some(slot) {
+            self.target = None;
+        }
+    }
+
     pub(super) fn clear(&mut self) {
         self.residual.iter_mut().for_each(|r| *r = None);
         self.target = None;

@@ -8,7 +8,7 @@ use crate::error::{Error, Result};
 use crate::gpu::{BoundKernel, Program, Recorder};
 use crate::kernels::render_loss::{RayOut, RAY_OUT};
 use crate::kernels::{
-    self, field_color_input, field_color_input_backward, field_head, field_head_backward, hash_encode,
+    self, field_color_input, field_color_input_backward, field_head, field_head_backward, fixed_to_float, hash_encode,
     hash_encode_backward, occupancy_update, optim_schedule, reduce_partials, render_loss, sample_rays, PushConstants,
 };
 
@@ -18,7 +18,6 @@ impl GpuScene {
         sample_rays::Push {
             rays: self.config.rays_per_step,
             seed,
-            n_train: self.n_train,
             near: n.near as f32,
             far: n.far as f32,
             radius: n.radius as f32,
@@ -109,6 +108,20 @@ impl GpuScene {
             hash_encode_backward::Push { points: n, in_stride: self.layout.density.shape.in_padded() }.bytes(),
             g(hash_encode_backward::WG),
         )?;
+        if let Some(convert) = &self.kernels.fixed_to_float {
+            let count = self.layout.param_floats;
+            rec.dispatch(
+                convert,
+                fixed_to_float::Push { count }.bytes(),
+                [kernels::groups_for(count, fixed_to_float::WG), 1, 1],
+            )?;
+            let flag = self.arena.slice(self.ids.grads_fixed);
+            rec.fill(
+                flag.sub(flag.range - fixed_to_float::ELEMENT_BYTES, fixed_to_float::ELEMENT_BYTES),
+                0,
+                "poison_flag",
+            )?;
+        }
         self.adam.record_step(rec)
     }
 }
