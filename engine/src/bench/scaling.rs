@@ -1,6 +1,7 @@
 //! How cost grows: milliseconds per training step and device memory as the frame count, the
 //! resolution and the fog density grow. The sampler places a fixed number of samples per ray,
-//! so the fog density must not change the cost: the table shows it.
+//! so the fog density must not change the cost: the table shows it. The deterministic mode's
+//! cost (fixed-point grid gradients) is one more row.
 
 use crate::data::synthetic::{generate, FogModel, SyntheticConfig};
 use crate::error::Result;
@@ -43,7 +44,7 @@ pub struct KernelRow {
 /// Times `steps` training steps (after one warm-up submit) for each variant; with the
 /// per-kernel GPU time of the last submit of the first 12-frame variant.
 pub fn run(ctx: &Arc<Context>, base: &FitConfig, steps: u32) -> Result<(Vec<Row>, Vec<KernelRow>)> {
-    let variants: [(&str, u32, (u32, u32), f64); 7] = [
+    let variants: [(&str, u32, (u32, u32), f64); 8] = [
         ("frames", 6, (128, 80), 0.04),
         ("frames", 12, (128, 80), 0.04),
         ("frames", 24, (128, 80), 0.04),
@@ -51,6 +52,7 @@ pub fn run(ctx: &Arc<Context>, base: &FitConfig, steps: u32) -> Result<(Vec<Row>
         ("resolution", 12, (256, 160), 0.04),
         ("fog density", 12, (128, 80), 0.0),
         ("fog density", 12, (128, 80), 0.25),
+        ("deterministic", 12, (128, 80), 0.04),
     ];
     let mut rows = Vec::new();
     let mut kernels = Vec::new();
@@ -58,7 +60,8 @@ pub fn run(ctx: &Arc<Context>, base: &FitConfig, steps: u32) -> Result<(Vec<Row>
         let fog = if sigma > 0.0 { FogModel::Homogeneous { sigma_p: sigma } } else { FogModel::None };
         let scene = generate(&SyntheticConfig { width: w, height: h, frames, fog, ..Default::default() });
         let fixed = Medium::Fixed(base.field.medium);
-        let mut session = Session::from_scene(ctx, scene, base, fixed, BudgetPolicy::Exact)?;
+        let config = FitConfig { deterministic: variant == "deterministic", ..*base };
+        let mut session = Session::from_scene(ctx, scene, &config, fixed, BudgetPolicy::Exact)?;
         let warm = base.steps_per_submit;
         session.fit(Some(warm), 0.0, &mut |_| Control::Continue)?;
         let end = session.fit(Some(steps), 0.0, &mut |_| Control::Continue)?;

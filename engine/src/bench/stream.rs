@@ -49,7 +49,7 @@ impl Default for StreamConfig {
             sigma_p: 0.04,
             first_steps: 200,
             steps_per_frame: 10,
-            checkpoint_every: 50,
+            checkpoint_every: 30,
             seed: 1,
         }
     }
