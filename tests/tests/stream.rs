@@ -94,7 +94,6 @@ fn a_ring_streams_frames_in_fixed_memory_and_dehazes_each_as_it_arrives() {
     assert!(warm < 2.0 * settled && warm < 0.2 * cold, "first losses {firsts:?} vs {settled} before, {cold} cold");
     assert_eq!(gpu::objects_created(), objects, "streaming frames created Vulkan objects");
     assert_eq!(gpu::buffers_allocated(), buffers, "streaming frames allocated device buffers");
-    // A ring holds only its newest frames: their training list, not the dropped ones.
     assert!(s.frame(RING).is_none());
     drop(s);
     testing::assert_no_validation_messages(&ctx);

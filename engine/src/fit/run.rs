@@ -309,29 +309,31 @@ impl Priors {
     }
 }
 
-/// Uploads `scene`'s frames to `gpu` (non-finite colours are an error naming the frame and
-/// pixel; non-finite depth values are holes, masked by set_frames); `keep_normalization` for
-/// frames joining a fitted scene.
-pub fn upload_frames(gpu: &mut GpuScene, scene: &Scene, keep_normalization: bool) -> Result<()> {
-    if let Some(f) = scene.frames.iter().find(|f| !f.image.is_finite()) {
-        let i = f.image.data.iter().position(|v| !v.is_finite()).unwrap_or(0) / 3;
-        return Err(crate::Error::Data {
-            file: f.stem.clone(),
-            field: "image".into(),
-            msg: format!("pixel ({}, {}) is not finite", i as u32 % f.image.width, i as u32 / f.image.width),
-        });
+/// Refuses a frame with a non-finite colour, naming the frame and the pixel (non-finite depth
+/// values are holes, masked on upload).
+pub fn check_frame(f: &crate::data::scene::Frame) -> Result<()> {
+    if f.image.is_finite() {
+        return Ok(());
     }
-    if keep_normalization {
-        gpu.set_frames_keeping_normalization(scene)
-    } else {
-        gpu.set_frames(scene)
-    }
+    let i = f.image.data.iter().position(|v| !v.is_finite()).unwrap_or(0) / 3;
+    Err(crate::Error::Data {
+        file: f.stem.clone(),
+        field: "image".into(),
+        msg: format!("pixel ({}, {}) is not finite", i as u32 % f.image.width, i as u32 / f.image.width),
+    })
+}
+
+/// Uploads `scene`'s frames to `gpu` (each checked by [`check_frame`]) and sets the sampler's
+/// normalisation from them.
+pub fn upload_frames(gpu: &mut GpuScene, scene: &Scene) -> Result<()> {
+    scene.frames.iter().try_for_each(check_frame)?;
+    gpu.set_frames(scene)
 }
 
 /// Uploads `scene`'s frames to `gpu` and starts its parameters from the data (METHOD.md 2b).
 /// Clears the optimiser. Allocates no device memory.
 pub fn initialise(gpu: &mut GpuScene, scene: &Scene) -> Result<Initialisation> {
-    upload_frames(gpu, scene, false)?;
+    upload_frames(gpu, scene)?;
     let priors = Priors::of(scene, gpu.config.color_space);
     start_from_priors(gpu, &priors)
 }

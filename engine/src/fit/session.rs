@@ -14,8 +14,8 @@
 
 use super::gpu_scene::{Capacity, GpuScene};
 use super::run::{
-    choose_medium_from, fog_from_geometry, measure_on_geometry, start_from_priors, train, upload_frames, Control,
-    FitOutcome, FogEstimate, Initialisation, Priors, Progress, TrainEnd, GEOMETRY_WARMUP_STEPS,
+    check_frame, choose_medium_from, fog_from_geometry, measure_on_geometry, start_from_priors, train, upload_frames,
+    Control, FitOutcome, FogEstimate, Initialisation, Priors, Progress, TrainEnd, GEOMETRY_WARMUP_STEPS,
 };
 use super::{FitConfig, SavedCamera, SavedScene};
 use crate::data::camera::{Intrinsics, Pose};
@@ -195,6 +195,7 @@ impl Session {
         if self.loaded {
             return Err(Error::State("a loaded scene holds no frames and takes none".into()));
         }
+        check_frame(&frame)?;
         let cap = self.gpu.capacity();
         let full = self.scene.frames.len() as u32 >= cap.frames;
         if full && !self.ring {
@@ -208,6 +209,11 @@ impl Session {
             )));
         }
         let slot = if full {
+            if !self.gpu.slots_take_any_frame() {
+                return Err(Error::State(
+                    "a ring needs frame slots of the largest frame's size (Session::create); this session was sized for frames of several sizes exactly".into(),
+                ));
+            }
             let slot = self.oldest;
             if self.scene.frames.iter().enumerate().all(|(i, f)| i == slot || f.split != Split::Train)
                 && frame.split != Split::Train
@@ -280,7 +286,7 @@ impl Session {
                 msg: "no training frame: add frames that are not held out first".into(),
             });
         }
-        upload_frames(&mut self.gpu, &self.scene, false)?;
+        upload_frames(&mut self.gpu, &self.scene)?;
         let mut priors = Priors::of(&self.scene, self.gpu.config.color_space);
         // Cameras only: the fog is measured on the geometry a short warm-up fit finds.
         let warmed = self.medium == Medium::Auto && self.scene.frames.iter().all(|f| f.depth.is_none());

@@ -32,19 +32,10 @@ pub(super) fn record_upload(
 
 impl GpuScene {
     /// Uploads the frames of `scene` (cameras, pixels, depth, the training list) and sets the
-    /// sampler's normalisation from them. Recorded programs are dropped (they carry the
-    /// normalisation) and recorded again on next use.
+    /// sampler's normalisation from them. Recorded programs are dropped when that changes the
+    /// normalisation (they carry it) and recorded again on next use.
     pub fn set_frames(&mut self, scene: &Scene) -> Result<()> {
-        self.upload_frames(scene, Normalization::of(scene))
-    }
-
-    /// Uploads the frames of `scene` keeping the normalisation a fit started with (frames that
-    /// join a fitted scene must not move its coordinates). Parameters and optimiser stay.
-    pub fn set_frames_keeping_normalization(&mut self, scene: &Scene) -> Result<()> {
-        self.upload_frames(scene, self.norm)
-    }
-
-    fn upload_frames(&mut self, scene: &Scene, norm: Normalization) -> Result<()> {
+        let norm = Normalization::of(scene);
         let cap = self.capacity;
         if scene.frames.len() as u64 > u64::from(cap.frames) || scene.pixel_count() > cap.pixels {
             return Err(Error::Config(format!(
@@ -80,8 +71,7 @@ impl GpuScene {
     /// the upload program per chunk, nothing created. Only that slot's renders are stale.
     pub fn set_frame(&mut self, slot: u32, frame: &Frame, scene: &Scene) -> Result<()> {
         let cap = self.capacity;
-        let max_pixels = u64::from(cap.max_size.0) * u64::from(cap.max_size.1);
-        if cap.pixels < u64::from(cap.frames) * max_pixels {
+        if !self.slots_take_any_frame() {
             return Err(Error::State("this scene was sized for its frames exactly: it takes no frame later".into()));
         }
         if slot as usize > self.frames.len() || slot >= cap.frames {
@@ -94,14 +84,20 @@ impl GpuScene {
         Ok(())
     }
 
+    /// Whether every frame slot holds a frame of the largest size (a scene made for frames of up
+    /// to a size, as the C ABI's are): then any frame can replace any other.
+    pub fn slots_take_any_frame(&self) -> bool {
+        let cap = self.capacity;
+        cap.pixels >= u64::from(cap.frames) * u64::from(cap.max_size.0) * u64::from(cap.max_size.1)
+    }
+
     /// First pixel of slot `slot`: slots of the largest frame's size where the capacity holds
     /// one per frame (any frame fits any slot, as a ring needs), else `packed` (right after the
     /// frames before it, in a scene sized exactly for its frames).
     fn slot_first(&self, slot: u32, packed: u64) -> u64 {
-        let cap = self.capacity;
-        let max_pixels = u64::from(cap.max_size.0) * u64::from(cap.max_size.1);
-        if cap.pixels >= u64::from(cap.frames) * max_pixels {
-            u64::from(slot) * max_pixels
+        let (w, h) = self.capacity.max_size;
+        if self.slots_take_any_frame() {
+            u64::from(slot) * u64::from(w) * u64::from(h)
         } else {
             packed
         }
