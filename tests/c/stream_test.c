@@ -15,52 +15,7 @@
 #include <stdlib.h>
 #include <string.h>
 
-#include "scene_file.h"
-
-static int failures = 0;
-
-#define CHECK(cond, ...)                                                   \
-    do {                                                                   \
-        if (!(cond)) {                                                     \
-            fprintf(stderr, "FAIL %s:%d: %s: ", __FILE__, __LINE__, #cond); \
-            fprintf(stderr, __VA_ARGS__);                                  \
-            fprintf(stderr, " (last error: %s)\n", snf_last_error());      \
-            ++failures;                                                    \
-        }                                                                  \
-    } while (0)
-
-#define REQUIRE_OK(call)                                                                  \
-    do {                                                                                  \
-        snf_status got_ = (call);                                                         \
-        if (got_ != SNF_OK) {                                                             \
-            fprintf(stderr, "FATAL %s:%d: %s: %s: %s\n", __FILE__, __LINE__, #call,       \
-                    snf_status_name(got_), snf_last_error());                             \
-            exit(2);                                                                      \
-        }                                                                                 \
-    } while (0)
-
-static snf_frame frame_of(const test_scene *s, uint32_t i) {
-    snf_frame f;
-    memset(&f, 0, sizeof f);
-    f.struct_size = sizeof f;
-    f.camera.struct_size = sizeof f.camera;
-    f.camera.width = s->width;
-    f.camera.height = s->height;
-    f.camera.fx = s->frame[i].fx;
-    f.camera.fy = s->frame[i].fy;
-    f.camera.cx = s->frame[i].cx;
-    f.camera.cy = s->frame[i].cy;
-    memcpy(f.camera.pose, s->frame[i].pose, sizeof f.camera.pose);
-    f.image.format = SNF_FORMAT_RGB8;
-    f.image.width = s->width;
-    f.image.height = s->height;
-    f.image.data = s->frame[i].foggy;
-    f.depth.format = SNF_FORMAT_F32;
-    f.depth.width = s->width;
-    f.depth.height = s->height;
-    f.depth.data = s->frame[i].depth;
-    return f;
-}
+#include "test_support.h"
 
 static snf_scene_config config_of(const test_scene *s, uint32_t ring, uint32_t flags) {
     snf_scene_config c;

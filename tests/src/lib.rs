@@ -1,5 +1,7 @@
 //! End-to-end tests live in `tests/tests/`; this is what they share.
 
+use scatternerf::data::synthetic::{self, FogModel, SyntheticConfig};
+use scatternerf::data::{Scene, Split};
 use scatternerf::fit::FitConfig;
 use scatternerf::model::{FieldConfig, HashGridConfig};
 
@@ -21,4 +23,21 @@ pub fn short_fit(steps: u32, seed: u64, width: u32, samples: u32) -> FitConfig {
         adam: scatternerf::network::AdamConfig { lr: 1e-2, lr_final: 1e-3, decay_steps: steps, ..Default::default() },
         ..Default::default()
     }
+}
+
+/// A generated 48x32 street of `frames` frames in homogeneous fog (0.06/m), `spacing` metres
+/// apart, every frame a training frame: a clip as a stream delivers it.
+pub fn street(frames: u32, spacing: f64, seed: u64) -> Scene {
+    let mut s = synthetic::generate(&SyntheticConfig {
+        width: 48,
+        height: 32,
+        frames,
+        spacing,
+        fog: FogModel::Homogeneous { sigma_p: 0.06 },
+        test_every: 0,
+        seed,
+        ..Default::default()
+    });
+    s.frames.iter_mut().for_each(|f| f.split = Split::Train);
+    s
 }

@@ -2,28 +2,10 @@
 //! parameters and renders, bit for bit, with the homogeneous and the field medium (whose grid
 //! gradients are atomic adds too).
 
-use scatternerf::data::synthetic::{self, FogModel, SyntheticConfig};
-use scatternerf::data::{Scene, Split};
 use scatternerf::fit::{BudgetPolicy, Control, Medium, Session};
 use scatternerf::gpu::ContextOptions;
 use scatternerf::model::MediumKind;
 use scatternerf::testing;
-
-fn street(frames: u32, seed: u64) -> Scene {
-    let mut s = synthetic::generate(&SyntheticConfig {
-        width: 48,
-        height: 32,
-        frames,
-        fog: FogModel::Homogeneous { sigma_p: 0.06 },
-        test_every: 0,
-        seed,
-        ..Default::default()
-    });
-    for f in &mut s.frames {
-        f.split = Split::Train;
-    }
-    s
-}
 
 #[test]
 fn the_deterministic_mode_gives_the_same_bits_for_the_same_seed() {
@@ -32,7 +14,7 @@ fn the_deterministic_mode_gives_the_same_bits_for_the_same_seed() {
         eprintln!("skipped: no 64-bit integer atomics on this device");
         return;
     }
-    let clip = street(6, 4);
+    let clip = scatternerf_tests::street(6, 1.5, 4);
     let config = scatternerf::fit::FitConfig { deterministic: true, ..scatternerf_tests::short_fit(40, 3, 16, 16) };
     let run = |medium: MediumKind| {
         let mut s =

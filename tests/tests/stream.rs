@@ -3,8 +3,6 @@
 //! dehazed better than its input, and nothing is created or allocated on the device once the
 //! first fit has run. (Alone in its binary: the object counters are process-wide.)
 
-use scatternerf::data::synthetic::{self, FogModel, SyntheticConfig};
-use scatternerf::data::{Scene, Split};
 use scatternerf::fit::gpu_scene::Capacity;
 use scatternerf::fit::{BudgetPolicy, Control, Medium, Session};
 use scatternerf::gpu::{self, ContextOptions};
@@ -13,23 +11,6 @@ use scatternerf::model::MediumKind;
 use scatternerf::testing;
 
 const RING: usize = 6;
-
-fn street(frames: u32, seed: u64) -> Scene {
-    let mut s = synthetic::generate(&SyntheticConfig {
-        width: 48,
-        height: 32,
-        frames,
-        spacing: 0.5,
-        fog: FogModel::Homogeneous { sigma_p: 0.06 },
-        test_every: 0,
-        seed,
-        ..Default::default()
-    });
-    for f in &mut s.frames {
-        f.split = Split::Train;
-    }
-    s
-}
 
 /// Mean PSNR of frame `index` dehazed, and of its input, against its clear frame.
 fn dehazed_vs_input(s: &mut Session, index: usize) -> (f64, f64) {
@@ -43,7 +24,7 @@ fn dehazed_vs_input(s: &mut Session, index: usize) -> (f64, f64) {
 #[test]
 fn a_ring_streams_frames_in_fixed_memory_and_dehazes_each_as_it_arrives() {
     let Some(ctx) = testing::context(ContextOptions::default()) else { return };
-    let clip = street(RING as u32 + 10, 2);
+    let clip = scatternerf_tests::street(RING as u32 + 10, 0.5, 2);
     let config = scatternerf_tests::short_fit(300, 2, 16, 24);
     let cap = Capacity::frames_of(RING as u32, 48, 32);
     let homogeneous = Medium::Fixed(MediumKind::Homogeneous);
