@@ -94,19 +94,17 @@ pub fn readout(layout: &FieldLayout, params: &[f32], color_space: ColorSpace) ->
 
 /// [`readout`] from the medium block alone (the parameters from `medium_offset` on).
 pub fn readout_block(layout: &FieldLayout, block: &[f32], color_space: ColorSpace) -> FogEstimate {
-    let params = block;
-    let m = 0;
     let medium = layout.config.medium;
-    let logits = [0, 1, 2].map(|c| f64::from(params[m + AIRLIGHT + c]));
+    let logits = [0, 1, 2].map(|c| f64::from(block[AIRLIGHT + c]));
     let mut airlight = logits.map(sigmoid);
     let sigma_p = match medium {
         MediumKind::None => 0.0,
-        MediumKind::Homogeneous => f64::from(params[m + LOG_SIGMA]).exp(),
+        MediumKind::Homogeneous => f64::from(block[LOG_SIGMA]).exp(),
         MediumKind::Field => {
             let g = (layout.medium_grid_offset - layout.medium_offset) as usize;
             let n = layout.config.medium_grid as usize;
             let planes = MEDIUM_GRID_PLANES as usize * n * n * n;
-            let values: Vec<f64> = params[g..g + planes].iter().map(|&v| f64::from(v)).collect();
+            let values: Vec<f64> = block[g..g + planes].iter().map(|&v| f64::from(v)).collect();
             airlight = crate::reference::field::medium_airlight(layout.config.medium_grid, &values, logits, [0.5; 3]);
             crate::reference::field::medium_log_sigma(layout.config.medium_grid, &values, [0.5; 3]).exp()
         }

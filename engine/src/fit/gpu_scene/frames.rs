@@ -174,7 +174,7 @@ fn train_list(scene: &Scene) -> Result<Vec<u32>> {
 }
 
 /// Writes little-endian words into mapped memory from word `at` on.
-fn put_words(m: &mut [u8], at: usize, words: impl Iterator<Item = u32>) {
+pub(super) fn put_words(m: &mut [u8], at: usize, words: impl Iterator<Item = u32>) {
     for (k, w) in words.enumerate() {
         let b = 4 * (at + k);
         m[b..b + 4].copy_from_slice(&w.to_le_bytes());

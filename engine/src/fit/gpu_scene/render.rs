@@ -140,10 +140,7 @@ impl GpuScene {
             let m = self.arena.mapped_mut(self.ids.staging)?;
             let p = at.params as usize;
             m[p..p + 16].copy_from_slice(&sample_rays::render_params(index, first, fog_scale));
-            for (k, v) in camera.iter().enumerate() {
-                let c = at.camera as usize + 4 * k;
-                m[c..c + 4].copy_from_slice(&v.to_le_bytes());
-            }
+            super::frames::put_words(m, at.camera as usize / 4, camera.iter().map(|v| v.to_bits()));
             self.render.as_mut().ok_or_else(|| Error::State("no render program".into()))?.run()?;
             let m = self.arena.mapped(self.ids.staging)?;
             let n = (total - first).min(r) as usize;
