@@ -20,8 +20,9 @@
  * Memory
  * - A scene's device memory is all allocated by snf_scene_create(), sized from its config
  *   (maximum frame count and resolution); snf_scene_plan() itemises it before anything is
- *   allocated. Fitting and rendering allocate no device memory, and the fitting loop creates no
- *   Vulkan object (see snf_counters_get()).
+ *   allocated. Nothing after it allocates device memory or creates a Vulkan object (see
+ *   snf_counters_get()): adding frames, fitting, rendering, dehazing, reading the fog and saving
+ *   run programs that snf_scene_create() recorded, for every medium model its buffers hold.
  * - Frames added are copied (host memory: 12 bytes per pixel, 4 more with depth), so the
  *   caller's buffers may be freed after snf_scene_add_frame() returns.
  *

@@ -276,7 +276,7 @@ pub fn evaluate(session: &mut Session) -> Result<(Evaluation, FogEstimate)> {
     for (&i, (fused, per_pixel)) in targets.iter().zip(&dehazed) {
         ev.add(&scene.frames[i], &renders[i], fused, per_pixel);
     }
-    Ok((ev.finish(scene, &fog, gpu.norm.centre[1]), fog))
+    Ok((ev.finish(scene, &fog, gpu.normalization().centre[1]), fog))
 }
 
 /// A frame dehazed both ways: fused, and per pixel.
@@ -347,7 +347,7 @@ pub fn write_outputs(session: &mut Session, outcome: &FitOutcome, out: &Path) ->
         }
     }
     save_rgb8(&out.join("contact_sheet.png"), &contact_sheet(&sheet_rows))?;
-    let eval = ev.finish(scene, &fog, gpu.norm.centre[1]);
+    let eval = ev.finish(scene, &fog, gpu.normalization().centre[1]);
     let fog_json = serde_json::json!({ "sigma_p": fog.sigma_p, "airlight": fog.airlight });
     let p = out.join("fog_estimate.json");
     std::fs::write(&p, serde_json::to_string_pretty(&fog_json).unwrap_or_default()).map_err(|e| io_error(&p, e))?;

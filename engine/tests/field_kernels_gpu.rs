@@ -66,6 +66,7 @@ fn sample_rays_matches_the_camera_model_and_the_contraction() {
             ("dirs", u64::from(rays) * 16),
             ("render_params", 16),
             ("occupancy", 8 * 8 * 8 * 4),
+            ("scene_constants", sr::SCENE_CONSTANTS_BYTES),
         ],
     )
     .unwrap();
@@ -86,6 +87,7 @@ fn sample_rays_matches_the_camera_model_and_the_contraction() {
         dirs: sc.slice("dirs"),
         render_params: sc.slice("render_params"),
         occupancy: sc.slice("occupancy"),
+        scene_constants: sc.slice("scene_constants"),
     };
     // A random occupancy grid: a third of the cells dense, the rest empty.
     let occ_res = 8u32;
@@ -95,16 +97,11 @@ fn sample_rays_matches_the_camera_model_and_the_contraction() {
     sc.put_f32("occupancy", &grid).unwrap();
     let empty = [0.0f32];
     let (centre, radius, near, far) = ([0.0, 1.0, -3.0], 4.0, 0.1, 60.0);
-    let push = |seed| sr::Push {
-        rays,
-        seed,
-        near,
-        far,
-        radius,
-        centre_x: centre[0],
-        centre_y: centre[1],
-        centre_z: centre[2],
-    };
+    let push = |seed| sr::Push { rays, seed };
+    // The normalisation travels in the scene constants (the airlight prior after it is not read).
+    let constants = sr::scene_constants(near, far, radius, centre, [0.0; 3]);
+    let words: Vec<u32> = constants.chunks_exact(4).map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect();
+    sc.put_u32("scene_constants", &words).unwrap();
     let range = sampling::Range {
         near: f64::from(near),
         far: f64::from(far),

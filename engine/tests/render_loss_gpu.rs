@@ -88,6 +88,7 @@ fn run(weighting: AirlightWeighting) {
     let sgrads = plan.add("sample_grads", (rays * MAX_SAMPLES * SAMPLE_GRAD) as u64 * f, BufferKind::Storage).unwrap();
     let ray_out = plan.add("ray_out", (rays * RAY_OUT) as u64 * f, BufferKind::Storage).unwrap();
     let rgrads = plan.add("ray_grads", (rays * RAY_GRAD) as u64 * f, BufferKind::Storage).unwrap();
+    let constants = plan.add("scene_constants", 64, BufferKind::Storage).unwrap();
     let staging = plan.add("staging", 1 << 20, BufferKind::Staging).unwrap();
     let mut arena = Arena::new(&ctx, plan, 64 << 20).unwrap();
 
@@ -153,21 +154,33 @@ fn run(weighting: AirlightWeighting) {
         })
         .collect();
     let slice = |id| arena.slice(id);
-    let (s_samples, s_rays, s_sg, s_out, s_rg) =
-        (slice(samples), slice(ray_in), slice(sgrads), slice(ray_out), slice(rgrads));
+    let (s_samples, s_rays, s_sg, s_out, s_rg, s_constants) =
+        (slice(samples), slice(ray_in), slice(sgrads), slice(ray_out), slice(rgrads), slice(constants));
     arena.upload_f32(staging, s_samples, &s).unwrap();
     arena.upload_f32(staging, s_rays, &r).unwrap();
+    // The prior travels in the scene constants (floats 6..8), after the sampler's normalisation.
+    let prior = cases[0].target.airlight_prior;
+    let p32 = prior.map(|v| v as f32);
+    arena
+        .upload(staging, s_constants, &scatternerf::kernels::sample_rays::scene_constants(1.0, 2.0, 3.0, [0.0; 3], p32))
+        .unwrap();
     let kernel = BoundKernel::new(
         &ctx,
         ctx.pipeline(&rl::DECL, &rl::spec(MAX_SAMPLES as u32)).unwrap(),
-        &rl::Bindings { samples: s_samples, rays: s_rays, sample_grads: s_sg, ray_out: s_out, ray_grads: s_rg }
-            .slices(),
+        &rl::Bindings {
+            samples: s_samples,
+            rays: s_rays,
+            sample_grads: s_sg,
+            ray_out: s_out,
+            ray_grads: s_rg,
+            scene_constants: s_constants,
+        }
+        .slices(),
         "render_loss",
     )
     .unwrap();
-    let prior = cases[0].target.airlight_prior;
     let grad_scale = 0.5f32;
-    let push = Push::new(rays as u32, grad_scale, &cfg, prior);
+    let push = Push::new(rays as u32, grad_scale, &cfg);
     let mut prog = Program::record(&ctx, 1, false, |rec| {
         rec.dispatch(&kernel, push.bytes(), [scatternerf::kernels::groups_for(rays as u32, rl::WG), 1, 1])
     })

@@ -14,6 +14,8 @@
 //   3 ray_out    (write) per ray RAY_OUT floats: foggy.rgb, clear.rgb, depth, transmission,
 //                        opacity, loss rgb, airlight, clear entropy, fog entropy, depth, total
 //   4 ray_grads  (write) per ray 8 floats: d tail sigma_p, d tail c_p.rgb, d c_bg.rgb, 0
+//   5 scene_constants (read) the airlight prior c_p0 at floats 6..8 (after the sampler's
+//                        normalisation; a buffer, so that recorded programs survive a new prior)
 // Specialization: 0 WG, 1 MAX_SAMPLES (samples per ray slot). Push: see Push below.
 // Gradients are of (sum over rays of the weighted loss) * grad_scale (1/rays for a mean).
 
@@ -31,6 +33,7 @@ layout(std430, set = 0, binding = 1) readonly buffer Rays { float ri[]; };
 layout(std430, set = 0, binding = 2) buffer SampleGrads { float sg[]; };
 layout(std430, set = 0, binding = 3) writeonly buffer RayOut { float ro[]; };
 layout(std430, set = 0, binding = 4) writeonly buffer RayGrads { float rg[]; };
+layout(std430, set = 0, binding = 5) readonly buffer SceneConstants { float scene_constants[]; };
 
 layout(push_constant) uniform Push {
     uint rays;
@@ -43,9 +46,6 @@ layout(push_constant) uniform Push {
     float airlight_lambda;
     float entropy_mask;
     uint printed_weighting;
-    float prior_r;
-    float prior_g;
-    float prior_b;
 } pc;
 
 // g(x) = (1 - e^{-x}) / x and g'(x).
@@ -144,7 +144,7 @@ void main() {
         depth_err = depth - depth_target;
         loss_depth = depth_err * depth_err;
     }
-    vec3 prior = vec3(pc.prior_r, pc.prior_g, pc.prior_b);
+    vec3 prior = vec3(scene_constants[6], scene_constants[7], scene_constants[8]);
     float z2;
     if (pc.printed_weighting != 0u) {
         float dl = min(transmission - 1.0, -1e-6);

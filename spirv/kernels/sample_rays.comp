@@ -29,7 +29,9 @@
 //           6 rays (write count, pixel, depth target, and frame / x / y in slots 13..15),
 //           7 positions (write, 3 floats per sample), 8 dirs (write, 4 floats per ray),
 //           9 render_params (read: frame, first_ray), 10 occupancy (read, OCC_RES^3 sigma_c
-//           over the contracted cube, x fastest).
+//           over the contracted cube, x fastest), 11 scene_constants (read: near, far,
+//           radius, centre xyz: the normalisation, in a buffer so that the programs recorded at
+//           creation serve every set of frames).
 // Specialization: 0 WG, 1 SAMPLES, 2 MODE, 3 LINEAR, 4 OCC_RES (0: uniform), 5 CANDIDATES.
 #extension GL_GOOGLE_include_directive : require
 layout(constant_id = 0) const int WG = 64;
@@ -55,18 +57,20 @@ layout(std430, set = 0, binding = 7) writeonly buffer Pos { float pos[]; };
 layout(std430, set = 0, binding = 8) writeonly buffer Dirs { float dirs[]; };
 layout(std430, set = 0, binding = 9) readonly buffer RenderParams { uint frame; uint first_ray; } rp;
 layout(std430, set = 0, binding = 10) readonly buffer Occupancy { float occ[]; };
-
-#include "camera.glsl"
-
-layout(push_constant) uniform Push {
-    uint rays;
-    uint seed;
+layout(std430, set = 0, binding = 11) readonly buffer SceneConstants {
     float near;
     float far;
     float radius;
     float centre_x;
     float centre_y;
     float centre_z;
+} norm;
+
+#include "camera.glsl"
+
+layout(push_constant) uniform Push {
+    uint rays;
+    uint seed;
 } pc;
 
 uint pcg(uint v) {
@@ -81,16 +85,16 @@ float unit_float(inout uint h) {
 }
 
 vec3 contract(vec3 p) {
-    vec3 q = (p - vec3(pc.centre_x, pc.centre_y, pc.centre_z)) / pc.radius;
+    vec3 q = (p - vec3(norm.centre_x, norm.centre_y, norm.centre_z)) / norm.radius;
     float n = max(abs(q.x), max(abs(q.y), abs(q.z)));
     float s = n <= 1.0 ? 1.0 : (2.0 - 1.0 / n) / n;
     return q * s * 0.25 + 0.5;
 }
 
-float g_of(float t) { return t <= pc.radius ? t / pc.radius : 2.0 - pc.radius / t; }
+float g_of(float t) { return t <= norm.radius ? t / norm.radius : 2.0 - norm.radius / t; }
 float t_of(float s) {
-    float g = mix(g_of(pc.near), g_of(pc.far), s);
-    return g <= 1.0 ? g * pc.radius : pc.radius / (2.0 - g);
+    float g = mix(g_of(norm.near), g_of(norm.far), s);
+    return g <= 1.0 ? g * norm.radius : norm.radius / (2.0 - g);
 }
 
 float occ_sigma(vec3 q) {
@@ -183,7 +187,7 @@ void main() {
     // Two passes over the candidates (no per-ray arrays): the total weight, then the CDF walk
     // that emits a segment at every quantile i / SAMPLES it crosses.
     // A cell spans 4 / OCC_RES of g (the contracted cube is g in [0, 2] either side).
-    float cap = (g_of(pc.far) - g_of(pc.near)) / float(CANDIDATES) * float(OCC_RES) / 4.0;
+    float cap = (g_of(norm.far) - g_of(norm.near)) / float(CANDIDATES) * float(OCC_RES) / 4.0;
     float trans = 1.0;
     float total = 0.0;
     for (int j = 0; j < CANDIDATES; ++j) total += candidate_weight(j, origin, dir, cap, trans);

@@ -375,13 +375,16 @@ int main(int argc, char **argv) {
         EXPECT_STATUS(snf_scene_render(scene, &rq, &ro), SNF_ERROR_INVALID_ARGUMENT); /* over max size */
     }
 
-    /* Adding frames, fitting (twice), rendering and reading the fog allocated no device buffer. */
+    /* Adding frames, fitting (twice), rendering, dehazing and reading the fog allocated no device
+     * buffer and created no Vulkan object: everything was made by snf_scene_create(). */
     {
         snf_counters now;
         now.struct_size = sizeof now;
         REQUIRE_OK(snf_counters_get(&now));
         CHECK(now.device_buffers == after_create.device_buffers, "%llu device buffers allocated after creation",
               (unsigned long long)(now.device_buffers - after_create.device_buffers));
+        CHECK(now.vulkan_objects == after_create.vulkan_objects, "%llu Vulkan objects created after creation",
+              (unsigned long long)(now.vulkan_objects - after_create.vulkan_objects));
     }
 
     /* Save and load: memory (size query, too small, round trip) and file; corrupt data. */

@@ -2,8 +2,8 @@
  * frames (SNF_SCENE_RING) in fixed memory takes every frame of the clip as it arrives, the
  * oldest dropped; each new frame is dehazed at once (before any refit) and then the fit goes on
  * for a short step budget from where it stopped. Checked: every frame dehazed closer to its
- * clear frame than its input; no device buffer allocated after creation and no Vulkan object
- * created once the first fit and dehaze have set up (the counters); the first loss of each
+ * clear frame than its input; no device buffer allocated and no Vulkan object created after
+ * snf_scene_create(), by the first fit and dehaze or any frame after (the counters); the first loss of each
  * continued fit close to the loss before (warm start); and, in the deterministic mode, two
  * scenes fitted with the same seed render the same bytes. Run by ffi/tests/c_abi.rs.
  *
@@ -143,12 +143,16 @@ static void stream(snf_engine *engine, const test_scene *s, uint32_t ring, uint3
            streamed, ring, s->width, s->height, sum_dehazed / streamed, sum_input / streamed, worst_margin);
     CHECK(end.device_buffers == created.device_buffers, "device buffers %llu after creation, %llu at the end",
           (unsigned long long)created.device_buffers, (unsigned long long)end.device_buffers);
-    CHECK(end.vulkan_objects == set_up.vulkan_objects,
-          "Vulkan objects %llu after the first fit and dehaze, %llu at the end",
-          (unsigned long long)set_up.vulkan_objects, (unsigned long long)end.vulkan_objects);
-    printf("counters: device buffers %llu (creation) -> %llu; Vulkan objects %llu (set-up) -> %llu\n",
+    CHECK(set_up.vulkan_objects == created.vulkan_objects,
+          "Vulkan objects %llu after creation, %llu after the first fit and dehaze",
+          (unsigned long long)created.vulkan_objects, (unsigned long long)set_up.vulkan_objects);
+    CHECK(end.vulkan_objects == created.vulkan_objects, "Vulkan objects %llu after creation, %llu at the end",
+          (unsigned long long)created.vulkan_objects, (unsigned long long)end.vulkan_objects);
+    printf("counters: device buffers %llu (creation) -> %llu; Vulkan objects %llu (creation) -> %llu (first fit "
+           "and dehaze) -> %llu\n",
            (unsigned long long)created.device_buffers, (unsigned long long)end.device_buffers,
-           (unsigned long long)set_up.vulkan_objects, (unsigned long long)end.vulkan_objects);
+           (unsigned long long)created.vulkan_objects, (unsigned long long)set_up.vulkan_objects,
+           (unsigned long long)end.vulkan_objects);
     /* Warm start: one batch's loss is noisy, so medians: the first loss of each continued fit
      * against the last losses of the first fit, and far below the cold start's. */
     {

@@ -131,7 +131,7 @@ fn frames_added_after_a_fit_join_it_and_render_without_refitting() {
         s.add_frame(f.clone()).unwrap();
     }
     let first = s.fit(Some(80), 0.0, &mut |_| Control::Continue).unwrap();
-    let (norm, fog) = (s.gpu().norm, s.fog().unwrap());
+    let (norm, fog) = (s.gpu().normalization(), s.fog().unwrap());
     for f in &street.frames[6..] {
         s.add_frame(f.clone()).unwrap();
     }
@@ -147,7 +147,7 @@ fn frames_added_after_a_fit_join_it_and_render_without_refitting() {
         })
         .unwrap();
     assert!(dehazed == rendered && finite && method.starts_with("fused"), "{dehazed} pixels, {method}");
-    assert_eq!(s.gpu().norm, norm, "joining frames moved the fit's coordinates");
+    assert_eq!(s.gpu().normalization(), norm, "joining frames moved the fit's coordinates");
     assert_eq!(s.fog().unwrap(), fog, "joining frames changed the fitted fog");
     assert_eq!(s.steps_done(), 80, "joining frames reset the optimiser");
     // The next fit continues: its first loss is near the last one, not the initial one.

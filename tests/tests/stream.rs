@@ -1,7 +1,8 @@
 //! A stream of frames through a ring in fixed memory: frames join a fitted session one at a
 //! time, the oldest is dropped, each fit continues from the state before, every new frame is
-//! dehazed better than its input, and nothing is created or allocated on the device once the
-//! first fit has run. (Alone in its binary: the object counters are process-wide.)
+//! dehazed better than its input, and nothing is created or allocated on the device after the
+//! session was created: not by the first fit, its medium choice, the first dehaze, nor any
+//! frame after. (Alone in its binary: the object counters are process-wide.)
 
 use scatternerf::fit::gpu_scene::Capacity;
 use scatternerf::fit::{BudgetPolicy, Control, Medium, Session};
@@ -30,7 +31,7 @@ fn a_ring_streams_frames_in_fixed_memory_and_dehazes_each_as_it_arrives() {
     let homogeneous = Medium::Fixed(MediumKind::Homogeneous);
     let mut s = Session::create(&ctx, cap, &config, homogeneous, BudgetPolicy::Exact).unwrap();
     s.set_ring(true);
-    let buffers = gpu::buffers_allocated();
+    let (buffers, objects) = (gpu::buffers_allocated(), gpu::objects_created());
     for f in &clip.frames[..RING] {
         s.add_frame(f.clone()).unwrap();
     }
@@ -44,8 +45,8 @@ fn a_ring_streams_frames_in_fixed_memory_and_dehazes_each_as_it_arrives() {
     let cold = losses[0];
     let settled = scatternerf::stats::median(&mut losses[losses.len() - 6..].to_vec()).unwrap();
     dehazed_vs_input(&mut s, RING - 1);
+    assert_eq!(gpu::objects_created(), objects, "the first fit and dehaze created Vulkan objects");
     let mut firsts = Vec::new();
-    let objects = gpu::objects_created();
     for (k, f) in clip.frames[RING..].iter().enumerate() {
         s.add_frame(f.clone()).unwrap();
         assert_eq!(s.frame_count(), RING);

@@ -142,7 +142,9 @@ pub fn run_cell(ctx: &Arc<Context>, cell: Cell, seconds: f64) -> Result<Row> {
     scores.push(Scores { all: q.psnr, ssim: q.ssim, near, far });
     let truth_sigma = match fog {
         FogModel::Homogeneous { sigma_p } => sigma_p,
-        FogModel::Height { sigma_p, height_scale } => sigma_p * (-s.gpu().norm.centre[1] / height_scale).exp(),
+        FogModel::Height { sigma_p, height_scale } => {
+            sigma_p * (-s.gpu().normalization().centre[1] / height_scale).exp()
+        }
         FogModel::None => 0.0,
     };
     Ok(Row {

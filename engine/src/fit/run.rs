@@ -374,7 +374,6 @@ pub fn train(
     time_limit_s: f64,
     progress: &mut dyn FnMut(&Progress) -> Control,
 ) -> Result<TrainEnd> {
-    gpu.prepare_training()?;
     let start = Instant::now();
     let first = gpu.steps_done();
     let (mut previous, mut stalled) = (first, 0);

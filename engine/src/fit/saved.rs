@@ -242,7 +242,7 @@ impl SavedScene {
             header: SavedHeader {
                 engine: env!("CARGO_PKG_VERSION").into(),
                 config: gpu.config,
-                norm: gpu.norm,
+                norm: gpu.normalization(),
                 airlight_prior: gpu.airlight_prior(),
                 depth_unit_scale: scene.depth_unit_scale,
                 cameras,
@@ -296,7 +296,7 @@ impl SavedScene {
         };
         let mut gpu =
             super::GpuScene::new(ctx, &scene, &self.header.config, &self.snapshot.params, self.header.airlight_prior)?;
-        gpu.norm = self.header.norm;
+        gpu.set_normalization(self.header.norm)?;
         gpu.restore(&self.snapshot)?;
         Ok((gpu, scene))
     }

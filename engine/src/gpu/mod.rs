@@ -7,6 +7,7 @@ mod context;
 mod device_select;
 mod kernel;
 mod program;
+mod transfer;
 mod validation;
 
 pub use arena::{Arena, BufferDesc, BufferId, BufferKind, BufferSlice, MemoryPlan};
@@ -14,6 +15,7 @@ pub use context::{list_devices, Context, ContextOptions, DeviceInfo, VALIDATION_
 pub use device_select::{DeviceSelector, DEVICE_ENV};
 pub use kernel::{Access, BindingDecl, BindingKind, BoundKernel, KernelDecl, Pipeline};
 pub use program::{KernelTiming, Program, Recorder};
+pub use transfer::Transfer;
 pub use validation::ValidationCounters;
 
 use std::sync::atomic::{AtomicU64, Ordering};

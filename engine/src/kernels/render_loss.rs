@@ -85,8 +85,9 @@ pub static DECL: KernelDecl = KernelDecl {
         BindingDecl { name: "sample_grads", kind: BindingKind::Storage, access: Access::ReadWrite },
         BindingDecl { name: "ray_out", kind: BindingKind::Storage, access: Access::Write },
         BindingDecl { name: "ray_grads", kind: BindingKind::Storage, access: Access::Write },
+        BindingDecl { name: "scene_constants", kind: BindingKind::Storage, access: Access::Read },
     ],
-    push_size: 52,
+    push_size: 40,
     spec_count: 2,
 };
 
@@ -119,18 +120,13 @@ pub struct Push {
     pub entropy_mask: f32,
     /// 1 for the printed airlight weighting.
     pub printed_weighting: u32,
-    /// c_p0 red.
-    pub prior_r: f32,
-    /// c_p0 green.
-    pub prior_g: f32,
-    /// c_p0 blue.
-    pub prior_b: f32,
 }
-super::push_size!(Push, 52);
+super::push_size!(Push, 40);
 
 impl Push {
-    /// Push constants for a batch from the loss configuration and the global airlight prior.
-    pub fn new(rays: u32, grad_scale: f32, cfg: &LossConfig, prior: [f64; 3]) -> Self {
+    /// Push constants for a batch from the loss configuration (the global airlight prior is
+    /// read from the scene constants).
+    pub fn new(rays: u32, grad_scale: f32, cfg: &LossConfig) -> Self {
         Push {
             rays,
             grad_scale,
@@ -142,9 +138,6 @@ impl Push {
             airlight_lambda: cfg.airlight_lambda as f32,
             entropy_mask: cfg.entropy_mask as f32,
             printed_weighting: u32::from(cfg.airlight_weighting == AirlightWeighting::Printed),
-            prior_r: prior[0] as f32,
-            prior_g: prior[1] as f32,
-            prior_b: prior[2] as f32,
         }
     }
 }
@@ -161,11 +154,13 @@ pub struct Bindings {
     pub ray_out: BufferSlice,
     /// rays x RAY_GRAD floats.
     pub ray_grads: BufferSlice,
+    /// The scene constants: c_p0 at floats 6..8 ([`super::sample_rays::scene_constants`]).
+    pub scene_constants: BufferSlice,
 }
 
 impl Bindings {
     /// In binding order.
-    pub fn slices(&self) -> [BufferSlice; 5] {
-        [self.samples, self.rays, self.sample_grads, self.ray_out, self.ray_grads]
+    pub fn slices(&self) -> [BufferSlice; 6] {
+        [self.samples, self.rays, self.sample_grads, self.ray_out, self.ray_grads, self.scene_constants]
     }
 }

@@ -29,8 +29,9 @@ pub static DECL: KernelDecl = KernelDecl {
         BindingDecl { name: "dirs", kind: BindingKind::Storage, access: Access::Write },
         BindingDecl { name: "render_params", kind: BindingKind::Storage, access: Access::Read },
         BindingDecl { name: "occupancy", kind: BindingKind::Storage, access: Access::Read },
+        BindingDecl { name: "scene_constants", kind: BindingKind::Storage, access: Access::Read },
     ],
-    push_size: 32,
+    push_size: 8,
     spec_count: 6,
 };
 
@@ -70,20 +71,8 @@ pub struct Push {
     pub rays: u32,
     /// Seed of the pixel choice.
     pub seed: u32,
-    /// Nearest sample distance (metric).
-    pub near: f32,
-    /// Farthest sample distance (metric); the tail goes on from here.
-    pub far: f32,
-    /// Contraction radius.
-    pub radius: f32,
-    /// Contraction centre x.
-    pub centre_x: f32,
-    /// Contraction centre y.
-    pub centre_y: f32,
-    /// Contraction centre z.
-    pub centre_z: f32,
 }
-super::push_size!(Push, 32);
+super::push_size!(Push, 8);
 
 /// Named buffers.
 pub struct Bindings {
@@ -109,6 +98,22 @@ pub struct Bindings {
     pub render_params: BufferSlice,
     /// Occupancy grid (sigma_c per cell), read when OCC_RES > 0.
     pub occupancy: BufferSlice,
+    /// The normalisation (see [`scene_constants`]).
+    pub scene_constants: BufferSlice,
+}
+
+/// Bytes of the scene-constants record (16 floats).
+pub const SCENE_CONSTANTS_BYTES: u64 = 64;
+
+/// The scene-constants record that the sampler and render_loss read: the normalisation (near,
+/// far, radius, centre xyz: floats 0..5) and the airlight prior c_p0 (floats 6..8, render_loss).
+pub fn scene_constants(near: f32, far: f32, radius: f32, centre: [f32; 3], prior: [f32; 3]) -> [u8; 64] {
+    let mut b = [0u8; 64];
+    let words = [near, far, radius, centre[0], centre[1], centre[2], prior[0], prior[1], prior[2]];
+    for (k, v) in words.iter().enumerate() {
+        b[4 * k..4 * k + 4].copy_from_slice(&v.to_le_bytes());
+    }
+    b
 }
 
 /// Bytes of the render-parameter record.
@@ -126,7 +131,7 @@ pub fn render_params(frame: u32, first_ray: u32, fog_scale: f32) -> [u8; 16] {
 
 impl Bindings {
     /// In binding order.
-    pub fn slices(&self) -> [BufferSlice; 11] {
+    pub fn slices(&self) -> [BufferSlice; 12] {
         [
             self.cameras,
             self.pixels,
@@ -139,6 +144,7 @@ impl Bindings {
             self.dirs,
             self.render_params,
             self.occupancy,
+            self.scene_constants,
         ]
     }
 }

@@ -136,8 +136,14 @@ impl Adam {
 
     /// Records one optimiser step (three dispatches).
     pub fn record_step(&self, rec: &mut Recorder<'_>) -> Result<()> {
-        let c = &self.config;
-        rec.dispatch(&self.norm, grad_norm::Push { n: self.n }.bytes(), [grad_norm::GROUPS, 1, 1])?;
+        self.record_step_of(rec, self.n)
+    }
+
+    /// Records one optimiser step over the first `n` parameters only (at most those it was
+    /// made for: one optimiser serves every parameter layout that its buffers hold).
+    pub fn record_step_of(&self, rec: &mut Recorder<'_>, n: u32) -> Result<()> {
+        let (c, n) = (&self.config, n.min(self.n));
+        rec.dispatch(&self.norm, grad_norm::Push { n }.bytes(), [grad_norm::GROUPS, 1, 1])?;
         let push = optim_schedule::Push {
             groups: grad_norm::GROUPS,
             lr0: c.lr,
@@ -149,7 +155,7 @@ impl Adam {
             beta2: c.beta2,
         };
         rec.dispatch(&self.schedule, push.bytes(), [1, 1, 1])?;
-        let push = k_adam::Push { n: self.n, beta1: c.beta1, beta2: c.beta2, eps: c.eps, weight_decay: c.weight_decay };
-        rec.dispatch(&self.step, push.bytes(), [kernels::groups_for(self.n, k_adam::WG), 1, 1])
+        let push = k_adam::Push { n, beta1: c.beta1, beta2: c.beta2, eps: c.eps, weight_decay: c.weight_decay };
+        rec.dispatch(&self.step, push.bytes(), [kernels::groups_for(n, k_adam::WG), 1, 1])
     }
 }

@@ -1,7 +1,7 @@
-//! Every kernel of a scene bound once, at creation, to the named buffers of its plan; only
-//! the medium's two kernels are bound again on a change of medium model.
+//! Every kernel of a scene bound once, at creation, to the named buffers of its plan: the
+//! medium's two kernels once for each medium model the buffers hold.
 
-use super::{Ids, Kernels, F32};
+use super::{Ids, Kernels, MediumKernels, F32};
 use crate::error::Result;
 use crate::fit::config::FitConfig;
 use crate::gpu::{Arena, BoundKernel, BufferId, BufferSlice, Context};
@@ -39,7 +39,6 @@ impl Kernels {
             .sub(color.output_offset() * F32, u64::from(n) * u64::from(layout.color.shape.out_padded()) * F32);
         let c_grads = color.buffers().act_grads.sub(color.output_offset() * F32, c_out.range);
         let linear = config.color_space == crate::data::color::ColorSpace::Linear;
-        let medium = layout.config.medium;
         let bind = |decl, spec: &[i32], slices: &[BufferSlice], label| -> Result<BoundKernel> {
             BoundKernel::new(ctx, ctx.pipeline(decl, spec)?, slices, label)
         };
@@ -63,6 +62,7 @@ impl Kernels {
             dirs: sl(ids.dirs),
             render_params: sl(ids.render_params),
             occupancy: sl(ids.occupancy),
+            scene_constants: sl(ids.scene_constants),
         }
         .slices();
         let head_bindings = field_head::Bindings {
@@ -87,7 +87,14 @@ impl Kernels {
             grads: atomic_grads,
         }
         .slices();
-        let (head, head_backward) = medium_kernels(ctx, s, medium, det, &head_bindings, &head_backward_bindings)?;
+        let mut media = Vec::new();
+        for kind in [MediumKind::None, MediumKind::Homogeneous, MediumKind::Field] {
+            let variant = crate::model::FieldConfig { medium: kind, ..layout.config }.layout()?;
+            if variant.param_floats <= layout.param_floats {
+                let (head, head_backward) = medium_kernels(ctx, s, kind, det, &head_bindings, &head_backward_bindings)?;
+                media.push(MediumKernels { kind, layout: variant, head, head_backward });
+            }
+        }
         let occ_res = config.occupancy_res();
         let occ_bindings = occupancy_update::Bindings {
             positions: sl(ids.positions),
@@ -164,8 +171,7 @@ impl Kernels {
                 &field_color_input_backward::Bindings { c_din: color.buffers().d_input, d_grads }.slices(),
                 "field_color_input_backward",
             )?,
-            head,
-            head_backward,
+            media,
             render_loss: bind(
                 &render_loss::DECL,
                 &render_loss::spec(s),
@@ -175,6 +181,7 @@ impl Kernels {
                     sample_grads: sl(ids.sample_grads),
                     ray_out: sl(ids.ray_out),
                     ray_grads: sl(ids.ray_grads),
+                    scene_constants: sl(ids.scene_constants),
                 }
                 .slices(),
                 "render_loss",
@@ -242,9 +249,8 @@ impl Kernels {
     }
 }
 
-/// `field_head` and `field_head_backward` for a medium model (at creation and on a change of
-/// model, which re-binds only these).
-pub(super) fn medium_kernels(
+/// `field_head` and `field_head_backward` for a medium model.
+fn medium_kernels(
     ctx: &Arc<Context>,
     samples: u32,
     medium: MediumKind,

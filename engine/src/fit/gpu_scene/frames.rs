@@ -32,8 +32,7 @@ pub(super) fn record_upload(
 
 impl GpuScene {
     /// Uploads the frames of `scene` (cameras, pixels, depth, the training list) and sets the
-    /// sampler's normalisation from them. Recorded programs are dropped when that changes the
-    /// normalisation (they carry it) and recorded again on next use.
+    /// sampler's normalisation from them (in the scene constants: the recorded programs stay).
     pub fn set_frames(&mut self, scene: &Scene) -> Result<()> {
         let norm = Normalization::of(scene);
         let cap = self.capacity;
@@ -55,19 +54,15 @@ impl GpuScene {
             packed = first + f.image.pixels() as u64;
         }
         self.write_train(&train)?;
-        if norm != self.norm {
-            // The programs carry the normalisation in their push constants.
-            self.train = None;
-            self.render = None;
-        }
         self.norm = norm;
+        self.write_constants()?;
         self.rendered.clear();
         Ok(())
     }
 
     /// Puts `frame` into slot `slot` of a scene made for frames of up to a size (a new slot
     /// after the last, or one a ring overwrites) and uploads `scene`'s training list, keeping
-    /// the normalisation, the parameters, the optimiser and the recorded programs: one run of
+    /// the normalisation, the parameters and the optimiser: one run of
     /// the upload program per chunk, nothing created. Only that slot's renders are stale.
     pub fn set_frame(&mut self, slot: u32, frame: &Frame, scene: &Scene) -> Result<()> {
         let cap = self.capacity;

@@ -1,7 +1,11 @@
 //! A scene on the GPU, composed of its parts: the one place that declares every buffer of a fit
 //! ([`plan`]: sized from the config and the frames, checked against the budget before anything
 //! is allocated), the kernels bound once at creation, the training programs ([`train`]), the
-//! render loop ([`render`]) and the trainable state's snapshot ([`snapshot`]).
+//! render loop ([`render`]) and the trainable state's snapshot ([`snapshot`]). Every Vulkan
+//! object of a scene is made by [`GpuScene::create`]: the kernels of every medium model its
+//! buffers hold and, for each, the training and render programs; the dehaze, upload, clear and
+//! transfer programs. What changes later (frames, normalisation, airlight prior, parameters,
+//! medium model) travels through buffers, so nothing is created after it.
 
 mod bind;
 mod frames;
@@ -18,10 +22,10 @@ pub use train::StepReport;
 use super::config::FitConfig;
 use crate::data::scene::Scene;
 use crate::error::{Error, Result};
-use crate::gpu::{Arena, BoundKernel, BufferId, Context, Program};
+use crate::gpu::{Arena, BoundKernel, BufferId, Context, Program, Transfer};
 use crate::kernels::mlp_weight_grad::GradReduce;
 use crate::kernels::{frame_upload, hash_encode, sample_rays};
-use crate::model::FieldLayout;
+use crate::model::{FieldLayout, MediumKind};
 use crate::network::{Adam, AdamBuffers, Mlp, MlpIds};
 use std::sync::Arc;
 
@@ -33,6 +37,7 @@ struct Ids {
     pixels: BufferId,
     depth: BufferId,
     train_frames: BufferId,
+    scene_constants: BufferId,
     samples: BufferId,
     rays: BufferId,
     positions: BufferId,
@@ -61,20 +66,20 @@ struct Ids {
 
 /// Everything of one scene on the GPU. Field order is drop order: programs and kernels first.
 pub struct GpuScene {
-    /// Moves a chunk of a frame from the staging buffer into the frame buffers (recorded at
-    /// creation: adding a frame creates nothing).
+    /// Moves a chunk of a frame from the staging buffer into the frame buffers.
     upload_program: Program,
     upload_push: frame_upload::Push,
-    /// Copies the medium block of the parameters to the staging buffer (recorded at creation:
-    /// reading the fog creates nothing).
+    /// Copies the medium block of the parameters to the staging buffer (reading the fog).
     medium_program: Program,
-    /// Training programs: `steps_per_submit` steps, and one step (for a budget's remainder).
-    train: Option<(Program, Program)>,
-    /// The render program, recorded on the first render after a change of frames, parameters
-    /// or medium and reused for every chunk, frame, camera and fog scale after that.
-    render: Option<Program>,
-    /// The dehaze program, recorded on first use like `render`.
-    dehaze: Option<Program>,
+    /// Copies the scene constants (normalisation, airlight prior) from the staging buffer.
+    constants_program: Program,
+    /// Zeroes gradients, moments, the optimiser state and the occupancy grid.
+    clear_program: Program,
+    /// Per medium model of `kernels.media`: its training and render programs.
+    programs: Vec<MediumPrograms>,
+    /// The dehaze program (every chunk and frame).
+    dehaze: Program,
+    transfers: Transfers,
     kernels: Kernels,
     density: Mlp,
     color: Mlp,
@@ -83,12 +88,11 @@ pub struct GpuScene {
     pub arena: Arena,
     ids: Ids,
     ctx: Arc<Context>,
-    /// The parameter layout.
+    /// The parameter layout (of the medium model in use).
     pub layout: FieldLayout,
     /// The configuration.
     pub config: FitConfig,
-    /// Sampler normalisation.
-    pub norm: Normalization,
+    norm: Normalization,
     /// Frame sizes and first pixel, in scene order.
     pub frames: Vec<(u32, u32, u32)>,
     prior: [f64; 3],
@@ -98,10 +102,37 @@ pub struct GpuScene {
     new_camera: Option<((u32, u32), [f32; sample_rays::CAM])>,
     /// Parameters the buffers hold (the layout may use fewer: see [`GpuScene::set_medium`]).
     param_capacity: u32,
+    /// Index of the medium model in use, in `kernels.media` and `programs`.
+    active: usize,
     /// The optimiser's step counter as last read back.
     steps_done: u32,
     /// What the renders since the last change of parameters left for the fusion.
     rendered: render::Rendered,
+}
+
+/// The training programs of one medium model (`steps_per_submit` steps, and one step for a
+/// budget's remainder) and its render program.
+struct MediumPrograms {
+    train: Program,
+    train_one: Program,
+    render: Program,
+}
+
+/// The recorded copies of the trainable state (saves, restores, parameter uploads).
+struct Transfers {
+    params: Transfer,
+    adam_m: Transfer,
+    adam_v: Transfer,
+    state: Transfer,
+    occupancy: Transfer,
+}
+
+/// The kernels of one medium model: its parameter layout and the two kernels that differ.
+struct MediumKernels {
+    kind: MediumKind,
+    layout: FieldLayout,
+    head: BoundKernel,
+    head_backward: BoundKernel,
 }
 
 struct Kernels {
@@ -113,8 +144,8 @@ struct Kernels {
     encode_backward: BoundKernel,
     color_input: BoundKernel,
     color_input_backward: BoundKernel,
-    head: BoundKernel,
-    head_backward: BoundKernel,
+    /// Every medium model the parameter buffers hold (the planned one holds every smaller).
+    media: Vec<MediumKernels>,
     render_loss: BoundKernel,
     reduce_head: BoundKernel,
     /// The fusion's inputs kept from every render, and the fusion.
@@ -140,8 +171,9 @@ impl GpuScene {
         Ok(gs)
     }
 
-    /// Allocates every buffer of a scene of `cap` and binds every kernel; no frames yet. Nothing
-    /// is allocated on the device after this.
+    /// Allocates every buffer of a scene of `cap`, binds every kernel and records every program;
+    /// no frames yet. Nothing is allocated on the device and no Vulkan object is created after
+    /// this.
     pub fn create(ctx: &Arc<Context>, cap: Capacity, config: &FitConfig) -> Result<GpuScene> {
         let (plan, layout, ids) = Self::plan_with_ids(cap, config)?;
         let arena = Arena::new(ctx, plan, config.memory_budget)?;
@@ -167,20 +199,48 @@ impl GpuScene {
         let adam = Adam::new(ctx, config.adam, layout.param_floats, &adam_buffers(&arena, &ids))?;
         let kernels = Kernels::bind(ctx, &arena, &ids, &layout, config, &density, &color)?;
         let param_capacity = layout.param_floats;
+        let active = kernels.media.iter().position(|m| m.kind == config.field.medium).unwrap_or(0);
         let (upload_program, upload_push) =
             frames::record_upload(ctx, &kernels.upload, cap, arena.slice(ids.staging).range)?;
+        let sl = |id: BufferId| arena.slice(id);
         let block = u64::from(param_capacity - layout.medium_offset) * F32;
-        let (params_slice, staging) = (arena.slice(ids.params), arena.slice(ids.staging));
         let medium_program = Program::record(ctx, 1, false, |rec| {
-            rec.copy(params_slice.sub(u64::from(layout.medium_offset) * F32, block), staging.sub(0, block), "medium")
+            rec.copy(
+                sl(ids.params).sub(u64::from(layout.medium_offset) * F32, block),
+                sl(ids.staging).sub(0, block),
+                "medium",
+            )
         })?;
+        let constants = sl(ids.scene_constants);
+        let at = render::staging_layout(&arena, &ids);
+        let constants_program = Program::record(ctx, 1, false, |rec| {
+            rec.copy(sl(ids.staging).sub(at.constants, constants.range), constants, "scene_constants")
+        })?;
+        let cleared = [ids.grads, ids.grads_fixed, ids.adam_m, ids.adam_v, ids.state, ids.occupancy];
+        let clear_program = Program::record(ctx, 8, false, |rec| {
+            for id in cleared {
+                rec.fill(sl(id), 0, "clear")?;
+            }
+            Ok(())
+        })?;
+        let transfer = |id: BufferId| Transfer::record(ctx, &arena, ids.staging, sl(id));
+        let transfers = Transfers {
+            params: transfer(ids.params)?,
+            adam_m: transfer(ids.adam_m)?,
+            adam_v: transfer(ids.adam_v)?,
+            state: transfer(ids.state)?,
+            occupancy: transfer(ids.occupancy)?,
+        };
+        let dehaze = render::record_dehaze(ctx, &arena, &ids, &kernels, config)?;
         let mut gs = GpuScene {
             upload_program,
             medium_program,
+            constants_program,
+            clear_program,
             upload_push,
-            train: None,
-            render: None,
-            dehaze: None,
+            programs: Vec::new(),
+            dehaze,
+            transfers,
             kernels,
             density,
             color,
@@ -196,18 +256,54 @@ impl GpuScene {
             capacity: cap,
             new_camera: None,
             param_capacity,
+            active,
             steps_done: 0,
             rendered: render::Rendered::new(cap.frames),
         };
+        gs.set_medium(gs.kernels.media[active].kind)?;
+        for m in 0..gs.kernels.media.len() {
+            let programs = gs.record_programs(m)?;
+            gs.programs.push(programs);
+        }
         let table = hash_encode::level_table(&gs.layout.levels, 0);
         gs.upload(gs.ids.levels, &table.iter().flat_map(|v| v.to_le_bytes()).collect::<Vec<u8>>())?;
+        gs.write_constants()?;
         gs.clear_optimizer()?;
         Ok(gs)
     }
 
+    /// Set-up uploads of creation only (this records a program per call).
     fn upload(&mut self, id: BufferId, bytes: &[u8]) -> Result<()> {
         let dst = self.arena.slice(id).sub(0, bytes.len() as u64);
         self.arena.upload(self.ids.staging, dst, bytes)
+    }
+
+    /// Writes the scene constants (the normalisation and the airlight prior) through the
+    /// staging buffer.
+    fn write_constants(&mut self) -> Result<()> {
+        let (n, p) = (self.norm, self.prior);
+        let at = render::staging_layout(&self.arena, &self.ids).constants as usize;
+        let bytes = sample_rays::scene_constants(
+            n.near as f32,
+            n.far as f32,
+            n.radius as f32,
+            n.centre.map(|v| v as f32),
+            p.map(|v| v as f32),
+        );
+        self.arena.mapped_mut(self.ids.staging)?[at..at + bytes.len()].copy_from_slice(&bytes);
+        self.constants_program.run()
+    }
+
+    /// The sampler's normalisation (set from the frames by [`GpuScene::set_frames`]).
+    pub fn normalization(&self) -> Normalization {
+        self.norm
+    }
+
+    /// Sets the sampler's normalisation (a reloaded scene's, whatever its frames' would be).
+    pub fn set_normalization(&mut self, norm: Normalization) -> Result<()> {
+        self.norm = norm;
+        self.rendered.clear();
+        self.write_constants()
     }
 
     /// What the buffers were sized for.
@@ -221,55 +317,35 @@ impl GpuScene {
         if params.len() != self.layout.param_floats as usize {
             return Err(Error::Config(format!("{} parameters for {}", params.len(), self.layout.param_floats)));
         }
-        self.upload(self.ids.params, &params.iter().flat_map(|v| v.to_le_bytes()).collect::<Vec<u8>>())?;
+        self.transfers.params.upload_f32(&mut self.arena, params)?;
         self.prior = airlight_prior;
-        self.train = None;
-        self.render = None;
+        self.write_constants()?;
         self.rendered.clear();
         self.clear_optimizer()
     }
 
-    /// Switches the medium model on buffers planned for a larger one (the `field` layout holds
-    /// every other): re-binds the medium kernels and the optimiser, allocates no memory.
-    pub fn set_medium(&mut self, medium: crate::model::MediumKind) -> Result<()> {
-        let mut field = self.config.field;
-        field.medium = medium;
-        let layout = field.layout()?;
-        if layout.param_floats > self.param_capacity {
+    /// Switches to another medium model that the buffers hold (the `field` layout holds every
+    /// other): its kernels and programs were made at creation, so this creates nothing.
+    pub fn set_medium(&mut self, medium: MediumKind) -> Result<()> {
+        let Some(i) = self.kernels.media.iter().position(|m| m.kind == medium) else {
+            let mut field = self.config.field;
+            field.medium = medium;
             return Err(Error::Config(format!(
                 "the {medium:?} medium needs {} parameters; this scene was made for {}",
-                layout.param_floats, self.param_capacity
+                field.layout()?.param_floats,
+                self.param_capacity
             )));
-        }
-        let ctx = self.ctx.clone();
-        let s = self.config.samples_per_ray;
-        let (head, head_backward) = (self.kernels.head.slices.clone(), self.kernels.head_backward.slices.clone());
-        let det = self.config.deterministic;
-        (self.kernels.head, self.kernels.head_backward) =
-            bind::medium_kernels(&ctx, s, medium, det, &head, &head_backward)?;
-        self.adam = Adam::new(&ctx, self.config.adam, layout.param_floats, &adam_buffers(&self.arena, &self.ids))?;
-        self.config.field = field;
-        self.layout = layout;
-        self.train = None;
-        self.render = None;
+        };
+        self.active = i;
+        self.layout = self.kernels.media[i].layout.clone();
+        self.config.field.medium = medium;
         self.rendered.clear();
         Ok(())
     }
 
     /// Zeroes gradients, moments and the optimiser state.
     pub fn clear_optimizer(&mut self) -> Result<()> {
-        let ids = &self.ids;
-        let slices: Vec<_> = [ids.grads, ids.grads_fixed, ids.adam_m, ids.adam_v, ids.state, ids.occupancy]
-            .iter()
-            .map(|&i| self.arena.slice(i))
-            .collect();
-        let mut p = Program::record(&self.ctx, 8, false, |r| {
-            for s in &slices {
-                r.fill(*s, 0, "clear")?;
-            }
-            Ok(())
-        })?;
-        p.run()?;
+        self.clear_program.run()?;
         self.steps_done = 0;
         Ok(())
     }
@@ -297,8 +373,7 @@ impl GpuScene {
 
     /// Downloads the parameters.
     pub fn params(&mut self) -> Result<Vec<f32>> {
-        let src = self.arena.slice(self.ids.params);
-        self.arena.download_f32(self.ids.staging, src, self.layout.param_floats as usize)
+        self.transfers.params.download_f32(&mut self.arena, self.layout.param_floats as usize)
     }
 
     /// The context.

@@ -102,9 +102,13 @@ impl GpuScene {
             * u64::from(field_head_backward::PARTIAL_FLOATS)
             * F32;
         let readback = r * RAY_OUT as u64 * F32 + optim_schedule::STATE_BYTES;
-        // Readback, then (256-aligned) the render parameters, the new camera's words and the
-        // dehaze parameters.
-        let staging = (readback.div_ceil(256) * 256 + 3 * 256 + dehaze_fused::PARAMS_BYTES).max(4 << 20);
+        // Readback, then (256-aligned) the render parameters, the new camera's words, the
+        // dehaze parameters and the scene constants (render::staging_layout).
+        let staging = (readback.div_ceil(256) * 256
+            + 2 * 256
+            + dehaze_fused::PARAMS_BYTES.div_ceil(256) * 256
+            + sample_rays::SCENE_CONSTANTS_BYTES)
+            .max(4 << 20);
         let mut plan = MemoryPlan::new();
         let mut add = |name: &str, size: u64, kind: BufferKind| plan.add(name, size, kind);
         use BufferKind::{Staging, Storage, StorageUniform};
@@ -113,6 +117,7 @@ impl GpuScene {
             pixels: add("data.pixels", pixels * 4, Storage)?,
             depth: add("data.depth", pixels * F32, Storage)?,
             train_frames: add("data.train_frames", (frames + 1) * 4, Storage)?,
+            scene_constants: add("data.scene_constants", sample_rays::SCENE_CONSTANTS_BYTES, Storage)?,
             samples: add("batch.samples", n * SAMPLE_IN as u64 * F32, Storage)?,
             rays: add("batch.rays", r * RAY_IN as u64 * F32, Storage)?,
             positions: add("batch.positions", n * 3 * F32, Storage)?,

@@ -5,19 +5,59 @@
 //! surfaces, the last camera's clear render), by the same means. Nothing is created per
 //! chunk, frame, camera or fog scale.
 
-use super::{GpuScene, F32};
+use super::{GpuScene, Ids, Kernels, MediumKernels, F32};
 use crate::data::camera::{check_pose, Intrinsics, Pose};
 use crate::error::{Error, Result};
-use crate::gpu::Program;
+use crate::fit::config::FitConfig;
+use crate::gpu::{Arena, Context, Program};
 use crate::kernels::dehaze_fused::{self, Fusion};
 use crate::kernels::render_loss::{RayOut, RAY_OUT};
 use crate::kernels::{self, optim_schedule, render_surface, sample_rays, PushConstants};
 
-/// Where the render program's inputs sit in the staging buffer (after the readback region).
-struct StagingLayout {
+/// Where the programs' inputs sit in the staging buffer (after the readback region).
+pub(super) struct StagingLayout {
     params: u64,
     camera: u64,
     dehaze: u64,
+    pub(super) constants: u64,
+}
+
+/// The staging layout of a scene's buffers (plan.rs sizes the staging buffer for it).
+pub(super) fn staging_layout(arena: &Arena, ids: &Ids) -> StagingLayout {
+    let readback = arena.slice(ids.ray_out).range + optim_schedule::STATE_BYTES;
+    let params = readback.div_ceil(256) * 256;
+    let dehaze = params + 512;
+    StagingLayout {
+        params,
+        camera: params + 256,
+        dehaze,
+        constants: dehaze + dehaze_fused::PARAMS_BYTES.div_ceil(256) * 256,
+    }
+}
+
+/// Pixels per run of the dehaze program: its output shares the ray outputs' buffer and
+/// readback, OUT floats per pixel.
+fn dehaze_chunk(config: &FitConfig) -> u32 {
+    config.rays_per_step * RAY_OUT as u32 / dehaze_fused::OUT as u32
+}
+
+/// Records the dehaze program (at creation: every chunk and frame runs it).
+pub(super) fn record_dehaze(
+    ctx: &std::sync::Arc<Context>,
+    arena: &Arena,
+    ids: &Ids,
+    kernels: &Kernels,
+    config: &FitConfig,
+) -> Result<Program> {
+    let at = staging_layout(arena, ids);
+    let chunk = dehaze_chunk(config);
+    let (out, staging, params) = (arena.slice(ids.ray_out), arena.slice(ids.staging), arena.slice(ids.dehaze_params));
+    let push = dehaze_fused::Push { count: chunk };
+    Program::record(ctx, 4, false, |rec| {
+        rec.copy(staging.sub(at.dehaze, params.range), params, "dehaze_params")?;
+        rec.dispatch(&kernels.dehaze, push.bytes(), [kernels::groups_for(chunk, dehaze_fused::WG), 1, 1])?;
+        rec.copy(out, staging.sub(0, out.range), "readback")
+    })
 }
 
 /// What the renders since the last change of parameters left on the GPU for the fusion.
@@ -66,9 +106,29 @@ pub struct DehazedPixel {
 
 impl GpuScene {
     fn render_staging(&self) -> StagingLayout {
-        let readback = self.arena.slice(self.ids.ray_out).range + optim_schedule::STATE_BYTES;
-        let params = readback.div_ceil(256) * 256;
-        StagingLayout { params, camera: params + 256, dehaze: params + 512 }
+        staging_layout(&self.arena, &self.ids)
+    }
+
+    /// Records the render program of medium model `m` (every chunk, frame, camera and fog scale
+    /// runs it).
+    pub(super) fn record_render(&self, m: &MediumKernels) -> Result<Program> {
+        let r = self.config.rays_per_step;
+        let at = self.render_staging();
+        let out = self.arena.slice(self.ids.ray_out);
+        let staging = self.arena.slice(self.ids.staging);
+        let params = self.arena.slice(self.ids.render_params);
+        let cam_bytes = sample_rays::CAM as u64 * F32;
+        let slot = self.arena.slice(self.ids.cameras).sub(u64::from(self.new_camera_slot()) * cam_bytes, cam_bytes);
+        let push = sample_rays::Push { rays: r, seed: 0 };
+        let surface = render_surface::Push { rays: r, frames: self.new_camera_slot() };
+        Program::record(&self.ctx, 32, false, |rec| {
+            rec.copy(staging.sub(at.params, params.range), params, "render_params")?;
+            rec.copy(staging.sub(at.camera, cam_bytes), slot, "new_camera")?;
+            rec.dispatch(&self.kernels.sample_render, push.bytes(), [kernels::groups_for(r, sample_rays::WG), 1, 1])?;
+            self.record_forward(rec, m, None)?;
+            rec.dispatch(&self.kernels.surface, surface.bytes(), [kernels::groups_for(r, render_surface::WG), 1, 1])?;
+            rec.copy(out, staging.sub(0, out.range), "readback")
+        })
     }
 
     /// Places a new camera in the slot reserved for it (after the frames' slots); render it with
@@ -107,32 +167,6 @@ impl GpuScene {
         let r = self.config.rays_per_step;
         let total = w * h;
         let at = self.render_staging();
-        if self.render.is_none() {
-            let out = self.arena.slice(self.ids.ray_out);
-            let staging = self.arena.slice(self.ids.staging);
-            let params = self.arena.slice(self.ids.render_params);
-            let cam_bytes = sample_rays::CAM as u64 * F32;
-            let slot = self.arena.slice(self.ids.cameras).sub(u64::from(self.new_camera_slot()) * cam_bytes, cam_bytes);
-            let push = self.sampler_push(0);
-            let surface = render_surface::Push { rays: r, frames: self.new_camera_slot() };
-            let prog = Program::record(&self.ctx, 32, false, |rec| {
-                rec.copy(staging.sub(at.params, params.range), params, "render_params")?;
-                rec.copy(staging.sub(at.camera, cam_bytes), slot, "new_camera")?;
-                rec.dispatch(
-                    &self.kernels.sample_render,
-                    push.bytes(),
-                    [kernels::groups_for(r, sample_rays::WG), 1, 1],
-                )?;
-                self.record_forward(rec, &self.kernels.head, None)?;
-                rec.dispatch(
-                    &self.kernels.surface,
-                    surface.bytes(),
-                    [kernels::groups_for(r, render_surface::WG), 1, 1],
-                )?;
-                rec.copy(out, staging.sub(0, out.range), "readback")
-            })?;
-            self.render = Some(prog);
-        }
         // The slot's words are copied in by every run; without a new camera they are never read.
         let camera = self.new_camera.map(|c| c.1).unwrap_or([0.0; sample_rays::CAM]);
         let (mut first, mut residual) = (0u32, 0.0f64);
@@ -141,7 +175,7 @@ impl GpuScene {
             let p = at.params as usize;
             m[p..p + 16].copy_from_slice(&sample_rays::render_params(index, first, fog_scale));
             super::frames::put_words(m, at.camera as usize / 4, camera.iter().map(|v| v.to_bits()));
-            self.render.as_mut().ok_or_else(|| Error::State("no render program".into()))?.run()?;
+            self.programs.get_mut(self.active).ok_or_else(|| Error::State("no render program".into()))?.render.run()?;
             let m = self.arena.mapped(self.ids.staging)?;
             let n = (total - first).min(r) as usize;
             for (ray, bytes) in m.chunks_exact(RAY_OUT * 4).take(n).enumerate() {
@@ -186,7 +220,7 @@ impl GpuScene {
     /// handing `sink` each pixel's index and result straight from mapped memory. Renders first
     /// what the fusion needs and the renders since the last change of parameters did not leave:
     /// every frame's surfaces, then this frame's clear render (so a render of this frame at fog
-    /// scale 1 just before costs nothing more). Creates nothing after the first call.
+    /// scale 1 just before costs nothing more). Creates nothing.
     pub fn dehaze_into(
         &mut self,
         index: u32,
@@ -199,20 +233,7 @@ impl GpuScene {
             self.render_into(index, 1.0, &mut |_, _| {})?;
         }
         let at = self.render_staging();
-        // The output shares the ray outputs' buffer and readback: OUT floats per pixel.
-        let chunk = self.config.rays_per_step * RAY_OUT as u32 / dehaze_fused::OUT as u32;
-        if self.dehaze.is_none() {
-            let out = self.arena.slice(self.ids.ray_out);
-            let staging = self.arena.slice(self.ids.staging);
-            let params = self.arena.slice(self.ids.dehaze_params);
-            let push = dehaze_fused::Push { count: chunk };
-            let prog = Program::record(&self.ctx, 4, false, |rec| {
-                rec.copy(staging.sub(at.dehaze, params.range), params, "dehaze_params")?;
-                rec.dispatch(&self.kernels.dehaze, push.bytes(), [kernels::groups_for(chunk, dehaze_fused::WG), 1, 1])?;
-                rec.copy(out, staging.sub(0, out.range), "readback")
-            })?;
-            self.dehaze = Some(prog);
-        }
+        let chunk = dehaze_chunk(&self.config);
         let (total, frames) = (w * h, self.frames.len() as u32);
         let mut first = 0u32;
         while first < total {
@@ -220,7 +241,7 @@ impl GpuScene {
             let p = at.dehaze as usize;
             m[p..p + dehaze_fused::PARAMS_BYTES as usize]
                 .copy_from_slice(&dehaze_fused::params(index, first, frames, fusion));
-            self.dehaze.as_mut().ok_or_else(|| Error::State("no dehaze program".into()))?.run()?;
+            self.dehaze.run()?;
             let m = self.arena.mapped(self.ids.staging)?;
             let n = (total - first).min(chunk) as usize;
             for (i, bytes) in m.chunks_exact(dehaze_fused::OUT * 4).take(n).enumerate() {

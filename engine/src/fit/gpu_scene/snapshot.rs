@@ -1,9 +1,8 @@
 //! The trainable state of a scene on the host: parameters, Adam moments, optimiser state and
 //! occupancy grid (what a saved scene holds), and one parameter set in place.
 
-use super::{GpuScene, F32};
+use super::GpuScene;
 use crate::error::{Error, Result};
-use crate::gpu::{Arena, BufferId};
 use crate::kernels::optim_schedule;
 
 /// The trainable state of a scene: parameters, Adam moments and the optimiser state words.
@@ -22,27 +21,16 @@ pub struct Snapshot {
 }
 
 impl GpuScene {
-    /// Downloads the trainable state.
+    /// Downloads the trainable state (through copies recorded at creation).
     pub fn snapshot(&mut self) -> Result<Snapshot> {
-        let n = self.layout.param_floats as usize;
-        let st = self.ids.staging;
-        let get = |a: &mut Arena, id: BufferId| {
-            let s = a.slice(id);
-            a.download_f32(st, s, n)
-        };
-        let params = get(&mut self.arena, self.ids.params)?;
-        let adam_m = get(&mut self.arena, self.ids.adam_m)?;
-        let adam_v = get(&mut self.arena, self.ids.adam_v)?;
+        let (n, cells) = (self.layout.param_floats as usize, self.occupancy_cells());
+        let (a, t) = (&mut self.arena, &mut self.transfers);
+        let params = t.params.download_f32(a, n)?;
+        let adam_m = t.adam_m.download_f32(a, n)?;
+        let adam_v = t.adam_v.download_f32(a, n)?;
         let mut state = vec![0u8; optim_schedule::STATE_BYTES as usize];
-        let src = self.arena.slice(self.ids.state).sub(0, optim_schedule::STATE_BYTES);
-        self.arena.download(st, src, &mut state)?;
-        let cells = self.occupancy_cells();
-        let occupancy = if cells > 0 {
-            let src = self.arena.slice(self.ids.occupancy);
-            self.arena.download_f32(st, src, cells)?
-        } else {
-            Vec::new()
-        };
+        t.state.download(a, &mut state)?;
+        let occupancy = if cells > 0 { t.occupancy.download_f32(a, cells)? } else { Vec::new() };
         Ok(Snapshot { params, adam_m, adam_v, state, occupancy })
     }
 
@@ -57,29 +45,28 @@ impl GpuScene {
         {
             return Err(Error::Config("snapshot does not match the scene's parameter layout".into()));
         }
-        let st = self.ids.staging;
-        for (id, v) in [(self.ids.params, &s.params), (self.ids.adam_m, &s.adam_m), (self.ids.adam_v, &s.adam_v)] {
-            let dst = self.arena.slice(id);
-            self.arena.upload_f32(st, dst, v)?;
-        }
-        let dst = self.arena.slice(self.ids.state).sub(0, optim_schedule::STATE_BYTES);
-        self.arena.upload(st, dst, &s.state)?;
+        let (a, t) = (&mut self.arena, &mut self.transfers);
+        t.params.upload_f32(a, &s.params)?;
+        t.adam_m.upload_f32(a, &s.adam_m)?;
+        t.adam_v.upload_f32(a, &s.adam_v)?;
+        t.state.upload(a, &s.state)?;
         if !s.occupancy.is_empty() {
-            let dst = self.arena.slice(self.ids.occupancy);
-            self.arena.upload_f32(st, dst, &s.occupancy)?;
+            t.occupancy.upload_f32(a, &s.occupancy)?;
         }
         self.steps_done = optim_schedule::State::from_bytes(&s.state).step;
         self.rendered.clear();
         Ok(())
     }
 
-    /// Sets parameter `index` (of the current layout) to `value`, keeping the optimiser's state.
+    /// Sets parameter `index` (of the current layout) to `value`, keeping the optimiser's state
+    /// (a round trip of the parameters through the recorded copies: rare, and creates nothing).
     pub fn set_param(&mut self, index: u32, value: f32) -> Result<()> {
         if index >= self.layout.param_floats {
             return Err(Error::Config(format!("parameter {index} of {}", self.layout.param_floats)));
         }
-        let dst = self.arena.slice(self.ids.params).sub(u64::from(index) * F32, F32);
-        self.arena.upload(self.ids.staging, dst, &value.to_le_bytes())?;
+        let mut params = self.params()?;
+        params[index as usize] = value;
+        self.transfers.params.upload_f32(&mut self.arena, &params)?;
         self.rendered.clear();
         Ok(())
     }

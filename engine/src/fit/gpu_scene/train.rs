@@ -3,9 +3,9 @@
 //! render_loss and every backward pass and AdamW, then the readback of the last batch's ray
 //! outputs and the optimiser state through mapped memory.
 
-use super::GpuScene;
+use super::{GpuScene, MediumKernels, MediumPrograms};
 use crate::error::{Error, Result};
-use crate::gpu::{BoundKernel, Program, Recorder};
+use crate::gpu::{Program, Recorder};
 use crate::kernels::render_loss::{RayOut, RAY_OUT};
 use crate::kernels::{
     self, field_color_input, field_color_input_backward, field_head, field_head_backward, fixed_to_float, hash_encode,
@@ -13,42 +13,29 @@ use crate::kernels::{
 };
 
 impl GpuScene {
-    pub(super) fn sampler_push(&self, seed: u32) -> sample_rays::Push {
-        let n = &self.norm;
-        sample_rays::Push {
-            rays: self.config.rays_per_step,
-            seed,
-            near: n.near as f32,
-            far: n.far as f32,
-            radius: n.radius as f32,
-            centre_x: n.centre[0] as f32,
-            centre_y: n.centre[1] as f32,
-            centre_z: n.centre[2] as f32,
-        }
-    }
-
-    /// The field forward and render_loss for a batch; `fog_scale` None takes the fog scale from
-    /// the render parameters (one render program serves every scale).
+    /// The field forward and render_loss for a batch, with medium model `m`; `fog_scale` None
+    /// takes the fog scale from the render parameters (one render program serves every scale).
     pub(super) fn record_forward(
         &self,
         rec: &mut Recorder<'_>,
-        head: &BoundKernel,
+        m: &MediumKernels,
         fog_scale: Option<f32>,
     ) -> Result<()> {
+        let layout = &m.layout;
         let (r, s) = (self.config.rays_per_step, self.config.samples_per_ray);
         let n = r * s;
         let g = |wg| [kernels::groups_for(n, wg), 1, 1];
-        let d_stride = self.layout.density.shape.out_padded();
-        let c_stride = self.layout.color.shape.out_padded();
+        let d_stride = layout.density.shape.out_padded();
+        let c_stride = layout.color.shape.out_padded();
         rec.dispatch(
             &self.kernels.encode,
-            hash_encode::Push { points: n, out_stride: self.layout.density.shape.in_padded() }.bytes(),
+            hash_encode::Push { points: n, out_stride: layout.density.shape.in_padded() }.bytes(),
             g(hash_encode::WG),
         )?;
         self.density.record_forward(rec, n)?;
         rec.dispatch(
             &self.kernels.color_input,
-            field_color_input::Push { samples: n, d_stride, in_stride: self.layout.color.shape.in_padded() }.bytes(),
+            field_color_input::Push { samples: n, d_stride, in_stride: layout.color.shape.in_padded() }.bytes(),
             g(field_color_input::WG),
         )?;
         self.color.record_forward(rec, n)?;
@@ -56,60 +43,61 @@ impl GpuScene {
             samples: n,
             d_stride,
             c_stride,
-            medium_offset: self.layout.medium_offset,
+            medium_offset: layout.medium_offset,
             fog_scale: fog_scale.unwrap_or(1.0),
-            grid_offset: self.layout.medium_grid_offset,
-            grid: self.layout.config.medium_grid,
+            grid_offset: layout.medium_grid_offset,
+            grid: layout.config.medium_grid,
             fog_from_render_params: u32::from(fog_scale.is_none()),
         };
-        rec.dispatch(head, push.bytes(), g(field_head::WG))?;
-        let rl = render_loss::Push::new(r, 1.0 / r as f32, &self.config.loss, self.airlight_prior());
+        rec.dispatch(&m.head, push.bytes(), g(field_head::WG))?;
+        let rl = render_loss::Push::new(r, 1.0 / r as f32, &self.config.loss);
         rec.dispatch(&self.kernels.render_loss, rl.bytes(), [kernels::groups_for(r, render_loss::WG), 1, 1])
     }
 
-    fn record_step(&self, rec: &mut Recorder<'_>) -> Result<()> {
+    fn record_step(&self, rec: &mut Recorder<'_>, m: &MediumKernels) -> Result<()> {
+        let layout = &m.layout;
         let (r, s) = (self.config.rays_per_step, self.config.samples_per_ray);
         let n = r * s;
         let g = |wg| [kernels::groups_for(n, wg), 1, 1];
         rec.dispatch(
             &self.kernels.sample_train,
-            self.sampler_push(self.config.seed as u32).bytes(),
+            sample_rays::Push { rays: r, seed: self.config.seed as u32 }.bytes(),
             [kernels::groups_for(r, sample_rays::WG), 1, 1],
         )?;
-        self.record_forward(rec, &self.kernels.head, Some(1.0))?;
-        let d_stride = self.layout.density.shape.out_padded();
-        let c_stride = self.layout.color.shape.out_padded();
+        self.record_forward(rec, m, Some(1.0))?;
+        let d_stride = layout.density.shape.out_padded();
+        let c_stride = layout.color.shape.out_padded();
         let push = field_head_backward::Push {
             samples: n,
             d_stride,
             c_stride,
-            medium_offset: self.layout.medium_offset,
-            grid_offset: self.layout.medium_grid_offset,
-            grid: self.layout.config.medium_grid,
+            medium_offset: layout.medium_offset,
+            grid_offset: layout.medium_grid_offset,
+            grid: layout.config.medium_grid,
         };
-        rec.dispatch(&self.kernels.head_backward, push.bytes(), g(field_head_backward::WG))?;
+        rec.dispatch(&m.head_backward, push.bytes(), g(field_head_backward::WG))?;
         let groups = kernels::groups_for(n, field_head_backward::WG);
         let push = reduce_partials::Push {
             count: field_head_backward::PARTIAL_FLOATS,
             chunks: groups,
-            dst_offset: self.layout.medium_offset,
+            dst_offset: layout.medium_offset,
         };
         rec.dispatch(&self.kernels.reduce_head, push.bytes(), [1, 1, 1])?;
         self.color.record_backward(rec, n, true)?;
         rec.dispatch(
             &self.kernels.color_input_backward,
-            field_color_input_backward::Push { samples: n, d_stride, in_stride: self.layout.color.shape.in_padded() }
+            field_color_input_backward::Push { samples: n, d_stride, in_stride: layout.color.shape.in_padded() }
                 .bytes(),
             g(field_color_input_backward::WG),
         )?;
         self.density.record_backward(rec, n, true)?;
         rec.dispatch(
             &self.kernels.encode_backward,
-            hash_encode_backward::Push { points: n, in_stride: self.layout.density.shape.in_padded() }.bytes(),
+            hash_encode_backward::Push { points: n, in_stride: layout.density.shape.in_padded() }.bytes(),
             g(hash_encode_backward::WG),
         )?;
         if let Some(convert) = &self.kernels.fixed_to_float {
-            let count = self.layout.param_floats;
+            let count = layout.param_floats;
             rec.dispatch(
                 convert,
                 fixed_to_float::Push { count }.bytes(),
@@ -122,7 +110,7 @@ impl GpuScene {
                 "poison_flag",
             )?;
         }
-        self.adam.record_step(rec)
+        self.adam.record_step_of(rec, layout.param_floats)
     }
 }
 
@@ -138,13 +126,11 @@ pub struct StepReport {
 }
 
 impl GpuScene {
-    /// Records the training programs (once; later calls keep them): an occupancy update, then
+    /// Records the programs of medium model `m` (at creation): an occupancy update, then
     /// `steps_per_submit` steps (or one step), then copies of the last batch's ray outputs and
-    /// the optimiser state to the staging buffer.
-    pub fn prepare_training(&mut self) -> Result<()> {
-        if self.train.is_some() {
-            return Ok(());
-        }
+    /// the optimiser state to the staging buffer; and the render program.
+    pub(super) fn record_programs(&self, m: usize) -> Result<MediumPrograms> {
+        let m = &self.kernels.media[m];
         let out = self.arena.slice(self.ids.ray_out);
         let state = self.arena.slice(self.ids.state).sub(0, optim_schedule::STATE_BYTES);
         let staging = self.arena.slice(self.ids.staging);
@@ -152,14 +138,17 @@ impl GpuScene {
             Program::record(&self.ctx, 64 * k + 16, true, |rec| {
                 self.record_occupancy(rec)?;
                 for _ in 0..k {
-                    self.record_step(rec)?;
+                    self.record_step(rec, m)?;
                 }
                 rec.copy(out, staging.sub(0, out.range), "readback")?;
                 rec.copy(state, staging.sub(out.range, state.range), "readback")
             })
         };
-        self.train = Some((record(self.config.steps_per_submit)?, record(1)?));
-        Ok(())
+        Ok(MediumPrograms {
+            train: record(self.config.steps_per_submit)?,
+            train_one: record(1)?,
+            render: self.record_render(m)?,
+        })
     }
 
     /// Cells of the occupancy grid (0 without cleared sampling).
@@ -192,8 +181,8 @@ impl GpuScene {
     /// Runs one submit of `steps_per_submit` training steps (`single`: of one step, for the
     /// remainder of a step budget) and reports. Allocates nothing.
     pub fn run_steps(&mut self, single: bool) -> Result<StepReport> {
-        let (many, one) = self.train.as_mut().ok_or_else(|| Error::Config("prepare_training was not called".into()))?;
-        if single { one } else { many }.run()?;
+        let p = self.programs.get_mut(self.active).ok_or_else(|| Error::State("no training program".into()))?;
+        if single { &mut p.train_one } else { &mut p.train }.run()?;
         self.rendered.clear();
         let r = self.config.rays_per_step as usize;
         let m = self.arena.mapped(self.ids.staging)?;
@@ -210,6 +199,6 @@ impl GpuScene {
 
     /// Per-kernel GPU time of the last training submit.
     pub fn training_timings(&self) -> Vec<crate::gpu::KernelTiming> {
-        self.train.as_ref().map(|p| p.0.timings()).unwrap_or_default()
+        self.programs.get(self.active).map(|p| p.train.timings()).unwrap_or_default()
     }
 }
