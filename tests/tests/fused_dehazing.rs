@@ -45,3 +45,40 @@ fn fused_dehazing_beats_the_per_pixel_inversion_and_dcp_in_dense_fog() {
     drop(s);
     testing::assert_no_validation_messages(&ctx);
 }
+
+/// A dehaze re-renders only the frames whose surfaces are older than `surface_max_age` steps
+/// (and the dehazed frame's clear render when it is not of the current step); at 0, every frame
+/// after every fit. Counted in renders of a whole camera.
+#[test]
+fn a_dehaze_re_renders_only_the_surfaces_older_than_the_age_limit() {
+    let Some(ctx) = testing::context(ContextOptions::default()) else { return };
+    let clip = scatternerf_tests::street(6, 0.5, 3);
+    let mut counts = Vec::new();
+    for age in [0u32, 25] {
+        let config = FitConfig { surface_max_age: age, ..scatternerf_tests::short_fit(100, 1, 16, 24) };
+        let homogeneous = Medium::Fixed(scatternerf::model::MediumKind::Homogeneous);
+        let mut s = Session::from_scene(&ctx, clip.clone(), &config, homogeneous, BudgetPolicy::Exact).unwrap();
+        let fit_and_dehaze = |s: &mut Session, steps: u32, frame: usize| {
+            s.fit(Some(steps), 0.0, &mut |_| Control::Continue).unwrap();
+            let before = s.gpu().renders();
+            let mut dehazed = s.frame(frame).unwrap().image.clone();
+            s.dehaze(frame, &mut |i, c| dehazed.data[3 * i..3 * i + 3].copy_from_slice(&c)).unwrap();
+            let f = s.frame(frame).unwrap();
+            let clear = f.clear.as_ref().unwrap();
+            let (d, input) = (scatternerf::metrics::psnr(&dehazed, clear), scatternerf::metrics::psnr(&f.image, clear));
+            assert!(d > input + 1.0, "age {age}, frame {frame}: dehazed {d:.2} dB, input {input:.2} dB");
+            s.gpu().renders() - before
+        };
+        // Fits to steps 60, 70, 80, 90, each followed by a dehaze of frame 5, 5, 4, 4.
+        let c: Vec<u64> =
+            [(60, 5), (10, 5), (10, 4), (10, 4)].iter().map(|&(n, f)| fit_and_dehaze(&mut s, n, f)).collect();
+        eprintln!("surface_max_age {age}: renders per dehaze {c:?}");
+        counts.push(c);
+    }
+    // The dehazed frame is rendered last, so that its clear render is the current one.
+    assert_eq!(counts[0], [6, 6, 6, 6], "at age 0 every frame is rendered after every fit");
+    // Age 25: all six at step 60; at 70 and 80 only the dehazed frame's clear render; at 90
+    // frames 0-3 (rendered at 60) and frame 4's clear render (of step 80).
+    assert_eq!(counts[1], [6, 1, 1, 5], "at age 25");
+    testing::assert_no_validation_messages(&ctx);
+}

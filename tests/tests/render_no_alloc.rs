@@ -56,7 +56,7 @@ fn rendering_more_frames_fog_scales_and_cameras_creates_nothing() {
     assert_eq!(linear.data, at_frame.foggy.data, "the new-camera slot renders what the frame's slot renders");
     // Dehazing records its program once; dehazing every frame after that (with the renders it
     // needs of them) creates nothing either.
-    let (fusion, method) = fused::fusion(&mut gpu).unwrap();
+    let (fusion, method) = fused::fusion(&mut gpu, None).unwrap();
     assert_eq!(fusion.mode, scatternerf::reference::fusion::Mode::Fused, "the kernel runs (homogeneous fog)");
     let first = fused::dehaze_frame(&mut gpu, &scene.frames[0], 0, &fusion, method).unwrap();
     let before = gpu::objects_created();

@@ -46,6 +46,8 @@ struct Args {
     frames: u32,
     ring: u32,
     steps: u32,
+    max_age: Option<u32>,
+    checkpoint: u32,
 }
 
 const USAGE: &str = "usage: bench [micro|fits|ablation|scaling|dehaze|stream|all]
@@ -54,7 +56,9 @@ const USAGE: &str = "usage: bench [micro|fits|ablation|scaling|dehaze|stream|all
             [--out DIR (out/bench)]
   dehaze:   [--seconds S] [--seeds N (2)] [--cells FOG:DEPTH[:display],... (all)]
             FOG: light, moderate, dense, ground; DEPTH: exact, stereo, none
-  stream:   [--frames N (300)] [--ring R (20)] [--steps K (10): steps per new frame] [--seeds N]";
+  stream:   [--frames N (300)] [--ring R (20)] [--steps K (10): steps per new frame] [--seeds N]
+            [--cells FOG:DEPTH[:display],... (moderate:exact)] [--max-age STEPS (the default
+            surface_max_age)] [--checkpoint N (30): a fit from scratch every N frames, 0 none]";
 
 fn parse_args() -> Result<Args, String> {
     let mut a = Args {
@@ -70,6 +74,8 @@ fn parse_args() -> Result<Args, String> {
         frames: 300,
         ring: 20,
         steps: 10,
+        max_age: None,
+        checkpoint: 30,
     };
     let mut it = std::env::args().skip(1).peekable();
     if let Some(m) = it.next_if(|m| !m.starts_with('-')) {
@@ -89,6 +95,8 @@ fn parse_args() -> Result<Args, String> {
             "--frames" => a.frames = val()?.parse().map_err(|e| format!("--frames: {e}"))?,
             "--ring" => a.ring = val()?.parse().map_err(|e| format!("--ring: {e}"))?,
             "--steps" => a.steps = val()?.parse().map_err(|e| format!("--steps: {e}"))?,
+            "--max-age" => a.max_age = Some(val()?.parse().map_err(|e| format!("--max-age: {e}"))?),
+            "--checkpoint" => a.checkpoint = val()?.parse().map_err(|e| format!("--checkpoint: {e}"))?,
             "-h" | "--help" => {
                 println!("{USAGE}");
                 std::process::exit(0);
@@ -264,10 +272,8 @@ mod suite {
         write(args, "ablation.md", &md)
     }
 
-    /// The cells of `--cells` (all by default).
-    fn cells(args: &Args) -> Result<Vec<(&'static str, DepthCondition, ColorSpace)>> {
-        let default = "light:exact,light:stereo,light:none,moderate:exact,moderate:stereo,moderate:none,\
-                       moderate:exact:display,dense:exact,dense:stereo,dense:none,ground:exact,ground:none";
+    /// The cells of `--cells` (`default` without it).
+    fn cells(args: &Args, default: &str) -> Result<Vec<(&'static str, DepthCondition, ColorSpace)>> {
         let spec = args.cells.as_deref().unwrap_or(default);
         spec.split(',')
             .map(|c| {
@@ -290,7 +296,9 @@ mod suite {
     pub fn dehaze(ctx: &Arc<Context>, args: &Args) -> Result<()> {
         header(ctx, "dehazing where it is hard", args);
         let mut rows = Vec::new();
-        for (fog, depth, color_space) in cells(args)? {
+        let all = "light:exact,light:stereo,light:none,moderate:exact,moderate:stereo,moderate:none,\
+                   moderate:exact:display,dense:exact,dense:stereo,dense:none,ground:exact,ground:none";
+        for (fog, depth, color_space) in cells(args, all)? {
             for seed in 1..=args.seeds {
                 let cell = dehaze::Cell { fog, color_space, depth, seed };
                 let row = dehaze::run_cell(ctx, cell, args.seconds)?;
@@ -308,24 +316,36 @@ mod suite {
         if args.ring < 2 || args.frames <= args.ring {
             return Err(Error::Config(format!("--frames {} must exceed --ring {} (>= 2)", args.frames, args.ring)));
         }
+        let mut base = scatternerf::fit::FitConfig::default();
+        if let Some(age) = args.max_age {
+            base.surface_max_age = age;
+        }
         let mut md = String::new();
-        for seed in 1..=args.seeds {
-            let c = bench::stream::StreamConfig {
-                frames: args.frames,
-                ring: args.ring,
-                steps_per_frame: args.steps,
-                seed,
-                ..Default::default()
-            };
-            let rows = bench::stream::run(ctx, &scatternerf::fit::FitConfig::default(), &c, &mut |r| {
-                let scratch =
-                    r.scratch.map(|(db, s)| format!("; from scratch {db:.2} dB in {s:.1} s")).unwrap_or_default();
-                println!(
-                    "frame {}: add {:.3} s, dehaze {:.2} s, fit {:.2} s; dehazed {:.2} dB, input {:.2} dB{scratch}",
-                    r.frame, r.add_s, r.dehaze_s, r.fit_s, r.dehazed_db, r.input_db
-                );
-            })?;
-            md += &format!("## seed {seed}\n\n{}\n", bench::stream::markdown(&c, &rows));
+        for (fog, depth, color_space) in cells(args, "moderate:exact")? {
+            for seed in 1..=args.seeds {
+                let c = bench::stream::StreamConfig {
+                    frames: args.frames,
+                    ring: args.ring,
+                    steps_per_frame: args.steps,
+                    checkpoint_every: args.checkpoint,
+                    fog,
+                    depth,
+                    color_space,
+                    seed,
+                    ..Default::default()
+                };
+                let rows = bench::stream::run(ctx, &base, &c, &mut |r| {
+                    let scratch =
+                        r.scratch.map(|(db, s)| format!("; from scratch {db:.2} dB in {s:.1} s")).unwrap_or_default();
+                    println!(
+                        "frame {}: add {:.3} s, dehaze {:.2} s, fit {:.2} s; dehazed {:.2} dB, input {:.2} dB, DCP {:.2} dB{scratch}",
+                        r.frame, r.add_s, r.dehaze_s, r.fit_s, r.dehazed_db, r.input_db, r.dcp_db
+                    );
+                })?;
+                let section = bench::stream::markdown(&c, base.surface_max_age, &rows);
+                println!("\n{section}");
+                md += &format!("## {fog}, {} depth, seed {seed}\n\n{section}\n", depth.name());
+            }
         }
         let md = format!("device: {}\n\n{md}", ctx.describe());
         println!("\n{md}");

@@ -52,6 +52,14 @@ pub struct FitConfig {
     /// pass per step; needs `shaderBufferInt64Atomics`. Default off.
     #[serde(default)]
     pub deterministic: bool,
+    /// Training steps after which a frame's rendered surfaces are too old for the fusion: a
+    /// dehaze re-renders the frames whose surfaces are older (and those never rendered since
+    /// the parameters were set), not every frame after every fit. 0: every surface is rendered
+    /// again after any step. The dehazed frame's own clear render is always current. Default
+    /// 50: in `bench stream` (a 10-frame ring, 10 steps per new frame) it cut a dehaze from
+    /// 4.1-5.7 s to 0.4-2.2 s (median 4.68 to 0.97 s), each frame within -0.11..+0.06 dB of
+    /// its dehaze at age 0 (docs/bench/stream_surface_age.md).
+    pub surface_max_age: u32,
 }
 
 impl Default for FitConfig {
@@ -73,6 +81,7 @@ impl Default for FitConfig {
             occupancy_grid: 32,
             occupancy_warmup: 100,
             deterministic: false,
+            surface_max_age: 50,
         }
     }
 }

@@ -45,10 +45,11 @@ pub struct FusedFrame {
 /// The fitted medium and the noise model the fusion uses, with how it dehazes: fused with the
 /// homogeneous medium, per pixel with the `field` medium ([`FIELD_MEDIUM_METHOD`]), the frames
 /// as they are with none (a blend with the render would only add the render's error). The
-/// noise model: observation noise from the foggy renders' residual (renders the frames not
-/// rendered since the fit), the airlight's from its disagreement with the data's dark-channel
-/// prior, the render's 1 / [`OBSERVATION_TAU`] times the observation's.
-pub fn fusion(gpu: &mut GpuScene) -> Result<(Fusion, &'static str)> {
+/// noise model: observation noise from the foggy renders' residual (renders the frames whose
+/// renders are stale, frame `next` last: the first to be dehazed), the airlight's from its
+/// disagreement with the data's dark-channel prior, the render's 1 / [`OBSERVATION_TAU`] times
+/// the observation's.
+pub fn fusion(gpu: &mut GpuScene, next: Option<usize>) -> Result<(Fusion, &'static str)> {
     let fog = gpu.fog()?;
     let (mode, method) = match gpu.layout.config.medium {
         MediumKind::None => (Mode::AsIs, AS_IS_METHOD),
@@ -57,7 +58,7 @@ pub fn fusion(gpu: &mut GpuScene) -> Result<(Fusion, &'static str)> {
     };
     let airlight = fog.airlight.map(codec(gpu.config.color_space).0);
     let prior = gpu.airlight_prior();
-    let observation = gpu.observation_std()?;
+    let observation = gpu.observation_std(next.map(|i| i as u32))?;
     let noise = NoiseModel {
         observation,
         optical_depth_rel: OPTICAL_DEPTH_REL,
@@ -119,6 +120,6 @@ pub fn dehaze_frame(
 /// Dehazes the frames `targets` of a fitted scene whose frames are `frames` ([`fusion`],
 /// [`dehaze_frame`]).
 pub fn dehaze_fitted(gpu: &mut GpuScene, frames: &[Frame], targets: &[usize]) -> Result<Vec<FusedFrame>> {
-    let (f, method) = fusion(gpu)?;
+    let (f, method) = fusion(gpu, targets.first().copied())?;
     targets.iter().map(|&t| dehaze_frame(gpu, &frames[t], t, &f, method)).collect()
 }

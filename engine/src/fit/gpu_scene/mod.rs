@@ -343,10 +343,12 @@ impl GpuScene {
         Ok(())
     }
 
-    /// Zeroes gradients, moments and the optimiser state.
+    /// Zeroes gradients, moments and the optimiser state (the step counter that dates the
+    /// renders included: they are stale).
     pub fn clear_optimizer(&mut self) -> Result<()> {
         self.clear_program.run()?;
         self.steps_done = 0;
+        self.rendered.clear();
         Ok(())
     }
 

@@ -60,19 +60,23 @@ pub(super) fn record_dehaze(
     })
 }
 
-/// What the renders since the last change of parameters left on the GPU for the fusion.
+/// What the renders left on the GPU for the fusion, and at which optimiser step.
 #[derive(Debug, Clone)]
 pub(super) struct Rendered {
-    /// Per frame: once rendered at fog scale 1 (its surfaces are current), the mean squared
-    /// difference of its foggy render and its pixels (mean over channels).
-    residual: Vec<Option<f64>>,
-    /// The camera whose clear render and transmission at fog scale 1 the target buffer holds.
-    target: Option<u32>,
+    /// Per frame, once rendered at fog scale 1 since the parameters were set (its surfaces are
+    /// on the GPU): the step it was rendered at, and the mean squared difference of its foggy
+    /// render and its pixels (mean over channels).
+    residual: Vec<Option<(u32, f64)>>,
+    /// The camera whose clear render and transmission at fog scale 1 the target buffer holds,
+    /// and the step it was rendered at.
+    target: Option<(u32, u32)>,
+    /// Cameras rendered in all (every pixel of one camera counts one).
+    pub(super) renders: u64,
 }
 
 impl Rendered {
     pub(super) fn new(frames: u32) -> Rendered {
-        Rendered { residual: vec![None; frames as usize], target: None }
+        Rendered { residual: vec![None; frames as usize], target: None, renders: 0 }
     }
 
     /// Frame `slot` holds another frame: its renders are stale.
@@ -80,11 +84,12 @@ impl Rendered {
         if let Some(r) = self.residual.get_mut(slot as usize) {
             *r = None;
         }
-        if self.target == Some(slot) {
+        if self.target.is_some_and(|t| t.0 == slot) {
             self.target = None;
         }
     }
 
+    /// The parameters were set (not trained): every render is stale.
     pub(super) fn clear(&mut self) {
         self.residual.iter_mut().for_each(|r| *r = None);
         self.target = None;
@@ -185,11 +190,13 @@ impl GpuScene {
             }
             first += r;
         }
+        self.rendered.renders += 1;
         if fog_scale == 1.0 {
+            let step = self.steps_done;
             if let Some(slot) = self.rendered.residual.get_mut(index as usize) {
-                *slot = Some(residual / f64::from(total));
+                *slot = Some((step, residual / f64::from(total)));
             }
-            self.rendered.target = Some(index);
+            self.rendered.target = Some((index, step));
         } else {
             self.rendered.target = None;
         }
@@ -198,19 +205,34 @@ impl GpuScene {
 
     /// Root-mean-square difference of the foggy renders at fog scale 1 and the frames' pixels
     /// (compositing space), over every frame: the observation noise (and what the fit could
-    /// not explain) of the fusion's noise model. Renders the frames not rendered since the
-    /// parameters last changed.
-    pub fn observation_std(&mut self) -> Result<f64> {
-        self.render_stale_surfaces()?;
+    /// not explain) of the fusion's noise model. Renders the frames whose renders are stale
+    /// first ([`FitConfig::surface_max_age`](crate::fit::FitConfig::surface_max_age)), frame
+    /// `next` last if it is one of them (the frame about to be dehazed: its clear render is
+    /// then the one the fusion needs).
+    pub fn observation_std(&mut self, next: Option<u32>) -> Result<f64> {
+        self.render_stale_surfaces(next)?;
         let n = self.frames.len().max(1) as f64;
-        let mean: f64 = self.rendered.residual.iter().take(self.frames.len()).flatten().sum::<f64>() / n;
+        let mean: f64 = self.rendered.residual.iter().take(self.frames.len()).flatten().map(|r| r.1).sum::<f64>() / n;
         Ok(mean.sqrt().max(0.5 / 255.0))
     }
 
-    fn render_stale_surfaces(&mut self) -> Result<()> {
-        for i in 0..self.frames.len() {
-            if self.rendered.residual[i].is_none() {
-                self.render_into(i as u32, 1.0, &mut |_, _| {})?;
+    /// Cameras rendered so far, every pixel of one camera counting one (what the fusion's
+    /// renders cost: [`FitConfig::surface_max_age`](crate::fit::FitConfig::surface_max_age)).
+    pub fn renders(&self) -> u64 {
+        self.rendered.renders
+    }
+
+    /// Whether a render made at optimiser step `step` is too old for the fusion now.
+    fn too_old(&self, step: u32) -> bool {
+        self.steps_done.saturating_sub(step) > self.config.surface_max_age
+    }
+
+    /// Renders the frames whose surfaces are stale, frame `last` last.
+    fn render_stale_surfaces(&mut self, last: Option<u32>) -> Result<()> {
+        let n = self.frames.len() as u32;
+        for i in (0..n).filter(|&i| Some(i) != last).chain(last.filter(|&l| l < n)) {
+            if self.rendered.residual[i as usize].is_none_or(|(step, _)| self.too_old(step)) {
+                self.render_into(i, 1.0, &mut |_, _| {})?;
             }
         }
         Ok(())
@@ -218,9 +240,11 @@ impl GpuScene {
 
     /// Dehazes every pixel of frame `index` as `fusion` says ([`crate::kernels::dehaze_fused`]),
     /// handing `sink` each pixel's index and result straight from mapped memory. Renders first
-    /// what the fusion needs and the renders since the last change of parameters did not leave:
-    /// every frame's surfaces, then this frame's clear render (so a render of this frame at fog
-    /// scale 1 just before costs nothing more). Creates nothing.
+    /// what the fusion needs and the renders before did not leave: the surfaces of every frame
+    /// whose surfaces are stale (never rendered since the parameters were set, or more than
+    /// [`FitConfig::surface_max_age`](crate::fit::FitConfig::surface_max_age) steps old), then
+    /// this frame's clear render at the current step (so a render of this frame at fog scale 1
+    /// just before costs nothing more). Creates nothing.
     pub fn dehaze_into(
         &mut self,
         index: u32,
@@ -228,8 +252,8 @@ impl GpuScene {
         sink: &mut dyn FnMut(usize, &DehazedPixel),
     ) -> Result<()> {
         let (w, h, _) = *self.frames.get(index as usize).ok_or_else(|| Error::Config(format!("no frame {index}")))?;
-        self.render_stale_surfaces()?;
-        if self.rendered.target != Some(index) {
+        self.render_stale_surfaces(Some(index))?;
+        if self.rendered.target != Some((index, self.steps_done)) {
             self.render_into(index, 1.0, &mut |_, _| {})?;
         }
         let at = self.render_staging();

@@ -183,7 +183,6 @@ impl GpuScene {
     pub fn run_steps(&mut self, single: bool) -> Result<StepReport> {
         let p = self.programs.get_mut(self.active).ok_or_else(|| Error::State("no training program".into()))?;
         if single { &mut p.train_one } else { &mut p.train }.run()?;
-        self.rendered.clear();
         let r = self.config.rays_per_step as usize;
         let m = self.arena.mapped(self.ids.staging)?;
         let (mut loss, mut mse) = (0.0f64, 0.0f64);
