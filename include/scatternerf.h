@@ -380,10 +380,13 @@ typedef struct snf_render_output {
      *  as one more estimate); other pixels, and every pixel with the FIELD medium, invert the
      *  frame's own observation where the fog lets the surface through and lean on the fitted
      *  clear scene where it hides it; with no medium fitted (SNF_MEDIUM_NONE, also what AUTO
-     *  chooses without evidence of fog) the frame is returned exactly as it is. The first
-     *  dehazed output after a fit or after frames were added renders every frame once (the
-     *  fusion needs each frame's surface); at fog_scale 1 the frame's own render is shared
-     *  with `foggy`, `depth` and `transmission`. For a new camera or a loaded scene, or with
+     *  chooses without evidence of fog) the frame is returned exactly as it is. A dehazed
+     *  output renders first every frame whose surface the fusion has not seen yet (a frame
+     *  added, or every frame after the first fit) or saw more than 50 training steps ago, then
+     *  the frame itself at the current fit; so the first after a long fit renders every frame
+     *  once, and one after a short fit (a stream's few steps per frame) only a few; at
+     *  fog_scale 1 the frame's own render is shared with `foggy`, `depth` and `transmission`.
+     *  For a new camera or a loaded scene, or with
      *  ::SNF_RENDER_CLEAR_SCENE_ONLY: the fitted clear scene rendered alone. */
     snf_image dehazed;
     snf_image foggy;        /**< The scene in fog at fog_scale: a colour format. */

@@ -16,7 +16,7 @@ use crate::data::image_io::{save_gray16, save_rgb8};
 use crate::data::scene::{Frame, Scene, Split};
 use crate::dehaze;
 use crate::error::{Error, Result};
-use crate::fit::{fog_estimate, FitOutcome, FogEstimate, Session};
+use crate::fit::{FitOutcome, FogEstimate, Session};
 use crate::metrics::{depth_mae, psnr, ssim};
 use crate::render::fused::{dehaze_fitted, FusedFrame};
 use crate::render::{contact_sheet, dehaze_observed, depth_color, gray, render_frame, FrameRender, OBSERVATION_TAU};
@@ -268,8 +268,7 @@ impl Evaluator {
 /// Renders the evaluated frames of the session and evaluates them (no files written).
 pub fn evaluate(session: &mut Session) -> Result<(Evaluation, FogEstimate)> {
     let (gpu, scene) = session.parts_mut();
-    let params = gpu.params()?;
-    let fog = fog_estimate(&gpu.layout, &params, gpu.config.color_space);
+    let fog = gpu.fog()?;
     let mut ev = Evaluator::new(scene);
     let targets: Vec<usize> = (0..scene.frames.len()).filter(|&i| ev.evaluates(&scene.frames[i])).collect();
     let (renders, dehazed) = dehazed_frames(gpu, scene, &fog, &targets)?;
@@ -312,8 +311,7 @@ pub fn write_outputs(session: &mut Session, outcome: &FitOutcome, out: &Path) ->
     let (gpu, scene) = session.parts_mut();
     let frames_dir = out.join("frames");
     std::fs::create_dir_all(&frames_dir).map_err(|e| io_error(&frames_dir, e))?;
-    let params = gpu.params()?;
-    let fog = fog_estimate(&gpu.layout, &params, gpu.config.color_space);
+    let fog = gpu.fog()?;
     let mut ev = Evaluator::new(scene);
     let mut sheet_rows = Vec::new();
     let all: Vec<usize> = (0..scene.frames.len()).collect();

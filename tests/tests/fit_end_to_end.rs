@@ -47,6 +47,7 @@ fn homogeneous_fog_is_recovered_and_dehazing_beats_the_foggy_input() {
     let params = gpu.params().unwrap();
     assert!(params.iter().all(|v| v.is_finite()));
     let est = fog_estimate(&gpu.layout, &params, config.color_space);
+    assert_eq!(gpu.fog().unwrap(), est, "the medium block read alone gives the fog of all the parameters");
     let truth = scene.fog_truth.clone().unwrap();
     assert!((est.sigma_p - truth.sigma_p).abs() < 0.3 * truth.sigma_p, "sigma_p {} vs {}", est.sigma_p, truth.sigma_p);
     for c in 0..3 {
