@@ -19,6 +19,7 @@ use crate::error::{Error, Result};
 use crate::fit::{FitOutcome, FogEstimate, Session};
 use crate::metrics::{depth_mae, psnr, ssim};
 use crate::render::fused::{dehaze_fitted, FusedFrame};
+use crate::render::upsample::{to_input_resolution, Fitted};
 use crate::render::{contact_sheet, dehaze_observed, depth_color, gray, render_frame, FrameRender, OBSERVATION_TAU};
 use serde::Serialize;
 use std::path::Path;
@@ -112,6 +113,12 @@ pub struct Report {
     pub memory: Vec<(String, u64)>,
     /// How the fit went (steps, seconds, skipped steps, initial fog).
     pub fit: FitOutcome,
+    /// The integer factor the frames were shrunk by for the fit (1: fitted at the input
+    /// resolution); the outputs and the evaluation are at the input resolution either way.
+    pub fitted_downscale: u32,
+    /// Seconds to bring one frame's outputs to the input resolution (median; None when fitted
+    /// at it).
+    pub upsampling_s_per_frame: Option<f64>,
     /// GPU milliseconds per kernel over the last training submit (steps_per_submit steps).
     pub kernel_ms: Vec<(String, f64)>,
     /// Quality against ground truth, where there is any.
@@ -154,19 +161,37 @@ impl NearFarError {
     }
 }
 
+/// PSNR and SSIM summed frame by frame (no image kept), on 8-bit quantised values.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct QualitySum {
+    psnr: f64,
+    ssim: f64,
+    n: usize,
+}
+
+impl QualitySum {
+    /// Adds `image` against `reference`.
+    pub fn add(&mut self, image: &RgbImage, reference: &RgbImage) {
+        let (a, b) = (quantised(image), quantised(reference));
+        self.psnr += psnr(&a, &b).min(100.0);
+        self.ssim += ssim(&a, &b);
+        self.n += 1;
+    }
+
+    /// The mean over what was added; None when nothing was.
+    pub fn mean(&self) -> Option<Quality> {
+        let n = self.n as f64;
+        (self.n > 0).then(|| Quality { psnr: self.psnr / n, ssim: self.ssim / n })
+    }
+}
+
 /// Mean PSNR and SSIM of (image, reference) pairs, on 8-bit quantised values; None when empty.
 pub fn quality(pairs: &[(RgbImage, RgbImage)]) -> Option<Quality> {
-    if pairs.is_empty() {
-        return None;
-    }
-    let n = pairs.len() as f64;
-    let (mut p, mut s) = (0.0, 0.0);
+    let mut sum = QualitySum::default();
     for (a, b) in pairs {
-        let (a, b) = (quantised(a), quantised(b));
-        p += psnr(&a, &b).min(100.0);
-        s += ssim(&a, &b);
+        sum.add(a, b);
     }
-    Some(Quality { psnr: p / n, ssim: s / n })
+    sum.mean()
 }
 
 fn io_error(path: &Path, e: std::io::Error) -> Error {
@@ -178,14 +203,14 @@ fn io_error(path: &Path, e: std::io::Error) -> Error {
 #[derive(Default)]
 pub struct Evaluator {
     eval: Evaluation,
-    foggy: Vec<(RgbImage, RgbImage)>,
-    dehazed: Vec<(RgbImage, RgbImage)>,
-    per_pixel: Vec<(RgbImage, RgbImage)>,
+    foggy: QualitySum,
+    dehazed: QualitySum,
+    per_pixel: QualitySum,
     /// Per output of [`NEAR_FAR_OUTPUTS`].
     near_far: [NearFarError; 5],
-    render: Vec<(RgbImage, RgbImage)>,
-    dcp: Vec<(RgbImage, RgbImage)>,
-    input: Vec<(RgbImage, RgbImage)>,
+    render: QualitySum,
+    dcp: QualitySum,
+    input: QualitySum,
     depth_err_sum: f64,
     depth_n: usize,
 }
@@ -209,7 +234,7 @@ impl Evaluator {
         self.eval.fused_confidence.push((f.stem.clone(), dehazed.mean_std, dehazed.mean_views));
         self.eval.dehazed_method = dehazed.method.to_string();
         let dehazed = &dehazed.image;
-        self.foggy.push((r.foggy.clone(), f.image.clone()));
+        self.foggy.add(&r.foggy, &f.image);
         if let Some(gt) = &f.depth {
             let (mae, n) = depth_mae(&r.depth, gt);
             if n > 0 {
@@ -218,16 +243,16 @@ impl Evaluator {
             }
         }
         let clear = f.clear.as_ref()?;
-        self.dehazed.push((dehazed.clone(), clear.clone()));
-        self.per_pixel.push((per_pixel.clone(), clear.clone()));
-        self.render.push((r.clear.clone(), clear.clone()));
+        self.dehazed.add(dehazed, clear);
+        self.per_pixel.add(per_pixel, clear);
+        self.render.add(&r.clear, clear);
         let baseline = dehaze::dehaze(&f.image).image;
         let outputs = [&f.image, &baseline, per_pixel, dehazed, &r.clear];
         for (errors, img) in self.near_far.iter_mut().zip(outputs) {
             errors.add(f, img, clear);
         }
-        self.dcp.push((baseline.clone(), clear.clone()));
-        self.input.push((f.image.clone(), clear.clone()));
+        self.dcp.add(&baseline, clear);
+        self.input.add(&f.image, clear);
         Some(baseline)
     }
 
@@ -235,10 +260,10 @@ impl Evaluator {
     /// height of the scene centre, where a height fog's estimate is reported).
     pub fn finish(self, scene: &Scene, fog: &FogEstimate, centre_height: f64) -> Evaluation {
         let mut eval = self.eval;
-        eval.foggy = quality(&self.foggy);
-        eval.dehazed = quality(&self.dehazed);
-        eval.dehazed_per_pixel = quality(&self.per_pixel);
-        if !self.dehazed.is_empty() {
+        eval.foggy = self.foggy.mean();
+        eval.dehazed = self.dehazed.mean();
+        eval.dehazed_per_pixel = self.per_pixel.mean();
+        if self.dehazed.n > 0 {
             eval.near_far = NEAR_FAR_OUTPUTS
                 .iter()
                 .zip(self.near_far)
@@ -248,9 +273,9 @@ impl Evaluator {
                 })
                 .collect();
         }
-        eval.clear_render = quality(&self.render);
-        eval.dcp_baseline = quality(&self.dcp);
-        eval.foggy_input = quality(&self.input);
+        eval.clear_render = self.render.mean();
+        eval.dcp_baseline = self.dcp.mean();
+        eval.foggy_input = self.input.mean();
         eval.depth_mae = (self.depth_n > 0).then(|| self.depth_err_sum / self.depth_n as f64);
         if let Some(t) = &scene.fog_truth {
             // Height fog's truth is given at height 0; the estimate is reported at the scene centre.
@@ -305,8 +330,25 @@ pub fn depth_u16(depth: &[f32], unit_scale: f64) -> Vec<u16> {
     depth.iter().map(|&z| if z > 0.0 { (f64::from(z) / unit_scale).round().min(65535.0) as u16 } else { 0 }).collect()
 }
 
-/// Renders every frame, writes the outputs and the report, and returns the report.
-pub fn write_outputs(session: &mut Session, outcome: &FitOutcome, out: &Path) -> Result<Report> {
+/// The frames as the caller gave them, when the fit saw them shrunk by `factor`
+/// ([`Scene::downscaled`]): the outputs are written at this resolution
+/// ([`crate::render::upsample`]) and evaluated there.
+#[derive(Clone, Copy)]
+pub struct InputResolution<'a> {
+    /// The scene as loaded.
+    pub scene: &'a Scene,
+    /// The integer downscale the fit saw.
+    pub factor: u32,
+}
+
+/// Renders every frame, writes the outputs (at the input resolution when `input` is given)
+/// and the report, and returns the report.
+pub fn write_outputs(
+    session: &mut Session,
+    outcome: &FitOutcome,
+    out: &Path,
+    input: Option<InputResolution>,
+) -> Result<Report> {
     let medium_reason = session.medium_reason().to_string();
     let (gpu, scene) = session.parts_mut();
     let frames_dir = out.join("frames");
@@ -315,8 +357,23 @@ pub fn write_outputs(session: &mut Session, outcome: &FitOutcome, out: &Path) ->
     let mut ev = Evaluator::new(scene);
     let mut sheet_rows = Vec::new();
     let all: Vec<usize> = (0..scene.frames.len()).collect();
-    let (renders, dehazed) = dehazed_frames(gpu, scene, &fog, &all)?;
-    for ((f, r), (fused, per_pixel)) in scene.frames.iter().zip(&renders).zip(&dehazed) {
+    let (renders, outputs) = dehazed_frames(gpu, scene, &fog, &all)?;
+    let mut upsampling_s = Vec::new();
+    for (i, ((fitted, r), (fused, per_pixel))) in scene.frames.iter().zip(&renders).zip(&outputs).enumerate() {
+        // The frame as given and its outputs at its size.
+        let up = input.map(|inp| {
+            let t0 = std::time::Instant::now();
+            let f = &inp.scene.frames[i];
+            let as_is = fused.method == crate::render::fused::AS_IS_METHOD;
+            let low = Fitted { input: &fitted.image, render: r, dehazed: &fused.image, per_pixel };
+            let u = to_input_resolution(&f.image, inp.factor, &low, gpu.config.color_space, OBSERVATION_TAU, as_is);
+            upsampling_s.push(t0.elapsed().as_secs_f64());
+            (f, u)
+        });
+        let (f, r, fused, per_pixel) = match &up {
+            Some((f, u)) => (*f, &u.render, &FusedFrame { image: u.dehazed.clone(), ..fused.clone() }, &u.per_pixel),
+            None => (fitted, r, fused, per_pixel),
+        };
         let dehazed = &fused.image;
         let (w, h) = (f.image.width, f.image.height);
         let stem = &f.stem;
@@ -326,21 +383,22 @@ pub fn write_outputs(session: &mut Session, outcome: &FitOutcome, out: &Path) ->
         save_rgb8(&frames_dir.join(format!("{stem}_clear_render.png")), &r.clear)?;
         let raw = depth_u16(&r.depth, scene.depth_unit_scale);
         save_gray16(&frames_dir.join(format!("{stem}_depth.png")), w, h, &raw)?;
-        let dc = depth_color(&r.depth, w, h);
-        save_rgb8(&frames_dir.join(format!("{stem}_depth_color.png")), &dc)?;
-        let tr = gray(&r.transmission, w, h);
-        save_rgb8(&frames_dir.join(format!("{stem}_transmission.png")), &tr)?;
+        save_rgb8(&frames_dir.join(format!("{stem}_depth_color.png")), &depth_color(&r.depth, w, h))?;
+        save_rgb8(&frames_dir.join(format!("{stem}_transmission.png")), &gray(&r.transmission, w, h))?;
         if !ev.evaluates(f) {
             continue;
         }
-        let mut row = vec![f.image.clone(), dehazed.clone()];
-        if let Some(baseline) = ev.add(f, r, fused, per_pixel) {
-            row.push(baseline);
-            row.extend(f.clear.clone());
-        }
-        row.push(dc);
-        row.push(tr);
+        ev.add(f, r, fused, per_pixel);
         if sheet_rows.len() < 6 {
+            // At the fitted resolution: a sheet of camera-resolution frames would be huge.
+            let (lr, lw, lh) = (&renders[i], fitted.image.width, fitted.image.height);
+            let mut row = vec![fitted.image.clone(), outputs[i].0.image.clone()];
+            if let Some(clear) = &fitted.clear {
+                row.push(dehaze::dehaze(&fitted.image).image);
+                row.push(clear.clone());
+            }
+            row.push(depth_color(&lr.depth, lw, lh));
+            row.push(gray(&lr.transmission, lw, lh));
             sheet_rows.push(row);
         }
     }
@@ -364,6 +422,8 @@ pub fn write_outputs(session: &mut Session, outcome: &FitOutcome, out: &Path) ->
         memory_bytes: plan.total_bytes(),
         memory: plan.items().iter().map(|b| (b.name.clone(), b.size)).collect(),
         fit: outcome.clone(),
+        fitted_downscale: input.map_or(1, |i| i.factor),
+        upsampling_s_per_frame: crate::stats::median(&mut upsampling_s),
         kernel_ms: gpu.training_timings().iter().map(|t| (t.label.to_string(), t.ms)).collect(),
         evaluation: eval,
     };

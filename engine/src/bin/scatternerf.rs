@@ -8,7 +8,7 @@ use scatternerf::data::transforms;
 use scatternerf::fit::{BudgetPolicy, Control, FitConfig, Medium, Progress, SavedCamera, SavedScene, Session};
 use scatternerf::gpu::{Context, ContextOptions, DeviceSelector};
 use scatternerf::model::MediumKind;
-use scatternerf::report::{depth_u16, write_outputs, Report};
+use scatternerf::report::{depth_u16, write_outputs, InputResolution, Report};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU32, Ordering};
@@ -21,9 +21,12 @@ usage:
       to DIR (default out/demo) and print the table of what it reached
   scatternerf fit SCENE_DIR --out DIR [--medium auto|none|homogeneous|field] [--steps N] [--time S]
                   [--memory-budget MiB] [--color-space linear|display] [--seed S] [--device D]
+                  [--max-pixels N]
       fit a scene in the instant-ngp / nerfstudio transforms.json layout; --config FILE.json
       sets any FitConfig field (capacity, rays, samples, losses, optimiser; see report.json)
-      writes DIR/scene.snf too (the fitted scene, for render)
+      writes DIR/scene.snf too (the fitted scene, for render); captures of more than
+      --max-pixels pixels in all (default 8388608) are fitted at the smallest integer
+      downscale that fits, and every output comes back at the input resolution
   scatternerf render FITTED.snf --out DIR [--frame N] [--pose M00,...,M33]
                   [--intrinsics FX,FY,CX,CY,W,H] [--fog-scale K] [--device D]
       render fitted frames (all by default) or a new camera-to-world pose (row-major, OpenGL
@@ -34,7 +37,8 @@ usage:
 
 --device takes an index or part of a device name (also SNF_DEVICE).";
 
-/// Pixels fitted at most (all frames together); larger captures are downscaled.
+/// Pixels fitted at most (all frames together) unless `--max-pixels` says otherwise; larger
+/// captures are fitted downscaled and their outputs brought back to the input resolution.
 const MAX_PIXELS: u64 = 8 << 20;
 
 struct Args {
@@ -184,6 +188,7 @@ fn run_fit(
     config: &FitConfig,
     device: Option<String>,
     auto: bool,
+    max_pixels: u64,
 ) -> Result<FitRun, String> {
     let scene = transforms::load(scene_dir).map_err(|e| e.to_string())?;
     for w in &scene.warnings {
@@ -192,20 +197,21 @@ fn run_fit(
     // Checked before any work: a fit must not end in an output folder it cannot write.
     let folder = OutputFolder::prepare(out, &scene.inputs).map_err(|e| e.to_string())?;
     // Frames live on the GPU at the resolution fitted: shrink large captures by the smallest
-    // integer factor that brings them to MAX_PIXELS (and within a storage-buffer binding).
+    // integer factor that brings them to max_pixels (and within a storage-buffer binding); the
+    // outputs come back at the input resolution.
     let mut factor = 1;
-    while scene.pixel_count() / u64::from(factor * factor) > MAX_PIXELS {
+    while scene.pixel_count() / u64::from(factor * factor) > max_pixels {
         factor += 1;
     }
-    let scene = if factor > 1 {
+    let (scene, input) = if factor > 1 {
         eprintln!(
-            "{} pixels in all: fitting at 1/{factor} resolution ({} pixels)",
+            "{} pixels in all: fitting at 1/{factor} resolution ({} pixels); outputs at the input resolution",
             scene.pixel_count(),
             scene.pixel_count() / u64::from(factor * factor)
         );
-        scene.downscaled(factor)
+        (scene.downscaled(factor), Some(scene))
     } else {
-        scene
+        (scene, None)
     };
     let ctx = context(device)?;
     let medium = if auto { Medium::Auto } else { Medium::Fixed(config.field.medium) };
@@ -236,7 +242,8 @@ fn run_fit(
     }
     eprintln!("rendering {frames} frames and writing {}", out.display());
     let staging = folder.staging();
-    let report = write_outputs(&mut session, &outcome, staging).map_err(|e| e.to_string())?;
+    let input = input.as_ref().map(|scene| InputResolution { scene, factor });
+    let report = write_outputs(&mut session, &outcome, staging, input).map_err(|e| e.to_string())?;
     session.save().and_then(|s| s.save(&staging.join("scene.snf"))).map_err(|e| e.to_string())?;
     folder.commit().map_err(|e| e.to_string())?;
     let saved = out.join("scene.snf");
@@ -464,7 +471,7 @@ fn main() {
                     scene_dir.display(),
                     t.elapsed().as_secs_f64()
                 );
-                let r = run_fit(&scene_dir, &out, &config, device, auto)?;
+                let r = run_fit(&scene_dir, &out, &config, device, auto, MAX_PIXELS)?;
                 print_table(&r.report);
                 println!("total {:.1} s; outputs in {}", t.elapsed().as_secs_f64(), out.display());
                 Ok(r.interrupted)
@@ -473,9 +480,10 @@ fn main() {
                 let scene = a.only_positional("a SCENE_DIR").map_err(|e| format!("fit {e}"))?;
                 let out = a.take("out").ok_or("fit needs --out DIR")?;
                 let device = a.take("device");
+                let max_pixels = a.ranged::<u64>("max-pixels", 1..=u64::from(u32::MAX))?.unwrap_or(MAX_PIXELS);
                 let (config, auto) = fit_config(&mut a, FitConfig::default())?;
                 a.finish()?;
-                let r = run_fit(Path::new(&scene), Path::new(&out), &config, device, auto)?;
+                let r = run_fit(Path::new(&scene), Path::new(&out), &config, device, auto, max_pixels)?;
                 print_table(&r.report);
                 Ok(r.interrupted)
             }

@@ -209,26 +209,7 @@ impl Scene {
         for f in &mut out.frames {
             let (w, h) = (f.image.width / factor, f.image.height / factor);
             let (w, h) = (w.max(1), h.max(1));
-            let shrink = |img: &RgbImage| {
-                let mut o = RgbImage::new(w, h);
-                for y in 0..h {
-                    for x in 0..w {
-                        let mut acc = [0.0f32; 3];
-                        for dy in 0..factor {
-                            for dx in 0..factor {
-                                let p = img
-                                    .get((x * factor + dx).min(img.width - 1), (y * factor + dy).min(img.height - 1));
-                                for c in 0..3 {
-                                    acc[c] += p[c];
-                                }
-                            }
-                        }
-                        let n = (factor * factor) as f32;
-                        o.set(x, y, acc.map(|v| v / n));
-                    }
-                }
-                o
-            };
+            let shrink = |img: &RgbImage| downscale_rgb(img, factor);
             let src_w = f.image.width;
             let src_h = f.image.height;
             f.image = shrink(&f.image);
@@ -264,6 +245,31 @@ impl Scene {
         }
         out
     }
+}
+
+/// `img` shrunk by an integer `factor` (box filter over factor x factor blocks, in its own
+/// encoding): floor(width / factor) x floor(height / factor), at least 1 x 1, the last partial
+/// block of each row and column dropped.
+pub fn downscale_rgb(img: &RgbImage, factor: u32) -> RgbImage {
+    let factor = factor.max(1);
+    let (w, h) = ((img.width / factor).max(1), (img.height / factor).max(1));
+    let mut o = RgbImage::new(w, h);
+    for y in 0..h {
+        for x in 0..w {
+            let mut acc = [0.0f32; 3];
+            for dy in 0..factor {
+                for dx in 0..factor {
+                    let p = img.get((x * factor + dx).min(img.width - 1), (y * factor + dy).min(img.height - 1));
+                    for c in 0..3 {
+                        acc[c] += p[c];
+                    }
+                }
+            }
+            let n = (factor * factor) as f32;
+            o.set(x, y, acc.map(|v| v / n));
+        }
+    }
+    o
 }
 
 #[cfg(test)]

@@ -3,6 +3,7 @@
 //! encoding; plus the colour map and contact sheet the command line writes.
 
 pub mod fused;
+pub mod upsample;
 
 use crate::data::camera::{ray, Intrinsics, Pose};
 use crate::data::color::ColorSpace;

@@ -1,0 +1,260 @@
+//! A frame's outputs at its input resolution when the scene was fitted at 1/`factor` of it
+//! (large captures are fitted downscaled): a caller gets back frames the size it sent.
+//!
+//! Every map the fit made (renders, depth, transmission, the dehazed frames) is brought up by
+//! joint bilateral upsampling guided by the full-resolution input (Kopf et al. 2007): each
+//! output pixel averages the 4x4 fitted pixels around it, weighted by their distance and by how
+//! close their input colour is to its own, so that depth and transmission edges follow the
+//! image's edges instead of blurring across them. The dehazed frames then get back the detail
+//! the downscale removed, through the fog's own physics: with the observation
+//! I = J l + A (1 - l) and l smooth at the fitted scale, the full-resolution detail of J is the
+//! detail of I over l. It is added with the gain of the per-pixel inverse-variance blend
+//! ([`super::blend_observation`]: w / l = l / (l^2 + tau^2)), so that where the fog hides the
+//! scene the amplified sensor noise is not added back:
+//!
+//!   J(p) = U(J_fit)(p) + l(p) / (l(p)^2 + tau^2) (I(p) - U(I_fit)(p)),   l = U(l_fit)
+//!
+//! in the compositing space, clamped to [0, 1]; U is the guided upsampling and I_fit the
+//! downscaled input the fit saw. A frame dehazed as it is (no medium) is the input itself.
+
+use super::{codec, FrameRender};
+use crate::data::color::ColorSpace;
+use crate::data::image::RgbImage;
+
+/// Spatial standard deviation of the upsampling, in fitted pixels.
+const SIGMA_SPACE: f64 = 0.75;
+/// Colour standard deviation of the upsampling (input encoding).
+const SIGMA_RANGE: f64 = 0.05;
+/// A fitted pixel's range weight never falls below this fraction: an output pixel unlike all of
+/// its neighbours (a speck of noise, a thin line) gets their spatial average.
+const RANGE_FLOOR: f64 = 1e-3;
+
+/// A frame's outputs at the fitted resolution, as the fit made them (input encoding).
+pub struct Fitted<'a> {
+    /// The downscaled input the fit saw.
+    pub input: &'a RgbImage,
+    /// Its renders.
+    pub render: &'a FrameRender,
+    /// The dehazed frame (fused).
+    pub dehazed: &'a RgbImage,
+    /// The dehazed frame through its own observation alone.
+    pub per_pixel: &'a RgbImage,
+}
+
+/// The same outputs at the input resolution.
+pub struct Upsampled {
+    /// Renders, upsampled (depth 0 where most of the neighbourhood hit nothing).
+    pub render: FrameRender,
+    /// Dehazed frame with the input's detail restored.
+    pub dehazed: RgbImage,
+    /// Per-pixel dehazed frame, likewise.
+    pub per_pixel: RgbImage,
+}
+
+/// Brings `fitted` (made from `input` shrunk by `factor`, [`crate::data::scene::downscale_rgb`])
+/// to the size of `input`, the frame as the caller gave it. `as_is`: the frame was not dehazed
+/// (no medium): both dehazed frames are `input` itself. `tau` as in [`super::dehaze_observed`].
+pub fn to_input_resolution(
+    input: &RgbImage,
+    factor: u32,
+    fitted: &Fitted,
+    color_space: ColorSpace,
+    tau: f64,
+    as_is: bool,
+) -> Upsampled {
+    let (w, h) = (input.width, input.height);
+    let (lw, lh) = (fitted.input.width, fitted.input.height);
+    let (dec, enc) = codec(color_space);
+    let decoded = |img: &RgbImage| img.data.iter().map(|&v| dec(f64::from(v))).collect::<Vec<f64>>();
+    let (input_fit, dehazed_fit, per_pixel_fit) =
+        (decoded(fitted.input), decoded(fitted.dehazed), decoded(fitted.per_pixel));
+    let r = fitted.render;
+    let n = (w * h) as usize;
+    let mut out = Upsampled {
+        render: FrameRender {
+            foggy: RgbImage::new(w, h),
+            clear: RgbImage::new(w, h),
+            depth: vec![0.0; n],
+            transmission: vec![0.0; n],
+            opacity: vec![0.0; n],
+        },
+        dehazed: RgbImage::new(w, h),
+        per_pixel: RgbImage::new(w, h),
+    };
+    // Output pixel centres in fitted pixel coordinates: fitted pixel x covers input pixels
+    // [x f, (x + 1) f), so x_fit = (x + 0.5) / f - 0.5 (the dropped last partial block clamps).
+    let f = f64::from(factor.max(1));
+    let mut taps = [(0usize, 0.0f64); 16];
+    for y in 0..h {
+        let v = (f64::from(y) + 0.5) / f - 0.5;
+        for x in 0..w {
+            let u = (f64::from(x) + 0.5) / f - 0.5;
+            let p = (y * w + x) as usize;
+            let guide = &input.data[p * 3..p * 3 + 3];
+            let mut total = 0.0;
+            let (x0, y0) = (u.floor() as i64 - 1, v.floor() as i64 - 1);
+            for (k, tap) in taps.iter_mut().enumerate() {
+                let (tx, ty) = (x0 + (k % 4) as i64, y0 + (k / 4) as i64);
+                let (cx, cy) = (tx.clamp(0, i64::from(lw) - 1), ty.clamp(0, i64::from(lh) - 1));
+                let q = (cy * i64::from(lw) + cx) as usize;
+                let d2 = (tx as f64 - u).powi(2) + (ty as f64 - v).powi(2);
+                let c2: f64 =
+                    (0..3).map(|c| (f64::from(guide[c]) - f64::from(fitted.input.data[q * 3 + c])).powi(2)).sum();
+                let range = (-c2 / (2.0 * SIGMA_RANGE * SIGMA_RANGE)).exp().max(RANGE_FLOOR);
+                let wt = (-d2 / (2.0 * SIGMA_SPACE * SIGMA_SPACE)).exp() * range;
+                *tap = (q, wt);
+                total += wt;
+            }
+            for tap in taps.iter_mut() {
+                tap.1 /= total;
+            }
+            let mix = |values: &[f32], stride: usize, c: usize| -> f64 {
+                taps.iter().map(|&(q, wt)| wt * f64::from(values[q * stride + c])).sum()
+            };
+            let mix64 = |values: &[f64], c: usize| -> f64 { taps.iter().map(|&(q, wt)| wt * values[q * 3 + c]).sum() };
+            for c in 0..3 {
+                out.render.foggy.data[p * 3 + c] = mix(&r.foggy.data, 3, c) as f32;
+                out.render.clear.data[p * 3 + c] = mix(&r.clear.data, 3, c) as f32;
+            }
+            let l = mix(&r.transmission, 1, 0);
+            out.render.transmission[p] = l as f32;
+            out.render.opacity[p] = mix(&r.opacity, 1, 0) as f32;
+            // Depth: the average of the neighbours that hit something, where most of them did.
+            let (mut z, mut hit) = (0.0, 0.0);
+            for &(q, wt) in &taps {
+                if r.depth[q] > 0.0 {
+                    z += wt * f64::from(r.depth[q]);
+                    hit += wt;
+                }
+            }
+            out.render.depth[p] = if hit >= 0.5 { (z / hit) as f32 } else { 0.0 };
+            if as_is {
+                continue;
+            }
+            let l = if l.is_finite() { l.clamp(0.0, 1.0) } else { 0.0 };
+            let gain = l / (l * l + tau * tau);
+            for c in 0..3 {
+                let detail = gain * (dec(f64::from(guide[c])) - mix64(&input_fit, c));
+                out.dehazed.data[p * 3 + c] = enc((mix64(&dehazed_fit, c) + detail).clamp(0.0, 1.0)) as f32;
+                out.per_pixel.data[p * 3 + c] = enc((mix64(&per_pixel_fit, c) + detail).clamp(0.0, 1.0)) as f32;
+            }
+        }
+    }
+    if as_is {
+        out.dehazed = input.clone();
+        out.per_pixel = input.clone();
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::data::color::{linear_to_srgb, srgb_to_linear};
+    use crate::data::scene::downscale_rgb;
+    use crate::metrics::psnr;
+    use crate::rng::Lcg;
+
+    /// A clear street-like frame: a warm textured wall on the left (near, l = 0.8), a dark blue
+    /// road on the right (farther, l = 0.4), with a sharp edge between them that the fog leaves
+    /// visible (where the fog makes both sides one colour, no guide can place the edge).
+    fn scene(w: u32, h: u32, seed: u64) -> (RgbImage, Vec<f32>) {
+        let mut rng = Lcg(seed);
+        let mut clear = RgbImage::new(w, h);
+        let mut l = vec![0.0f32; (w * h) as usize];
+        for y in 0..h {
+            for x in 0..w {
+                let left = x * 5 < w * 2 + y;
+                let t = 0.5 + 0.5 * ((f64::from(x) * 0.9).sin() * (f64::from(y) * 0.7).cos());
+                let base = if left { [0.9, 0.55, 0.3] } else { [0.1, 0.15, 0.35] };
+                let j = base.map(|b| (b * (0.6 + 0.4 * t) + 0.02 * rng.next_signed()).clamp(0.0, 1.0));
+                clear.set(x, y, j.map(|v| v as f32));
+                l[(y * w + x) as usize] = if left { 0.8 } else { 0.4 };
+            }
+        }
+        (clear, l)
+    }
+
+    fn fog(clear: &RgbImage, l: &[f32], a: [f64; 3]) -> RgbImage {
+        let mut out = clear.clone();
+        for (i, &t) in l.iter().enumerate() {
+            for c in 0..3 {
+                let j = srgb_to_linear(f64::from(clear.data[i * 3 + c]));
+                out.data[i * 3 + c] = linear_to_srgb(j * f64::from(t) + a[c] * (1.0 - f64::from(t))) as f32;
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn an_exact_fit_comes_back_at_full_resolution_with_its_detail_and_edges() {
+        let a = [0.7, 0.72, 0.75];
+        for (seed, factor) in [(1u64, 2u32), (2, 3), (3, 4)] {
+            let (w, h) = (24 * factor, 16 * factor);
+            let (clear, l) = scene(w, h, seed);
+            let foggy = fog(&clear, &l, a);
+            // What an exact fit at 1/factor would hand back: the downscaled frames, its own
+            // transmission, and as dehazed frame the downscaled clear frame.
+            let (fit_foggy, fit_clear) = (downscale_rgb(&foggy, factor), downscale_rgb(&clear, factor));
+            let (lw, lh) = (fit_foggy.width, fit_foggy.height);
+            let fit_l: Vec<f32> =
+                (0..lw * lh).map(|i| l[((i / lw) * factor * w + (i % lw) * factor) as usize]).collect();
+            let render = FrameRender {
+                foggy: fit_foggy.clone(),
+                clear: fit_clear.clone(),
+                depth: vec![10.0; (lw * lh) as usize],
+                transmission: fit_l,
+                opacity: vec![1.0; (lw * lh) as usize],
+            };
+            let fitted = Fitted { input: &fit_foggy, render: &render, dehazed: &fit_clear, per_pixel: &fit_clear };
+            let up = to_input_resolution(&foggy, factor, &fitted, ColorSpace::Linear, 0.02, false);
+            assert_eq!((up.dehazed.width, up.dehazed.height), (w, h));
+            let ours = psnr(&up.dehazed, &clear);
+            // The fitted frame blown up without the detail, for comparison.
+            let plain = to_input_resolution(&foggy, factor, &fitted, ColorSpace::Linear, 0.02, true).render.clear;
+            let blown_up = psnr(&plain, &clear);
+            assert!(
+                ours > 35.0 && ours > blown_up + 6.0,
+                "1/{factor}: {ours:.2} dB vs {blown_up:.2} without the detail"
+            );
+            assert!(up.render.transmission.iter().zip(&l).all(|(a, b)| (a - b).abs() < 0.26));
+            // The transmission follows the edge: few pixels land between the two values.
+            let mixed = up.render.transmission.iter().filter(|&&t| t > 0.45 && t < 0.75).count();
+            assert!(mixed * 50 < l.len(), "1/{factor}: {mixed} of {} pixels straddle the edge", l.len());
+            assert!(up.render.depth.iter().all(|&z| (z - 10.0).abs() < 1e-4));
+            // Not dehazed: the input exactly.
+            let same = to_input_resolution(&foggy, factor, &fitted, ColorSpace::Linear, 0.02, true);
+            assert_eq!(same.dehazed.data, foggy.data);
+        }
+    }
+
+    #[test]
+    fn where_the_fog_hides_the_scene_its_noise_is_not_amplified_and_nothing_is_nan() {
+        let (w, h, factor) = (32u32, 32u32, 4u32);
+        let mut rng = Lcg(9);
+        let mut input = RgbImage::new(w, h);
+        for v in &mut input.data {
+            *v = (0.75 + 0.1 * rng.next_signed()) as f32;
+        }
+        let fit_input = downscale_rgb(&input, factor);
+        let n = (fit_input.width * fit_input.height) as usize;
+        let mut depth = vec![0.0f32; n];
+        depth[..n / 2].fill(5.0);
+        let render = FrameRender {
+            foggy: fit_input.clone(),
+            clear: fit_input.clone(),
+            depth,
+            transmission: vec![1e-6; n],
+            opacity: vec![0.0; n],
+        };
+        let fitted = Fitted { input: &fit_input, render: &render, dehazed: &fit_input, per_pixel: &fit_input };
+        let up = to_input_resolution(&input, factor, &fitted, ColorSpace::Display, 0.1, false);
+        let spread = |img: &RgbImage| img.data.iter().fold((f32::MAX, f32::MIN), |(a, b), &v| (a.min(v), b.max(v)));
+        let (lo, hi) = spread(&up.dehazed);
+        assert!(up.dehazed.data.iter().all(|v| v.is_finite()));
+        assert!(hi - lo < 0.2, "noise amplified: {lo}..{hi}");
+        // Half the fitted pixels hit nothing: the upsampled depth is 5 or 0, never in between.
+        assert!(up.render.depth.iter().all(|&z| z == 0.0 || (z - 5.0).abs() < 1e-5));
+        assert!(up.render.depth.contains(&0.0) && up.render.depth.iter().any(|&z| z > 0.0));
+    }
+}
