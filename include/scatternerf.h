@@ -180,7 +180,15 @@ void snf_engine_destroy(snf_engine *engine);
  *  are all left at 0, the default capacity is reduced until it fits (the hash table down to
  *  2^12 entries a level, then the rays per step down to 256; the footprint shows the result);
  *  a capacity the caller chose is honoured or refused with ::SNF_ERROR_OUT_OF_BUDGET. Under
- *  ::SNF_MEDIUM_AUTO the buffers are planned for the largest medium model. */
+ *  ::SNF_MEDIUM_AUTO the buffers are planned for the largest medium model.
+ *
+ *  Frame storage on the device is 8 bytes per pixel of capacity (max_frames x max_width x
+ *  max_height: RGBA8 and a float depth, `data.pixels` and `data.depth` in the footprint), each
+ *  in one storage buffer, so each must also fit the device's maxStorageBufferRange (128 MiB on
+ *  many GPUs and on lavapipe: 33.5 M pixels, e.g. 16 frames of 1920x1080), or creation fails
+ *  with ::SNF_ERROR_OUT_OF_BUDGET naming the buffer. Camera-resolution clips are fitted at an
+ *  integer downscale: pass frames shrunk by the caller (the `scatternerf fit` command line does
+ *  it itself and brings every output back to the input resolution). */
 typedef struct snf_scene_config {
     uint32_t struct_size;     /**< sizeof(snf_scene_config). */
     uint32_t max_frames;      /**< Frames the scene can hold (required, >= 1). */

@@ -18,7 +18,7 @@ use crate::dehaze;
 use crate::error::{Error, Result};
 use crate::fit::{FitOutcome, FogEstimate, Session};
 use crate::metrics::{depth_mae, psnr, ssim};
-use crate::render::fused::{dehaze_fitted, FusedFrame};
+use crate::render::fused::{dehaze_rendered, FusedFrame};
 use crate::render::upsample::{to_input_resolution, Fitted};
 use crate::render::{contact_sheet, dehaze_observed, depth_color, gray, render_frame, FrameRender, OBSERVATION_TAU};
 use serde::Serialize;
@@ -316,7 +316,7 @@ fn dehazed_frames(
 ) -> Result<(Vec<FrameRender>, Vec<Dehazed>)> {
     let renders =
         scene.frames.iter().enumerate().map(|(i, f)| render_frame(gpu, f, i, 1.0)).collect::<Result<Vec<_>>>()?;
-    let fused = dehaze_fitted(gpu, &scene.frames, targets)?;
+    let fused = dehaze_rendered(gpu, &scene.frames, &renders, targets)?;
     let per_pixel = |&i: &usize| {
         dehaze_observed(&scene.frames[i].image, &renders[i], fog.airlight, gpu.config.color_space, OBSERVATION_TAU)
     };

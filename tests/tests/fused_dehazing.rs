@@ -82,3 +82,38 @@ fn a_dehaze_re_renders_only_the_surfaces_older_than_the_age_limit() {
     assert_eq!(counts[1], [6, 1, 1, 5], "at age 25");
     testing::assert_no_validation_messages(&ctx);
 }
+
+/// A caller that renders every frame and then dehazes each puts the kept render back
+/// (`GpuScene::restore_target`) instead of rendering the frame a second time: no render during
+/// the dehazing, the same frames as with the second render; a stale render is refused.
+#[test]
+fn dehazing_from_kept_renders_needs_no_second_render_and_gives_the_same_frames() {
+    use scatternerf::render::{fused, render_frame};
+    let Some(ctx) = testing::context(ContextOptions::default()) else { return };
+    let clip = scatternerf_tests::street(6, 0.5, 5);
+    let config = scatternerf_tests::short_fit(40, 1, 16, 24);
+    let homogeneous = Medium::Fixed(scatternerf::model::MediumKind::Homogeneous);
+    let mut s = Session::from_scene(&ctx, clip, &config, homogeneous, BudgetPolicy::Exact).unwrap();
+    s.fit(Some(40), 0.0, &mut |_| Control::Continue).unwrap();
+    let (gpu, scene) = s.parts_mut();
+    let renders: Vec<_> = scene.frames.iter().enumerate().map(|(i, f)| render_frame(gpu, f, i, 1.0).unwrap()).collect();
+    let targets: Vec<usize> = (0..scene.frames.len()).collect();
+    let before = gpu.renders();
+    let kept = fused::dehaze_rendered(gpu, &scene.frames, &renders, &targets).unwrap();
+    assert_eq!(gpu.renders(), before, "no render while dehazing from kept renders");
+    // The same frames through a second render of each.
+    let (fusion, method) = fused::fusion(gpu, Some(0)).unwrap();
+    for (&t, k) in targets.iter().zip(&kept) {
+        let again = fused::dehaze_frame(gpu, &scene.frames[t], t, &fusion, method).unwrap();
+        let worst = k.image.data.iter().zip(&again.image.data).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+        assert!(worst < 1e-4, "frame {t}: kept and re-rendered dehazes differ by {worst}");
+    }
+    assert!(gpu.renders() >= before + 5, "the second way renders again");
+    // After a step the kept render is stale, and refused.
+    s.fit(Some(1), 0.0, &mut |_| Control::Continue).unwrap();
+    let (gpu, _) = s.parts_mut();
+    let r = &renders[0];
+    let err = gpu.restore_target(0, &vec![0.0; r.transmission.len() * 3], &r.transmission).unwrap_err();
+    assert!(matches!(err, scatternerf::Error::State(_)), "{err}");
+    testing::assert_no_validation_messages(&ctx);
+}

@@ -25,7 +25,7 @@ usage:
       fit a scene in the instant-ngp / nerfstudio transforms.json layout; --config FILE.json
       sets any FitConfig field (capacity, rays, samples, losses, optimiser; see report.json)
       writes DIR/scene.snf too (the fitted scene, for render); captures of more than
-      --max-pixels pixels in all (default 8388608) are fitted at the smallest integer
+      --max-pixels pixels in all (default 1048576) are fitted at the smallest integer
       downscale that fits, and every output comes back at the input resolution
   scatternerf render FITTED.snf --out DIR [--frame N] [--pose M00,...,M33]
                   [--intrinsics FX,FY,CX,CY,W,H] [--fog-scale K] [--device D]
@@ -38,8 +38,11 @@ usage:
 --device takes an index or part of a device name (also SNF_DEVICE).";
 
 /// Pixels fitted at most (all frames together) unless `--max-pixels` says otherwise; larger
-/// captures are fitted downscaled and their outputs brought back to the input resolution.
-const MAX_PIXELS: u64 = 8 << 20;
+/// captures are fitted downscaled and their outputs brought back to the input resolution. A
+/// fit of minutes samples far fewer rays than this (a 60 s fit on lavapipe: ~100k), while
+/// every fitted pixel costs render time for the outputs (a 30-frame 1920x1080 clip at the old
+/// 8 Mi limit, 1/3, spent over 20 minutes rendering them).
+const MAX_PIXELS: u64 = 1 << 20;
 
 struct Args {
     positional: Vec<String>,

@@ -3,7 +3,7 @@
 //! fusion's inputs (the fitted fog, the stated noise model from the fit's own residual) and
 //! the frames it makes.
 
-use super::{codec, OBSERVATION_TAU};
+use super::{codec, FrameRender, OBSERVATION_TAU};
 use crate::data::image::RgbImage;
 use crate::data::scene::Frame;
 use crate::error::Result;
@@ -118,8 +118,26 @@ pub fn dehaze_frame(
 }
 
 /// Dehazes the frames `targets` of a fitted scene whose frames are `frames` ([`fusion`],
-/// [`dehaze_frame`]).
-pub fn dehaze_fitted(gpu: &mut GpuScene, frames: &[Frame], targets: &[usize]) -> Result<Vec<FusedFrame>> {
+/// [`dehaze_frame`]), given `renders`: every frame's render at fog scale 1 at the current
+/// step, which the fusion's surfaces come from and each target's clear render and
+/// transmission are put back from ([`GpuScene::restore_target`]) instead of a second render.
+pub fn dehaze_rendered(
+    gpu: &mut GpuScene,
+    frames: &[Frame],
+    renders: &[FrameRender],
+    targets: &[usize],
+) -> Result<Vec<FusedFrame>> {
     let (f, method) = fusion(gpu, targets.first().copied())?;
-    targets.iter().map(|&t| dehaze_frame(gpu, &frames[t], t, &f, method)).collect()
+    let dec = codec(gpu.config.color_space).0;
+    targets
+        .iter()
+        .map(|&t| {
+            if f.mode != Mode::AsIs {
+                let r = &renders[t];
+                let clear: Vec<f32> = r.clear.data.iter().map(|&v| dec(f64::from(v)) as f32).collect();
+                gpu.restore_target(t as u32, &clear, &r.transmission)?;
+            }
+            dehaze_frame(gpu, &frames[t], t, &f, method)
+        })
+        .collect()
 }

@@ -63,12 +63,19 @@ pub fn to_input_resolution(
     as_is: bool,
 ) -> Upsampled {
     let (w, h) = (input.width, input.height);
-    let (lw, lh) = (fitted.input.width, fitted.input.height);
-    let (dec, enc) = codec(color_space);
+    let (dec, _) = codec(color_space);
     let decoded = |img: &RgbImage| img.data.iter().map(|&v| dec(f64::from(v))).collect::<Vec<f64>>();
-    let (input_fit, dehazed_fit, per_pixel_fit) =
-        (decoded(fitted.input), decoded(fitted.dehazed), decoded(fitted.per_pixel));
-    let r = fitted.render;
+    let sources = Sources {
+        input,
+        fitted,
+        input_fit: decoded(fitted.input),
+        dehazed_fit: decoded(fitted.dehazed),
+        per_pixel_fit: decoded(fitted.per_pixel),
+        factor: f64::from(factor.max(1)),
+        color_space,
+        tau,
+        as_is,
+    };
     let n = (w * h) as usize;
     let mut out = Upsampled {
         render: FrameRender {
@@ -81,16 +88,87 @@ pub fn to_input_resolution(
         dehazed: RgbImage::new(w, h),
         per_pixel: RgbImage::new(w, h),
     };
-    // Output pixel centres in fitted pixel coordinates: fitted pixel x covers input pixels
-    // [x f, (x + 1) f), so x_fit = (x + 0.5) / f - 0.5 (the dropped last partial block clamps).
-    let f = f64::from(factor.max(1));
-    let mut taps = [(0usize, 0.0f64); 16];
-    for y in 0..h {
-        let v = (f64::from(y) + 0.5) / f - 0.5;
-        for x in 0..w {
-            let u = (f64::from(x) + 0.5) / f - 0.5;
+    // Bands of rows, one per core: a camera-resolution frame is millions of pixels.
+    let threads = std::thread::available_parallelism().map_or(1, |t| t.get()).min(h as usize).max(1);
+    let rows = (h as usize).div_ceil(threads);
+    let (o, r) = (&mut out, rows * w as usize);
+    let bands = o
+        .render
+        .foggy
+        .data
+        .chunks_mut(3 * r)
+        .zip(o.render.clear.data.chunks_mut(3 * r))
+        .zip(o.render.depth.chunks_mut(r))
+        .zip(o.render.transmission.chunks_mut(r))
+        .zip(o.render.opacity.chunks_mut(r))
+        .zip(o.dehazed.data.chunks_mut(3 * r))
+        .zip(o.per_pixel.data.chunks_mut(3 * r))
+        .enumerate()
+        .map(|(i, ((((((foggy, clear), depth), transmission), opacity), dehazed), per_pixel))| Band {
+            y0: (i * rows) as u32,
+            foggy,
+            clear,
+            depth,
+            transmission,
+            opacity,
+            dehazed,
+            per_pixel,
+        });
+    std::thread::scope(|scope| {
+        for band in bands {
+            let sources = &sources;
+            scope.spawn(move || sources.fill(band));
+        }
+    });
+    if as_is {
+        out.dehazed = input.clone();
+        out.per_pixel = input.clone();
+    }
+    out
+}
+
+/// What every band reads.
+struct Sources<'a> {
+    input: &'a RgbImage,
+    fitted: &'a Fitted<'a>,
+    /// The fitted input and dehazed frames, decoded to the compositing space.
+    input_fit: Vec<f64>,
+    dehazed_fit: Vec<f64>,
+    per_pixel_fit: Vec<f64>,
+    factor: f64,
+    color_space: ColorSpace,
+    tau: f64,
+    as_is: bool,
+}
+
+/// Rows `y0..` of every output (as many as the slices hold).
+struct Band<'a> {
+    y0: u32,
+    foggy: &'a mut [f32],
+    clear: &'a mut [f32],
+    depth: &'a mut [f32],
+    transmission: &'a mut [f32],
+    opacity: &'a mut [f32],
+    dehazed: &'a mut [f32],
+    per_pixel: &'a mut [f32],
+}
+
+impl Sources<'_> {
+    fn fill(&self, band: Band) {
+        let (w, fit) = (self.input.width, self.fitted.input);
+        let (lw, lh) = (fit.width, fit.height);
+        let (dec, enc) = codec(self.color_space);
+        let r = self.fitted.render;
+        let mut taps = [(0usize, 0.0f64); 16];
+        for i in 0..band.depth.len() {
+            let (x, y) = (i as u32 % w, band.y0 + i as u32 / w);
+            // Output pixel centres in fitted pixel coordinates: fitted pixel x covers input
+            // pixels [x f, (x + 1) f), so x_fit = (x + 0.5) / f - 0.5 (the dropped last
+            // partial block clamps).
+            let u = (f64::from(x) + 0.5) / self.factor - 0.5;
+            let v = (f64::from(y) + 0.5) / self.factor - 0.5;
             let p = (y * w + x) as usize;
-            let guide = &input.data[p * 3..p * 3 + 3];
+            let guide = &self.input.data[p * 3..p * 3 + 3];
             let mut total = 0.0;
             let (x0, y0) = (u.floor() as i64 - 1, v.floor() as i64 - 1);
             for (k, tap) in taps.iter_mut().enumerate() {
@@ -98,8 +176,7 @@ pub fn to_input_resolution(
                 let (cx, cy) = (tx.clamp(0, i64::from(lw) - 1), ty.clamp(0, i64::from(lh) - 1));
                 let q = (cy * i64::from(lw) + cx) as usize;
                 let d2 = (tx as f64 - u).powi(2) + (ty as f64 - v).powi(2);
-                let c2: f64 =
-                    (0..3).map(|c| (f64::from(guide[c]) - f64::from(fitted.input.data[q * 3 + c])).powi(2)).sum();
+                let c2: f64 = (0..3).map(|c| (f64::from(guide[c]) - f64::from(fit.data[q * 3 + c])).powi(2)).sum();
                 let range = (-c2 / (2.0 * SIGMA_RANGE * SIGMA_RANGE)).exp().max(RANGE_FLOOR);
                 let wt = (-d2 / (2.0 * SIGMA_SPACE * SIGMA_SPACE)).exp() * range;
                 *tap = (q, wt);
@@ -113,12 +190,12 @@ pub fn to_input_resolution(
             };
             let mix64 = |values: &[f64], c: usize| -> f64 { taps.iter().map(|&(q, wt)| wt * values[q * 3 + c]).sum() };
             for c in 0..3 {
-                out.render.foggy.data[p * 3 + c] = mix(&r.foggy.data, 3, c) as f32;
-                out.render.clear.data[p * 3 + c] = mix(&r.clear.data, 3, c) as f32;
+                band.foggy[i * 3 + c] = mix(&r.foggy.data, 3, c) as f32;
+                band.clear[i * 3 + c] = mix(&r.clear.data, 3, c) as f32;
             }
             let l = mix(&r.transmission, 1, 0);
-            out.render.transmission[p] = l as f32;
-            out.render.opacity[p] = mix(&r.opacity, 1, 0) as f32;
+            band.transmission[i] = l as f32;
+            band.opacity[i] = mix(&r.opacity, 1, 0) as f32;
             // Depth: the average of the neighbours that hit something, where most of them did.
             let (mut z, mut hit) = (0.0, 0.0);
             for &(q, wt) in &taps {
@@ -127,24 +204,19 @@ pub fn to_input_resolution(
                     hit += wt;
                 }
             }
-            out.render.depth[p] = if hit >= 0.5 { (z / hit) as f32 } else { 0.0 };
-            if as_is {
+            band.depth[i] = if hit >= 0.5 { (z / hit) as f32 } else { 0.0 };
+            if self.as_is {
                 continue;
             }
             let l = if l.is_finite() { l.clamp(0.0, 1.0) } else { 0.0 };
-            let gain = l / (l * l + tau * tau);
+            let gain = l / (l * l + self.tau * self.tau);
             for c in 0..3 {
-                let detail = gain * (dec(f64::from(guide[c])) - mix64(&input_fit, c));
-                out.dehazed.data[p * 3 + c] = enc((mix64(&dehazed_fit, c) + detail).clamp(0.0, 1.0)) as f32;
-                out.per_pixel.data[p * 3 + c] = enc((mix64(&per_pixel_fit, c) + detail).clamp(0.0, 1.0)) as f32;
+                let detail = gain * (dec(f64::from(guide[c])) - mix64(&self.input_fit, c));
+                band.dehazed[i * 3 + c] = enc((mix64(&self.dehazed_fit, c) + detail).clamp(0.0, 1.0)) as f32;
+                band.per_pixel[i * 3 + c] = enc((mix64(&self.per_pixel_fit, c) + detail).clamp(0.0, 1.0)) as f32;
             }
         }
     }
-    if as_is {
-        out.dehazed = input.clone();
-        out.per_pixel = input.clone();
-    }
-    out
 }
 
 #[cfg(test)]

@@ -125,6 +125,8 @@ struct Transfers {
     adam_v: Transfer,
     state: Transfer,
     occupancy: Transfer,
+    /// The fusion's target (a kept render put back: [`GpuScene::restore_target`]).
+    target: Transfer,
 }
 
 /// The kernels of one medium model: its parameter layout and the two kernels that differ.
@@ -230,6 +232,7 @@ impl GpuScene {
             adam_v: transfer(ids.adam_v)?,
             state: transfer(ids.state)?,
             occupancy: transfer(ids.occupancy)?,
+            target: transfer(ids.target)?,
         };
         let dehaze = render::record_dehaze(ctx, &arena, &ids, &kernels, config)?;
         let mut gs = GpuScene {

@@ -238,6 +238,39 @@ impl GpuScene {
         Ok(())
     }
 
+    /// Puts back into the GPU's target buffer what a render of frame `index` at fog scale 1
+    /// left there and the fusion reads (its clear render, compositing space, 3 floats per
+    /// pixel, and its transmission), kept by the caller from such a render at the current
+    /// step: a caller that renders every frame and then dehazes each needs no second render per
+    /// frame. Refused unless frame `index` was rendered at fog scale 1 since the parameters
+    /// last changed. Creates nothing.
+    pub fn restore_target(&mut self, index: u32, clear: &[f32], transmission: &[f32]) -> Result<()> {
+        let (w, h, _) = *self.frames.get(index as usize).ok_or_else(|| Error::Config(format!("no frame {index}")))?;
+        let n = (w * h) as usize;
+        if clear.len() != 3 * n || transmission.len() != n {
+            return Err(Error::Config(format!(
+                "frame {index} has {n} pixels: got {} clear values and {} transmissions",
+                clear.len(),
+                transmission.len()
+            )));
+        }
+        let rendered = self.rendered.residual.get(index as usize).copied().flatten();
+        if rendered.map(|r| r.0) != Some(self.steps_done) {
+            return Err(Error::State(format!(
+                "frame {index} was not rendered at the current step: its render is stale"
+            )));
+        }
+        let mut bytes = Vec::with_capacity(n * render_surface::TARGET * 4);
+        for (c, l) in clear.chunks_exact(3).zip(transmission) {
+            for v in [c[0], c[1], c[2], *l] {
+                bytes.extend_from_slice(&v.to_le_bytes());
+            }
+        }
+        self.transfers.target.upload(&mut self.arena, &bytes)?;
+        self.rendered.target = Some((index, self.steps_done));
+        Ok(())
+    }
+
     /// Dehazes every pixel of frame `index` as `fusion` says ([`crate::kernels::dehaze_fused`]),
     /// handing `sink` each pixel's index and result straight from mapped memory. Renders first
     /// what the fusion needs and the renders before did not leave: the surfaces of every frame
