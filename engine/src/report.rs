@@ -8,6 +8,8 @@
 //! alone, per pixel), `_clear_render.png` (the fitted clear scene alone), `_depth.png` (16-bit,
 //! value x depth_unit_scale = z-depth; 0 = nothing; out-of-range saturates), `_depth_color.png`,
 //! `_transmission.png`; `contact_sheet.png`; `fog_estimate.json`; `report.json`.
+//! Every frame output is at the size of the frame as given: a capture fitted downscaled gets
+//! its outputs upsampled ([`crate::render::upsample`]), and is evaluated there.
 //! Metrics: PSNR/SSIM on the held-out test frames (all frames when there are none), on the
 //! 8-bit encoded images; depth MAE over pixels with ground-truth depth.
 

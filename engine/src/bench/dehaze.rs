@@ -28,6 +28,8 @@ pub struct Cell {
     pub fog: &'static str,
     /// Which values the generator composited the fog on.
     pub color_space: ColorSpace,
+    /// Which the fit assumes (`FitConfig::color_space`).
+    pub fit_space: ColorSpace,
     /// What the depth sensor gave.
     pub depth: DepthCondition,
     /// Scene seed.
@@ -108,7 +110,8 @@ pub fn run_cell(ctx: &Arc<Context>, cell: Cell, seconds: f64) -> Result<Row> {
     cell.depth.apply(&mut scene, cell.seed);
     add_sensor_noise(&mut scene, SENSOR_NOISE, cell.seed);
     let start = Instant::now();
-    let mut s = Session::from_scene(ctx, scene.clone(), &FitConfig::default(), Medium::Auto, BudgetPolicy::Exact)?;
+    let config = FitConfig { color_space: cell.fit_space, ..FitConfig::default() };
+    let mut s = Session::from_scene(ctx, scene.clone(), &config, Medium::Auto, BudgetPolicy::Exact)?;
     let end = s.fit(None, seconds, &mut |_| Control::Continue)?;
     let fit_seconds = start.elapsed().as_secs_f64();
     // Without a modelled medium, the fog measured (on sensor or fitted depth) is the estimate.
@@ -160,7 +163,7 @@ pub fn run_cell(ctx: &Arc<Context>, cell: Cell, seconds: f64) -> Result<Row> {
 
 /// The table: one line per cell, every output as PSNR all (SSIM all) / PSNR near / PSNR far.
 pub fn markdown(rows: &[Row]) -> String {
-    let mut md = String::from("| fog | space | depth | seed | s | steps | medium | sigma_p err |");
+    let mut md = String::from("| fog | space (fit) | depth | seed | s | steps | medium | sigma_p err |");
     for o in OUTPUTS {
         md.push_str(&format!(" {o} all (SSIM) / near / far |"));
     }
@@ -169,10 +172,11 @@ pub fn markdown(rows: &[Row]) -> String {
     md.push('\n');
     let f = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.2}"));
     for r in rows {
-        let space = match r.cell.color_space {
+        let name = |c: ColorSpace| match c {
             ColorSpace::Linear => "linear",
             ColorSpace::Display => "display",
         };
+        let space = format!("{} ({})", name(r.cell.color_space), name(r.cell.fit_space));
         md.push_str(&format!(
             "| {} | {space} | {} | {} | {:.0} | {} | {:?} | {:.1}% |",
             r.cell.fog,

@@ -13,7 +13,8 @@
 //! - `dehaze`: dehazing where it is hard: fog densities, ground fog, display-space fog and
 //!   depth conditions (exact, stereo-like, none), `--seeds N` seeds each, every output (input,
 //!   DCP, per pixel, fused, clear render, single-frame oracle) on all, near and far pixels
-//!   (`dehaze.md`); `--cells FOG:DEPTH[:display],...` picks cells.
+//!   (`dehaze.md`); `--cells FOG:DEPTH[:SPACE[:FIT]],...` picks cells (SPACE: the
+//!   fog's compositing space, FIT: the one the fit assumes; linear or display).
 //! - `stream`: a stream of frames through a ring in fixed memory, each dehazed as it arrives
 //!   and followed by a short fit; seconds per frame and the dehazed error over time against a
 //!   fit from scratch (`stream.md`); `--frames N --ring R --steps K` shape it.
@@ -54,10 +55,11 @@ const USAGE: &str = "usage: bench [micro|fits|ablation|scaling|dehaze|stream|all
   micro:    [--rows N (65536)] [--repeats R (5)] [--csv PATH]
   fits, ablation, scaling: [--seconds S (60): fit budget] [--every S (10): evaluation interval]
             [--out DIR (out/bench)]
-  dehaze:   [--seconds S] [--seeds N (2)] [--cells FOG:DEPTH[:display],... (all)]
-            FOG: light, moderate, dense, ground; DEPTH: exact, stereo, none
+  dehaze:   [--seconds S] [--seeds N (2)] [--cells FOG:DEPTH[:SPACE[:FIT]],... (all)]
+            FOG: light, moderate, dense, ground; DEPTH: exact, stereo, none; SPACE (the fog's
+            compositing) and FIT (the fit's): linear (default) or display
   stream:   [--frames N (300)] [--ring R (20)] [--steps K (10): steps per new frame] [--seeds N]
-            [--cells FOG:DEPTH[:display],... (moderate:exact)] [--max-age STEPS (the default
+            [--cells FOG:DEPTH[:SPACE[:FIT]],... (moderate:exact)] [--max-age STEPS (the default
             surface_max_age)] [--checkpoint N (30): a fit from scratch every N frames, 0 none]";
 
 fn parse_args() -> Result<Args, String> {
@@ -272,22 +274,26 @@ mod suite {
         write(args, "ablation.md", &md)
     }
 
-    /// The cells of `--cells` (`default` without it).
-    fn cells(args: &Args, default: &str) -> Result<Vec<(&'static str, DepthCondition, ColorSpace)>> {
+    /// The cells of `--cells` (`default` without it): FOG:DEPTH[:SPACE[:FIT]], SPACE the one
+    /// the generator composites the fog in, FIT the one the fit assumes (each linear, the
+    /// product's default, unless said).
+    fn cells(args: &Args, default: &str) -> Result<Vec<(&'static str, DepthCondition, ColorSpace, ColorSpace)>> {
         let spec = args.cells.as_deref().unwrap_or(default);
+        let space = |p: Option<&&str>| match p {
+            None | Some(&"linear") => Some(ColorSpace::Linear),
+            Some(&"display") => Some(ColorSpace::Display),
+            Some(_) => None,
+        };
         spec.split(',')
             .map(|c| {
                 let parts: Vec<&str> = c.trim().split(':').collect();
                 let fog = ["light", "moderate", "dense", "ground"].into_iter().find(|f| Some(f) == parts.first());
                 let depth = DepthCondition::ALL.into_iter().find(|d| Some(&d.name()) == parts.get(1));
-                let space = match parts.get(2) {
-                    None => Some(ColorSpace::Linear),
-                    Some(&"display") => Some(ColorSpace::Display),
-                    Some(_) => None,
-                };
-                match (fog, depth, space, parts.len() <= 3) {
-                    (Some(f), Some(d), Some(s), true) => Ok((f, d, s)),
-                    _ => Err(Error::Config(format!("--cells: {c:?} is not FOG:DEPTH[:display]"))),
+                match (fog, depth, space(parts.get(2)), space(parts.get(3)), parts.len() <= 4) {
+                    (Some(f), Some(d), Some(s), Some(fit), true) => Ok((f, d, s, fit)),
+                    _ => Err(Error::Config(format!(
+                        "--cells: {c:?} is not FOG:DEPTH[:SPACE[:FIT]] (SPACE, FIT: linear or display)"
+                    ))),
                 }
             })
             .collect()
@@ -298,9 +304,9 @@ mod suite {
         let mut rows = Vec::new();
         let all = "light:exact,light:stereo,light:none,moderate:exact,moderate:stereo,moderate:none,\
                    moderate:exact:display,dense:exact,dense:stereo,dense:none,ground:exact,ground:none";
-        for (fog, depth, color_space) in cells(args, all)? {
+        for (fog, depth, color_space, fit_space) in cells(args, all)? {
             for seed in 1..=args.seeds {
-                let cell = dehaze::Cell { fog, color_space, depth, seed };
+                let cell = dehaze::Cell { fog, color_space, fit_space, depth, seed };
                 let row = dehaze::run_cell(ctx, cell, args.seconds)?;
                 println!("{}", dehaze::markdown(std::slice::from_ref(&row)).lines().last().unwrap_or_default());
                 rows.push(row);
@@ -321,7 +327,8 @@ mod suite {
             base.surface_max_age = age;
         }
         let mut md = String::new();
-        for (fog, depth, color_space) in cells(args, "moderate:exact")? {
+        for (fog, depth, color_space, fit_space) in cells(args, "moderate:exact")? {
+            let base = scatternerf::fit::FitConfig { color_space: fit_space, ..base };
             for seed in 1..=args.seeds {
                 let c = bench::stream::StreamConfig {
                     frames: args.frames,
