@@ -157,7 +157,13 @@ void snf_engine_destroy(snf_engine *engine);
 #define SNF_MEDIUM_HOMOGENEOUS 2 /**< One sigma_p and airlight (Koschmieder). */
 #define SNF_MEDIUM_FIELD 3       /**< Spatially varying sigma_p(x) and airlight c_p(x) (a coarse grid). */
 
-/** Compositing space. */
+/** Compositing space: which values the fog is mixed into. Camera frames: LINEAR (fog
+ *  attenuates radiance, and a camera's tone curve is close to the sRGB curve decoding undoes).
+ *  DISPLAY for frames whose fog was added to the encoded values (as the paper's code and many
+ *  synthetic foggy datasets do). Measured (README, "Which compositing space"): the wrong choice
+ *  moves sigma_p 20-30% off and costs 0.7-2.4 dB of dehazed PSNR; the command line decides from
+ *  the data (which model explains the colour change with distance across views), the C ABI
+ *  takes the caller's choice, fixed at creation. */
 #define SNF_COMPOSITE_LINEAR 0  /**< Decode sRGB, composite radiance (physically right; default). */
 #define SNF_COMPOSITE_DISPLAY 1 /**< Composite encoded values (as the paper's code). */
 

@@ -103,6 +103,8 @@ pub struct Report {
     pub warnings: Vec<String>,
     /// Which values were composited.
     pub color_space: crate::data::color::ColorSpace,
+    /// Why (requested, or decided from the data: [`crate::fit::composite`]).
+    pub color_space_reason: String,
     /// The fitted fog.
     pub fog: FogEstimate,
     /// Why this medium model.
@@ -344,12 +346,13 @@ pub struct InputResolution<'a> {
 }
 
 /// Renders every frame, writes the outputs (at the input resolution when `input` is given)
-/// and the report, and returns the report.
+/// and the report (with why the compositing space), and returns the report.
 pub fn write_outputs(
     session: &mut Session,
     outcome: &FitOutcome,
     out: &Path,
     input: Option<InputResolution>,
+    color_space_reason: &str,
 ) -> Result<Report> {
     let medium_reason = session.medium_reason().to_string();
     let (gpu, scene) = session.parts_mut();
@@ -418,6 +421,7 @@ pub fn write_outputs(
         frames_test: scene.split(Split::Test).count(),
         warnings: scene.warnings.clone(),
         color_space: gpu.config.color_space,
+        color_space_reason: color_space_reason.to_string(),
         fog,
         medium_reason,
         config: gpu.config,

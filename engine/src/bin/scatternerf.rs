@@ -20,13 +20,14 @@ usage:
       generate the built-in foggy street (DIR/scene), fit it, write outputs and the report
       to DIR (default out/demo) and print the table of what it reached
   scatternerf fit SCENE_DIR --out DIR [--medium auto|none|homogeneous|field] [--steps N] [--time S]
-                  [--memory-budget MiB] [--color-space linear|display] [--seed S] [--device D]
+                  [--memory-budget MiB] [--color-space auto|linear|display] [--seed S] [--device D]
                   [--max-pixels N]
       fit a scene in the instant-ngp / nerfstudio transforms.json layout; --config FILE.json
       sets any FitConfig field (capacity, rays, samples, losses, optimiser; see report.json)
       writes DIR/scene.snf too (the fitted scene, for render); captures of more than
       --max-pixels pixels in all (default 1048576) are fitted at the smallest integer
-      downscale that fits, and every output comes back at the input resolution
+      downscale that fits, and every output comes back at the input resolution;
+      --color-space auto (the default) decides from the data which space the fog was mixed in
   scatternerf render FITTED.snf --out DIR [--frame N] [--pose M00,...,M33]
                   [--intrinsics FX,FY,CX,CY,W,H] [--fog-scale K] [--device D]
       render fitted frames (all by default) or a new camera-to-world pose (row-major, OpenGL
@@ -190,7 +191,7 @@ fn run_fit(
     out: &Path,
     config: &FitConfig,
     device: Option<String>,
-    auto: bool,
+    auto: Auto,
     max_pixels: u64,
 ) -> Result<FitRun, String> {
     let scene = transforms::load(scene_dir).map_err(|e| e.to_string())?;
@@ -216,8 +217,18 @@ fn run_fit(
     } else {
         (scene, None)
     };
+    let mut config = *config;
+    let color_space_reason = if auto.color_space {
+        let d = scatternerf::fit::composite::decide(&scene);
+        config.color_space = d.space;
+        d.reason
+    } else {
+        format!("requested: {:?}", config.color_space)
+    };
+    eprintln!("compositing space {:?}: {color_space_reason}", config.color_space);
+    let config = &config;
     let ctx = context(device)?;
-    let medium = if auto { Medium::Auto } else { Medium::Fixed(config.field.medium) };
+    let medium = if auto.medium { Medium::Auto } else { Medium::Fixed(config.field.medium) };
     let mut session =
         Session::from_scene(&ctx, scene, config, medium, BudgetPolicy::Shrink).map_err(|e| e.to_string())?;
     if let Some(last) = session.budget_changes().last() {
@@ -246,7 +257,8 @@ fn run_fit(
     eprintln!("rendering {frames} frames and writing {}", out.display());
     let staging = folder.staging();
     let input = input.as_ref().map(|scene| InputResolution { scene, factor });
-    let report = write_outputs(&mut session, &outcome, staging, input).map_err(|e| e.to_string())?;
+    let report =
+        write_outputs(&mut session, &outcome, staging, input, &color_space_reason).map_err(|e| e.to_string())?;
     session.save().and_then(|s| s.save(&staging.join("scene.snf"))).map_err(|e| e.to_string())?;
     folder.commit().map_err(|e| e.to_string())?;
     let saved = out.join("scene.snf");
@@ -401,7 +413,15 @@ fn print_table(r: &Report) {
 }
 
 /// The config and whether the medium is to be chosen automatically.
-fn fit_config(a: &mut Args, mut c: FitConfig) -> Result<(FitConfig, bool), String> {
+/// What the fit decides from the data itself: the medium model, the compositing space.
+#[derive(Clone, Copy)]
+struct Auto {
+    medium: bool,
+    color_space: bool,
+}
+
+fn fit_config(a: &mut Args, mut c: FitConfig) -> Result<(FitConfig, Auto), String> {
+    let from_file = a.flags.iter().any(|(k, _)| k == "config");
     if let Some(path) = a.take("config") {
         let text = std::fs::read_to_string(&path).map_err(|e| format!("--config {path}: {e}"))?;
         c = serde_json::from_str(&text).map_err(|e| format!("--config {path}: {e}"))?;
@@ -422,7 +442,15 @@ fn fit_config(a: &mut Args, mut c: FitConfig) -> Result<(FitConfig, bool), Strin
     if c.steps == 0 {
         return Err("steps must be >= 1 (an untrained scene is not a fit)".into());
     }
-    c.color_space = color_space(a.take("color-space"))?;
+    // Unless given (or set by a --config file), decided from the data (fit::composite).
+    let space_auto = match a.take("color-space").as_deref() {
+        Some("auto") => true,
+        None => !from_file,
+        other => {
+            c.color_space = color_space(other.map(str::to_string))?;
+            false
+        }
+    };
     let auto = match a.take("medium").as_deref() {
         None | Some("auto") => true,
         Some("homogeneous") => {
@@ -439,7 +467,7 @@ fn fit_config(a: &mut Args, mut c: FitConfig) -> Result<(FitConfig, bool), Strin
         }
         Some(o) => return Err(format!("--medium {o:?}: expected auto, none, homogeneous or field")),
     };
-    Ok((c, auto))
+    Ok((c, Auto { medium: auto, color_space: space_auto }))
 }
 
 fn main() {

@@ -2,6 +2,7 @@
 //! submit, losses read back once per submit, step/time budget, cancellation, progress
 //! events), and what a fit reports.
 
+pub mod composite;
 pub mod config;
 pub mod gpu_scene;
 

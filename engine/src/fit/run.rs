@@ -137,24 +137,31 @@ fn median_sigma(estimates: &[(f64, [f64; 3])]) -> Option<f64> {
     median(&mut estimates).map(|s| s.max(1e-6))
 }
 
-/// The individual estimates behind [`multiview_sigma`]: (sigma, midpoint of the two viewing
-/// positions' surface point and cameras, world coordinates).
-pub fn multiview_estimates(
-    scene: &Scene,
-    color_space: ColorSpace,
-    airlight: [f64; 3],
-    radius: f64,
-) -> Vec<(f64, [f64; 3])> {
+/// One surface point seen by two training frames with depth: pixel `i` of `fi` at distance
+/// `d_i` along its ray and pixel `j` of `fj` at distance `d_j` (not occluded there, distances
+/// apart by more than 5% of the scene radius), with `mid`, the midpoint of the two light paths.
+pub struct ViewPair<'a> {
+    /// The first frame and its pixel.
+    pub fi: &'a crate::data::Frame,
+    /// Pixel index in `fi`.
+    pub i: usize,
+    /// The second frame.
+    pub fj: &'a crate::data::Frame,
+    /// Pixel index in `fj`.
+    pub j: usize,
+    /// Distances from each camera to the point.
+    pub d_i: f64,
+    /// See `d_i`.
+    pub d_j: f64,
+    /// Midpoint of the two light paths (world coordinates).
+    pub mid: [f64; 3],
+}
+
+/// Every [`ViewPair`] of `scene`: points from the depth maps of training frames (every second
+/// pixel), projected into the neighbouring frames (up to 4 apart), kept when that frame's depth
+/// agrees within 2% and the distances differ by more than 5% of the scene radius.
+pub fn view_pairs(scene: &Scene, radius: f64, visit: &mut dyn FnMut(&ViewPair)) {
     let frames: Vec<_> = scene.split(Split::Train).filter(|f| f.depth.is_some()).collect();
-    let mut estimates = Vec::new();
-    let value = |f: &crate::data::Frame, i: usize, c: usize| {
-        let v = f64::from(f.image.data[i * 3 + c]);
-        if color_space == ColorSpace::Linear {
-            crate::data::color::srgb_to_linear(v)
-        } else {
-            v
-        }
-    };
     for (a, fi) in frames.iter().enumerate() {
         let Some(di) = fi.depth.as_ref() else { continue };
         let (w, h) = (fi.image.width, fi.image.height);
@@ -183,16 +190,42 @@ pub fn multiview_estimates(
                     }
                     // The light travels from p to each camera: the midpoint of the two paths.
                     let mid = [0, 1, 2].map(|k| 0.5 * p[k] + 0.25 * (r.origin[k] + oj[k]));
-                    for c in 0..3 {
-                        let (ei, ej) = (value(fi, i, c) - airlight[c], value(fj, j, c) - airlight[c]);
-                        if ej.abs() > 0.05 && ei * ej > 0.0 {
-                            estimates.push((-(ei / ej).ln() / (d_i - d_j), mid));
-                        }
-                    }
+                    visit(&ViewPair { fi, i, fj, j, d_i, d_j, mid });
                 }
             }
         }
     }
+}
+
+/// A frame's value of pixel `i`, channel `c`, in `color_space`.
+pub fn composited(f: &crate::data::Frame, i: usize, c: usize, color_space: ColorSpace) -> f64 {
+    let v = f64::from(f.image.data[i * 3 + c]);
+    if color_space == ColorSpace::Linear {
+        crate::data::color::srgb_to_linear(v)
+    } else {
+        v
+    }
+}
+
+/// The individual estimates behind [`multiview_sigma`]: (sigma, midpoint of the two viewing
+/// positions' surface point and cameras, world coordinates), from every [`view_pairs`] pair
+/// and channel with |C_j - A| > 0.05.
+pub fn multiview_estimates(
+    scene: &Scene,
+    color_space: ColorSpace,
+    airlight: [f64; 3],
+    radius: f64,
+) -> Vec<(f64, [f64; 3])> {
+    let mut estimates = Vec::new();
+    view_pairs(scene, radius, &mut |p| {
+        for c in 0..3 {
+            let ei = composited(p.fi, p.i, c, color_space) - airlight[c];
+            let ej = composited(p.fj, p.j, c, color_space) - airlight[c];
+            if ej.abs() > 0.05 && ei * ej > 0.0 {
+                estimates.push((-(ei / ej).ln() / (p.d_i - p.d_j), p.mid));
+            }
+        }
+    });
     estimates
 }
 
