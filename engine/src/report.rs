@@ -44,6 +44,9 @@ pub struct Evaluation {
     pub held_out: bool,
     /// Foggy render vs the input frame.
     pub foggy: Option<Quality>,
+    /// The same at the resolution fitted, when the frames were fitted downscaled (the model's
+    /// own error, without the detail above that resolution that no render has).
+    pub foggy_fitted: Option<Quality>,
     /// Dehazed frame, fused from every frame that sees each pixel's surface
     /// ([`crate::render::fused`]), vs the clear ground truth.
     pub dehazed: Option<Quality>,
@@ -208,6 +211,7 @@ fn io_error(path: &Path, e: std::io::Error) -> Error {
 pub struct Evaluator {
     eval: Evaluation,
     foggy: QualitySum,
+    foggy_fitted: QualitySum,
     dehazed: QualitySum,
     per_pixel: QualitySum,
     /// Per output of [`NEAR_FAR_OUTPUTS`].
@@ -265,6 +269,7 @@ impl Evaluator {
     pub fn finish(self, scene: &Scene, fog: &FogEstimate, centre_height: f64) -> Evaluation {
         let mut eval = self.eval;
         eval.foggy = self.foggy.mean();
+        eval.foggy_fitted = self.foggy_fitted.mean();
         eval.dehazed = self.dehazed.mean();
         eval.dehazed_per_pixel = self.per_pixel.mean();
         if self.dehazed.n > 0 {
@@ -394,6 +399,9 @@ pub fn write_outputs(
             continue;
         }
         ev.add(f, r, fused, per_pixel);
+        if up.is_some() {
+            ev.foggy_fitted.add(&renders[i].foggy, &fitted.image);
+        }
         if sheet_rows.len() < 6 {
             // At the fitted resolution: a sheet of camera-resolution frames would be huge.
             let (lr, lw, lh) = (&renders[i], fitted.image.width, fitted.image.height);

@@ -379,6 +379,9 @@ fn print_table(r: &Report) {
     println!("\n| {} frames ({}) | PSNR / SSIM |", e.frames.len(), if e.held_out { "held out" } else { "all" });
     println!("|---|---|");
     println!("| foggy re-render vs input | {} |", q(&e.foggy));
+    if e.foggy_fitted.is_some() {
+        println!("| the same at the resolution fitted | {} |", q(&e.foggy_fitted));
+    }
     println!("| dehazed (fused from every frame that sees it) vs clear | {} |", q(&e.dehazed));
     println!("| dehazed per pixel (the frame alone through the fitted fog) vs clear | {} |", q(&e.dehazed_per_pixel));
     println!("| fitted clear scene rendered alone vs clear | {} |", q(&e.clear_render));
