@@ -235,9 +235,9 @@ impl Evaluator {
         f.split == Split::Test || !self.eval.held_out
     }
 
-    /// Adds an evaluated frame: its renders, fused and per-pixel dehazed frames. Returns the
-    /// DCP baseline image when the frame has a clear ground truth.
-    pub fn add(&mut self, f: &Frame, r: &FrameRender, dehazed: &FusedFrame, per_pixel: &RgbImage) -> Option<RgbImage> {
+    /// Adds an evaluated frame: its renders, fused and per-pixel dehazed frames (against the
+    /// clear ground truth, with the DCP baseline, where the frame has one).
+    pub fn add(&mut self, f: &Frame, r: &FrameRender, dehazed: &FusedFrame, per_pixel: &RgbImage) {
         self.eval.frames.push(f.stem.clone());
         self.eval.fused_confidence.push((f.stem.clone(), dehazed.mean_std, dehazed.mean_views));
         self.eval.dehazed_method = dehazed.method.to_string();
@@ -250,7 +250,7 @@ impl Evaluator {
                 self.depth_n += n;
             }
         }
-        let clear = f.clear.as_ref()?;
+        let Some(clear) = f.clear.as_ref() else { return };
         self.dehazed.add(dehazed, clear);
         self.per_pixel.add(per_pixel, clear);
         self.render.add(&r.clear, clear);
@@ -261,7 +261,6 @@ impl Evaluator {
         }
         self.dcp.add(&baseline, clear);
         self.input.add(&f.image, clear);
-        Some(baseline)
     }
 
     /// The evaluation, with the fog error when the scene has a fog ground truth (`centre_height`:
