@@ -339,6 +339,11 @@ fn render_cmd(a: &mut Args) -> Result<(), String> {
     }
     let ctx = context(device)?;
     let mut session = Session::load(&ctx, &saved, &extra).map_err(|e| e.to_string())?;
+    eprintln!(
+        "{} cameras, render-only (no training buffers, no frame pixels): {:.2} MiB device memory",
+        session.scene().frames.len(),
+        session.memory_plan().total_bytes() as f64 / f64::from(1u32 << 20)
+    );
     let count = session.scene().frames.len();
     let indices: Vec<usize> = match (frame, extra.is_empty()) {
         (Some(i), _) if i >= saved.header.cameras.len() => {

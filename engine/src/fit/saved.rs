@@ -251,8 +251,9 @@ impl SavedScene {
         })
     }
 
-    /// Rebuilds the GPU state for rendering the saved cameras followed by `extra` ones.
-    /// Returns it with a scene of those cameras (black images: only the cameras matter).
+    /// Rebuilds the GPU state for rendering the saved cameras followed by `extra` ones, with a
+    /// render-only capacity (no training buffers, no frame pixels). Returns it with a scene of
+    /// those cameras (black images on the host: only the cameras matter; none is uploaded).
     pub fn to_gpu(
         &self,
         ctx: &std::sync::Arc<crate::gpu::Context>,
@@ -268,6 +269,7 @@ impl SavedScene {
                 cams.iter().map(|c| c.intrinsics.width).max().unwrap_or(1),
                 cams.iter().map(|c| c.intrinsics.height).max().unwrap_or(1),
             ),
+            render_only: true,
         };
         let (plan, _) = super::GpuScene::plan_capacity(cap, &self.header.config)?;
         plan.check(self.header.config.memory_budget, ctx.caps().max_storage_range)?;
@@ -294,8 +296,9 @@ impl SavedScene {
             warnings: Vec::new(),
             inputs: Vec::new(),
         };
-        let mut gpu =
-            super::GpuScene::new(ctx, &scene, &self.header.config, &self.snapshot.params, self.header.airlight_prior)?;
+        let mut gpu = super::GpuScene::create(ctx, cap, &self.header.config)?;
+        gpu.set_frames(&scene)?;
+        gpu.set_params(&self.snapshot.params, self.header.airlight_prior)?;
         gpu.set_normalization(self.header.norm)?;
         gpu.restore(&self.snapshot)?;
         Ok((gpu, scene))

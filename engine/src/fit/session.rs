@@ -106,8 +106,9 @@ pub struct Session {
     /// The slot holding the oldest frame (frames are kept in slot order; 0 until the ring
     /// first wraps).
     oldest: usize,
-    /// Loaded from a saved scene: cameras only, no pixels to fit.
-    loaded: bool,
+    /// The saved scene it was loaded from, if loaded: cameras only, no pixels to fit, and
+    /// saving gives it back (its render-only GPU state holds no optimiser state).
+    loaded: Option<Box<SavedScene>>,
     changes: Vec<String>,
 }
 
@@ -163,7 +164,7 @@ impl Session {
             changed: Vec::new(),
             ring: false,
             oldest: 0,
-            loaded: false,
+            loaded: None,
             changes: plan.changes,
         })
     }
@@ -192,7 +193,7 @@ impl Session {
     /// session uploads just this frame's slot, keeping everything else. A full session takes
     /// it only as a ring ([`Session::set_ring`]), in place of its oldest frame.
     pub fn add_frame(&mut self, frame: Frame) -> Result<()> {
-        if self.loaded {
+        if self.loaded.is_some() {
             return Err(Error::State("a loaded scene holds no frames and takes none".into()));
         }
         check_frame(&frame)?;
@@ -265,7 +266,7 @@ impl Session {
     /// [`Session::fit`] calls it, and so does rendering a frame added since; call it first to
     /// read the medium choice before fitting.
     pub fn prepare(&mut self) -> Result<()> {
-        if self.loaded {
+        if self.loaded.is_some() {
             return Err(Error::State("a loaded scene holds no frames to fit; it renders and reports its fog".into()));
         }
         if !self.dirty {
@@ -472,7 +473,7 @@ impl Session {
     }
 
     fn prepare_if_changed(&mut self) -> Result<()> {
-        if self.dirty && !self.loaded {
+        if self.dirty && self.loaded.is_none() {
             self.prepare()?;
         }
         Ok(())
@@ -487,7 +488,7 @@ impl Session {
     /// own render free. A loaded scene holds no pixels to dehaze: [`Error::State`].
     pub fn dehaze(&mut self, index: usize, sink: &mut dyn FnMut(usize, [f32; 3])) -> Result<&'static str> {
         self.initialisation()?;
-        if self.loaded {
+        if self.loaded.is_some() {
             return Err(Error::State("a loaded scene holds no pixels to dehaze: render its clear scene".into()));
         }
         self.prepare_if_changed()?;
@@ -506,8 +507,11 @@ impl Session {
         crate::render::render_frame(&mut self.gpu, &self.scene.frames[slot], slot, fog_scale)
     }
 
-    /// The fitted scene, for saving.
+    /// The fitted scene, for saving (a loaded scene: the scene it was loaded from).
     pub fn save(&mut self) -> Result<SavedScene> {
+        if let Some(saved) = &self.loaded {
+            return Ok((**saved).clone());
+        }
         self.initialisation()?;
         self.prepare_if_changed()?;
         let mut saved = SavedScene::from_fit(&mut self.gpu, &self.scene)?;
@@ -540,7 +544,7 @@ impl Session {
             changed: Vec::new(),
             ring: false,
             oldest: 0,
-            loaded: true,
+            loaded: Some(Box::new(saved.clone())),
             changes: Vec::new(),
         })
     }
@@ -583,7 +587,7 @@ impl Session {
 
     /// Whether it was loaded from a saved scene.
     pub fn is_loaded(&self) -> bool {
-        self.loaded
+        self.loaded.is_some()
     }
 
     /// Optimiser steps applied so far.

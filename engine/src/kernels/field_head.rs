@@ -24,12 +24,7 @@ pub static DECL: KernelDecl = KernelDecl {
 
 /// Specialization constants: WG, SAMPLES, MEDIUM (0 none, 1 homogeneous, 2 grid field).
 pub fn spec(samples: u32, medium: crate::model::MediumKind) -> [i32; 3] {
-    let m = match medium {
-        crate::model::MediumKind::None => 0,
-        crate::model::MediumKind::Homogeneous => 1,
-        crate::model::MediumKind::Field => 2,
-    };
-    [WG as i32, samples as i32, m]
+    [WG as i32, samples as i32, medium.shader_branch()]
 }
 
 /// Push constants.

@@ -3,6 +3,7 @@
 //! the background colour. One pure function computes the layout; the GPU and the reference
 //! share it.
 
+use super::medium::MediumKind;
 use super::{Activation, MlpLayout, MlpShape};
 use crate::error::{Error, Result};
 use serde::{Deserialize, Serialize};
@@ -91,19 +92,6 @@ impl HashGridConfig {
     }
 }
 
-/// The medium model.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum MediumKind {
-    /// No medium: a plain NeRF.
-    None,
-    /// Global sigma_p and airlight (Koschmieder).
-    Homogeneous,
-    /// Spatially varying sigma_p(x) and airlight c_p(x) (global logits plus offsets) on a
-    /// coarse grid over the contracted scene (fog banks, ground fog).
-    Field,
-}
-
 /// The whole field.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -147,13 +135,6 @@ impl Default for FieldConfig {
 /// Spherical-harmonics coefficients of the view direction (degree 3).
 pub const SH_COEFFS: u32 = 16;
 
-/// Medium and background parameters (floats) at the end of the buffer:
-/// log sigma_p, c_p logits (3), background logits (3), one spare.
-pub const MEDIUM_FLOATS: u32 = 8;
-
-/// Planes of the `field` medium grid: log sigma_p and three airlight logit offsets.
-pub const MEDIUM_GRID_PLANES: u32 = 4;
-
 /// Where everything lives.
 #[derive(Debug, Clone, PartialEq)]
 pub struct FieldLayout {
@@ -171,7 +152,7 @@ pub struct FieldLayout {
     pub color_offset: u32,
     /// First float of the medium/background block.
     pub medium_offset: u32,
-    /// First float of the `field` medium grid ([`MEDIUM_GRID_PLANES`] planes of medium_grid^3
+    /// First float of the `field` medium grid ([`MEDIUM_GRID_PLANES`](super::medium::MEDIUM_GRID_PLANES) planes of medium_grid^3
     /// floats: log sigma_p, then the r, g, b airlight logit offsets; absent otherwise).
     pub medium_grid_offset: u32,
     /// Total floats.
@@ -204,17 +185,8 @@ impl FieldConfig {
         let density_offset = grid_end;
         let color_offset = density_offset + density.param_floats;
         let medium_offset = color_offset + color.param_floats;
-        if self.medium == MediumKind::Field && !(2..=64).contains(&self.medium_grid) {
-            return Err(Error::Config(format!("medium_grid {} not in 2..=64", self.medium_grid)));
-        }
         let medium_grid_offset = medium_offset + 64;
-        // Four planes of medium_grid^3 vertices: log sigma_p, then the airlight logit offsets of
-        // r, g, b (c_p(x) = sigmoid(global logit + trilinear offset)).
-        let grid_floats = if self.medium == MediumKind::Field {
-            (MEDIUM_GRID_PLANES * self.medium_grid.pow(3)).div_ceil(64) * 64
-        } else {
-            0
-        };
+        let grid_floats = self.medium.grid_floats(self.medium_grid)?.div_ceil(64) * 64;
         Ok(FieldLayout {
             config: *self,
             levels,
@@ -253,6 +225,6 @@ mod tests {
         assert_eq!(f.medium_offset % 64, 0);
         assert_eq!(f.density.shape.n_in, 24);
         assert_eq!(f.color.shape.n_in, 31);
-        assert!(f.param_floats > f.medium_offset + MEDIUM_FLOATS);
+        assert!(f.param_floats > f.medium_offset + crate::model::medium::MEDIUM_FLOATS);
     }
 }

@@ -4,16 +4,65 @@
 //! layout (`field_head.comp`, `field_head_backward.comp`) and the reference interpolates the
 //! grid (`reference::field::medium_log_sigma`, `medium_airlight`).
 //!
-//! Block at `FieldLayout::medium_offset` ([`super::field_layout::MEDIUM_FLOATS`] floats):
+//! Block at `FieldLayout::medium_offset` ([`MEDIUM_FLOATS`] floats):
 //! [`LOG_SIGMA`], the airlight logits at [`AIRLIGHT`], the background logits at [`BACKGROUND`].
 //! The `field` model adds [`MEDIUM_GRID_PLANES`] planes of medium_grid^3 vertices at
 //! `medium_grid_offset`: log sigma_p, then three airlight logit offsets.
 
-use super::field_layout::{FieldLayout, MediumKind, MEDIUM_FLOATS, MEDIUM_GRID_PLANES};
+use super::field_layout::FieldLayout;
 use crate::data::color::{linear_to_srgb, ColorSpace};
 use crate::data::scene::Normalization;
+use crate::error::{Error, Result};
 use crate::stats::median;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
+
+/// The medium model.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum MediumKind {
+    /// No medium: a plain NeRF.
+    None,
+    /// Global sigma_p and airlight (Koschmieder).
+    Homogeneous,
+    /// Spatially varying sigma_p(x) and airlight c_p(x) (global logits plus offsets) on a
+    /// coarse grid over the contracted scene (fog banks, ground fog).
+    Field,
+}
+
+impl MediumKind {
+    /// Every model, each holding the parameters of those before it (a scene made for the
+    /// last can switch to any).
+    pub const ALL: [MediumKind; 3] = [MediumKind::None, MediumKind::Homogeneous, MediumKind::Field];
+
+    /// Its branch in `field_head.comp` and `field_head_backward.comp` (their MEDIUM
+    /// specialization constant).
+    pub fn shader_branch(self) -> i32 {
+        match self {
+            MediumKind::None => 0,
+            MediumKind::Homogeneous => 1,
+            MediumKind::Field => 2,
+        }
+    }
+
+    /// Floats of its grid after the medium block, for a grid of `grid` vertices a side:
+    /// [`MEDIUM_GRID_PLANES`] planes of grid^3 vertices for the `field` model (log sigma_p,
+    /// then the r, g, b airlight logit offsets: c_p(x) = sigmoid(global logit + trilinear
+    /// offset)), none otherwise.
+    pub fn grid_floats(self, grid: u32) -> Result<u32> {
+        match self {
+            MediumKind::None | MediumKind::Homogeneous => Ok(0),
+            MediumKind::Field if (2..=64).contains(&grid) => Ok(MEDIUM_GRID_PLANES * grid.pow(3)),
+            MediumKind::Field => Err(Error::Config(format!("medium_grid {grid} not in 2..=64"))),
+        }
+    }
+}
+
+/// Medium and background parameters (floats) at the end of the buffer:
+/// log sigma_p, c_p logits (3), background logits (3), one spare.
+pub const MEDIUM_FLOATS: u32 = 8;
+
+/// Planes of the `field` medium grid: log sigma_p and three airlight logit offsets.
+pub const MEDIUM_GRID_PLANES: u32 = 4;
 
 /// Offset of log sigma_p in the medium block.
 pub const LOG_SIGMA: usize = 0;

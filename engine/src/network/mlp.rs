@@ -104,6 +104,11 @@ pub struct MlpBuffers {
 
 struct Layer {
     forward: BoundKernel,
+    /// None for an inference network.
+    backward: Option<LayerBackward>,
+}
+
+struct LayerBackward {
     backward: BoundKernel,
     wgrad: BoundKernel,
     reduce: Option<BoundKernel>,
@@ -118,7 +123,8 @@ pub struct Mlp {
     path: MlpPath,
     layers: Vec<Layer>,
     fused_forward: BoundKernel,
-    fused_backward: BoundKernel,
+    /// None for an inference network.
+    fused_backward: Option<BoundKernel>,
     buffers: MlpBuffers,
 }
 
@@ -164,9 +170,24 @@ impl Mlp {
         })
     }
 
-    /// Binds both paths. `capacity` is the largest row count any recorded pass will use;
-    /// `param_base` (floats) must be a multiple of 64. Starts on the per-layer path; call
-    /// [`Mlp::choose_path`] to measure or force.
+    /// [`Mlp::plan`] for an inference network ([`Mlp::inference`]): the gradient buffers are
+    /// 256-byte placeholders that nothing binds.
+    pub fn plan_inference(plan: &mut MemoryPlan, name: &str, layout: &MlpLayout, capacity: u32) -> Result<MlpIds> {
+        let capacity = Self::round_capacity(capacity);
+        let io = u64::from(capacity) * u64::from(layout.shape.in_padded()) * F32;
+        let acts = layout.act_floats(capacity) * F32;
+        Ok(MlpIds {
+            input: plan.add(format!("{name}.input"), io, BufferKind::Storage)?,
+            d_input: plan.add(format!("{name}.d_input"), 256, BufferKind::Storage)?,
+            acts: plan.add(format!("{name}.acts"), acts, BufferKind::Storage)?,
+            act_grads: plan.add(format!("{name}.act_grads"), 256, BufferKind::Storage)?,
+            partials: plan.add(format!("{name}.wgrad_partials"), 256, BufferKind::Storage)?,
+        })
+    }
+
+    /// Binds both paths for training. `capacity` is the largest row count any recorded pass
+    /// will use; `param_base` (floats) must be a multiple of 64. Starts on the per-layer path;
+    /// call [`Mlp::choose_path`] to measure or force.
     pub fn new(
         ctx: &Arc<Context>,
         layout: MlpLayout,
@@ -175,7 +196,32 @@ impl Mlp {
         reduce: GradReduce,
         buffers: MlpBuffers,
     ) -> Result<Self> {
+        Self::bind(ctx, layout, capacity, param_base, Some(reduce), buffers)
+    }
+
+    /// Binds the forward passes only (a render-only scene): the gradient buffers are not
+    /// bound, and [`Mlp::record_backward`] is a call-order error.
+    pub fn inference(
+        ctx: &Arc<Context>,
+        layout: MlpLayout,
+        capacity: u32,
+        param_base: u32,
+        buffers: MlpBuffers,
+    ) -> Result<Self> {
+        Self::bind(ctx, layout, capacity, param_base, None, buffers)
+    }
+
+    /// `reduce` None: forward only.
+    fn bind(
+        ctx: &Arc<Context>,
+        layout: MlpLayout,
+        capacity: u32,
+        param_base: u32,
+        training: Option<GradReduce>,
+        buffers: MlpBuffers,
+    ) -> Result<Self> {
         let capacity = Self::round_capacity(capacity);
+        let reduce = training.unwrap_or(GradReduce::Partials);
         if param_base % 64 != 0 {
             return Err(Error::Config(format!("MLP param_base {param_base} is not a multiple of 64 floats")));
         }
@@ -184,16 +230,20 @@ impl Mlp {
                 "float atomics requested for weight gradients (use atomic_cas or partials)".into(),
             ));
         }
+        let io = u64::from(capacity) * u64::from(layout.shape.in_padded()) * F32;
+        let acts = layout.act_floats(capacity) * F32;
+        let params = u64::from(param_base + layout.param_floats) * F32;
         let need = [
-            ("input", buffers.input, u64::from(capacity) * u64::from(layout.shape.in_padded()) * F32),
-            ("d_input", buffers.d_input, u64::from(capacity) * u64::from(layout.shape.in_padded()) * F32),
-            ("acts", buffers.acts, layout.act_floats(capacity) * F32),
-            ("act_grads", buffers.act_grads, layout.act_floats(capacity) * F32),
-            ("params", buffers.params, u64::from(param_base + layout.param_floats) * F32),
-            ("param_grads", buffers.param_grads, u64::from(param_base + layout.param_floats) * F32),
+            ("input", buffers.input, io),
+            ("acts", buffers.acts, acts),
+            ("params", buffers.params, params),
+            ("d_input", buffers.d_input, io),
+            ("act_grads", buffers.act_grads, acts),
+            ("param_grads", buffers.param_grads, params),
             ("partials", buffers.partials, Self::partials_bytes(&layout, capacity, reduce)),
         ];
-        for (what, slice, bytes) in need {
+        let checked = if training.is_some() { need.len() } else { 3 };
+        for (what, slice, bytes) in need.into_iter().take(checked) {
             if slice.range < bytes {
                 return Err(Error::Config(format!("MLP buffer {what}: {} bytes bound, {bytes} needed", slice.range)));
             }
@@ -212,13 +262,6 @@ impl Mlp {
             };
             let (yo, yr) = block(li, l.n_out);
             let y = buffers.acts.sub(yo, yr);
-            let g = buffers.act_grads.sub(yo, yr);
-            let dx = if li == 0 {
-                buffers.d_input
-            } else {
-                let (o, r) = block(li - 1, l.n_in);
-                buffers.act_grads.sub(o, r)
-            };
             let w =
                 buffers.params.sub(u64::from(param_base + l.weight_offset) * F32, u64::from(l.n_in * l.n_out) * F32);
             let forward = BoundKernel::new(
@@ -227,6 +270,17 @@ impl Mlp {
                 &mlp_layer_forward::Bindings { x: input, y, w, params: buffers.params }.slices(),
                 "mlp_layer_forward",
             )?;
+            if training.is_none() {
+                layers.push(Layer { forward, backward: None });
+                continue;
+            }
+            let g = buffers.act_grads.sub(yo, yr);
+            let dx = if li == 0 {
+                buffers.d_input
+            } else {
+                let (o, r) = block(li - 1, l.n_in);
+                buffers.act_grads.sub(o, r)
+            };
             let backward = BoundKernel::new(
                 ctx,
                 ctx.pipeline(&mlp_layer_backward::DECL, &mlp_layer_backward::spec(l))?,
@@ -250,7 +304,8 @@ impl Mlp {
             } else {
                 None
             };
-            layers.push(Layer { forward, backward, wgrad: wgrad_k, reduce: reduce_k });
+            layers
+                .push(Layer { forward, backward: Some(LayerBackward { backward, wgrad: wgrad_k, reduce: reduce_k }) });
         }
         let fused_spec = mlp_fused_forward::spec(&layout.shape);
         let fused_forward = BoundKernel::new(
@@ -259,18 +314,21 @@ impl Mlp {
             &mlp_fused_forward::Bindings { x: buffers.input, acts: buffers.acts, params: buffers.params }.slices(),
             "mlp_fused_forward",
         )?;
-        let fused_backward = BoundKernel::new(
-            ctx,
-            ctx.pipeline(&mlp_fused_backward::DECL, &fused_spec)?,
-            &mlp_fused_backward::Bindings {
-                acts: buffers.acts,
-                grads: buffers.act_grads,
-                dx: buffers.d_input,
-                params: buffers.params,
-            }
-            .slices(),
-            "mlp_fused_backward",
-        )?;
+        let fused_backward = match training {
+            Some(_) => Some(BoundKernel::new(
+                ctx,
+                ctx.pipeline(&mlp_fused_backward::DECL, &fused_spec)?,
+                &mlp_fused_backward::Bindings {
+                    acts: buffers.acts,
+                    grads: buffers.act_grads,
+                    dx: buffers.d_input,
+                    params: buffers.params,
+                }
+                .slices(),
+                "mlp_fused_backward",
+            )?),
+            None => None,
+        };
         Ok(Mlp {
             layout,
             capacity,
@@ -365,6 +423,8 @@ impl Mlp {
     /// Records the backward pass on a given path.
     pub fn record_backward_on(&self, rec: &mut Recorder<'_>, rows: u32, write_dx: bool, path: MlpPath) -> Result<()> {
         self.check_rows(rows)?;
+        let inference = || Error::State("an inference MLP has no backward pass".into());
+        let fused_backward = self.fused_backward.as_ref().ok_or_else(inference)?;
         let groups = [kernels::groups_for(rows, mlp_layer_backward::WG), 1, 1];
         match path {
             MlpPath::PerLayer => {
@@ -375,7 +435,7 @@ impl Mlp {
                 ];
                 for (li, layer) in self.layers.iter().enumerate().rev() {
                     let push = mlp_layer_backward::Push { rows, write_dx: u32::from(li > 0 || write_dx) };
-                    rec.dispatch(&layer.backward, push.bytes(), groups)?;
+                    rec.dispatch(&layer.backward.as_ref().ok_or_else(inference)?.backward, push.bytes(), groups)?;
                 }
             }
             MlpPath::Fused => {
@@ -385,10 +445,10 @@ impl Mlp {
                     param_base: self.param_base,
                     write_dx: u32::from(write_dx),
                 };
-                rec.dispatch(&self.fused_backward, push.bytes(), groups)?;
+                rec.dispatch(fused_backward, push.bytes(), groups)?;
             }
         }
-        for (layer, l) in self.layers.iter().zip(&self.layout.layers) {
+        for (layer, l) in self.layers.iter().filter_map(|l| l.backward.as_ref()).zip(&self.layout.layers) {
             let count = l.param_count();
             let chunks = wgrad::chunks(rows);
             let push = match self.reduce {

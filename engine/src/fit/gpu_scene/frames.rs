@@ -89,9 +89,12 @@ impl GpuScene {
     /// First pixel of slot `slot`: slots of the largest frame's size where the capacity holds
     /// one per frame (any frame fits any slot, as a ring needs), else `packed` (right after the
     /// frames before it, in a scene sized exactly for its frames).
+    /// In a render-only scene every camera renders from pixel 0 (it holds no pixels).
     fn slot_first(&self, slot: u32, packed: u64) -> u64 {
         let (w, h) = self.capacity.max_size;
-        if self.slots_take_any_frame() {
+        if self.capacity.render_only {
+            0
+        } else if self.slots_take_any_frame() {
             u64::from(slot) * u64::from(w) * u64::from(h)
         } else {
             packed
@@ -109,7 +112,8 @@ impl GpuScene {
                 f.stem, f.image.width, f.image.height
             )));
         }
-        let n = f.image.pixels();
+        // A render-only scene takes the camera alone.
+        let n = if self.capacity.render_only { 0 } else { f.image.pixels() };
         let camera = sample_rays::camera_words(&f.intrinsics, &f.pose, first as u32);
         let chunk = self.upload_push.chunk as usize;
         let pw = self.upload_push.pixel_words();

@@ -8,7 +8,10 @@
 //! medium model) travels through buffers, so nothing is created after it.
 
 mod bind;
+mod compositor;
+mod field;
 mod frames;
+mod media;
 mod plan;
 mod render;
 mod snapshot;
@@ -23,10 +26,9 @@ use super::config::FitConfig;
 use crate::data::scene::Scene;
 use crate::error::{Error, Result};
 use crate::gpu::{Arena, BoundKernel, BufferId, Context, Program, Transfer};
-use crate::kernels::mlp_weight_grad::GradReduce;
 use crate::kernels::{frame_upload, hash_encode, sample_rays};
 use crate::model::{FieldLayout, MediumKind};
-use crate::network::{Adam, AdamBuffers, Mlp, MlpIds};
+use crate::network::{Adam, AdamBuffers, MlpIds};
 use std::sync::Arc;
 
 const F32: u64 = 4;
@@ -81,9 +83,8 @@ pub struct GpuScene {
     dehaze: Program,
     transfers: Transfers,
     kernels: Kernels,
-    density: Mlp,
-    color: Mlp,
-    adam: Adam,
+    /// None in a render-only scene.
+    adam: Option<Adam>,
     /// The arena holding every buffer.
     pub arena: Arena,
     ids: Ids,
@@ -111,10 +112,9 @@ pub struct GpuScene {
 }
 
 /// The training programs of one medium model (`steps_per_submit` steps, and one step for a
-/// budget's remainder) and its render program.
+/// budget's remainder; none in a render-only scene) and its render program.
 struct MediumPrograms {
-    train: Program,
-    train_one: Program,
+    train: Option<(Program, Program)>,
     render: Program,
 }
 
@@ -129,27 +129,12 @@ struct Transfers {
     target: Transfer,
 }
 
-/// The kernels of one medium model: its parameter layout and the two kernels that differ.
-struct MediumKernels {
-    kind: MediumKind,
-    layout: FieldLayout,
-    head: BoundKernel,
-    head_backward: BoundKernel,
-}
-
+/// Every kernel of a scene: the field, the medium and the compositor as objects, and the
+/// fusion's, upload and deterministic-mode kernels.
 struct Kernels {
-    /// Occupancy grid points and update (cleared sampling only).
-    occupancy: Option<(BoundKernel, BoundKernel)>,
-    sample_train: BoundKernel,
-    sample_render: BoundKernel,
-    encode: BoundKernel,
-    encode_backward: BoundKernel,
-    color_input: BoundKernel,
-    color_input_backward: BoundKernel,
-    /// Every medium model the parameter buffers hold (the planned one holds every smaller).
-    media: Vec<MediumKernels>,
-    render_loss: BoundKernel,
-    reduce_head: BoundKernel,
+    field: field::Field,
+    media: media::Media,
+    compositor: compositor::Compositor,
     /// The fusion's inputs kept from every render, and the fusion.
     surface: BoundKernel,
     dehaze: BoundKernel,
@@ -179,29 +164,14 @@ impl GpuScene {
     pub fn create(ctx: &Arc<Context>, cap: Capacity, config: &FitConfig) -> Result<GpuScene> {
         let (plan, layout, ids) = Self::plan_with_ids(cap, config)?;
         let arena = Arena::new(ctx, plan, config.memory_budget)?;
-        let (r, s) = (config.rays_per_step, config.samples_per_ray);
-        let n = r * s;
-        let (params, grads) = (arena.slice(ids.params), arena.slice(ids.grads));
-        let density = Mlp::new(
-            ctx,
-            layout.density.clone(),
-            n,
-            layout.density_offset,
-            GradReduce::Partials,
-            ids.density.buffers(&arena, params, grads),
-        )?;
-        let color = Mlp::new(
-            ctx,
-            layout.color.clone(),
-            n,
-            layout.color_offset,
-            GradReduce::Partials,
-            ids.color.buffers(&arena, params, grads),
-        )?;
-        let adam = Adam::new(ctx, config.adam, layout.param_floats, &adam_buffers(&arena, &ids))?;
-        let kernels = Kernels::bind(ctx, &arena, &ids, &layout, config, &density, &color)?;
+        let training = !cap.render_only;
+        let adam = match training {
+            true => Some(Adam::new(ctx, config.adam, layout.param_floats, &adam_buffers(&arena, &ids))?),
+            false => None,
+        };
+        let kernels = Kernels::bind(ctx, &arena, &ids, &layout, config, training)?;
         let param_capacity = layout.param_floats;
-        let active = kernels.media.iter().position(|m| m.kind == config.field.medium).unwrap_or(0);
+        let active = kernels.media.models.iter().position(|m| m.kind == config.field.medium).unwrap_or(0);
         let (upload_program, upload_push) =
             frames::record_upload(ctx, &kernels.upload, cap, arena.slice(ids.staging).range)?;
         let sl = |id: BufferId| arena.slice(id);
@@ -245,8 +215,6 @@ impl GpuScene {
             dehaze,
             transfers,
             kernels,
-            density,
-            color,
             adam,
             arena,
             ids,
@@ -263,8 +231,8 @@ impl GpuScene {
             steps_done: 0,
             rendered: render::Rendered::new(cap.frames),
         };
-        gs.set_medium(gs.kernels.media[active].kind)?;
-        for m in 0..gs.kernels.media.len() {
+        gs.set_medium(gs.kernels.media.models[active].kind)?;
+        for m in 0..gs.kernels.media.models.len() {
             let programs = gs.record_programs(m)?;
             gs.programs.push(programs);
         }
@@ -330,7 +298,7 @@ impl GpuScene {
     /// Switches to another medium model that the buffers hold (the `field` layout holds every
     /// other): its kernels and programs were made at creation, so this creates nothing.
     pub fn set_medium(&mut self, medium: MediumKind) -> Result<()> {
-        let Some(i) = self.kernels.media.iter().position(|m| m.kind == medium) else {
+        let Some(i) = self.kernels.media.models.iter().position(|m| m.kind == medium) else {
             let mut field = self.config.field;
             field.medium = medium;
             return Err(Error::Config(format!(
@@ -340,7 +308,7 @@ impl GpuScene {
             )));
         };
         self.active = i;
-        self.layout = self.kernels.media[i].layout.clone();
+        self.layout = self.kernels.media.models[i].layout.clone();
         self.config.field.medium = medium;
         self.rendered.clear();
         Ok(())

@@ -27,6 +27,10 @@ pub struct Capacity {
     pub pixels: u64,
     /// Largest width and height of one frame (and of a rendered new camera).
     pub max_size: (u32, u32),
+    /// Cameras to render and nothing to fit (a loaded scene): no gradient, optimiser or
+    /// training buffers, no training program, and no frame pixels (one frame's worth of
+    /// sampler and surface room serves every camera in turn).
+    pub render_only: bool,
 }
 
 impl Capacity {
@@ -34,12 +38,22 @@ impl Capacity {
     pub fn of(scene: &Scene) -> Capacity {
         let w = scene.frames.iter().map(|f| f.image.width).max().unwrap_or(1);
         let h = scene.frames.iter().map(|f| f.image.height).max().unwrap_or(1);
-        Capacity { frames: scene.frames.len() as u32, pixels: scene.pixel_count(), max_size: (w, h) }
+        Capacity {
+            frames: scene.frames.len() as u32,
+            pixels: scene.pixel_count(),
+            max_size: (w, h),
+            render_only: false,
+        }
     }
 
     /// `frames` frames of at most `width` x `height` pixels.
     pub fn frames_of(frames: u32, width: u32, height: u32) -> Capacity {
-        Capacity { frames, pixels: u64::from(frames) * u64::from(width) * u64::from(height), max_size: (width, height) }
+        Capacity {
+            frames,
+            pixels: u64::from(frames) * u64::from(width) * u64::from(height),
+            max_size: (width, height),
+            render_only: false,
+        }
     }
 }
 
@@ -93,9 +107,12 @@ impl GpuScene {
         let layout = config.field.layout()?;
         let (r, s) = (u64::from(config.rays_per_step), u64::from(config.samples_per_ray));
         let n = r * s;
-        let pixels = cap.pixels;
         let frames = u64::from(cap.frames);
         let max_pixels = u64::from(cap.max_size.0) * u64::from(cap.max_size.1);
+        // A render-only scene renders one camera at a time, each from pixel 0
+        // (`GpuScene::slot_first`), and trains nothing: its training buffers are placeholders.
+        let pixels = if cap.render_only { max_pixels } else { cap.pixels };
+        let train = |bytes: u64| if cap.render_only { 256 } else { bytes };
         let p = u64::from(layout.param_floats) * F32;
         let cells = u64::from(config.occupancy_res()).pow(3).max(1);
         let head_partials = u64::from(kernels::groups_for(n as u32, field_head_backward::WG))
@@ -109,6 +126,10 @@ impl GpuScene {
             + dehaze_fused::PARAMS_BYTES.div_ceil(256) * 256
             + sample_rays::SCENE_CONSTANTS_BYTES)
             .max(4 << 20);
+        let mlp = |plan: &mut MemoryPlan, name: &str, l: &crate::model::MlpLayout| match cap.render_only {
+            true => Mlp::plan_inference(plan, name, l, n as u32),
+            false => Mlp::plan(plan, name, l, n as u32, GradReduce::Partials),
+        };
         let mut plan = MemoryPlan::new();
         let mut add = |name: &str, size: u64, kind: BufferKind| plan.add(name, size, kind);
         use BufferKind::{Staging, Storage, StorageUniform};
@@ -133,24 +154,24 @@ impl GpuScene {
             occupancy: add("field.occupancy", cells * F32, Storage)?,
             levels: add("field.grid_levels", layout.levels.len() as u64 * 16, Storage)?,
             params: add("field.params", p, StorageUniform)?,
-            grads: add("field.grads", p, Storage)?,
+            grads: add("field.grads", train(p), Storage)?,
             // The deterministic mode's fixed-point sums and poison flag (else never bound).
             grads_fixed: add(
                 "field.grads_fixed",
-                if config.deterministic {
+                if config.deterministic && !cap.render_only {
                     (u64::from(layout.param_floats) + 1) * fixed_to_float::ELEMENT_BYTES
                 } else {
                     8
                 },
                 Storage,
             )?,
-            adam_m: add("field.adam_m", p, Storage)?,
-            adam_v: add("field.adam_v", p, Storage)?,
-            norm_partials: add("optim.norm_partials", AdamBuffers::NORM_PARTIALS_BYTES, Storage)?,
+            adam_m: add("field.adam_m", train(p), Storage)?,
+            adam_v: add("field.adam_v", train(p), Storage)?,
+            norm_partials: add("optim.norm_partials", train(AdamBuffers::NORM_PARTIALS_BYTES), Storage)?,
             state: add("optim.state", optim_schedule::STATE_BYTES, Storage)?,
-            head_partials: add("field.head_partials", head_partials, Storage)?,
-            density: Mlp::plan(&mut plan, "density", &layout.density, n as u32, GradReduce::Partials)?,
-            color: Mlp::plan(&mut plan, "color", &layout.color, n as u32, GradReduce::Partials)?,
+            head_partials: add("field.head_partials", train(head_partials), Storage)?,
+            density: mlp(&mut plan, "density", &layout.density)?,
+            color: mlp(&mut plan, "color", &layout.color)?,
             staging: plan.add("staging", staging, Staging)?,
         };
         Ok((plan, layout, ids))

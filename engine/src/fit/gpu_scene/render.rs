@@ -5,7 +5,7 @@
 //! surfaces, the last camera's clear render), by the same means. Nothing is created per
 //! chunk, frame, camera or fog scale.
 
-use super::{GpuScene, Ids, Kernels, MediumKernels, F32};
+use super::{GpuScene, Ids, Kernels, F32};
 use crate::data::camera::{check_pose, Intrinsics, Pose};
 use crate::error::{Error, Result};
 use crate::fit::config::FitConfig;
@@ -116,7 +116,7 @@ impl GpuScene {
 
     /// Records the render program of medium model `m` (every chunk, frame, camera and fog scale
     /// runs it).
-    pub(super) fn record_render(&self, m: &MediumKernels) -> Result<Program> {
+    pub(super) fn record_render(&self, m: usize) -> Result<Program> {
         let r = self.config.rays_per_step;
         let at = self.render_staging();
         let out = self.arena.slice(self.ids.ray_out);
@@ -124,12 +124,11 @@ impl GpuScene {
         let params = self.arena.slice(self.ids.render_params);
         let cam_bytes = sample_rays::CAM as u64 * F32;
         let slot = self.arena.slice(self.ids.cameras).sub(u64::from(self.new_camera_slot()) * cam_bytes, cam_bytes);
-        let push = sample_rays::Push { rays: r, seed: 0 };
         let surface = render_surface::Push { rays: r, frames: self.new_camera_slot() };
         Program::record(&self.ctx, 32, false, |rec| {
             rec.copy(staging.sub(at.params, params.range), params, "render_params")?;
             rec.copy(staging.sub(at.camera, cam_bytes), slot, "new_camera")?;
-            rec.dispatch(&self.kernels.sample_render, push.bytes(), [kernels::groups_for(r, sample_rays::WG), 1, 1])?;
+            self.kernels.compositor.record_render_batch(rec, r)?;
             self.record_forward(rec, m, None)?;
             rec.dispatch(&self.kernels.surface, surface.bytes(), [kernels::groups_for(r, render_surface::WG), 1, 1])?;
             rec.copy(out, staging.sub(0, out.range), "readback")

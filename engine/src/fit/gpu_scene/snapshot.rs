@@ -21,8 +21,12 @@ pub struct Snapshot {
 }
 
 impl GpuScene {
-    /// Downloads the trainable state (through copies recorded at creation).
+    /// Downloads the trainable state (through copies recorded at creation). A render-only
+    /// scene holds no optimiser state: [`Error::State`].
     pub fn snapshot(&mut self) -> Result<Snapshot> {
+        if self.capacity.render_only {
+            return Err(Error::State("a render-only scene holds no optimiser state to save".into()));
+        }
         let (n, cells) = (self.layout.param_floats as usize, self.occupancy_cells());
         let (a, t) = (&mut self.arena, &mut self.transfers);
         let params = t.params.download_f32(a, n)?;
@@ -34,7 +38,8 @@ impl GpuScene {
         Ok(Snapshot { params, adam_m, adam_v, state, occupancy })
     }
 
-    /// Uploads a trainable state (sizes must match this scene's layout).
+    /// Uploads a trainable state (sizes must match this scene's layout); a render-only scene
+    /// takes all but the Adam moments.
     pub fn restore(&mut self, s: &Snapshot) -> Result<()> {
         let n = self.layout.param_floats as usize;
         if s.params.len() != n
@@ -47,8 +52,10 @@ impl GpuScene {
         }
         let (a, t) = (&mut self.arena, &mut self.transfers);
         t.params.upload_f32(a, &s.params)?;
-        t.adam_m.upload_f32(a, &s.adam_m)?;
-        t.adam_v.upload_f32(a, &s.adam_v)?;
+        if !self.capacity.render_only {
+            t.adam_m.upload_f32(a, &s.adam_m)?;
+            t.adam_v.upload_f32(a, &s.adam_v)?;
+        }
         t.state.upload(a, &s.state)?;
         if !s.occupancy.is_empty() {
             t.occupancy.upload_f32(a, &s.occupancy)?;
