@@ -29,7 +29,7 @@ usage:
       downscale that fits, and every output comes back at the input resolution;
       --color-space auto (the default) decides from the data which space the fog was mixed in
   scatternerf render FITTED.snf --out DIR [--frame N] [--pose M00,...,M33]
-                  [--intrinsics FX,FY,CX,CY,W,H] [--fog-scale K] [--device D]
+                  [--intrinsics FX,FY,CX,CY,W,H] [--fog-scale K] [--memory-budget MiB] [--device D]
       render fitted frames (all by default) or a new camera-to-world pose (row-major, OpenGL
       convention) at fog scale K (0: dehazed, 1: as fitted, 2: twice as dense)
   scatternerf generate DIR [--fog none|homogeneous|height] [--sigma X] [--height-scale M]

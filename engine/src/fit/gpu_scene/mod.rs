@@ -1,11 +1,15 @@
 //! A scene on the GPU, composed of its parts: the one place that declares every buffer of a fit
 //! ([`plan`]: sized from the config and the frames, checked against the budget before anything
-//! is allocated), the kernels bound once at creation, the training programs ([`train`]), the
-//! render loop ([`render`]) and the trainable state's snapshot ([`snapshot`]). Every Vulkan
-//! object of a scene is made by [`GpuScene::create`]: the kernels of every medium model its
-//! buffers hold and, for each, the training and render programs; the dehaze, upload, clear and
-//! transfer programs. What changes later (frames, normalisation, airlight prior, parameters,
-//! medium model) travels through buffers, so nothing is created after it.
+//! is allocated); the field ([`field`]: encoding, both networks, colour input, occupancy), the
+//! medium ([`media`]: every medium model's head and its backward) and the compositor
+//! ([`compositor`]: sampler and render_loss), each binding and recording itself; the training
+//! programs ([`train`]) that compose them per step, the render loop ([`render`]) and the
+//! trainable state's snapshot ([`snapshot`]). Every Vulkan object of a scene is made by
+//! [`GpuScene::create`]: the kernels of every medium model its buffers hold and, for each, the
+//! training and render programs; the dehaze, upload, clear and transfer programs. What changes
+//! later (frames, normalisation, airlight prior, parameters, medium model) travels through
+//! buffers, so nothing is created after it. A render-only capacity (a loaded scene) binds no
+//! backward pass and records no training program.
 
 mod bind;
 mod compositor;
@@ -17,6 +21,7 @@ mod render;
 mod snapshot;
 mod train;
 
+use plan::Ids;
 pub use plan::{Capacity, Normalization};
 pub use render::DehazedPixel;
 pub use snapshot::Snapshot;
@@ -28,43 +33,10 @@ use crate::error::{Error, Result};
 use crate::gpu::{Arena, BoundKernel, BufferId, Context, Program, Transfer};
 use crate::kernels::{frame_upload, hash_encode, sample_rays};
 use crate::model::{FieldLayout, MediumKind};
-use crate::network::{Adam, AdamBuffers, MlpIds};
+use crate::network::{Adam, AdamBuffers};
 use std::sync::Arc;
 
 const F32: u64 = 4;
-
-/// Named buffer ids of a scene.
-struct Ids {
-    cameras: BufferId,
-    pixels: BufferId,
-    depth: BufferId,
-    train_frames: BufferId,
-    scene_constants: BufferId,
-    samples: BufferId,
-    rays: BufferId,
-    positions: BufferId,
-    dirs: BufferId,
-    sample_grads: BufferId,
-    ray_out: BufferId,
-    ray_grads: BufferId,
-    levels: BufferId,
-    params: BufferId,
-    grads: BufferId,
-    grads_fixed: BufferId,
-    adam_m: BufferId,
-    adam_v: BufferId,
-    norm_partials: BufferId,
-    state: BufferId,
-    head_partials: BufferId,
-    render_params: BufferId,
-    surfaces: BufferId,
-    target: BufferId,
-    dehaze_params: BufferId,
-    occupancy: BufferId,
-    staging: BufferId,
-    density: MlpIds,
-    color: MlpIds,
-}
 
 /// Everything of one scene on the GPU. Field order is drop order: programs and kernels first.
 pub struct GpuScene {

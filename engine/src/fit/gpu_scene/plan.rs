@@ -2,18 +2,18 @@
 //! the buffers hold, every buffer sized from them and the config, and the one rule that shrinks
 //! a default capacity to a memory budget.
 
-use super::{GpuScene, Ids, F32};
+use super::{GpuScene, F32};
 use crate::data::scene::Scene;
 use crate::error::{Error, Result};
 use crate::fit::config::FitConfig;
-use crate::gpu::{BufferKind, MemoryPlan};
+use crate::gpu::{BufferId, BufferKind, MemoryPlan};
 use crate::kernels::mlp_weight_grad::GradReduce;
 use crate::kernels::render_loss::{RAY_GRAD, RAY_IN, RAY_OUT, SAMPLE_GRAD, SAMPLE_IN};
 use crate::kernels::{
     self, dehaze_fused, field_head_backward, fixed_to_float, optim_schedule, render_surface, sample_rays,
 };
 use crate::model::FieldLayout;
-use crate::network::{AdamBuffers, Mlp};
+use crate::network::{AdamBuffers, Mlp, MlpIds};
 
 pub use crate::data::scene::Normalization;
 
@@ -55,6 +55,39 @@ impl Capacity {
             render_only: false,
         }
     }
+}
+
+/// The id of every buffer of a scene, as [`GpuScene::plan_with_ids`] declares them.
+pub(super) struct Ids {
+    pub(super) cameras: BufferId,
+    pub(super) pixels: BufferId,
+    pub(super) depth: BufferId,
+    pub(super) train_frames: BufferId,
+    pub(super) scene_constants: BufferId,
+    pub(super) samples: BufferId,
+    pub(super) rays: BufferId,
+    pub(super) positions: BufferId,
+    pub(super) dirs: BufferId,
+    pub(super) sample_grads: BufferId,
+    pub(super) ray_out: BufferId,
+    pub(super) ray_grads: BufferId,
+    pub(super) levels: BufferId,
+    pub(super) params: BufferId,
+    pub(super) grads: BufferId,
+    pub(super) grads_fixed: BufferId,
+    pub(super) adam_m: BufferId,
+    pub(super) adam_v: BufferId,
+    pub(super) norm_partials: BufferId,
+    pub(super) state: BufferId,
+    pub(super) head_partials: BufferId,
+    pub(super) render_params: BufferId,
+    pub(super) surfaces: BufferId,
+    pub(super) target: BufferId,
+    pub(super) dehaze_params: BufferId,
+    pub(super) occupancy: BufferId,
+    pub(super) staging: BufferId,
+    pub(super) density: MlpIds,
+    pub(super) color: MlpIds,
 }
 
 impl GpuScene {

@@ -259,13 +259,10 @@ impl GpuScene {
                 "frame {index} was not rendered at the current step: its render is stale"
             )));
         }
-        let mut bytes = Vec::with_capacity(n * render_surface::TARGET * 4);
-        for (c, l) in clear.chunks_exact(3).zip(transmission) {
-            for v in [c[0], c[1], c[2], *l] {
-                bytes.extend_from_slice(&v.to_le_bytes());
-            }
-        }
-        self.transfers.target.upload(&mut self.arena, &bytes)?;
+        let target: Vec<f32> =
+            clear.chunks_exact(3).zip(transmission).flat_map(|(c, &l)| [c[0], c[1], c[2], l]).collect();
+        debug_assert_eq!(target.len(), n * render_surface::TARGET);
+        self.transfers.target.upload_f32(&mut self.arena, &target)?;
         self.rendered.target = Some((index, self.steps_done));
         Ok(())
     }
