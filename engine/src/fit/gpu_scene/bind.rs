@@ -8,10 +8,48 @@ use super::media::Media;
 use super::{Ids, Kernels};
 use crate::error::Result;
 use crate::fit::config::FitConfig;
-use crate::gpu::{Arena, BoundKernel, BufferSlice, Context};
+use crate::gpu::{Arena, BoundKernel, BufferId, BufferSlice, Context, KernelDecl};
 use crate::kernels::{dehaze_fused, fixed_to_float, frame_upload, render_surface};
 use crate::model::FieldLayout;
 use std::sync::Arc;
+
+/// What every part of a scene binds with: the context, the buffers and their ids, the layout
+/// and the config.
+pub(super) struct Binder<'a> {
+    pub(super) ctx: &'a Arc<Context>,
+    pub(super) arena: &'a Arena,
+    pub(super) ids: &'a Ids,
+    pub(super) layout: &'a FieldLayout,
+    pub(super) config: &'a FitConfig,
+    /// False: the forward passes alone (a render-only scene).
+    pub(super) training: bool,
+    /// Where the grids' atomic gradient adds go: the gradients, or the deterministic mode's
+    /// fixed-point sums.
+    pub(super) atomic_grads: BufferSlice,
+}
+
+impl Binder<'_> {
+    /// The buffer `id`, whole.
+    pub(super) fn slice(&self, id: BufferId) -> BufferSlice {
+        self.arena.slice(id)
+    }
+
+    /// Samples of a batch (rays x samples per ray).
+    pub(super) fn samples(&self) -> u32 {
+        self.config.rays_per_step * self.config.samples_per_ray
+    }
+
+    /// Binds `slices` to the pipeline of `decl` specialised by `spec` (from the context's cache).
+    pub(super) fn kernel(
+        &self,
+        decl: &'static KernelDecl,
+        spec: &[i32],
+        slices: &[BufferSlice],
+        label: &'static str,
+    ) -> Result<BoundKernel> {
+        BoundKernel::new(self.ctx, self.ctx.pipeline(decl, spec)?, slices, label)
+    }
+}
 
 impl Kernels {
     /// Binds every kernel of the scene to its buffers (pipelines come from the context's
@@ -24,27 +62,23 @@ impl Kernels {
         config: &FitConfig,
         training: bool,
     ) -> Result<Kernels> {
-        let sl = |id| arena.slice(id);
-        let bind = |decl, spec: &[i32], slices: &[BufferSlice], label| -> Result<BoundKernel> {
-            BoundKernel::new(ctx, ctx.pipeline(decl, spec)?, slices, label)
-        };
         let det = config.deterministic && training;
         if det && !ctx.caps().int64_atomics {
             return Err(crate::Error::Config(
                 "the deterministic mode needs 64-bit integer atomics (shaderInt64, shaderBufferInt64Atomics), which this device lacks".into(),
             ));
         }
-        // Where the grids' atomic gradient adds go: the gradients, or the fixed-point sums.
-        let atomic_grads = if det { sl(ids.grads_fixed) } else { sl(ids.grads) };
-        let field = Field::bind(ctx, arena, ids, layout, config, training, atomic_grads)?;
-        let n = config.rays_per_step * config.samples_per_ray;
-        let media = Media::bind(ctx, arena, ids, layout, config, &field.outputs(layout, n), atomic_grads)?;
+        let atomic_grads = arena.slice(if det { ids.grads_fixed } else { ids.grads });
+        let b = Binder { ctx, arena, ids, layout, config, training, atomic_grads };
+        let field = Field::bind(&b)?;
+        let media = Media::bind(&b, &field.outputs(layout, b.samples()))?;
         let linear = config.color_space == crate::data::color::ColorSpace::Linear;
+        let sl = |id| b.slice(id);
         Ok(Kernels {
-            compositor: Compositor::bind(ctx, arena, ids, config, training)?,
+            compositor: Compositor::bind(&b)?,
             field,
             media,
-            surface: bind(
+            surface: b.kernel(
                 &render_surface::DECL,
                 &[render_surface::WG as i32],
                 &render_surface::Bindings {
@@ -58,7 +92,7 @@ impl Kernels {
                 .slices(),
                 "render_surface",
             )?,
-            dehaze: bind(
+            dehaze: b.kernel(
                 &dehaze_fused::DECL,
                 &dehaze_fused::spec(linear),
                 &dehaze_fused::Bindings {
@@ -73,7 +107,7 @@ impl Kernels {
                 .slices(),
                 "dehaze_fused",
             )?,
-            upload: bind(
+            upload: b.kernel(
                 &frame_upload::DECL,
                 &[frame_upload::WG as i32],
                 &frame_upload::Bindings {
@@ -87,7 +121,7 @@ impl Kernels {
                 "frame_upload",
             )?,
             fixed_to_float: if det {
-                Some(bind(
+                Some(b.kernel(
                     &fixed_to_float::DECL,
                     &[fixed_to_float::WG as i32],
                     &fixed_to_float::Bindings { acc: sl(ids.grads_fixed), grads: sl(ids.grads) }.slices(),

@@ -3,13 +3,11 @@
 //! composites the samples' clear and medium terms into each ray's colours, depth and
 //! transmission and, in the same pass, the loss and its gradients.
 
-use super::Ids;
+use super::bind::Binder;
 use crate::error::{Error, Result};
-use crate::fit::config::FitConfig;
-use crate::gpu::{Arena, BoundKernel, Context, Recorder};
+use crate::gpu::{BoundKernel, Recorder};
 use crate::kernels::{self, render_loss, sample_rays, PushConstants};
 use crate::reference::render::LossConfig;
-use std::sync::Arc;
 
 /// The bound compositor.
 pub(super) struct Compositor {
@@ -21,14 +19,9 @@ pub(super) struct Compositor {
 
 impl Compositor {
     /// Binds the sampler (both modes, or the render mode alone) and render_loss.
-    pub(super) fn bind(
-        ctx: &Arc<Context>,
-        arena: &Arena,
-        ids: &Ids,
-        config: &FitConfig,
-        training: bool,
-    ) -> Result<Compositor> {
-        let sl = |id| arena.slice(id);
+    pub(super) fn bind(b: &Binder<'_>) -> Result<Compositor> {
+        let (ids, config) = (b.ids, b.config);
+        let sl = |id| b.slice(id);
         let s = config.samples_per_ray;
         let linear = config.color_space == crate::data::color::ColorSpace::Linear;
         let rays = sample_rays::Bindings {
@@ -48,11 +41,11 @@ impl Compositor {
         .slices();
         let sampler = |mode| {
             let spec = sample_rays::spec(s, mode, linear, config.occupancy_res());
-            BoundKernel::new(ctx, ctx.pipeline(&sample_rays::DECL, &spec)?, &rays, "sample_rays")
+            b.kernel(&sample_rays::DECL, &spec, &rays, "sample_rays")
         };
-        let render_loss = BoundKernel::new(
-            ctx,
-            ctx.pipeline(&render_loss::DECL, &render_loss::spec(s))?,
+        let render_loss = b.kernel(
+            &render_loss::DECL,
+            &render_loss::spec(s),
             &render_loss::Bindings {
                 samples: sl(ids.samples),
                 rays: sl(ids.rays),
@@ -65,7 +58,7 @@ impl Compositor {
             "render_loss",
         )?;
         Ok(Compositor {
-            sample_train: if training { Some(sampler(sample_rays::MODE_TRAIN)?) } else { None },
+            sample_train: if b.training { Some(sampler(sample_rays::MODE_TRAIN)?) } else { None },
             sample_render: sampler(sample_rays::MODE_RENDER)?,
             render_loss,
         })

@@ -3,10 +3,10 @@
 //! update, bound once at creation and recorded by the programs that train and render it. A
 //! render-only scene binds the forward passes alone.
 
-use super::{Ids, F32};
+use super::bind::Binder;
+use super::F32;
 use crate::error::{Error, Result};
-use crate::fit::config::FitConfig;
-use crate::gpu::{Arena, BoundKernel, BufferSlice, Context, Recorder};
+use crate::gpu::{BoundKernel, BufferSlice, Recorder};
 use crate::kernels::mlp_weight_grad::GradReduce;
 use crate::kernels::{
     self, field_color_input, field_color_input_backward, hash_encode, hash_encode_backward, occupancy_update,
@@ -14,7 +14,6 @@ use crate::kernels::{
 };
 use crate::model::FieldLayout;
 use crate::network::Mlp;
-use std::sync::Arc;
 
 /// The bound field.
 pub(super) struct Field {
@@ -44,36 +43,25 @@ pub(super) struct Outputs {
 }
 
 impl Field {
-    /// Binds the field of `layout` for batches of `config`'s rays and samples; `atomic_grads`
-    /// is where the grid's gradient adds go (the gradients, or the deterministic mode's
-    /// fixed-point sums). `training` false binds the forward passes only.
-    pub(super) fn bind(
-        ctx: &Arc<Context>,
-        arena: &Arena,
-        ids: &Ids,
-        layout: &FieldLayout,
-        config: &FitConfig,
-        training: bool,
-        atomic_grads: BufferSlice,
-    ) -> Result<Field> {
-        let n = config.rays_per_step * config.samples_per_ray;
-        let (params, grads) = (arena.slice(ids.params), arena.slice(ids.grads));
+    /// Binds the field of the binder's layout for its batches (the forward passes alone
+    /// unless it trains).
+    pub(super) fn bind(b: &Binder<'_>) -> Result<Field> {
+        let (ids, layout, config, training) = (b.ids, b.layout, b.config, b.training);
+        let n = b.samples();
+        let (params, grads) = (b.slice(ids.params), b.slice(ids.grads));
         let mlp = |l: &crate::model::MlpLayout, offset: u32, mlp_ids: &crate::network::MlpIds| {
-            let buffers = mlp_ids.buffers(arena, params, grads);
+            let buffers = mlp_ids.buffers(b.arena, params, grads);
             if training {
-                Mlp::new(ctx, l.clone(), n, offset, GradReduce::Partials, buffers)
+                Mlp::new(b.ctx, l.clone(), n, offset, GradReduce::Partials, buffers)
             } else {
-                Mlp::inference(ctx, l.clone(), n, offset, buffers)
+                Mlp::inference(b.ctx, l.clone(), n, offset, buffers)
             }
         };
         let density = mlp(&layout.density, layout.density_offset, &ids.density)?;
         let color = mlp(&layout.color, layout.color_offset, &ids.color)?;
         let out = Self::outputs_of(&density, &color, layout, n, training);
-        let bind = |decl, spec: &[i32], slices: &[BufferSlice], label| -> Result<BoundKernel> {
-            BoundKernel::new(ctx, ctx.pipeline(decl, spec)?, slices, label)
-        };
-        let sl = |id| arena.slice(id);
-        let encode = bind(
+        let sl = |id| b.slice(id);
+        let encode = b.kernel(
             &hash_encode::DECL,
             &hash_encode::spec(layout),
             &hash_encode::Bindings {
@@ -85,7 +73,7 @@ impl Field {
             .slices(),
             "hash_encode",
         )?;
-        let color_input = bind(
+        let color_input = b.kernel(
             &field_color_input::DECL,
             &field_color_input::spec(layout.config.geo_features, config.samples_per_ray, layout.config.view_dependent),
             &field_color_input::Bindings { d_out: out.density, dirs: sl(ids.dirs), c_in: color.buffers().input }
@@ -102,26 +90,26 @@ impl Field {
             }
             .slices();
             let mode =
-                |m| bind(&occupancy_update::DECL, &occupancy_update::spec(occ_res, m), &slices, "occupancy_update");
+                |m| b.kernel(&occupancy_update::DECL, &occupancy_update::spec(occ_res, m), &slices, "occupancy_update");
             Some((mode(occupancy_update::MODE_POINTS)?, mode(occupancy_update::MODE_UPDATE)?))
         } else {
             None
         };
         let backward = match out.grads {
             Some((density_grads, _)) => Some(Backward {
-                encode: bind(
-                    hash_encode_backward::decl(ctx.caps().float32_atomic_add, config.deterministic),
+                encode: b.kernel(
+                    hash_encode_backward::decl(b.ctx.caps().float32_atomic_add, config.deterministic),
                     &hash_encode_backward::spec(layout),
                     &hash_encode_backward::Bindings {
                         pos: sl(ids.positions),
                         levels: sl(ids.levels),
                         d_enc: density.buffers().d_input,
-                        grads: atomic_grads,
+                        grads: b.atomic_grads,
                     }
                     .slices(),
                     "hash_encode_backward",
                 )?,
-                color_input: bind(
+                color_input: b.kernel(
                     &field_color_input_backward::DECL,
                     &field_color_input_backward::spec(layout.config.geo_features),
                     &field_color_input_backward::Bindings { c_din: color.buffers().d_input, d_grads: density_grads }

@@ -5,14 +5,12 @@
 //! [`crate::model::medium`]'s; this binds and records them. A render-only scene binds the
 //! heads alone.
 
+use super::bind::Binder;
 use super::field::Outputs;
-use super::Ids;
 use crate::error::{Error, Result};
-use crate::fit::config::FitConfig;
-use crate::gpu::{Arena, BoundKernel, BufferSlice, Context, Recorder};
+use crate::gpu::{BoundKernel, Recorder};
 use crate::kernels::{self, field_head, field_head_backward, reduce_partials, PushConstants};
 use crate::model::{FieldLayout, MediumKind};
-use std::sync::Arc;
 
 /// The kernels of one medium model, with its parameter layout.
 pub(super) struct MediumKernels {
@@ -31,18 +29,11 @@ pub(super) struct Media {
 }
 
 impl Media {
-    /// Binds every medium model whose parameters fit `layout`'s buffers (the planned model
-    /// holds every smaller one) over the field's outputs; `atomic_grads` as for the field.
-    pub(super) fn bind(
-        ctx: &Arc<Context>,
-        arena: &Arena,
-        ids: &Ids,
-        layout: &FieldLayout,
-        config: &FitConfig,
-        out: &Outputs,
-        atomic_grads: BufferSlice,
-    ) -> Result<Media> {
-        let sl = |id| arena.slice(id);
+    /// Binds every medium model whose parameters fit the binder's layout (the planned model
+    /// holds every smaller one) over the field's outputs.
+    pub(super) fn bind(b: &Binder<'_>, out: &Outputs) -> Result<Media> {
+        let (ids, layout, config) = (b.ids, b.layout, b.config);
+        let sl = |id| b.slice(id);
         let s = config.samples_per_ray;
         let head_slices = field_head::Bindings {
             d_out: out.density,
@@ -64,11 +55,11 @@ impl Media {
                 d_grads,
                 partials: sl(ids.head_partials),
                 pos: sl(ids.positions),
-                grads: atomic_grads,
+                grads: b.atomic_grads,
             }
             .slices()
         });
-        let backward_decl = field_head_backward::decl(ctx.caps().float32_atomic_add, config.deterministic);
+        let backward_decl = field_head_backward::decl(b.ctx.caps().float32_atomic_add, config.deterministic);
         let mut models = Vec::new();
         for kind in MediumKind::ALL {
             let variant = crate::model::FieldConfig { medium: kind, ..layout.config }.layout()?;
@@ -76,19 +67,17 @@ impl Media {
                 continue;
             }
             let spec = field_head::spec(s, kind);
-            let head = BoundKernel::new(ctx, ctx.pipeline(&field_head::DECL, &spec)?, &head_slices, "field_head")?;
+            let head = b.kernel(&field_head::DECL, &spec, &head_slices, "field_head")?;
             let backward = match &backward_slices {
-                Some(slices) => {
-                    Some(BoundKernel::new(ctx, ctx.pipeline(backward_decl, &spec)?, slices, "field_head_backward")?)
-                }
+                Some(slices) => Some(b.kernel(backward_decl, &spec, slices, "field_head_backward")?),
                 None => None,
             };
             models.push(MediumKernels { kind, layout: variant, head, backward });
         }
         let reduce = match out.grads {
-            Some(_) => Some(BoundKernel::new(
-                ctx,
-                ctx.pipeline(&reduce_partials::DECL, &[reduce_partials::WG as i32])?,
+            Some(_) => Some(b.kernel(
+                &reduce_partials::DECL,
+                &[reduce_partials::WG as i32],
                 &reduce_partials::Bindings { partials: sl(ids.head_partials), dst: sl(ids.grads) }.slices(),
                 "reduce_partials",
             )?),
