@@ -8,11 +8,9 @@ use scatternerf::model::{FieldConfig, HashGridConfig};
 use scatternerf::render::render_frame;
 use scatternerf::testing;
 
-#[test]
-fn saved_scenes_reload_bit_identically_and_bad_files_are_errors() {
-    let Some(ctx) = testing::context(ContextOptions::default()) else { return };
-    let scene = synthetic::generate(&SyntheticConfig { width: 48, height: 32, frames: 5, ..Default::default() });
-    let config = FitConfig {
+/// A small field that fits in seconds.
+fn small_config() -> FitConfig {
+    FitConfig {
         field: FieldConfig {
             grid: HashGridConfig { levels: 6, features: 2, log2_table: 12, base_resolution: 8, max_resolution: 128 },
             width: 16,
@@ -20,9 +18,15 @@ fn saved_scenes_reload_bit_identically_and_bad_files_are_errors() {
         },
         rays_per_step: 128,
         samples_per_ray: 16,
-        steps: 20,
         ..Default::default()
-    };
+    }
+}
+
+#[test]
+fn saved_scenes_reload_bit_identically_and_bad_files_are_errors() {
+    let Some(ctx) = testing::context(ContextOptions::default()) else { return };
+    let scene = synthetic::generate(&SyntheticConfig { width: 48, height: 32, frames: 5, ..Default::default() });
+    let config = FitConfig { steps: 20, ..small_config() };
     let fitted = fit(&ctx, &scene, &config, &mut |_| Control::Continue).unwrap();
     let mut gpu = fitted.gpu;
     let before = render_frame(&mut gpu, &scene.frames[1], 1, 0.5).unwrap();
@@ -78,16 +82,7 @@ fn a_loaded_scene_is_render_only_and_renders_what_was_fitted() {
     use scatternerf::model::MediumKind;
     let Some(ctx) = testing::context(ContextOptions::default()) else { return };
     let scene = synthetic::generate(&SyntheticConfig { width: 40, height: 24, frames: 6, ..Default::default() });
-    let config = FitConfig {
-        field: FieldConfig {
-            grid: HashGridConfig { levels: 6, features: 2, log2_table: 12, base_resolution: 8, max_resolution: 128 },
-            width: 16,
-            ..Default::default()
-        },
-        rays_per_step: 128,
-        samples_per_ray: 16,
-        ..Default::default()
-    };
+    let config = small_config();
     let medium = Medium::Fixed(MediumKind::Homogeneous);
     let mut fitted = Session::from_scene(&ctx, scene.clone(), &config, medium, BudgetPolicy::Exact).unwrap();
     fitted.fit(Some(12), 0.0, &mut |_| Control::Continue).unwrap();
