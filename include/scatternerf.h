@@ -447,8 +447,9 @@ snf_status snf_scene_save_to_memory(snf_scene *scene, void *buffer, size_t capac
  *  ::SNF_ERROR_DATA, never a crash). It renders its cameras (by index) and
  *  new ones, and reports its fog; it holds no frames, so it cannot be fitted further. Its
  *  device memory is what rendering needs alone: no gradient, optimiser or backward-pass
- *  buffers and one camera's worth of per-pixel room (the default config: 43.6 MiB against the
- *  fitted scene's 93.1). Saving a loaded scene writes what was loaded. */
+ *  buffers and one camera's worth of per-pixel room (the default config on 10 frames of
+ *  64x40: 43.6 MiB against the fitted scene's 93.1). Saving a loaded scene writes what was
+ *  loaded. */
 snf_status snf_scene_load(snf_engine *engine, const char *path, snf_scene **scene);
 /** Loads a saved scene from memory (the buffer may be freed after the call). */
 snf_status snf_scene_load_from_memory(snf_engine *engine, const void *data, size_t size, snf_scene **scene);
