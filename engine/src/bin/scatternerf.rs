@@ -420,7 +420,6 @@ fn print_table(r: &Report) {
     );
 }
 
-/// The config and whether the medium is to be chosen automatically.
 /// What the fit decides from the data itself: the medium model, the compositing space.
 #[derive(Clone, Copy)]
 struct Auto {
@@ -428,6 +427,7 @@ struct Auto {
     color_space: bool,
 }
 
+/// The config, and what is to be decided from the data.
 fn fit_config(a: &mut Args, mut c: FitConfig) -> Result<(FitConfig, Auto), String> {
     let from_file = a.flags.iter().any(|(k, _)| k == "config");
     if let Some(path) = a.take("config") {

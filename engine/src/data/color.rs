@@ -32,6 +32,24 @@ pub enum ColorSpace {
     Display,
 }
 
+impl ColorSpace {
+    /// An input-encoded (sRGB) value as this space composites it.
+    pub fn decode(self, v: f64) -> f64 {
+        match self {
+            ColorSpace::Linear => srgb_to_linear(v),
+            ColorSpace::Display => v,
+        }
+    }
+
+    /// A composited value back in the input encoding, clamped to [0, 1].
+    pub fn encode(self, v: f64) -> f64 {
+        match self {
+            ColorSpace::Linear => linear_to_srgb(v),
+            ColorSpace::Display => v.clamp(0.0, 1.0),
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -3,18 +3,17 @@
 //! surface point two training frames see from different distances (`run::view_pairs`), the
 //! Koschmieder model in each candidate space, with that space's own airlight and multi-view
 //! sigma_p, predicts the nearer view's colour from the farther one's,
-//! C_i = A + (C_j - A) exp(-sigma (D_i - D_j)); the prediction's systematic error (its mean
-//! in bins of colour, where noise averages out) is measured in the input encoding, the same
-//! units for both. The space with the clearly smaller bias wins; when the
-//! two explain the data alike (within [`MARGIN`]), or there is no depth to see it with, linear,
-//! the physical model for camera data (fog attenuates radiance, and a camera's tone curve is
-//! close to the sRGB one that decoding undoes).
+//! C_i = A + (C_j - A) exp(-sigma (D_i - D_j)), in the input encoding (the same units for
+//! both). Where the two predictions differ, the one nearer the observation votes; the space
+//! with clearly more votes wins. When the votes are few or split (within [`MARGIN`]), or there
+//! is no depth to see it with, linear: the physical model for camera data (fog attenuates
+//! radiance, and a camera's tone curve is close to the sRGB one that decoding undoes).
 
 use super::run::{composited, view_pairs, Priors};
-use crate::data::color::{linear_to_srgb, ColorSpace};
+use crate::data::color::ColorSpace;
 use crate::data::scene::Scene;
 
-/// Relative difference of the two prediction errors below which the data does not decide.
+/// A space wins with more than (1 + MARGIN) / 2 of the votes.
 pub const MARGIN: f64 = 0.05;
 
 /// The decision and what it rests on.
@@ -49,12 +48,7 @@ impl Model {
     /// The nearer view's colour (input encoding) predicted from the farther one's.
     fn predict(&self, p: &super::run::ViewPair, c: usize) -> f64 {
         let a = self.airlight[c];
-        let v = a + (composited(p.fj, p.j, c, self.space) - a) * (-self.sigma * (p.d_i - p.d_j)).exp();
-        if self.space == ColorSpace::Linear {
-            linear_to_srgb(v)
-        } else {
-            v.clamp(0.0, 1.0)
-        }
+        self.space.encode(a + (composited(p.fj, p.j, c, self.space) - a) * (-self.sigma * (p.d_i - p.d_j)).exp())
     }
 }
 

@@ -199,12 +199,7 @@ pub fn view_pairs(scene: &Scene, radius: f64, visit: &mut dyn FnMut(&ViewPair)) 
 
 /// A frame's value of pixel `i`, channel `c`, in `color_space`.
 pub fn composited(f: &crate::data::Frame, i: usize, c: usize, color_space: ColorSpace) -> f64 {
-    let v = f64::from(f.image.data[i * 3 + c]);
-    if color_space == ColorSpace::Linear {
-        crate::data::color::srgb_to_linear(v)
-    } else {
-        v
-    }
+    color_space.decode(f64::from(f.image.data[i * 3 + c]))
 }
 
 /// The individual estimates behind [`multiview_sigma`]: (sigma, midpoint of the two viewing

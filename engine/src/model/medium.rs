@@ -10,7 +10,7 @@
 //! `medium_grid_offset`: log sigma_p, then three airlight logit offsets.
 
 use super::field_layout::FieldLayout;
-use crate::data::color::{linear_to_srgb, ColorSpace};
+use crate::data::color::ColorSpace;
 use crate::data::scene::Normalization;
 use crate::error::{Error, Result};
 use crate::stats::median;
@@ -158,9 +158,7 @@ pub fn readout_block(layout: &FieldLayout, block: &[f32], color_space: ColorSpac
             crate::reference::field::medium_log_sigma(layout.config.medium_grid, &values, [0.5; 3]).exp()
         }
     };
-    if color_space == ColorSpace::Linear {
-        airlight = airlight.map(linear_to_srgb);
-    }
+    airlight = airlight.map(|a| color_space.encode(a));
     FogEstimate { medium, sigma_p, airlight, visibility: if sigma_p > 0.0 { 3.0 / sigma_p } else { f64::INFINITY } }
 }
 
