@@ -1,6 +1,7 @@
 //! The GPU optimiser (grad_norm -> optim_schedule -> adam) against the f64 reference over
 //! several steps: schedule with warm-up and decay, global-norm clipping, and steps with
-//! non-finite gradients skipped, counted and harmless.
+//! non-finite gradients skipped, counted and harmless; and the scaled rate of a tail of the
+//! parameters (a fitted scene's medium block).
 //!
 //! Tolerance: each step is a handful of f32 operations per parameter (relative error ~1e-6),
 //! but m/sqrt(v) amplifies relative error where v is tiny; 1e-5 relative on the parameters
@@ -9,12 +10,25 @@
 use scatternerf::gpu::{ContextOptions, Program};
 use scatternerf::kernels::mlp_weight_grad::GradReduce;
 use scatternerf::model::{Activation, MlpShape};
-use scatternerf::network::AdamConfig;
+use scatternerf::network::{AdamConfig, LrTail};
 use scatternerf::reference::adam::{self as ref_adam, AdamState};
 use scatternerf::testing::{self, assert_close, Lcg, MlpFixture};
 
 #[test]
 fn adam_steps_match_the_reference_including_clipping_schedule_and_skips() {
+    steps_match_the_reference(None);
+}
+
+#[test]
+fn a_tail_of_the_parameters_steps_at_its_scaled_rate() {
+    // A tail that starts mid-workgroup, at a rate far from 1 in both directions.
+    steps_match_the_reference(Some((0.61, 0.25)));
+    steps_match_the_reference(Some((0.3, 3.0)));
+}
+
+/// Seven steps on the GPU and in the reference; `tail`: the fraction of the parameters where
+/// the tail starts and its rate factor.
+fn steps_match_the_reference(tail: Option<(f64, f32)>) {
     let Some(ctx) = testing::context(ContextOptions::default()) else { return };
     let cfg = AdamConfig {
         lr: 1e-2,
@@ -31,9 +45,18 @@ fn adam_steps_match_the_reference_including_clipping_schedule_and_skips() {
     let mut rng = Lcg(3);
     let p0 = fx.randomize_params(&mut rng).unwrap();
     let n = p0.len();
+    let tail = match tail {
+        Some((at, scale)) => LrTail { first: (at * n as f64) as u32 | 1, scale },
+        None => LrTail::NONE,
+    };
     let mut p_ref: Vec<f64> = p0.iter().map(|&v| f64::from(v)).collect();
     let mut st = AdamState::default();
-    let mut prog = Program::record(&ctx, 8, false, |r| fx.adam.record_step(r)).unwrap();
+    let mut prog = Program::record(&ctx, 8, false, |r| match tail {
+        LrTail::NONE => fx.adam.record_step(r),
+        t => fx.adam.record_step_of(r, n as u32, t),
+    })
+    .unwrap();
+    let p_start = p_ref.clone();
 
     for step in 0..7 {
         // Steps 2 and 5 carry a NaN / an infinity; step 3 is large enough to be clipped.
@@ -51,7 +74,7 @@ fn adam_steps_match_the_reference_including_clipping_schedule_and_skips() {
         fx.arena.upload_f32(fx.staging, dst, &g).unwrap();
         prog.run().unwrap();
         let g64: Vec<f64> = g.iter().map(|&v| f64::from(v)).collect();
-        let out = ref_adam::step(&cfg, &mut st, &mut p_ref, &g64);
+        let out = ref_adam::step_with_tail(&cfg, &mut st, &mut p_ref, &g64, tail);
 
         let s = fx.download_state().unwrap();
         assert_eq!((s.step, s.skipped, s.skip_now == 1), (st.step, st.skipped, out.skipped), "step {step}");
@@ -78,6 +101,17 @@ fn adam_steps_match_the_reference_including_clipping_schedule_and_skips() {
     assert_close("adam first moments", &m, &st.m, 1e-4, 1e-9);
     let v = fx.download_params_like(fx.adam_v).unwrap();
     assert_close("adam second moments", &v, &st.v, 1e-4, 1e-12);
+    if tail != LrTail::NONE {
+        // The tail's mean travel is its scale times the head's (the gradients are i.i.d.).
+        let first = tail.first as usize;
+        let travel = |r: std::ops::Range<usize>| {
+            let len = r.len() as f64;
+            r.map(|i| (p_ref[i] - p_start[i]).abs()).sum::<f64>() / len
+        };
+        let ratio = travel(first..n) / travel(0..first);
+        let want = f64::from(tail.scale);
+        assert!((ratio / want - 1.0).abs() < 0.25, "tail travel ratio {ratio:.3}, scale {want}");
+    }
     testing::assert_no_validation_messages(&ctx);
 }
 

@@ -1,14 +1,17 @@
 #version 450
 // adam: one AdamW step over a flat parameter range, then the gradient is zeroed for the next
 // accumulation. Reads the per-step decisions of optim_schedule (lr, clip scale, bias
-// corrections, skip). On a skipped step only the gradient is cleared: parameters and moments
+// corrections, skip). Parameters from `split` on (the medium block, last in the layout) step
+// with lr * tail_lr_scale: the fog has a handful of parameters that every ray sees, the field
+// millions that few rays see, and one rate does not suit both. On a skipped step only the gradient is cleared: parameters and moments
 // stay untouched, so a non-finite gradient can never poison them.
 //   g = grad * scale;  m = b1 m + (1-b1) g;  v = b2 v + (1-b2) g^2
-//   p -= lr * ( (m / bc1) / (sqrt(v / bc2) + eps) + wd * p )      (decoupled weight decay)
+//   p -= lr_i * ( (m / bc1) / (sqrt(v / bc2) + eps) + wd * p )    (decoupled weight decay)
+//   lr_i = lr * (i >= split ? tail_lr_scale : 1)
 //
 // Dispatch: one invocation per parameter, ceil(n / WG) workgroups.
 // Bindings: 0 params, 1 grads, 2 adam_m, 3 adam_v (all read-write), 4 state (read).
-// Specialization: 0 WG. Push: n, beta1, beta2, eps, weight_decay.
+// Specialization: 0 WG. Push: n, beta1, beta2, eps, weight_decay, split, tail_lr_scale.
 layout(constant_id = 0) const int WG = 64;
 layout(local_size_x_id = 0) in;
 
@@ -35,6 +38,8 @@ layout(push_constant) uniform Push {
     float beta2;
     float eps;
     float weight_decay;
+    uint split;
+    float tail_lr_scale;
 } pc;
 
 void main() {
@@ -50,6 +55,7 @@ void main() {
     adam_m[i] = m;
     adam_v[i] = v;
     float p = params[i];
-    params[i] = p - st.lr * ((m / st.bc1) / (sqrt(v / st.bc2) + pc.eps) + pc.weight_decay * p);
+    float lr = i >= pc.split ? st.lr * pc.tail_lr_scale : st.lr;
+    params[i] = p - lr * ((m / st.bc1) / (sqrt(v / st.bc2) + pc.eps) + pc.weight_decay * p);
     grads[i] = 0.0;
 }

@@ -24,6 +24,10 @@ pub struct FitConfig {
     pub steps_per_submit: u32,
     /// Optimiser.
     pub adam: AdamConfig,
+    /// Factor on the learning rate of the medium's parameters (sigma_p, airlight, the `field`
+    /// medium's grid), which every ray sees, against the field's, which few rays see each.
+    /// Default 1.
+    pub medium_lr_scale: f32,
     /// Loss weights.
     pub loss: LossConfig,
     /// Composite in linear radiance (default) or on encoded values.
@@ -72,6 +76,7 @@ impl Default for FitConfig {
             time_limit_s: 0.0,
             steps_per_submit: 10,
             adam: AdamConfig { lr: 1e-2, lr_final: 1e-3, decay_steps: 600, ..AdamConfig::default() },
+            medium_lr_scale: 1.0,
             loss: LossConfig::default(),
             color_space: ColorSpace::Linear,
             seed: 1,
@@ -119,6 +124,9 @@ impl FitConfig {
         }
         if !(4..=128).contains(&self.occupancy_grid) {
             return bad(format!("occupancy_grid {} not in 4..=128", self.occupancy_grid));
+        }
+        if !(self.medium_lr_scale.is_finite() && self.medium_lr_scale > 0.0) {
+            return bad(format!("medium_lr_scale {} must be > 0", self.medium_lr_scale));
         }
         if let Some(s) = self.sigma_p_init {
             if !(s.is_finite() && s > 0.0) {

@@ -17,7 +17,7 @@ pub static DECL: KernelDecl = KernelDecl {
         BindingDecl { name: "adam_v", kind: BindingKind::Storage, access: Access::ReadWrite },
         BindingDecl { name: "state", kind: BindingKind::Storage, access: Access::Read },
     ],
-    push_size: 20,
+    push_size: 28,
     spec_count: 1,
 };
 
@@ -35,8 +35,12 @@ pub struct Push {
     pub eps: f32,
     /// Decoupled weight decay.
     pub weight_decay: f32,
+    /// First parameter that steps at `tail_lr_scale` times the rate.
+    pub split: u32,
+    /// The rate's factor from `split` on.
+    pub tail_lr_scale: f32,
 }
-super::push_size!(Push, 20);
+super::push_size!(Push, 28);
 
 /// Named buffers.
 pub struct Bindings {

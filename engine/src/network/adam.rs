@@ -72,6 +72,22 @@ impl AdamConfig {
     }
 }
 
+/// The parameters at the end of the buffer that step at a scaled learning rate: from float
+/// `first` on, the rate is `scale` times the schedule's. A fitted scene's medium block is last
+/// in its layout and takes `FitConfig::medium_lr_scale` this way.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LrTail {
+    /// First parameter of the tail.
+    pub first: u32,
+    /// Factor on the learning rate there.
+    pub scale: f32,
+}
+
+impl LrTail {
+    /// Every parameter at the schedule's rate.
+    pub const NONE: LrTail = LrTail { first: u32::MAX, scale: 1.0 };
+}
+
 /// Buffers the optimiser works on.
 pub struct AdamBuffers {
     /// Flat parameters.
@@ -136,12 +152,13 @@ impl Adam {
 
     /// Records one optimiser step (three dispatches).
     pub fn record_step(&self, rec: &mut Recorder<'_>) -> Result<()> {
-        self.record_step_of(rec, self.n)
+        self.record_step_of(rec, self.n, LrTail::NONE)
     }
 
     /// Records one optimiser step over the first `n` parameters only (at most those it was
-    /// made for: one optimiser serves every parameter layout that its buffers hold).
-    pub fn record_step_of(&self, rec: &mut Recorder<'_>, n: u32) -> Result<()> {
+    /// made for: one optimiser serves every parameter layout that its buffers hold), those
+    /// from `tail.first` on at `tail.scale` times the rate.
+    pub fn record_step_of(&self, rec: &mut Recorder<'_>, n: u32, tail: LrTail) -> Result<()> {
         let (c, n) = (&self.config, n.min(self.n));
         rec.dispatch(&self.norm, grad_norm::Push { n }.bytes(), [grad_norm::GROUPS, 1, 1])?;
         let push = optim_schedule::Push {
@@ -155,7 +172,15 @@ impl Adam {
             beta2: c.beta2,
         };
         rec.dispatch(&self.schedule, push.bytes(), [1, 1, 1])?;
-        let push = k_adam::Push { n, beta1: c.beta1, beta2: c.beta2, eps: c.eps, weight_decay: c.weight_decay };
+        let push = k_adam::Push {
+            n,
+            beta1: c.beta1,
+            beta2: c.beta2,
+            eps: c.eps,
+            weight_decay: c.weight_decay,
+            split: tail.first,
+            tail_lr_scale: tail.scale,
+        };
         rec.dispatch(&self.step, push.bytes(), [kernels::groups_for(n, k_adam::WG), 1, 1])
     }
 }

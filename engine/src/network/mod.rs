@@ -4,5 +4,5 @@
 mod adam;
 mod mlp;
 
-pub use adam::{Adam, AdamBuffers, AdamConfig};
+pub use adam::{Adam, AdamBuffers, AdamConfig, LrTail};
 pub use mlp::{Mlp, MlpBuffers, MlpIds, MlpPath, PathChoice, PathMeasurement};

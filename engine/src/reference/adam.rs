@@ -2,7 +2,7 @@
 //! the learning-rate schedule, and AdamW with bias correction (mirrors `optim_schedule.comp`
 //! and `adam.comp`).
 
-use crate::network::AdamConfig;
+use crate::network::{AdamConfig, LrTail};
 
 /// Optimiser state of the reference.
 #[derive(Debug, Clone, Default)]
@@ -42,8 +42,20 @@ pub fn learning_rate(cfg: &AdamConfig, t: u32) -> f64 {
     lr
 }
 
-/// One step on `params` with `grads`.
+/// One step on `params` with `grads`, every parameter at the schedule's rate.
 pub fn step(cfg: &AdamConfig, state: &mut AdamState, params: &mut [f64], grads: &[f64]) -> StepOutcome {
+    step_with_tail(cfg, state, params, grads, LrTail::NONE)
+}
+
+/// One step on `params` with `grads`, those from `tail.first` on at `tail.scale` times the
+/// rate (the clipping norm is still over every gradient).
+pub fn step_with_tail(
+    cfg: &AdamConfig,
+    state: &mut AdamState,
+    params: &mut [f64],
+    grads: &[f64],
+    tail: LrTail,
+) -> StepOutcome {
     if state.m.len() != params.len() {
         state.m = vec![0.0; params.len()];
         state.v = vec![0.0; params.len()];
@@ -68,7 +80,8 @@ pub fn step(cfg: &AdamConfig, state: &mut AdamState, params: &mut [f64], grads: 
         state.v[i] = b2 * state.v[i] + (1.0 - b2) * g * g;
         let update = (state.m[i] / bc1) / ((state.v[i] / bc2).sqrt() + f64::from(cfg.eps))
             + f64::from(cfg.weight_decay) * params[i];
-        params[i] -= lr * update;
+        let lr_i = if i as u64 >= u64::from(tail.first) { lr * f64::from(tail.scale) } else { lr };
+        params[i] -= lr_i * update;
     }
     StepOutcome { skipped: false, grad_norm, lr, scale }
 }

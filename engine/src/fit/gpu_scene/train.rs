@@ -8,6 +8,7 @@ use crate::error::{Error, Result};
 use crate::gpu::{Program, Recorder};
 use crate::kernels::render_loss::{RayOut, RAY_OUT};
 use crate::kernels::{self, fixed_to_float, optim_schedule, PushConstants};
+use crate::network::LrTail;
 
 impl GpuScene {
     /// The field forward, medium model `m`'s head and the compositing of a batch; `fog_scale`
@@ -43,10 +44,11 @@ impl GpuScene {
                 "poison_flag",
             )?;
         }
-        self.adam
-            .as_ref()
-            .ok_or_else(|| Error::State("a render-only scene does not train".into()))?
-            .record_step_of(rec, layout.param_floats)
+        self.adam.as_ref().ok_or_else(|| Error::State("a render-only scene does not train".into()))?.record_step_of(
+            rec,
+            layout.param_floats,
+            LrTail { first: layout.medium_offset, scale: self.config.medium_lr_scale },
+        )
     }
 }
 
