@@ -2,7 +2,8 @@
 //! and `dehaze_pixel`), on a street of four cameras (one with lens distortion) that look at a
 //! wall through fog past a pillar that hides part of it from some of them, with a sky that
 //! has no surface, depth holes, fitted surfaces that disagree with the measured ones, and
-//! noisy 8-bit frames; in every mode, both compositing spaces.
+//! noisy 8-bit frames; in every mode (the fusion through the homogeneous fog and through the
+//! views' rendered transmissions), both compositing spaces.
 //!
 //! Tolerance: the kernel works in f32 (a few hundred operations per view), the reference in
 //! f64 on the same f32 inputs: colours within 2e-3 + 1e-3 relative, standard deviations within
@@ -64,8 +65,8 @@ fn hit(o: [f64; 3], d: [f64; 3]) -> Option<(f64, [f64; 3])> {
     (x[1] < 3.0).then(|| (wall, [0, 1, 2].map(|c| 0.5 + 0.4 * (0.7 * x[0] + 0.5 * x[1] + c as f64).sin())))
 }
 
-/// Per view: RGBA8 pixels, z-depth (0 = hole), surfaces (distance, std) and the reference's
-/// decoded image.
+/// Per view: RGBA8 pixels, z-depth (0 = hole), surfaces (distance, std, rendered
+/// transmission) and the reference's decoded image.
 struct Street {
     pixels: Vec<u32>,
     depth: Vec<f32>,
@@ -101,7 +102,10 @@ fn street(cams: &[(Intrinsics, Pose)], linear: bool, rng: &mut Lcg) -> Street {
             let fitted = if t.is_finite() { t * (1.0 + 0.04 * rng.next_signed()) } else { 80.0 };
             let opacity = if t.is_finite() && u(rng) > 0.2 { 0.9 } else { 0.3 };
             let (d, sd) = surface(measured.map(|t| f64::from(t as f32)), f64::from(fitted as f32), opacity);
-            s.surfaces.extend([d as f32, sd as f32]);
+            // The render's transmission: its own fog (20% off the true one) to its own surface,
+            // nothing through where it sees none.
+            let rendered = if t.is_finite() { (-1.2 * SIGMA * fitted).exp() } else { 0.0 };
+            s.surfaces.extend([d as f32, sd as f32, rendered as f32]);
         }
         s.decoded.push(decoded);
     }
@@ -172,10 +176,10 @@ fn dehaze_fused_matches_the_reference_in_every_mode() {
         })
         .unwrap();
 
-        let distances: Vec<Vec<f32>> =
-            (0..VIEWS).map(|k| (0..n).map(|i| st.surfaces[2 * (k * n + i)]).collect()).collect();
-        let stds: Vec<Vec<f32>> =
-            (0..VIEWS).map(|k| (0..n).map(|i| st.surfaces[2 * (k * n + i) + 1]).collect()).collect();
+        let field = |f: usize| -> Vec<Vec<f32>> {
+            (0..VIEWS).map(|k| (0..n).map(|i| st.surfaces[rs::SURFACE * (k * n + i) + f]).collect()).collect()
+        };
+        let (distances, stds, transmissions) = (field(0), field(1), field(2));
         let measured: Vec<Vec<bool>> =
             (0..VIEWS).map(|k| (0..n).map(|i| st.depth[k * n + i] > 0.0).collect()).collect();
         let views: Vec<View<'_>> = (0..VIEWS)
@@ -186,13 +190,21 @@ fn dehaze_fused_matches_the_reference_in_every_mode() {
                 distance: &distances[k],
                 measured: &measured[k],
                 distance_std: &stds[k],
+                transmission: &transmissions[k],
             })
             .collect();
         let airlight = AIRLIGHT.map(|v| f64::from(v as f32));
-        let medium = PathMedium::Homogeneous { sigma_p: f64::from(SIGMA as f32), airlight };
+        let homogeneous = PathMedium::Homogeneous { sigma_p: f64::from(SIGMA as f32), airlight };
+        let rendered = PathMedium::Rendered { airlight };
         let (mut pixels, mut differing, mut multi_view) = (0usize, 0usize, 0usize);
-        for mode in [Mode::Fused, Mode::PerPixel, Mode::AsIs] {
-            let fusion = Fusion { mode, sigma_p: SIGMA, airlight: AIRLIGHT, noise: noise() };
+        let mut fused_by_path = [0.0f64; 2];
+        for (mode, sigma_p, medium) in [
+            (Mode::Fused, Some(SIGMA), &homogeneous),
+            (Mode::Fused, None, &rendered),
+            (Mode::PerPixel, Some(SIGMA), &homogeneous),
+            (Mode::AsIs, Some(SIGMA), &homogeneous),
+        ] {
+            let fusion = Fusion { mode, sigma_p, airlight: AIRLIGHT, noise: noise() };
             for target in 0..VIEWS {
                 // The target's clear render and transmission: anything, the kernel only reads them.
                 let tgt: Vec<f32> = (0..n * rs::TARGET).map(|_| u(&mut rng) as f32).collect();
@@ -211,10 +223,13 @@ fn dehaze_fused_matches_the_reference_in_every_mode() {
                         render,
                         f64::from(tgt[i * 4 + 3]),
                         airlight,
-                        &medium,
+                        medium,
                         &noise(),
                         mode,
                     );
+                    if mode == Mode::Fused && want.fused {
+                        fused_by_path[usize::from(sigma_p.is_none())] += want.color[0];
+                    }
                     let close = (0..3)
                         .all(|c| (f64::from(g[c]) - want.color[c]).abs() <= 2e-3 + 1e-3 * want.color[c].abs())
                         && (f64::from(g[3]) - want.std).abs() <= 1e-2 * want.std + 1e-7
@@ -232,6 +247,9 @@ fn dehaze_fused_matches_the_reference_in_every_mode() {
         assert!(differing * 200 <= pixels, "{differing} of {pixels} pixels differ from the reference");
         // Not a vacuous comparison: most measured pixels were seen by several views.
         assert!(multi_view * 3 > n * VIEWS / 2, "only {multi_view} pixels fused two or more views");
+        // And the two paths are told apart (the rendered fog is 20% denser than the true one).
+        let [h, r] = fused_by_path;
+        assert!((h - r).abs() > 1e-3 * h, "the rendered path fused as the homogeneous one: {h} vs {r}");
         eprintln!("linear {linear}: {differing} of {pixels} pixels differ; {multi_view} fused from 2+ views");
     }
     testing::assert_no_validation_messages(&ctx);
@@ -314,9 +332,10 @@ fn render_surface_keeps_each_frames_surface_and_the_last_cameras_render() {
                 continue;
             }
             assert_eq!(&target[p * 4..p * 4 + 4], &[o[3], o[4], o[5], o[7]], "camera {camera} pixel {p}: target");
-            let got = &surfaces[(5 + p) * 2..(5 + p) * 2 + 2];
+            let k = rs::SURFACE;
+            let got = &surfaces[(5 + p) * k..(5 + p) * k + k];
             if camera == 1 {
-                assert_eq!(got, &[-7.0, -7.0], "the new-camera slot has no surfaces");
+                assert_eq!(got, &[-7.0; 3], "the new-camera slot has no surfaces");
                 continue;
             }
             let m = f64::from(ray_in[r * RAY_IN + 4]);
@@ -325,9 +344,10 @@ fn render_surface_keeps_each_frames_surface_and_the_last_cameras_render() {
                 (f64::from(got[0]) - d).abs() <= 1e-6 * d && (f64::from(got[1]) - sd).abs() <= 1e-5 * sd + 1e-7,
                 "pixel {p}: GPU {got:?} vs reference ({d}, {sd})"
             );
+            assert_eq!(got[2], o[7], "pixel {p}: the render's transmission");
         }
         // Pixels of the buffer outside the chunk stay untouched.
-        assert_eq!(&surfaces[..10], &[-7.0; 10], "the pixels before the frame's");
+        assert_eq!(&surfaces[..5 * rs::SURFACE], &[-7.0; 5 * rs::SURFACE], "the pixels before the frame's");
     }
     testing::assert_no_validation_messages(&ctx);
 }

@@ -3,9 +3,10 @@
 // Where the frame measured the pixel's surface (MODE_FUSED), its point X = o + t d is found in
 // every frame that sees it (its own distance there agrees: the occlusion test; its pixel
 // footprint at X is not much coarser; its inversion agrees with the frame's own within
-// `consistency` combined sigma), each observation is inverted through its own path in the
-// homogeneous fog, and they are fused by inverse variance with the clear render (the noise
-// model of reference::fusion). Elsewhere (and everywhere in MODE_PER_PIXEL) the observation is
+// `consistency` combined sigma), each observation is inverted through its own path (the
+// homogeneous fog's, MODE_FUSED; or the transmission that view's render saw at the pixel,
+// MODE_FUSED_RENDERED, for a medium the kernel does not integrate), and they are fused by
+// inverse variance with the clear render (the noise model of reference::fusion). Elsewhere (and everywhere in MODE_PER_PIXEL) the observation is
 // inverted through the render's transmission and blended with the render where the fog hides
 // the surface, except where the pixel has no surface at all (measured or fitted: the sky),
 // which is returned as observed; MODE_AS_IS returns the observation. Output per pixel (8 floats): colour
@@ -13,8 +14,8 @@
 //
 // Dispatch: one invocation per output pixel of the chunk, ceil(count / WG) workgroups.
 // Bindings: 0 cameras (read, see camera.glsl), 1 pixels (read, RGBA8), 2 depth (read, z-depth,
-//           0 = none), 3 surfaces (read: distance and its std per pixel of every frame, from
-//           render_surface), 4 target (read: the target frame's clear render and transmission,
+//           0 = none), 3 surfaces (read: distance, its std and the render's transmission per
+//           pixel of every frame, from render_surface), 4 target (read: the target frame's clear render and transmission,
 //           from render_surface), 5 params (read: the record below), 6 out (write).
 // Specialization: 0 WG, 1 LINEAR. Push: count (pixels in this chunk).
 #extension GL_GOOGLE_include_directive : require
@@ -25,6 +26,8 @@ layout(local_size_x_id = 0) in;
 const uint MODE_AS_IS = 0u;
 const uint MODE_PER_PIXEL = 1u;
 const uint MODE_FUSED = 2u;
+const uint MODE_FUSED_RENDERED = 3u;
+const uint SURFACE = 3u;
 
 layout(std430, set = 0, binding = 0) readonly buffer Cameras { float cam[]; };
 layout(std430, set = 0, binding = 1) readonly buffer Pixels { uint pixels[]; };
@@ -67,9 +70,15 @@ struct Observation {
     vec3 shared_std;
 };
 
-// Inverts observation `obs` (misregistration `slack`) of a point at distance d.
-bool invert(vec3 obs, vec3 slack, float d, vec3 a, out Observation o) {
-    float tau = prm.sigma_p * d;
+// The optical depth to a point at distance d that pixel `index` (of all frames) sees.
+float optical_depth(float d, uint index) {
+    if (prm.mode != MODE_FUSED_RENDERED) return prm.sigma_p * d;
+    float l = surfaces[SURFACE * index + 2u];
+    return l > 0.0 ? -log(min(l, 1.0)) : 1e30;
+}
+
+// Inverts observation `obs` (misregistration `slack`) through optical depth tau.
+bool invert(vec3 obs, vec3 slack, float tau, vec3 a, out Observation o) {
     float l = exp(-tau);
     o.color = vec3(0.0);
     o.var = vec3(1.0);
@@ -131,15 +140,16 @@ void main() {
     }
     vec3 render = vec3(target[4u * p], target[4u * p + 1u], target[4u * p + 2u]);
     vec3 a = vec3(prm.airlight_r, prm.airlight_g, prm.airlight_b);
-    float t = surfaces[2u * index];
-    if (prm.mode == MODE_FUSED && depth[index] > 0.0 && t > 0.0) {
+    float t = surfaces[SURFACE * index];
+    bool fusing = prm.mode == MODE_FUSED || prm.mode == MODE_FUSED_RENDERED;
+    if (fusing && depth[index] > 0.0 && t > 0.0) {
         float z_to_distance;
         vec3 dir = camera_ray(tc, vec2(float(p % w) + 0.5, float(p / w) + 0.5), z_to_distance);
         vec3 x = camera_origin(tc) + t * dir;
         float footprint = t / cam[tc + 12u];
-        float t_std = surfaces[2u * index + 1u];
+        float t_std = surfaces[SURFACE * index + 1u];
         Observation anchor;
-        bool has_anchor = invert(obs, vec3(0.0), t, a, anchor);
+        bool has_anchor = invert(obs, vec3(0.0), optical_depth(t, index), a, anchor);
         vec3 sum = vec3(0.0);
         vec3 weight = vec3(0.0);
         vec3 shared_sum = vec3(0.0);
@@ -157,14 +167,15 @@ void main() {
                 vec3 og = camera_origin(gc);
                 float d = distance(og, x);
                 uint gw = camera_width(gc);
-                float seen = surfaces[2u * (camera_first_pixel(gc) + uint(uv.y) * gw + uint(uv.x))];
+                uint seen_at = camera_first_pixel(gc) + uint(uv.y) * gw + uint(uv.x);
+                float seen = surfaces[SURFACE * seen_at];
                 if (!(seen > 0.0) || abs(seen - d) > prm.occlusion_rel * d) continue;
                 if (d / cam[gc + 12u] > prm.max_footprint_ratio * footprint) continue;
                 vec2 muv;
                 float shift = camera_project(gc, x + t_std * dir, muv) ? distance(muv, uv) : cam[gc + 12u] * t_std / d;
                 vec3 range;
                 vec3 value = bilinear(gc, uv, range);
-                if (!invert(value, range * (prm.resampling + shift), d, a, ob)) continue;
+                if (!invert(value, range * (prm.resampling + shift), optical_depth(d, seen_at), a, ob)) continue;
                 if (has_anchor) {
                     vec3 off = ob.color - anchor.color;
                     vec3 ds = ob.shared_std - anchor.shared_std;

@@ -6,12 +6,13 @@
 //     camera rendered last (dehaze_fused reads its target frame's here);
 //   surfaces[frame's first pixel + pixel] (frames only, not the new-camera slot): the surface
 //     distance along the ray (the measured one where the frame has depth, else the fitted one
-//     where the clear scene is opaque, else 0) and its standard deviation.
+//     where the clear scene is opaque, else 0), its standard deviation and the render's medium
+//     transmission (the fusion's path through a medium it does not integrate itself).
 //
 // Dispatch: one invocation per ray, ceil(rays / WG) workgroups, after render_loss.
 // Bindings: 0 cameras (read, see camera.glsl), 1 rays (read: slot 4 the measured distance or
 //           -1), 2 ray_out (read: clear 3..5, distance 6, transmission 7, opacity 8),
-//           3 render_params (read: frame, first_ray), 4 surfaces (write, 2 floats per pixel
+//           3 render_params (read: frame, first_ray), 4 surfaces (write, 3 floats per pixel
 //           of every frame), 5 target (write, 4 floats per pixel of the largest camera).
 // Specialization: 0 WG. Push: rays, frames (cameras below this index are frames).
 #extension GL_GOOGLE_include_directive : require
@@ -61,6 +62,7 @@ void main() {
         sd = 0.05 * fitted;
     }
     uint px = camera_first_pixel(c) + p;
-    surfaces[2u * px] = d;
-    surfaces[2u * px + 1u] = sd;
+    surfaces[3u * px] = d;
+    surfaces[3u * px + 1u] = sd;
+    surfaces[3u * px + 2u] = ro[o + 7u];
 }

@@ -48,8 +48,9 @@ super::push_size!(Push, 4);
 pub struct Fusion {
     /// What is done.
     pub mode: Mode,
-    /// Homogeneous extinction, 1 / scene unit (the fusion integrates no other medium).
-    pub sigma_p: f64,
+    /// The fused views' paths: through a homogeneous extinction (1 / scene unit), or with None
+    /// through each view's rendered transmission ([`crate::reference::fusion::PathMedium::Rendered`]).
+    pub sigma_p: Option<f64>,
     /// Airlight, compositing space.
     pub airlight: [f64; 3],
     /// The noise model.
@@ -61,11 +62,12 @@ pub fn params(frame: u32, first: u32, frames: u32, f: &Fusion) -> [u8; PARAMS_BY
     let mode = match f.mode {
         Mode::AsIs => 0u32,
         Mode::PerPixel => 1,
-        Mode::Fused => 2,
+        Mode::Fused if f.sigma_p.is_some() => 2,
+        Mode::Fused => 3,
     };
     let n = &f.noise;
     let floats = [
-        f.sigma_p,
+        f.sigma_p.unwrap_or(0.0),
         f.airlight[0],
         f.airlight[1],
         f.airlight[2],

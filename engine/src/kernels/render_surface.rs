@@ -1,14 +1,15 @@
 //! `render_surface.comp`: what the fusion needs of a render, kept on the GPU by the render
 //! program (the spec is [`crate::reference::fusion::surface`]): each frame pixel's surface
-//! distance and its standard deviation, and the last rendered camera's clear render and
-//! transmission.
+//! distance, its standard deviation and the render's transmission, and the last rendered
+//! camera's clear render and transmission.
 
 use crate::gpu::{Access, BindingDecl, BindingKind, BufferSlice, KernelDecl};
 
 /// Workgroup size.
 pub const WG: u32 = 64;
-/// Floats per frame pixel in `surfaces`: distance, its standard deviation.
-pub const SURFACE: usize = 2;
+/// Floats per frame pixel in `surfaces`: distance, its standard deviation, the render's
+/// medium transmission.
+pub const SURFACE: usize = 3;
 /// Floats per pixel in `target`: clear render r, g, b (compositing space), transmission.
 pub const TARGET: usize = 4;
 

@@ -19,7 +19,6 @@
 //! the caller ([`fuse_pixel`] returns None).
 
 use crate::data::camera::{project, ray, Intrinsics, Pose};
-use crate::reference::field::{contract, medium_airlight, medium_log_sigma};
 
 /// One frame as the fusion reads it.
 #[derive(Debug, Clone, Copy)]
@@ -41,11 +40,14 @@ pub struct View<'a> {
     pub measured: &'a [bool],
     /// Per pixel: the standard deviation of `distance` (scene units).
     pub distance_std: &'a [f32],
+    /// Per pixel: the render's medium transmission to its surface, the path of
+    /// [`PathMedium::Rendered`].
+    pub transmission: &'a [f32],
 }
 
 /// The medium the light crosses between a surface point and a camera.
 #[derive(Debug, Clone, Copy)]
-pub enum PathMedium<'a> {
+pub enum PathMedium {
     /// Constant extinction (1 / scene unit) and airlight (compositing space).
     Homogeneous {
         /// sigma_p.
@@ -53,22 +55,16 @@ pub enum PathMedium<'a> {
         /// c_p.
         airlight: [f64; 3],
     },
-    /// The `field` medium: log sigma_p and the airlight logit offsets on a `grid`^3 lattice in
-    /// contracted coordinates (the parameters' four planes), integrated along the path by the
-    /// midpoint rule in `steps` steps.
-    Grid {
-        /// Vertices per side.
-        grid: u32,
-        /// The four planes: log sigma_p, then the r, g, b airlight logit offsets.
-        planes: &'a [f64],
-        /// The global airlight logits the offsets add to.
-        global_logits: [f64; 3],
-        /// Contraction centre.
-        centre: [f64; 3],
-        /// Contraction radius.
-        radius: f64,
-        /// Integration steps.
-        steps: u32,
+    /// Whatever medium the fit has, as its render saw it: each view's path is the render's
+    /// transmission at the pixel that sees the point ([`View::transmission`]), the in-scatter
+    /// the airlight times its complement. The fusion of the `field` medium: the grid's
+    /// integral along the measured path (tried first, removed) did not match what the fit
+    /// renders (0.32 vs 0.39 mean on a ground-fog street, fused 1.4 dB below per pixel),
+    /// because the fit fixes the fog and the geometry together; the render is what the
+    /// per-pixel inversion, which beat it, already uses.
+    Rendered {
+        /// c_p.
+        airlight: [f64; 3],
     },
 }
 
@@ -82,31 +78,18 @@ pub struct Path {
     pub inscatter: [f64; 3],
 }
 
-impl PathMedium<'_> {
-    /// The path from camera `a` to surface point `b`.
-    pub fn path(&self, a: [f64; 3], b: [f64; 3]) -> Path {
+impl PathMedium {
+    /// The path from camera `a` to surface point `b`, which `view`'s pixel `pixel` sees.
+    pub fn path(&self, a: [f64; 3], b: [f64; 3], view: &View<'_>, pixel: usize) -> Path {
         let len = dist(a, b);
+        let homogeneous =
+            |tau: f64, airlight: [f64; 3]| Path { tau, inscatter: airlight.map(|c| c * -(-tau).exp_m1()) };
         match *self {
-            PathMedium::Homogeneous { sigma_p, airlight } => {
-                let tau = sigma_p * len;
-                Path { tau, inscatter: airlight.map(|c| c * -(-tau).exp_m1()) }
-            }
-            PathMedium::Grid { grid, planes, global_logits, centre, radius, steps } => {
-                let n = steps.max(1);
-                let step = len / f64::from(n);
-                let (mut tau, mut inscatter) = (0.0f64, [0.0; 3]);
-                for i in 0..n {
-                    let s = (f64::from(i) + 0.5) / f64::from(n);
-                    let u = contract([0, 1, 2].map(|k| a[k] + s * (b[k] - a[k])), centre, radius);
-                    let d = medium_log_sigma(grid, planes, u).exp() * step;
-                    let c = medium_airlight(grid, planes, global_logits, u);
-                    let lit = (-tau).exp() * -(-d).exp_m1();
-                    for k in 0..3 {
-                        inscatter[k] += c[k] * lit;
-                    }
-                    tau += d;
-                }
-                Path { tau, inscatter }
+            PathMedium::Homogeneous { sigma_p, airlight } => homogeneous(sigma_p * len, airlight),
+            PathMedium::Rendered { airlight } => {
+                let l = f64::from(view.transmission[pixel]);
+                let tau = if l > 0.0 { -l.min(1.0).ln() } else { f64::INFINITY };
+                homogeneous(tau, airlight)
             }
         }
     }
@@ -206,19 +189,20 @@ enum Finding {
 fn observe(
     view: &View<'_>,
     x: [f64; 3],
-    medium: &PathMedium<'_>,
+    medium: &PathMedium,
     noise: &NoiseModel,
     finding: Finding,
 ) -> Option<Observation> {
     let image = view.image?;
     let o = [view.pose[0][3], view.pose[1][3], view.pose[2][3]];
     let d = dist(o, x);
-    let (obs, slack) = match finding {
-        Finding::Own(i) => ([0, 1, 2].map(|c| f64::from(image[i * 3 + c])), [0.0; 3]),
+    let (obs, slack, pixel) = match finding {
+        Finding::Own(i) => ([0, 1, 2].map(|c| f64::from(image[i * 3 + c])), [0.0; 3], i),
         Finding::Projected { dir, std } => {
             let (u, v, _) = project(view.intrinsics, view.pose, x)?;
             let (vw, vh) = (view.intrinsics.width, view.intrinsics.height);
-            let seen = f64::from(view.distance[(v as u32 * vw + u as u32) as usize]);
+            let pixel = (v as u32 * vw + u as u32) as usize;
+            let seen = f64::from(view.distance[pixel]);
             if seen.is_nan() || seen <= 0.0 || (seen - d).abs() > noise.occlusion_rel * d {
                 return None;
             }
@@ -229,10 +213,10 @@ fn observe(
                 None => view.intrinsics.fx * std / d,
             };
             let (value, range) = bilinear(image, vw, vh, u, v);
-            (value, range.map(|r| r * (noise.resampling + shift)))
+            (value, range.map(|r| r * (noise.resampling + shift)), pixel)
         }
     };
-    let Path { tau, inscatter } = medium.path(o, x);
+    let Path { tau, inscatter } = medium.path(o, x, view, pixel);
     let l = (-tau).exp();
     if l < noise.min_transmission {
         return None;
@@ -258,7 +242,7 @@ pub fn fuse_pixel(
     target: usize,
     index: usize,
     render: [f64; 3],
-    medium: &PathMedium<'_>,
+    medium: &PathMedium,
     noise: &NoiseModel,
 ) -> Option<Fused> {
     let t_view = &views[target];
@@ -373,7 +357,7 @@ pub fn dehaze_pixel(
     render: [f64; 3],
     transmission: f64,
     airlight: [f64; 3],
-    medium: &PathMedium<'_>,
+    medium: &PathMedium,
     noise: &NoiseModel,
     mode: Mode,
 ) -> Dehazed {
@@ -442,6 +426,7 @@ mod tests {
                 distance: d,
                 measured: &[true; 768],
                 distance_std: &[0.0; 768],
+                transmission: &[1.0; 768],
             })
             .collect()
     }
@@ -517,25 +502,49 @@ mod tests {
     }
 
     #[test]
-    fn the_grid_medium_integrates_a_constant_field_like_the_homogeneous_one() {
-        // Four planes of a 2^3 grid: log 0.04, then airlight offsets 0 on global logits.
-        let mut planes = vec![0.04f64.ln(); 8];
-        planes.extend([0.0; 24]);
-        let logits = [0.2f64, 0.5, 0.9].map(|p| (p / (1.0 - p)).ln());
-        let grid = PathMedium::Grid {
-            grid: 2,
-            planes: &planes,
-            global_logits: logits,
-            centre: [0.0; 3],
-            radius: 10.0,
-            steps: 16,
-        };
-        let (a, b) = ([0.0, 1.0, 0.0], [3.0, 1.0, -40.0]);
-        let got = grid.path(a, b);
-        let want = PathMedium::Homogeneous { sigma_p: 0.04, airlight: [0.2, 0.5, 0.9] }.path(a, b);
-        assert!((got.tau - 0.04 * 1609f64.sqrt()).abs() < 1e-9, "{got:?}");
-        for c in 0..3 {
-            assert!((got.inscatter[c] - want.inscatter[c]).abs() < 1e-9, "{got:?} vs {want:?}");
+    fn the_rendered_path_fuses_as_the_homogeneous_medium_it_renders() {
+        // Every view's rendered transmission is the homogeneous one to its pixel's surface:
+        // the fusion through the renders is the fusion through the medium.
+        let (j, a, sigma) = ([0.2, 0.5, 0.7], [0.8, 0.8, 0.85], 0.05);
+        let w = wall(sigma, j, a, 0.01);
+        let l: Vec<Vec<f32>> =
+            w.iter().map(|v| v.2.iter().map(|&t| (-sigma * f64::from(t)).exp() as f32).collect()).collect();
+        let mut vs = views(&w);
+        for (v, l) in vs.iter_mut().zip(&l) {
+            v.transmission = l;
         }
+        // The largest change of distance between neighbouring pixels of any view.
+        let mut step = 0.0f32;
+        for v in &w {
+            for (y, x) in (0..23).flat_map(|y| (0..31).map(move |x| (y, x))) {
+                let i = y * 32 + x;
+                step = step.max((v.2[i + 1] - v.2[i]).abs()).max((v.2[i + 32] - v.2[i]).abs());
+            }
+        }
+        let dtau = sigma * f64::from(step);
+        let (mut noise, mut fused) = (model(), 0);
+        noise.optical_depth_rel = 0.1;
+        for i in [12 * 32 + 16, 5 * 32 + 9, 20 * 32 + 30] {
+            let want =
+                fuse_pixel(&vs, 0, i, [0.3; 3], &PathMedium::Homogeneous { sigma_p: sigma, airlight: a }, &noise);
+            let got = fuse_pixel(&vs, 0, i, [0.3; 3], &PathMedium::Rendered { airlight: a }, &noise);
+            let (want, got) = (want.unwrap(), got.unwrap());
+            assert_eq!(got.views, want.views, "pixel {i}");
+            for c in 0..3 {
+                // The rendered path is the one to the centre of the pixel that sees X, not to X:
+                // its optical depth is off by at most sigma times one pixel's change of distance,
+                // which moves J = A + (I - A) / L by |J - A| dtau and its std by a factor e^dtau.
+                let bound = (j[c] - a[c]).abs() * dtau + 1e-9;
+                assert!((got.color[c] - want.color[c]).abs() < bound, "pixel {i}: {got:?} vs {want:?}");
+                assert!((got.std[c] / want.std[c] - 1.0).abs() < dtau.exp_m1(), "pixel {i}: {got:?} vs {want:?}");
+            }
+            fused += usize::from(want.views >= 2);
+        }
+        assert!(fused >= 2, "the pixels must be seen by several views");
+        // A view whose render lets nothing through is not used.
+        let dark = vec![0.0f32; 768];
+        vs[1].transmission = &dark;
+        let f = fuse_pixel(&vs, 0, 12 * 32 + 16, [0.3; 3], &PathMedium::Rendered { airlight: a }, &noise).unwrap();
+        assert_eq!(f.views, 2);
     }
 }

@@ -17,15 +17,13 @@ use crate::reference::fusion::{Mode, NoiseModel};
 /// trusted to about 10%).
 pub const OPTICAL_DEPTH_REL: f64 = 0.1;
 
-/// How the `field` medium's frames are dehazed, and why: the fusion's path integration through
-/// the grid (reference::fusion::PathMedium::Grid) did not agree with the render's
-/// transmission (0.32 vs 0.39 mean on the ground-fog street), fused frames came out 1.4 dB
-/// below the per-pixel ones there, and the kernel integrates only the homogeneous medium
-/// (issue 11).
-pub const FIELD_MEDIUM_METHOD: &str =
-    "per pixel: the field medium's path transmission does not yet match the render's, so views are not fused";
 /// How frames with a homogeneous medium are dehazed.
 pub const FUSED_METHOD: &str = "fused: every frame that sees each pixel's measured surface, by inverse variance";
+/// How frames with the `field` medium are dehazed: as [`FUSED_METHOD`], each view's path
+/// through the fog being the transmission its render saw
+/// ([`crate::reference::fusion::PathMedium::Rendered`], which says why).
+pub const FUSED_RENDERED_METHOD: &str =
+    "fused: every frame that sees each pixel's measured surface, by inverse variance, each through its render's transmission";
 /// How frames without a modelled medium are dehazed.
 pub const AS_IS_METHOD: &str = "none: no fog modelled, the frames as they are";
 
@@ -42,19 +40,19 @@ pub struct FusedFrame {
     pub method: &'static str,
 }
 
-/// The fitted medium and the noise model the fusion uses, with how it dehazes: fused with the
-/// homogeneous medium, per pixel with the `field` medium ([`FIELD_MEDIUM_METHOD`]), the frames
-/// as they are with none (a blend with the render would only add the render's error). The
+/// The fitted medium and the noise model the fusion uses, with how it dehazes: fused through
+/// the homogeneous medium, fused through the views' rendered transmissions with the `field`
+/// medium, the frames as they are with none (a blend with the render would only add the render's error). The
 /// noise model: observation noise from the foggy renders' residual (renders the frames whose
 /// renders are stale, frame `next` last: the first to be dehazed), the airlight's from its
 /// disagreement with the data's dark-channel prior, the render's 1 / [`OBSERVATION_TAU`] times
 /// the observation's.
 pub fn fusion(gpu: &mut GpuScene, next: Option<usize>) -> Result<(Fusion, &'static str)> {
     let fog = gpu.fog()?;
-    let (mode, method) = match gpu.layout.config.medium {
-        MediumKind::None => (Mode::AsIs, AS_IS_METHOD),
-        MediumKind::Field => (Mode::PerPixel, FIELD_MEDIUM_METHOD),
-        MediumKind::Homogeneous => (Mode::Fused, FUSED_METHOD),
+    let (mode, sigma_p, method) = match gpu.layout.config.medium {
+        MediumKind::None => (Mode::AsIs, None, AS_IS_METHOD),
+        MediumKind::Field => (Mode::Fused, None, FUSED_RENDERED_METHOD),
+        MediumKind::Homogeneous => (Mode::Fused, Some(fog.sigma_p), FUSED_METHOD),
     };
     let airlight = fog.airlight.map(codec(gpu.config.color_space).0);
     let prior = gpu.airlight_prior();
@@ -70,7 +68,7 @@ pub fn fusion(gpu: &mut GpuScene, next: Option<usize>) -> Result<(Fusion, &'stat
         min_transmission: 1e-3,
         consistency_sigmas: 2.5,
     };
-    Ok((Fusion { mode, sigma_p: fog.sigma_p, airlight, noise }, method))
+    Ok((Fusion { mode, sigma_p, airlight, noise }, method))
 }
 
 /// Dehazes `frame` (frame `index` of a fitted scene) as `fusion` says, handing `sink` each
