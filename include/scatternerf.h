@@ -152,7 +152,7 @@ void snf_engine_destroy(snf_engine *engine);
 /** @name Scenes: creation and footprint */
 /**@{*/
 /** Medium model. */
-#define SNF_MEDIUM_AUTO 0        /**< Chosen from the frames' multi-view fog estimate at the first fit (see snf_fog_estimate::medium); frames without depth give no estimate, and then no medium. */
+#define SNF_MEDIUM_AUTO 0        /**< Chosen from the frames' multi-view fog estimate at the first fit (see snf_fog_estimate::medium); frames without depth get a depth read from their haze where the fog measured on a warm-up's geometry is thick enough and agrees with one homogeneous fog measured on it; otherwise no medium. */
 #define SNF_MEDIUM_NONE 1        /**< Plain NeRF, no fog. */
 #define SNF_MEDIUM_HOMOGENEOUS 2 /**< One sigma_p and airlight (Koschmieder). */
 #define SNF_MEDIUM_FIELD 3       /**< Spatially varying sigma_p(x) and airlight c_p(x) (a coarse grid). */
@@ -420,8 +420,9 @@ typedef struct snf_fog_estimate {
     double visibility;    /**< Meteorological visibility 3 / sigma_p, units (INFINITY without fog). */
     /** The fog measured from the data (multi-view Koschmieder, 1/unit): on the sensor's depth at
      *  the start, on the fitted geometry after the warm-up when the fit could not start from it;
-     *  for frames without depth under ::SNF_MEDIUM_AUTO the fog measured on the fitted geometry
-     *  even though none is modelled (`medium` NONE, `sigma_p` 0). NAN when none could be made
+     *  for frames without depth under ::SNF_MEDIUM_AUTO the fog measured on the depth read from
+     *  their haze, or on the warm-up's fitted geometry when none is modelled (`medium` NONE,
+     *  `sigma_p` 0). NAN when none could be made
      *  (a loaded scene, too little parallax). */
     double sigma_measured;
     /** NUL-terminated: how the medium was chosen and the fog measured, and why, with the

@@ -194,26 +194,30 @@ fn a_clear_capture_without_depth_gets_no_fog_and_dehazing_returns_the_input() {
 }
 
 #[test]
-fn a_foggy_clip_without_depth_has_its_fog_measured_on_the_fitted_geometry_and_returned_as_it_is() {
-    // Cameras only, in fog: the warm-up's fitted depth stands in for a sensor's in the
-    // multi-view estimate, which is reported; no medium is modelled, so the dehazed frames are
-    // the input exactly (a geometry fitted without depth made them worse than the input).
+fn a_foggy_clip_without_depth_reads_its_depth_from_the_haze_and_dehazes_better_than_its_input() {
+    // Cameras only, in fog: the warm-up's fitted depth measures the fog (multi-view), the haze
+    // read at that fog gives every frame a depth (dark channel), the fog is measured again on
+    // it, and the fit trains on it; each frame is dehazed per pixel through the fitted fog and
+    // geometry. (Dehazed through the warm-up's geometry alone, frames came out worse than the
+    // input, so they were once returned as they are.)
     let Some(ctx) = testing::context(ContextOptions::default()) else { return };
     for (sigma, seed) in [(0.04, 3), (0.08, 5)] {
         let cfg = SyntheticConfig { fog: FogModel::Homogeneous { sigma_p: sigma }, seed, ..Default::default() };
         let mut street = synthetic::generate(&cfg);
         street.frames.iter_mut().for_each(|f| f.depth = None);
-        let config = FitConfig { steps: 20, ..FitConfig::default() };
+        let config = FitConfig { steps: 60, ..FitConfig::default() };
         let mut s = Session::from_scene(&ctx, street, &config, Medium::Auto, BudgetPolicy::Exact).unwrap();
-        let end = s.fit(Some(20), 0.0, &mut |_| Control::Continue).unwrap();
-        assert_eq!(s.config().field.medium, MediumKind::None, "{}", s.medium_reason());
-        assert!(s.medium_reason().contains("fitted depth"), "{}", s.medium_reason());
-        let measured = s.outcome(end).unwrap().sigma_multiview.expect("a fog measured on the fitted geometry");
+        let end = s.fit(Some(60), 0.0, &mut |_| Control::Continue).unwrap();
+        assert_eq!(s.config().field.medium, MediumKind::Homogeneous, "{}", s.medium_reason());
+        assert!(s.medium_reason().contains("read from the haze"), "{}", s.medium_reason());
+        assert!(s.scene().frames.iter().all(|f| f.depth.as_ref().is_some_and(|d| d.iter().any(|&z| z > 0.0))));
+        let measured = s.outcome(end).unwrap().sigma_multiview.expect("a fog measured on the depth read from the haze");
         eprintln!("no depth, sigma_p {sigma}: measured {measured:.4} ({})", s.medium_reason());
-        assert!((measured - sigma).abs() < 0.25 * sigma, "measured {measured} for {sigma}");
+        assert!((measured - sigma).abs() < 0.2 * sigma, "measured {measured} for {sigma}");
         let (eval, _) = scatternerf::report::evaluate(&mut s).unwrap();
         let (d, i) = (eval.dehazed.unwrap(), eval.foggy_input.unwrap());
-        assert!(d.psnr == i.psnr && d.ssim == i.ssim, "dehazed {d:?} vs input {i:?}");
+        eprintln!("no depth, sigma_p {sigma}: dehazed {d:?}, input {i:?}, dcp {:?}", eval.dcp_baseline);
+        assert!(d.psnr > i.psnr + 1.0 && d.ssim > i.ssim, "dehazed {d:?} vs input {i:?}");
     }
     testing::assert_no_validation_messages(&ctx);
 }

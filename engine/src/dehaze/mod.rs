@@ -8,6 +8,7 @@
 //! transmission `t = 1 - omega * dark(I / A)` with omega = 0.95, floored at t0 = 0.1; no guided-
 //! filter refinement (the baseline is meant to be the plain method).
 
+use crate::data::camera::{ray, Intrinsics, Pose};
 use crate::data::image::RgbImage;
 
 /// Patch size of the dark channel.
@@ -91,6 +92,33 @@ pub fn dehaze(img: &RgbImage) -> Dehazed {
     Dehazed { image: out, airlight, transmission: t }
 }
 
+/// The transmissions between which the haze is read as depth ([`depth_from_haze`]): below,
+/// the airlight itself (the sky, fog too dense to see through) or a surface of its colour;
+/// above, a patch too close or too dark for the reading to say more than "near".
+pub const HAZE_DEPTH_T: (f64, f64) = (0.15, 0.98);
+
+/// z-depth read from the haze of one frame (`img` in the space the fog composites in):
+/// Koschmieder's t = exp(-sigma_p d) with the dark-channel transmission t = 1 - dark(I / A),
+/// omega = 1 (the 5% of haze He et al. keep for the look of depth is depth here, and keeping
+/// it read dense-fog streets 10% near), where t lies inside [`HAZE_DEPTH_T`]; 0 (no reading)
+/// elsewhere. The fog's sigma_p sets the scale.
+pub fn depth_from_haze(img: &RgbImage, airlight: [f64; 3], intr: &Intrinsics, pose: &Pose, sigma_p: f64) -> Vec<f32> {
+    let dark = dark_channel(img, airlight, PATCH);
+    let w = img.width as usize;
+    dark.iter()
+        .enumerate()
+        .map(|(i, &d)| {
+            let t = 1.0 - d;
+            let reads = t > HAZE_DEPTH_T.0 && t < HAZE_DEPTH_T.1 && sigma_p > 0.0;
+            if !reads {
+                return 0.0;
+            }
+            let r = ray(intr, pose, (i % w) as f64 + 0.5, (i / w) as f64 + 0.5);
+            (-t.ln() / sigma_p / r.z_to_distance) as f32
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -129,5 +157,53 @@ mod tests {
         let mid = (w * h / 2 + w / 2) as usize;
         assert!((d.transmission[mid] - t_true[mid]).abs() < 0.12, "{} vs {}", d.transmission[mid], t_true[mid]);
         assert!(d.image.is_finite());
+    }
+
+    #[test]
+    fn depth_read_from_the_haze_is_the_depth_where_the_dark_channel_holds() {
+        // A wall receding from 4 to 30 z-units across the frame, every patch with a dark pixel:
+        // the depth comes back at the fog's scale, the airlight-coloured rows get no reading.
+        let intr = Intrinsics { width: 64, height: 48, fx: 48.0, fy: 48.0, cx: 32.0, cy: 24.0, distortion: None };
+        let pose = [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]];
+        let (a, sigma) = ([0.8, 0.82, 0.85], 0.05);
+        let mut img = RgbImage::new(64, 48);
+        let mut z_true = vec![0.0; 64 * 48];
+        for y in 0..48u32 {
+            for x in 0..64u32 {
+                let z = 4.0 + 26.0 * f64::from(x) / 63.0;
+                let dist = z * ray(&intr, &pose, f64::from(x) + 0.5, f64::from(y) + 0.5).z_to_distance;
+                let t = if y < 8 { 0.0 } else { (-sigma * dist).exp() };
+                let j = if (x + y) % 4 == 0 { [0.01, 0.3, 0.2] } else { [0.4, 0.2, 0.5] };
+                let c: Vec<f32> = (0..3).map(|k| (t * j[k] + (1.0 - t) * a[k]) as f32).collect();
+                img.set(x, y, [c[0], c[1], c[2]]);
+                z_true[(y * 64 + x) as usize] = z;
+            }
+        }
+        let z = depth_from_haze(&img, a, &intr, &pose, sigma);
+        for x in 0..64 {
+            assert_eq!(z[x], 0.0, "the airlight rows are no reading");
+        }
+        // The reading is the window's least haze, t (1 - min_c J_c / A_c), at its own pixel's
+        // ray; never beyond the pixel's own depth by more than the dark pixel's own colour
+        // adds (t 1.25% low: 0.0126 / sigma_p = 0.25 units of distance): the patch reads its
+        // nearest surface.
+        let m = |x: u32, y: u32| if (x + y) % 4 == 0 { 0.01 / 0.8 } else { 0.2 / 0.82 };
+        for y in 16..48u32 {
+            for x in 0..64u32 {
+                let mut t_read = 0.0f64;
+                for (wy, wx) in (y.saturating_sub(7)..=(y + 7).min(47))
+                    .flat_map(|wy| (x.saturating_sub(7)..=(x + 7).min(63)).map(move |wx| (wy, wx)))
+                {
+                    let dist = z_true[(wy * 64 + wx) as usize]
+                        * ray(&intr, &pose, f64::from(wx) + 0.5, f64::from(wy) + 0.5).z_to_distance;
+                    t_read = t_read.max((-sigma * dist).exp() * (1.0 - m(wx, wy)));
+                }
+                let want =
+                    -t_read.ln() / sigma / ray(&intr, &pose, f64::from(x) + 0.5, f64::from(y) + 0.5).z_to_distance;
+                let i = (y * 64 + x) as usize;
+                assert!((f64::from(z[i]) - want).abs() < 1e-4 * want, "({x}, {y}): {} vs {want}", z[i]);
+                assert!(f64::from(z[i]) < z_true[i] + 0.26, "({x}, {y}): {} beyond {}", z[i], z_true[i]);
+            }
+        }
     }
 }

@@ -506,6 +506,79 @@ pub fn measure_on_geometry(gpu: &mut GpuScene, scene: &Scene, mut priors: Priors
     Ok(priors)
 }
 
+/// The factor within which the fog measured on the depth read from the haze must agree with
+/// the warm-up's (two measurements of one homogeneous fog through different geometry) for the
+/// reading to be kept: on the generated streets they agree within 1.3x (0.0308 / 0.0396 for
+/// 0.04, 0.0577 / 0.0756 for 0.08); in instant-ngp's clear fox room the warm-up's false 0.071
+/// became 0.33 on the haze's "depth", which the room's colours make.
+pub const HAZE_DEPTH_AGREEMENT: f64 = 2.0;
+
+/// Optical depth across the scene radius (of the warm-up's measurement) below which the haze
+/// is not read as depth: in light fog (0.015/m, 0.29 across a street) the reading, biased by
+/// sensor noise in the dark channel's minimum, measured sigma_p 55% off and dehazed frames
+/// came out 1.8 dB below the input (16.80 vs 18.56), which DCP also trails there (15.82).
+pub const HAZE_DEPTH_MIN_OPTICAL_DEPTH: f64 = 0.5;
+
+/// Rounds of [`depth_from_haze`]: read the depth at the sigma_p measured, measure sigma_p on
+/// that depth, read again.
+pub const HAZE_DEPTH_ROUNDS: usize = 2;
+
+/// How a depth is read from the haze of a frame without one: at this sigma_p (the scale),
+/// through this airlight (the dark-channel one, in the compositing space).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HazeReading {
+    /// The extinction the haze is read at (1 / scene unit).
+    pub sigma_p: f64,
+    /// The airlight, in the compositing space.
+    pub airlight: [f64; 3],
+}
+
+impl HazeReading {
+    /// `frame`'s z-depth read from its haze ([`dehaze::depth_from_haze`]), its image composited
+    /// in `color_space`; 0 where the haze says nothing.
+    pub fn read(&self, frame: &crate::data::Frame, color_space: ColorSpace) -> Vec<f32> {
+        let img = match color_space {
+            ColorSpace::Linear => frame.image.to_linear(),
+            ColorSpace::Display => frame.image.clone(),
+        };
+        dehaze::depth_from_haze(&img, self.airlight, &frame.intrinsics, &frame.pose, self.sigma_p)
+    }
+}
+
+/// Gives the frames `missing` (those without depth) a depth read from their haze at sigma_p
+/// `sigma` ([`HazeReading`]), then measures sigma_p on it by the multi-view estimate,
+/// [`HAZE_DEPTH_ROUNDS`] times. The multi-view estimate fixes sigma_p from the change of
+/// colour over the metric difference of two views' distances, which a depth at the wrong
+/// scale hardly moves, so each round corrects the scale (on a 0.04/m street: read at 0.0308
+/// from a warm-up, measured 0.0375 on it). Returns the priors on the final depth and how it
+/// was read; None, with the depth left as it was, where the estimate found too little.
+pub fn depth_from_haze(
+    scene: &mut Scene,
+    missing: &[usize],
+    color_space: ColorSpace,
+    sigma: f64,
+) -> Option<(Priors, HazeReading)> {
+    let mut reading = HazeReading { sigma_p: sigma, airlight: Priors::of(scene, color_space).airlight };
+    let mut found = None;
+    let read = |scene: &mut Scene, reading: Option<&HazeReading>| {
+        for &i in missing {
+            scene.frames[i].depth = reading.map(|r| r.read(&scene.frames[i], color_space));
+        }
+    };
+    for _ in 0..HAZE_DEPTH_ROUNDS {
+        read(scene, Some(&reading));
+        let priors = Priors::of(scene, color_space);
+        let Some(s) = priors.sigma_multiview else {
+            // Back to the depth the priors found were measured on (or to none).
+            read(scene, found.as_ref().map(|f: &(Priors, HazeReading)| &f.1));
+            break;
+        };
+        found = Some((priors, reading));
+        reading.sigma_p = s;
+    }
+    found
+}
+
 /// Optical depth across the scene radius below which fog is not worth modelling (it changes
 /// contrast by less than 2% inside the scene).
 pub const AUTO_NONE_OPTICAL_DEPTH: f64 = 0.02;

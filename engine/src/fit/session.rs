@@ -14,8 +14,9 @@
 
 use super::gpu_scene::{Capacity, GpuScene};
 use super::run::{
-    check_frame, choose_medium_from, fog_from_geometry, measure_on_geometry, start_from_priors, train, upload_frames,
-    Control, FitOutcome, FogEstimate, Initialisation, Priors, Progress, TrainEnd, GEOMETRY_WARMUP_STEPS,
+    check_frame, choose_medium_from, depth_from_haze, fog_from_geometry, measure_on_geometry, start_from_priors, train,
+    upload_frames, Control, FitOutcome, FogEstimate, HazeReading, Initialisation, Priors, Progress, TrainEnd,
+    GEOMETRY_WARMUP_STEPS, HAZE_DEPTH_AGREEMENT, HAZE_DEPTH_MIN_OPTICAL_DEPTH,
 };
 use super::{FitConfig, SavedCamera, SavedScene};
 use crate::data::camera::{Intrinsics, Pose};
@@ -97,6 +98,9 @@ pub struct Session {
     unmeasured: Option<Priors>,
     /// The step up to which sigma_p is held at its measurement, and its log.
     held: Option<(u32, f32)>,
+    /// How frames without depth get one from their haze, where the fit reads it so (a foggy
+    /// clip without depth); frames added later are read the same way.
+    haze: Option<HazeReading>,
     /// Frames were added since the last preparation.
     dirty: bool,
     /// Frame slots written since the last preparation of a fitted session.
@@ -160,6 +164,7 @@ impl Session {
             init: None,
             unmeasured: None,
             held: None,
+            haze: None,
             dirty: true,
             changed: Vec::new(),
             ring: false,
@@ -274,6 +279,10 @@ impl Session {
         }
         if self.init.is_some() {
             for slot in std::mem::take(&mut self.changed) {
+                let f = &mut self.scene.frames[slot as usize];
+                if let (Some(haze), None) = (&self.haze, &f.depth) {
+                    f.depth = Some(haze.read(f, self.gpu.config.color_space));
+                }
                 self.gpu.set_frame(slot, &self.scene.frames[slot as usize], &self.scene)?;
             }
             self.dirty = false;
@@ -291,26 +300,60 @@ impl Session {
         let mut priors = Priors::of(&self.scene, self.gpu.config.color_space);
         // Cameras only: the fog is measured on the geometry a short warm-up fit finds.
         let warmed = self.medium == Medium::Auto && self.scene.frames.iter().all(|f| f.depth.is_none());
+        let mut haze = None;
         if warmed {
             priors = fog_from_geometry(&mut self.gpu, &self.scene, priors)?;
+            if let Some(s) = priors.sigma_multiview.filter(|s| s * priors.norm.radius >= HAZE_DEPTH_MIN_OPTICAL_DEPTH) {
+                let all: Vec<usize> = (0..self.scene.frames.len()).collect();
+                if let Some((p, reading)) = depth_from_haze(&mut self.scene, &all, self.gpu.config.color_space, s) {
+                    haze = Some((s, reading));
+                    priors = p;
+                }
+            }
         }
         let (mut medium, mut reason) = match self.medium {
             Medium::Auto => choose_medium_from(&priors, &self.scene),
             Medium::Fixed(m) => (m, format!("requested: {m:?}")),
         };
-        if warmed {
-            // Measured, the fog is reported (the initial multi-view estimate); not modelled:
-            // dehazed through a geometry fitted without depth, the frames came out worse than
-            // their input (moderate fog: 11.6 dB vs 14.4, light: 8.8 vs 18.6).
+        let agrees = |warm: f64| {
+            let ratio = priors.sigma_multiview.map_or(f64::INFINITY, |m| m / warm);
+            medium == MediumKind::Homogeneous && (1.0 / HAZE_DEPTH_AGREEMENT..=HAZE_DEPTH_AGREEMENT).contains(&ratio)
+        };
+        if let Some((warm, reading)) = haze.filter(|h| agrees(h.0)) {
+            // Fog thick enough to read depth from: the haze is the depth sensor. Dehazed
+            // through the warm-up's fitted geometry alone, frames came out worse than their
+            // input (moderate fog: 11.6 dB vs 14.4, light: 8.8 vs 18.6).
+            reason = format!(
+                "auto: no depth, so depth read from the haze (dark channel: t = 1 - dark(I / A) = exp(-sigma_p d)) at sigma_p {:.4}/unit, the warm-up's {warm:.4} re-measured on the depth read at it; on that depth, {}",
+                reading.sigma_p,
+                reason.trim_start_matches("auto: ")
+            );
+            self.haze = Some(reading);
+            self.gpu.depth_read_from_haze = true;
+            upload_frames(&mut self.gpu, &self.scene)?;
+        } else if warmed {
+            if haze.is_some() {
+                self.scene.frames.iter_mut().for_each(|f| f.depth = None);
+            }
             medium = MediumKind::None;
-            reason = match priors.sigma_multiview {
-                Some(s) => format!(
-                    "auto: no depth; the fog measured on the fitted depth of a {GEOMETRY_WARMUP_STEPS}-step warm-up is sigma_p {s:.4}/unit (visibility {:.1}), from {} estimates; not modelled: without depth the fitted geometry is too uncertain to dehaze through, so none (the frames are returned as they are)",
-                    3.0 / s,
-                    priors.estimates.len()
+            let why = match (haze, priors.sigma_multiview) {
+                (Some((warm, _)), _) => format!(
+                    "the fog measured on the fitted depth of a {GEOMETRY_WARMUP_STEPS}-step warm-up, sigma_p {warm:.4}/unit, read as depth from the haze, gave {}: not one homogeneous fog within {HAZE_DEPTH_AGREEMENT}x of it, so no evidence of fog",
+                    reason.trim_start_matches("auto: ")
                 ),
-                None => format!("auto: no depth, and too few multi-view estimates on the fitted depth of a {GEOMETRY_WARMUP_STEPS}-step warm-up: no evidence of fog, none modelled"),
+                (None, Some(s)) => format!(
+                    "the fog measured on the fitted depth of a {GEOMETRY_WARMUP_STEPS}-step warm-up is sigma_p {s:.4}/unit (visibility {:.1}, from {} estimates), {}",
+                    3.0 / s,
+                    priors.estimates.len(),
+                    if s * priors.norm.radius < HAZE_DEPTH_MIN_OPTICAL_DEPTH {
+                        "too thin to read depth from (optical depth across the scene radius below 0.5)"
+                    } else {
+                        "and too few multi-view estimates on the depth read from its haze"
+                    }
+                ),
+                (None, None) => format!("too few multi-view estimates on the fitted depth of a {GEOMETRY_WARMUP_STEPS}-step warm-up: no evidence of fog"),
             };
+            reason = format!("auto: no depth; {why}: none modelled (the frames are returned as they are)");
         }
         if medium != self.gpu.config.field.medium {
             self.gpu.set_medium(medium)?;
@@ -540,6 +583,7 @@ impl Session {
             init: Some(init),
             unmeasured: None,
             held: None,
+            haze: None,
             dirty: false,
             changed: Vec::new(),
             ring: false,

@@ -24,6 +24,12 @@ pub const FUSED_METHOD: &str = "fused: every frame that sees each pixel's measur
 /// ([`crate::reference::fusion::PathMedium::Rendered`], which says why).
 pub const FUSED_RENDERED_METHOD: &str =
     "fused: every frame that sees each pixel's measured surface, by inverse variance, each through its render's transmission";
+/// How frames whose depth was read from their haze are dehazed, and why: fused through that
+/// depth (15-25% off at the median on the generated streets) the held-out frames came out
+/// 2.9 dB below per pixel in moderate fog and 1.0 dB in dense fog (their pixels with a
+/// reading; 150 steps, seeds 3 and 4): the reprojection lands on other surfaces.
+pub const HAZE_DEPTH_METHOD: &str =
+    "per pixel: each frame through the fitted fog and the geometry fitted to the depth read from its haze (no depth given)";
 /// How frames without a modelled medium are dehazed.
 pub const AS_IS_METHOD: &str = "none: no fog modelled, the frames as they are";
 
@@ -53,6 +59,10 @@ pub fn fusion(gpu: &mut GpuScene, next: Option<usize>) -> Result<(Fusion, &'stat
         MediumKind::None => (Mode::AsIs, None, AS_IS_METHOD),
         MediumKind::Field => (Mode::Fused, None, FUSED_RENDERED_METHOD),
         MediumKind::Homogeneous => (Mode::Fused, Some(fog.sigma_p), FUSED_METHOD),
+    };
+    let (mode, method) = match mode {
+        Mode::Fused if gpu.depth_read_from_haze => (Mode::PerPixel, HAZE_DEPTH_METHOD),
+        _ => (mode, method),
     };
     let airlight = fog.airlight.map(codec(gpu.config.color_space).0);
     let prior = gpu.airlight_prior();
