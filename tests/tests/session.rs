@@ -196,8 +196,8 @@ fn a_clear_capture_without_depth_gets_no_fog_and_dehazing_returns_the_input() {
 #[test]
 fn a_foggy_clip_without_depth_reads_its_depth_from_the_haze_and_dehazes_better_than_its_input() {
     // Cameras only, in fog: the warm-up's fitted depth measures the fog (multi-view), the haze
-    // read at that fog gives every frame a depth (dark channel), the fog is measured again on
-    // it, and the fit trains on it; each frame is dehazed per pixel through the fitted fog and
+    // read at that fog gives every frame a depth (dark channel), and the fit starts at that fog
+    // and trains on that depth; each frame is dehazed per pixel through the fitted fog and
     // geometry. (Dehazed through the warm-up's geometry alone, frames came out worse than the
     // input, so they were once returned as they are.)
     let Some(ctx) = testing::context(ContextOptions::default()) else { return };
@@ -211,9 +211,9 @@ fn a_foggy_clip_without_depth_reads_its_depth_from_the_haze_and_dehazes_better_t
         assert_eq!(s.config().field.medium, MediumKind::Homogeneous, "{}", s.medium_reason());
         assert!(s.medium_reason().contains("read from the haze"), "{}", s.medium_reason());
         assert!(s.scene().frames.iter().all(|f| f.depth.as_ref().is_some_and(|d| d.iter().any(|&z| z > 0.0))));
-        let measured = s.outcome(end).unwrap().sigma_multiview.expect("a fog measured on the depth read from the haze");
+        let measured = s.outcome(end).unwrap().sigma_multiview.expect("a fog measured on the warm-up's geometry");
         eprintln!("no depth, sigma_p {sigma}: measured {measured:.4} ({})", s.medium_reason());
-        assert!((measured - sigma).abs() < 0.2 * sigma, "measured {measured} for {sigma}");
+        assert!((measured - sigma).abs() < 0.25 * sigma, "measured {measured} for {sigma}");
         let (eval, _) = scatternerf::report::evaluate(&mut s).unwrap();
         let (d, i) = (eval.dehazed.unwrap(), eval.foggy_input.unwrap());
         eprintln!("no depth, sigma_p {sigma}: dehazed {d:?}, input {i:?}, dcp {:?}", eval.dcp_baseline);

@@ -507,10 +507,11 @@ pub fn measure_on_geometry(gpu: &mut GpuScene, scene: &Scene, mut priors: Priors
 }
 
 /// The factor within which the fog measured on the depth read from the haze must agree with
-/// the warm-up's (two measurements of one homogeneous fog through different geometry) for the
-/// reading to be kept: on the generated streets they agree within 1.3x (0.0308 / 0.0396 for
-/// 0.04, 0.0577 / 0.0756 for 0.08); in instant-ngp's clear fox room the warm-up's false 0.071
-/// became 0.33 on the haze's "depth", which the room's colours make.
+/// the warm-up's it was read at (two measurements of one homogeneous fog through different
+/// geometry) for the reading to be kept: on the generated streets with 0.01 sensor noise they
+/// agree within 1.4-1.6x (0.0382 / 0.0526 and 0.0348 / 0.0485 for 0.04, 0.0666 / 0.107 for
+/// 0.08); in instant-ngp's clear fox room the warm-up's false 0.071 became 0.33 on the haze's
+/// "depth", which the room's colours make.
 pub const HAZE_DEPTH_AGREEMENT: f64 = 2.0;
 
 /// Optical depth across the scene radius (of the warm-up's measurement) below which the haze
@@ -518,10 +519,6 @@ pub const HAZE_DEPTH_AGREEMENT: f64 = 2.0;
 /// sensor noise in the dark channel's minimum, measured sigma_p 55% off and dehazed frames
 /// came out 1.8 dB below the input (16.80 vs 18.56), which DCP also trails there (15.82).
 pub const HAZE_DEPTH_MIN_OPTICAL_DEPTH: f64 = 0.5;
-
-/// Rounds of [`depth_from_haze`]: read the depth at the sigma_p measured, measure sigma_p on
-/// that depth, read again.
-pub const HAZE_DEPTH_ROUNDS: usize = 2;
 
 /// How a depth is read from the haze of a frame without one: at this sigma_p (the scale),
 /// through this airlight (the dark-channel one, in the compositing space).
@@ -546,37 +543,30 @@ impl HazeReading {
 }
 
 /// Gives the frames `missing` (those without depth) a depth read from their haze at sigma_p
-/// `sigma` ([`HazeReading`]), then measures sigma_p on it by the multi-view estimate,
-/// [`HAZE_DEPTH_ROUNDS`] times. The multi-view estimate fixes sigma_p from the change of
-/// colour over the metric difference of two views' distances, which a depth at the wrong
-/// scale hardly moves, so each round corrects the scale (on a 0.04/m street: read at 0.0308
-/// from a warm-up, measured 0.0375 on it). Returns the priors on the final depth and how it
-/// was read; None, with the depth left as it was, where the estimate found too little.
+/// `sigma` ([`HazeReading`]: the fog measured on a warm-up's fitted geometry) and the priors on
+/// that depth, with the multi-view estimate measured on it (for the medium choice and as a
+/// check of the reading) but the fit to start at `sigma`: with 0.01 sensor noise the estimate
+/// on the read depth came out 32-33% high (0.0526 for 0.04 from a warm-up's 0.0382, 0.107 for
+/// 0.08 from 0.0666), and read again at it, higher still (0.149), while the warm-up's is 5-23%
+/// low. Returns the priors, how the depth was read and the estimate on it; None, with the
+/// depth left as it was, where the estimate found too little.
 pub fn depth_from_haze(
     scene: &mut Scene,
     missing: &[usize],
     color_space: ColorSpace,
     sigma: f64,
-) -> Option<(Priors, HazeReading)> {
-    let mut reading = HazeReading { sigma_p: sigma, airlight: Priors::of(scene, color_space).airlight };
-    let mut found = None;
-    let read = |scene: &mut Scene, reading: Option<&HazeReading>| {
-        for &i in missing {
-            scene.frames[i].depth = reading.map(|r| r.read(&scene.frames[i], color_space));
-        }
-    };
-    for _ in 0..HAZE_DEPTH_ROUNDS {
-        read(scene, Some(&reading));
-        let priors = Priors::of(scene, color_space);
-        let Some(s) = priors.sigma_multiview else {
-            // Back to the depth the priors found were measured on (or to none).
-            read(scene, found.as_ref().map(|f: &(Priors, HazeReading)| &f.1));
-            break;
-        };
-        found = Some((priors, reading));
-        reading.sigma_p = s;
+) -> Option<(Priors, HazeReading, f64)> {
+    let reading = HazeReading { sigma_p: sigma, airlight: Priors::of(scene, color_space).airlight };
+    for &i in missing {
+        scene.frames[i].depth = Some(reading.read(&scene.frames[i], color_space));
     }
-    found
+    let mut priors = Priors::of(scene, color_space);
+    let Some(measured) = priors.sigma_multiview else {
+        missing.iter().for_each(|&i| scene.frames[i].depth = None);
+        return None;
+    };
+    priors.sigma_multiview = Some(sigma);
+    Some((priors, reading, measured))
 }
 
 /// Optical depth across the scene radius below which fog is not worth modelling (it changes

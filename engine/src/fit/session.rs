@@ -305,8 +305,10 @@ impl Session {
             priors = fog_from_geometry(&mut self.gpu, &self.scene, priors)?;
             if let Some(s) = priors.sigma_multiview.filter(|s| s * priors.norm.radius >= HAZE_DEPTH_MIN_OPTICAL_DEPTH) {
                 let all: Vec<usize> = (0..self.scene.frames.len()).collect();
-                if let Some((p, reading)) = depth_from_haze(&mut self.scene, &all, self.gpu.config.color_space, s) {
-                    haze = Some((s, reading));
+                if let Some((p, reading, measured)) =
+                    depth_from_haze(&mut self.scene, &all, self.gpu.config.color_space, s)
+                {
+                    haze = Some((reading, measured));
                     priors = p;
                 }
             }
@@ -315,16 +317,16 @@ impl Session {
             Medium::Auto => choose_medium_from(&priors, &self.scene),
             Medium::Fixed(m) => (m, format!("requested: {m:?}")),
         };
-        let agrees = |warm: f64| {
-            let ratio = priors.sigma_multiview.map_or(f64::INFINITY, |m| m / warm);
-            medium == MediumKind::Homogeneous && (1.0 / HAZE_DEPTH_AGREEMENT..=HAZE_DEPTH_AGREEMENT).contains(&ratio)
+        let agrees = |(r, measured): &(HazeReading, f64)| {
+            medium == MediumKind::Homogeneous
+                && (1.0 / HAZE_DEPTH_AGREEMENT..=HAZE_DEPTH_AGREEMENT).contains(&(measured / r.sigma_p))
         };
-        if let Some((warm, reading)) = haze.filter(|h| agrees(h.0)) {
+        if let Some((reading, measured)) = haze.filter(agrees) {
             // Fog thick enough to read depth from: the haze is the depth sensor. Dehazed
             // through the warm-up's fitted geometry alone, frames came out worse than their
             // input (moderate fog: 11.6 dB vs 14.4, light: 8.8 vs 18.6).
             reason = format!(
-                "auto: no depth, so depth read from the haze (dark channel: t = 1 - dark(I / A) = exp(-sigma_p d)) at sigma_p {:.4}/unit, the warm-up's {warm:.4} re-measured on the depth read at it; on that depth, {}",
+                "auto: no depth, so depth read from the haze (dark channel: t = 1 - dark(I / A) = exp(-sigma_p d)) at sigma_p {:.4}/unit, measured on the fitted depth of a {GEOMETRY_WARMUP_STEPS}-step warm-up, where the fit starts; on the depth read, sigma_p {measured:.4} (within {HAZE_DEPTH_AGREEMENT}x), {}",
                 reading.sigma_p,
                 reason.trim_start_matches("auto: ")
             );
@@ -337,8 +339,9 @@ impl Session {
             }
             medium = MediumKind::None;
             let why = match (haze, priors.sigma_multiview) {
-                (Some((warm, _)), _) => format!(
-                    "the fog measured on the fitted depth of a {GEOMETRY_WARMUP_STEPS}-step warm-up, sigma_p {warm:.4}/unit, read as depth from the haze, gave {}: not one homogeneous fog within {HAZE_DEPTH_AGREEMENT}x of it, so no evidence of fog",
+                (Some((r, measured)), _) => format!(
+                    "the fog measured on the fitted depth of a {GEOMETRY_WARMUP_STEPS}-step warm-up, sigma_p {:.4}/unit, read as depth from the haze, gave sigma_p {measured:.4} on it ({}): not one homogeneous fog within {HAZE_DEPTH_AGREEMENT}x of it, so no evidence of fog",
+                    r.sigma_p,
                     reason.trim_start_matches("auto: ")
                 ),
                 (None, Some(s)) => format!(
