@@ -1,7 +1,7 @@
 //! A plain RGB image of f32 values in [0, 1] (row-major, top row first), in whatever encoding
 //! the caller tracks (sRGB-encoded as loaded, or linear after decoding).
 
-use super::color::{linear_to_srgb, srgb_to_linear};
+use super::color::{linear_to_srgb, srgb_to_linear, ColorSpace};
 
 /// An RGB image, 3 floats per pixel.
 #[derive(Debug, Clone, PartialEq)]
@@ -40,6 +40,14 @@ impl RgbImage {
     /// Every value decoded from sRGB to linear.
     pub fn to_linear(&self) -> RgbImage {
         RgbImage { data: self.data.iter().map(|&v| srgb_to_linear(f64::from(v)) as f32).collect(), ..*self }
+    }
+
+    /// Every value as `space` composites it ([`ColorSpace::decode`]).
+    pub fn in_space(&self, space: ColorSpace) -> RgbImage {
+        match space {
+            ColorSpace::Linear => self.to_linear(),
+            ColorSpace::Display => self.clone(),
+        }
     }
 
     /// Every value encoded from linear to sRGB.

@@ -90,10 +90,7 @@ pub fn fog_prior(scene: &Scene, radius: f64, color_space: ColorSpace) -> ([f64; 
     let mut n = 0.0f64;
     let mut ratios: Vec<f64> = Vec::new();
     for f in scene.split(Split::Train) {
-        let d = match color_space {
-            ColorSpace::Linear => dehaze::dehaze(&f.image.to_linear()),
-            ColorSpace::Display => dehaze::dehaze(&f.image),
-        };
+        let d = dehaze::dehaze(&f.image.in_space(color_space));
         for (ac, dc) in a.iter_mut().zip(d.airlight) {
             *ac += dc;
         }
@@ -534,39 +531,35 @@ impl HazeReading {
     /// `frame`'s z-depth read from its haze ([`dehaze::depth_from_haze`]), its image composited
     /// in `color_space`; 0 where the haze says nothing.
     pub fn read(&self, frame: &crate::data::Frame, color_space: ColorSpace) -> Vec<f32> {
-        let img = match color_space {
-            ColorSpace::Linear => frame.image.to_linear(),
-            ColorSpace::Display => frame.image.clone(),
-        };
-        dehaze::depth_from_haze(&img, self.airlight, &frame.intrinsics, &frame.pose, self.sigma_p)
+        dehaze::depth_from_haze(
+            &frame.image.in_space(color_space),
+            self.airlight,
+            &frame.intrinsics,
+            &frame.pose,
+            self.sigma_p,
+        )
     }
 }
 
-/// Gives the frames `missing` (those without depth) a depth read from their haze at sigma_p
-/// `sigma` ([`HazeReading`]: the fog measured on a warm-up's fitted geometry) and the priors on
-/// that depth, with the multi-view estimate measured on it (for the medium choice and as a
-/// check of the reading) but the fit to start at `sigma`: with 0.01 sensor noise the estimate
-/// on the read depth came out 32-33% high (0.0526 for 0.04 from a warm-up's 0.0382, 0.107 for
-/// 0.08 from 0.0666), and read again at it, higher still (0.149), while the warm-up's is 5-23%
-/// low. Returns the priors, how the depth was read and the estimate on it; None, with the
-/// depth left as it was, where the estimate found too little.
-pub fn depth_from_haze(
-    scene: &mut Scene,
-    missing: &[usize],
-    color_space: ColorSpace,
-    sigma: f64,
-) -> Option<(Priors, HazeReading, f64)> {
-    let reading = HazeReading { sigma_p: sigma, airlight: Priors::of(scene, color_space).airlight };
-    for &i in missing {
-        scene.frames[i].depth = Some(reading.read(&scene.frames[i], color_space));
+/// Gives every frame of `scene` (none has depth) a depth read from its haze as `reading` says
+/// (at the fog measured on a warm-up's fitted geometry, through the priors' airlight) and the
+/// priors on that depth, with the multi-view estimate measured on it (for the medium choice and
+/// as a check of the reading) but the fit to start at the reading's sigma_p: with 0.01 sensor
+/// noise the estimate on the read depth came out 32-33% high (0.0526 for 0.04 from a warm-up's
+/// 0.0382, 0.107 for 0.08 from 0.0666), and read again at it, higher still (0.149), while the
+/// warm-up's is 5-23% low. Returns the priors and the estimate on the read depth; None, with no
+/// depth left, where the estimate found too little.
+pub fn depth_from_haze(scene: &mut Scene, color_space: ColorSpace, reading: &HazeReading) -> Option<(Priors, f64)> {
+    for f in &mut scene.frames {
+        f.depth = Some(reading.read(f, color_space));
     }
     let mut priors = Priors::of(scene, color_space);
     let Some(measured) = priors.sigma_multiview else {
-        missing.iter().for_each(|&i| scene.frames[i].depth = None);
+        scene.frames.iter_mut().for_each(|f| f.depth = None);
         return None;
     };
-    priors.sigma_multiview = Some(sigma);
-    Some((priors, reading, measured))
+    priors.sigma_multiview = Some(reading.sigma_p);
+    Some((priors, measured))
 }
 
 /// Optical depth across the scene radius below which fog is not worth modelling (it changes

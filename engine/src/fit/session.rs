@@ -98,9 +98,6 @@ pub struct Session {
     unmeasured: Option<Priors>,
     /// The step up to which sigma_p is held at its measurement, and its log.
     held: Option<(u32, f32)>,
-    /// How frames without depth get one from their haze, where the fit reads it so (a foggy
-    /// clip without depth); frames added later are read the same way.
-    haze: Option<HazeReading>,
     /// Frames were added since the last preparation.
     dirty: bool,
     /// Frame slots written since the last preparation of a fitted session.
@@ -164,7 +161,6 @@ impl Session {
             init: None,
             unmeasured: None,
             held: None,
-            haze: None,
             dirty: true,
             changed: Vec::new(),
             ring: false,
@@ -280,7 +276,7 @@ impl Session {
         if self.init.is_some() {
             for slot in std::mem::take(&mut self.changed) {
                 let f = &mut self.scene.frames[slot as usize];
-                if let (Some(haze), None) = (&self.haze, &f.depth) {
+                if let (Some(haze), None) = (&self.gpu.depth_from_haze, &f.depth) {
                     f.depth = Some(haze.read(f, self.gpu.config.color_space));
                 }
                 self.gpu.set_frame(slot, &self.scene.frames[slot as usize], &self.scene)?;
@@ -304,10 +300,8 @@ impl Session {
         if warmed {
             priors = fog_from_geometry(&mut self.gpu, &self.scene, priors)?;
             if let Some(s) = priors.sigma_multiview.filter(|s| s * priors.norm.radius >= HAZE_DEPTH_MIN_OPTICAL_DEPTH) {
-                let all: Vec<usize> = (0..self.scene.frames.len()).collect();
-                if let Some((p, reading, measured)) =
-                    depth_from_haze(&mut self.scene, &all, self.gpu.config.color_space, s)
-                {
+                let reading = HazeReading { sigma_p: s, airlight: priors.airlight };
+                if let Some((p, measured)) = depth_from_haze(&mut self.scene, self.gpu.config.color_space, &reading) {
                     haze = Some((reading, measured));
                     priors = p;
                 }
@@ -330,8 +324,7 @@ impl Session {
                 reading.sigma_p,
                 reason.trim_start_matches("auto: ")
             );
-            self.haze = Some(reading);
-            self.gpu.depth_read_from_haze = true;
+            self.gpu.depth_from_haze = Some(reading);
             upload_frames(&mut self.gpu, &self.scene)?;
         } else if warmed {
             if haze.is_some() {
@@ -586,7 +579,6 @@ impl Session {
             init: Some(init),
             unmeasured: None,
             held: None,
-            haze: None,
             dirty: false,
             changed: Vec::new(),
             ring: false,

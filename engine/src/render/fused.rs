@@ -61,7 +61,7 @@ pub fn fusion(gpu: &mut GpuScene, next: Option<usize>) -> Result<(Fusion, &'stat
         MediumKind::Homogeneous => (Mode::Fused, Some(fog.sigma_p), FUSED_METHOD),
     };
     let (mode, method) = match mode {
-        Mode::Fused if gpu.depth_read_from_haze => (Mode::PerPixel, HAZE_DEPTH_METHOD),
+        Mode::Fused if gpu.depth_from_haze.is_some() => (Mode::PerPixel, HAZE_DEPTH_METHOD),
         _ => (mode, method),
     };
     let airlight = fog.airlight.map(codec(gpu.config.color_space).0);

@@ -68,10 +68,10 @@ pub struct GpuScene {
     norm: Normalization,
     /// Frame sizes and first pixel, in scene order.
     pub frames: Vec<(u32, u32, u32)>,
-    /// The frames' depth was read from their haze (a foggy clip without depth, see
-    /// [`crate::fit::run::depth_from_haze`]): trained on, not fused through
-    /// ([`crate::render::fused::fusion`] says why).
-    pub depth_read_from_haze: bool,
+    /// How the frames' depth was read from their haze, where it was (a foggy clip without
+    /// depth, [`crate::fit::run::depth_from_haze`]; frames added later are read the same way):
+    /// trained on, not fused through ([`crate::render::fused::fusion`] says why).
+    pub depth_from_haze: Option<crate::fit::run::HazeReading>,
     prior: [f64; 3],
     capacity: Capacity,
     /// The camera in the new-camera slot, once set: its size and words (copied into the slot
@@ -199,7 +199,7 @@ impl GpuScene {
             config: *config,
             norm: Normalization { centre: [0.0; 3], radius: 1.0, near: 0.01, far: 20.0 },
             frames: Vec::new(),
-            depth_read_from_haze: false,
+            depth_from_haze: None,
             prior: [0.0; 3],
             capacity: cap,
             new_camera: None,
