@@ -49,7 +49,7 @@ extern "C" {
 /** @name Version (of this header; compare with snf_version() at run time) */
 /**@{*/
 #define SNF_VERSION_MAJOR 0
-#define SNF_VERSION_MINOR 1
+#define SNF_VERSION_MINOR 2
 #define SNF_VERSION_PATCH 0
 /** Packed as (major << 16) | (minor << 8) | patch. */
 #define SNF_VERSION ((SNF_VERSION_MAJOR << 16) | (SNF_VERSION_MINOR << 8) | SNF_VERSION_PATCH)
@@ -188,13 +188,23 @@ void snf_engine_destroy(snf_engine *engine);
  *  a capacity the caller chose is honoured or refused with ::SNF_ERROR_OUT_OF_BUDGET. Under
  *  ::SNF_MEDIUM_AUTO the buffers are planned for the largest medium model.
  *
- *  Frame storage on the device is 8 bytes per pixel of capacity (max_frames x max_width x
- *  max_height: RGBA8 and a float depth, `data.pixels` and `data.depth` in the footprint), each
- *  in one storage buffer, so each must also fit the device's maxStorageBufferRange (128 MiB on
- *  many GPUs and on lavapipe: 33.5 M pixels, e.g. 16 frames of 1920x1080), or creation fails
- *  with ::SNF_ERROR_OUT_OF_BUDGET naming the buffer. Camera-resolution clips are fitted at an
- *  integer downscale: pass frames shrunk by the caller (the `scatternerf fit` command line does
- *  it itself and brings every output back to the input resolution). */
+ *  Camera-resolution clips are fitted at an integer downscale (`downscale`): frames are added
+ *  at their own size (up to max_width x max_height), shrunk on the host by a box filter, and
+ *  every output of snf_scene_render() comes back at the size sent (the fitted depth and
+ *  transmission upsampled guided by the frame's own colours, the dehazed frame given back the
+ *  detail the downscale removed; see the README, "Camera-resolution frames"). The default
+ *  picks the smallest factor that brings max_frames x max_width x max_height to
+ *  ::SNF_MAX_FITTED_PIXELS, as the `scatternerf fit` command line does: 30 frames of 1920x1080
+ *  are fitted at 1/8 (240x135), frames of up to 1048576 pixels in all at 1/1. The host keeps
+ *  each added frame as given, 12 bytes a pixel (30 frames of 1920x1080: 746 MB), beside the
+ *  fitted copy.
+ *
+ *  Frame storage on the device is 8 bytes per fitted pixel of capacity (max_frames x
+ *  (max_width / downscale) x (max_height / downscale): RGBA8 and a float depth, `data.pixels`
+ *  and `data.depth` in the footprint), each in one storage buffer, so each must also fit the
+ *  device's maxStorageBufferRange (128 MiB on many GPUs and on lavapipe: 33.5 M fitted pixels,
+ *  e.g. 16 frames of 1920x1080 at downscale 1), or creation fails with
+ *  ::SNF_ERROR_OUT_OF_BUDGET naming the buffer. */
 typedef struct snf_scene_config {
     uint32_t struct_size;     /**< sizeof(snf_scene_config). */
     uint32_t max_frames;      /**< Frames the scene can hold (required, >= 1). */
@@ -212,7 +222,13 @@ typedef struct snf_scene_config {
     uint32_t mlp_width;       /**< Hidden width of the MLPs: 16, 32, 64 or 128 (0: 32). */
     uint32_t flags;           /**< SNF_SCENE_* bits (0: none). */
     uint64_t seed;            /**< Seed of initialisation and pixel choice (0: 1). */
+    uint32_t downscale;       /**< Integer factor frames are fitted at, 1..min(max_width, max_height) (0: the smallest that brings the capacity to ::SNF_MAX_FITTED_PIXELS; 1: as given). */
+    uint32_t reserved;        /**< Zero. */
 } snf_scene_config;
+
+/** Fitted pixels of capacity (all frames together) the default downscale brings a scene to:
+ *  a fit of minutes samples far fewer rays, and each fitted pixel costs render time. */
+#define SNF_MAX_FITTED_PIXELS 1048576u
 
 /** Most items an itemised footprint lists. */
 #define SNF_FOOTPRINT_MAX_ITEMS 48

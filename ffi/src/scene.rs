@@ -9,7 +9,9 @@ use scatternerf::data::camera::{check_pose, Distortion, Intrinsics, Pose};
 use scatternerf::data::color::ColorSpace;
 use scatternerf::data::{Frame, Split};
 use scatternerf::fit::gpu_scene::Capacity;
-use scatternerf::fit::{BudgetPolicy, Control, FitConfig, Medium, SavedScene, Session, Target};
+use scatternerf::fit::{
+    fitted_downscale, BudgetPolicy, Control, FitConfig, Medium, SavedScene, Session, Target, MAX_FITTED_PIXELS,
+};
 use scatternerf::gpu::{Context, MemoryPlan};
 use scatternerf::model::MediumKind;
 use scatternerf::render::codec;
@@ -62,8 +64,19 @@ unsafe fn scene_mut<'a>(scene: *mut SnfScene) -> Outcome<&'a mut SnfScene> {
     Ok(unsafe { &mut *scene })
 }
 
+/// What a scene config asks for, defaults applied.
+struct Asked {
+    config: FitConfig,
+    /// The device capacity: the frames at the fitted size.
+    capacity: Capacity,
+    medium: Medium,
+    policy: BudgetPolicy,
+    /// Frames are fitted shrunk by this factor.
+    downscale: u32,
+}
+
 /// The fitting configuration and capacity a scene config asks for, defaults applied.
-fn fit_config(c: &snf_scene_config) -> Outcome<(FitConfig, Capacity, Medium, BudgetPolicy)> {
+fn fit_config(c: &snf_scene_config) -> Outcome<Asked> {
     if c.max_frames == 0 || c.max_width == 0 || c.max_height == 0 {
         return Err(invalid(format!(
             "config: max_frames ({}), max_width ({}) and max_height ({}) must be >= 1",
@@ -73,6 +86,20 @@ fn fit_config(c: &snf_scene_config) -> Outcome<(FitConfig, Capacity, Medium, Bud
     if c.flags & !(SNF_SCENE_RING | SNF_SCENE_DETERMINISTIC) != 0 {
         return Err(invalid(format!("config->flags {:#x} has unknown bits", c.flags)));
     }
+    if c.reserved != 0 {
+        return Err(invalid("config->reserved must be 0"));
+    }
+    let pixels = u64::from(c.max_frames) * u64::from(c.max_width) * u64::from(c.max_height);
+    let downscale = match c.downscale {
+        0 => fitted_downscale(pixels, MAX_FITTED_PIXELS),
+        k if k <= c.max_width.min(c.max_height) => k,
+        k => {
+            return Err(invalid(format!(
+                "config->downscale {k} exceeds the frame size {}x{}",
+                c.max_width, c.max_height
+            )))
+        }
+    };
     let mut f = FitConfig { deterministic: c.flags & SNF_SCENE_DETERMINISTIC != 0, ..FitConfig::default() };
     let medium = match c.medium {
         SNF_MEDIUM_AUTO => Medium::Auto,
@@ -120,7 +147,8 @@ fn fit_config(c: &snf_scene_config) -> Outcome<(FitConfig, Capacity, Medium, Bud
     // honoured or refused.
     let defaults = c.grid_levels == 0 && c.grid_log2_table == 0 && c.rays_per_step == 0;
     let policy = if defaults { BudgetPolicy::Shrink } else { BudgetPolicy::Exact };
-    Ok((f, Capacity::frames_of(c.max_frames, c.max_width, c.max_height), medium, policy))
+    let capacity = Capacity::frames_of(c.max_frames, c.max_width / downscale, c.max_height / downscale);
+    Ok(Asked { config: f, capacity, medium, policy, downscale })
 }
 
 fn fill_footprint(out: &mut snf_footprint, plan: &MemoryPlan, budget: u64) -> Outcome<()> {
@@ -144,7 +172,7 @@ fn fill_footprint(out: &mut snf_footprint, plan: &MemoryPlan, budget: u64) -> Ou
 /// Plans and checks a scene config; fills `footprint` when given, also when over budget (with
 /// the capacity as asked when not even the smallest one fits).
 fn plan_checked(e: &SnfEngine, c: &snf_scene_config, footprint: Option<&mut snf_footprint>) -> Outcome<()> {
-    let (config, cap, medium, policy) = fit_config(c)?;
+    let Asked { config, capacity: cap, medium, policy, .. } = fit_config(c)?;
     let (plan, shrunk) = match Session::plan(cap, &config, medium, policy) {
         Ok(p) => (p.memory, Ok(())),
         Err(err) => (Session::plan(cap, &config, medium, BudgetPolicy::Exact)?.memory, Err(err)),
@@ -194,9 +222,10 @@ pub unsafe extern "C" fn snf_scene_create(
         // SAFETY: forwarded contract.
         let fp = if footprint.is_null() { None } else { Some(unsafe { sized_mut(footprint, "footprint")? }) };
         plan_checked(e, c, fp)?;
-        let (config, cap, medium, policy) = fit_config(c)?;
-        let mut session = Session::create(&e.ctx, cap, &config, medium, policy)?;
+        let a = fit_config(c)?;
+        let mut session = Session::create(&e.ctx, a.capacity, &a.config, a.medium, a.policy)?;
         session.set_ring(c.flags & SNF_SCENE_RING != 0);
+        session.set_input_downscale(a.downscale)?;
         let s = SnfScene { session, frames_added: 0, _ctx: e.ctx.clone() };
         *out = Box::into_raw(Box::new(s));
         Ok(SNF_OK)
@@ -297,15 +326,15 @@ pub unsafe extern "C" fn snf_scene_add_frame(scene: *mut SnfScene, frame: *const
                 message: "a loaded scene holds no frames and takes none".into(),
             });
         }
-        let cap = s.session.gpu().capacity();
         if f.flags & !SNF_FRAME_HOLDOUT != 0 {
             return Err(invalid(format!("frame->flags {:#x} has unknown bits", f.flags)));
         }
         let (intr, pose) = camera(&f.camera, "frame->camera")?;
-        if intr.width > cap.max_size.0 || intr.height > cap.max_size.1 {
+        let (max_w, max_h) = input_size(s);
+        if intr.width > max_w || intr.height > max_h {
             return Err(invalid(format!(
-                "frame->camera is {}x{}, larger than the scene's maximum {}x{}",
-                intr.width, intr.height, cap.max_size.0, cap.max_size.1
+                "frame->camera is {}x{}, larger than the scene's maximum {max_w}x{max_h}",
+                intr.width, intr.height
             )));
         }
         let size = (intr.width, intr.height);
@@ -324,6 +353,13 @@ pub unsafe extern "C" fn snf_scene_add_frame(scene: *mut SnfScene, frame: *const
         })?;
         Ok(SNF_OK)
     })
+}
+
+/// The largest frame a scene takes, as the caller gives it (its capacity times the downscale).
+fn input_size(s: &mut SnfScene) -> (u32, u32) {
+    let k = s.session.input_downscale();
+    let (w, h) = s.session.gpu().capacity().max_size;
+    (w.saturating_mul(k), h.saturating_mul(k))
 }
 
 /// See the header.
@@ -406,7 +442,7 @@ pub unsafe extern "C" fn snf_scene_render(
             let n = s.session.frame_count();
             let f = s
                 .session
-                .frame(r.frame as usize)
+                .input_frame(r.frame as usize)
                 .ok_or_else(|| invalid(format!("request->frame {} out of range ({n} frames)", r.frame)))?;
             (f.intrinsics, f.pose)
         } else if r.frame == -1 {
@@ -429,6 +465,28 @@ pub unsafe extern "C" fn snf_scene_render(
         // after the render (at fog scale 1 it leaves the frame's render for the fusion).
         let through_observation = r.frame >= 0 && !s.session.is_loaded() && r.flags & SNF_RENDER_CLEAR_SCENE_ONLY == 0;
         let target = if r.frame >= 0 { Target::Frame(r.frame as usize) } else { Target::Camera(&camera.0, &camera.1) };
+        if s.session.input_downscale() > 1 {
+            // Fitted shrunk: rendered at the fitted size and brought back to the caller's.
+            let dehaze = through_observation && dehazed.is_some();
+            let (up, _) = s.session.render_at_input(target, r.fog_scale, dehaze)?;
+            let colour = if dehaze { &up.dehazed } else { &up.render.clear };
+            for p in 0..(size.0 as usize * size.1 as usize) {
+                let rgb = |img: &scatternerf::data::image::RgbImage| [0, 1, 2].map(|c| img.data[p * 3 + c]);
+                if let Some(wr) = dehazed.as_mut() {
+                    wr.color(p, rgb(colour));
+                }
+                if let Some(wr) = foggy.as_mut() {
+                    wr.color(p, rgb(&up.render.foggy));
+                }
+                if let Some(wr) = depth.as_mut() {
+                    wr.scalar(p, up.render.depth[p]);
+                }
+                if let Some(wr) = trans.as_mut() {
+                    wr.scalar(p, up.render.transmission[p]);
+                }
+            }
+            return Ok(SNF_OK);
+        }
         let mut clear = dehazed.as_mut().filter(|_| !through_observation);
         s.session.render(target, r.fog_scale, &mut |px| {
             let p = px.index;

@@ -82,6 +82,10 @@ pub struct snf_scene_config {
     pub flags: u32,
     /// Seed (0: 1).
     pub seed: u64,
+    /// Integer factor frames are fitted at (0: automatic; 1: as given).
+    pub downscale: u32,
+    /// Zero.
+    pub reserved: u32,
 }
 
 /// Most footprint items.
@@ -309,7 +313,7 @@ pub fn layout_table() -> Vec<(String, usize)> {
         snf_counters { vulkan_objects, device_buffers }
         snf_device_info { kind, name }
         snf_engine_config { device_index, device_name, flags }
-        snf_scene_config { max_frames, max_width, max_height, memory_budget, medium, composite, rays_per_step, samples_per_ray, lr_decay_steps, grid_levels, grid_log2_table, grid_max_resolution, mlp_width, flags, seed }
+        snf_scene_config { max_frames, max_width, max_height, memory_budget, medium, composite, rays_per_step, samples_per_ray, lr_decay_steps, grid_levels, grid_log2_table, grid_max_resolution, mlp_width, flags, seed, downscale, reserved }
         snf_footprint_item { name, bytes }
         snf_footprint { item_count, total_bytes, budget_bytes, items }
         snf_image { format, width, height, row_stride, data }

@@ -215,6 +215,56 @@ fn c_program_fits_renders_saves_and_rejects_bad_input() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
+/// The "result:" line of resolution_test: held-out dehazed PSNR (dB) and depth median
+/// relative error.
+fn resolution_result(text: &str) -> (f64, f64) {
+    let line = text.lines().find_map(|l| l.strip_prefix("result: ")).expect("a result line");
+    let v: Vec<f64> = line.split_whitespace().filter_map(|t| t.parse().ok()).collect();
+    (v[0], v[1])
+}
+
+#[test]
+fn c_program_gets_outputs_at_the_size_it_sent_from_a_downscaled_fit() {
+    if !have_device() {
+        return;
+    }
+    let dir = scratch("resolution");
+    // 96x60 frames fitted at 1/3 (32x20), against the same frames fitted as they are: the
+    // upsampled outputs must come close to a full-resolution fit's.
+    let scene = scene_file(&dir, 96, 60, 8);
+    let exe = dir.join("resolution_test");
+    compile("cc", "-std=c99", "resolution_test.c", &exe);
+    let mut results = Vec::new();
+    for factor in ["1", "3"] {
+        let text = run(Command::new(&exe).arg(&scene).arg(factor).arg("200"), "resolution_test (C)");
+        assert!(text.contains("all resolution checks passed"));
+        results.push(resolution_result(&text));
+    }
+    let ((full_db, full_depth), (db, depth)) = (results[0], results[1]);
+    assert!(db > full_db - 2.0, "fitted at 1/3: dehazed {db:.2} dB vs {full_db:.2} at 1/1");
+    assert!(depth < full_depth * 1.25 + 0.01, "fitted at 1/3: depth error {depth:.4} vs {full_depth:.4} at 1/1");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// The issue-12 measurement through the C ABI: 30 frames of 1920x1080 (a 622 MB scene file),
+/// fitted at the default downscale (1/8) and rendered back at 1920x1080. Minutes: run with
+/// `cargo test --release -p scatternerf-ffi --test c_abi -- --ignored --nocapture`.
+#[test]
+#[ignore = "minutes: the 30-frame 1920x1080 measurement"]
+fn c_program_fits_30_frames_of_1920x1080_at_the_default_downscale() {
+    if !have_device() {
+        return;
+    }
+    let dir = scratch("1080p");
+    let clip = SyntheticConfig { width: 1920, height: 1080, frames: 30, seed: 5, ..Default::default() };
+    let scene = clip_file(&dir, &clip);
+    let exe = dir.join("resolution_test");
+    compile("cc", "-std=c99", "resolution_test.c", &exe);
+    let text = run(Command::new(&exe).arg(&scene).arg("0").arg("100"), "resolution_test (C), 30 x 1920x1080");
+    assert!(text.contains("all resolution checks passed"));
+    std::fs::remove_dir_all(&dir).ok();
+}
+
 #[test]
 fn c_program_streams_100_frames_through_a_20_frame_ring() {
     if !have_device() {

@@ -38,12 +38,8 @@ usage:
 
 --device takes an index or part of a device name (also SNF_DEVICE).";
 
-/// Pixels fitted at most (all frames together) unless `--max-pixels` says otherwise; larger
-/// captures are fitted downscaled and their outputs brought back to the input resolution. A
-/// fit of minutes samples far fewer rays than this (a 60 s fit on lavapipe: ~100k), while
-/// every fitted pixel costs render time for the outputs (a 30-frame 1920x1080 clip at the old
-/// 8 Mi limit, 1/3, spent over 20 minutes rendering them).
-const MAX_PIXELS: u64 = 1 << 20;
+/// Pixels fitted at most unless `--max-pixels` says otherwise (the C ABI's default too).
+const MAX_PIXELS: u64 = scatternerf::fit::MAX_FITTED_PIXELS;
 
 struct Args {
     positional: Vec<String>,
@@ -203,10 +199,7 @@ fn run_fit(
     // Frames live on the GPU at the resolution fitted: shrink large captures by the smallest
     // integer factor that brings them to max_pixels (and within a storage-buffer binding); the
     // outputs come back at the input resolution.
-    let mut factor = 1;
-    while scene.pixel_count() / u64::from(factor * factor) > max_pixels {
-        factor += 1;
-    }
+    let factor = scatternerf::fit::fitted_downscale(scene.pixel_count(), max_pixels);
     let (scene, input) = if factor > 1 {
         eprintln!(
             "{} pixels in all: fitting at 1/{factor} resolution ({} pixels); outputs at the input resolution",

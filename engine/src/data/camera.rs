@@ -77,6 +77,26 @@ pub struct Intrinsics {
     pub distortion: Option<Distortion>,
 }
 
+impl Intrinsics {
+    /// The camera of an image shrunk by an integer `factor` ([`crate::data::scene::downscale_rgb`]:
+    /// floor(width / factor) x floor(height / factor), at least 1 x 1): focal lengths and
+    /// principal point divided by it, so that a shrunk pixel's centre sees what the centre of
+    /// the block it averages saw. The distortion (in normalised coordinates) is unchanged.
+    pub fn downscaled(&self, factor: u32) -> Intrinsics {
+        let factor = factor.max(1);
+        let k = f64::from(factor);
+        Intrinsics {
+            width: (self.width / factor).max(1),
+            height: (self.height / factor).max(1),
+            fx: self.fx / k,
+            fy: self.fy / k,
+            cx: self.cx / k,
+            cy: self.cy / k,
+            distortion: self.distortion,
+        }
+    }
+}
+
 /// A camera-to-world rigid transform, row-major 4x4.
 pub type Pose = [[f64; 4]; 4];
 

@@ -197,53 +197,58 @@ impl Scene {
         self.frames.iter().map(|f| u64::from(f.image.width) * u64::from(f.image.height)).sum()
     }
 
-    /// The scene with every image, clear image and depth map shrunk by an integer `factor`
-    /// (box filter over factor x factor blocks; depth averages only measured pixels) and the
-    /// intrinsics scaled to match. Factor 1 is a copy.
+    /// The scene with every frame shrunk by an integer `factor` ([`Frame::downscaled`]).
+    /// Factor 1 is a copy.
     pub fn downscaled(&self, factor: u32) -> Scene {
-        let factor = factor.max(1);
         let mut out = self.clone();
-        if factor == 1 {
-            return out;
-        }
         for f in &mut out.frames {
-            let (w, h) = (f.image.width / factor, f.image.height / factor);
-            let (w, h) = (w.max(1), h.max(1));
-            let shrink = |img: &RgbImage| downscale_rgb(img, factor);
-            let src_w = f.image.width;
-            let src_h = f.image.height;
-            f.image = shrink(&f.image);
-            f.clear = f.clear.as_ref().map(shrink);
-            f.depth = f.depth.as_ref().map(|d| {
-                let mut o = vec![0.0f32; (w * h) as usize];
-                for y in 0..h {
-                    for x in 0..w {
-                        let (mut s, mut n) = (0.0f32, 0.0f32);
-                        for dy in 0..factor {
-                            for dx in 0..factor {
-                                let (sx, sy) = ((x * factor + dx).min(src_w - 1), (y * factor + dy).min(src_h - 1));
-                                let z = d[(sy * src_w + sx) as usize];
-                                if z > 0.0 {
-                                    s += z;
-                                    n += 1.0;
-                                }
-                            }
-                        }
-                        o[(y * w + x) as usize] = if n > 0.0 { s / n } else { 0.0 };
-                    }
-                }
-                o
-            });
-            let k = f64::from(factor);
-            let i = &mut f.intrinsics;
-            i.width = w;
-            i.height = h;
-            i.fx /= k;
-            i.fy /= k;
-            i.cx /= k;
-            i.cy /= k;
+            *f = f.downscaled(factor);
         }
         out
+    }
+}
+
+impl Frame {
+    /// The frame with its image, clear image and depth map shrunk by an integer `factor` (box
+    /// filter over factor x factor blocks; depth averages only measured pixels) and its
+    /// intrinsics scaled to match ([`Intrinsics::downscaled`]). Factor 1 is a copy.
+    pub fn downscaled(&self, factor: u32) -> Frame {
+        let factor = factor.max(1);
+        if factor == 1 {
+            return self.clone();
+        }
+        let (src_w, src_h) = (self.image.width, self.image.height);
+        let (w, h) = ((src_w / factor).max(1), (src_h / factor).max(1));
+        let shrink = |img: &RgbImage| downscale_rgb(img, factor);
+        let depth = self.depth.as_ref().map(|d| {
+            let mut o = vec![0.0f32; (w * h) as usize];
+            for y in 0..h {
+                for x in 0..w {
+                    let (mut s, mut n) = (0.0f32, 0.0f32);
+                    for dy in 0..factor {
+                        for dx in 0..factor {
+                            let (sx, sy) = ((x * factor + dx).min(src_w - 1), (y * factor + dy).min(src_h - 1));
+                            let z = d[(sy * src_w + sx) as usize];
+                            if z > 0.0 {
+                                s += z;
+                                n += 1.0;
+                            }
+                        }
+                    }
+                    o[(y * w + x) as usize] = if n > 0.0 { s / n } else { 0.0 };
+                }
+            }
+            o
+        });
+        Frame {
+            stem: self.stem.clone(),
+            image: shrink(&self.image),
+            intrinsics: self.intrinsics.downscaled(factor),
+            pose: self.pose,
+            depth,
+            clear: self.clear.as_ref().map(shrink),
+            split: self.split,
+        }
     }
 }
 

@@ -16,4 +16,4 @@ pub mod session;
 
 pub use gpu_scene::Snapshot;
 pub use saved::{SavedCamera, SavedHeader, SavedScene};
-pub use session::{BudgetPolicy, Medium, Pixel, Session, Target};
+pub use session::{fitted_downscale, BudgetPolicy, Medium, Pixel, Session, Target, MAX_FITTED_PIXELS};

@@ -20,12 +20,15 @@ use super::run::{
 };
 use super::{FitConfig, SavedCamera, SavedScene};
 use crate::data::camera::{Intrinsics, Pose};
+use crate::data::color::ColorSpace;
+use crate::data::image::RgbImage;
 use crate::data::scene::{Frame, Scene, Split};
 use crate::error::{Error, Result};
 use crate::gpu::{Context, MemoryPlan};
 use crate::kernels::render_loss::RayOut;
 use crate::model::MediumKind;
-use crate::render::{z_depth, FrameRender};
+use crate::render::upsample::{bilinear, to_input_resolution, Fitted, Upsampled};
+use crate::render::{z_depth, FrameRender, OBSERVATION_TAU};
 use std::sync::Arc;
 
 /// Frames rendered to measure the fog of a fit that did not start from a measurement (each
@@ -34,6 +37,24 @@ pub const MEASURED_FOG_FRAMES: usize = 8;
 
 /// Steps a fog measured after the warm-up is held at while the clear scene adapts to it.
 pub const MEASURED_FOG_HOLD_STEPS: u32 = 60;
+
+/// Pixels fitted at most (all frames of a capacity together) unless the caller says otherwise;
+/// larger captures are fitted downscaled ([`fitted_downscale`]) and their outputs brought back
+/// to the input resolution ([`Session::render_at_input`]). A fit of minutes samples far fewer
+/// rays than this (a 60 s fit on lavapipe: ~100k), while every fitted pixel costs render time
+/// for the outputs (a 30-frame 1920x1080 clip at the old 8 Mi limit, 1/3, spent over 20
+/// minutes rendering them).
+pub const MAX_FITTED_PIXELS: u64 = 1 << 20;
+
+/// The smallest integer factor that shrinks `pixels` (all frames together) to at most
+/// `max_pixels` ([`Frame::downscaled`]: each side divided by it).
+pub fn fitted_downscale(pixels: u64, max_pixels: u64) -> u32 {
+    let mut factor = 1u32;
+    while pixels / u64::from(factor * factor) > max_pixels.max(1) {
+        factor += 1;
+    }
+    factor
+}
 
 /// Which medium model a session fits.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -111,6 +132,18 @@ pub struct Session {
     /// saving gives it back (its render-only GPU state holds no optimiser state).
     loaded: Option<Box<SavedScene>>,
     changes: Vec<String>,
+    /// The frames as the caller gave them, when they are fitted shrunk
+    /// ([`Session::set_input_downscale`]).
+    input: Option<InputFrames>,
+}
+
+/// The frames of a session as the caller gave them, when the fit sees them shrunk by an
+/// integer factor: the outputs come back at their size ([`Session::render_at_input`]).
+struct InputFrames {
+    factor: u32,
+    /// In slot order, as the fitted frames; their image and camera only (the fit has the
+    /// depth, shrunk).
+    frames: Vec<Frame>,
 }
 
 impl Session {
@@ -167,6 +200,7 @@ impl Session {
             oldest: 0,
             loaded: None,
             changes: plan.changes,
+            input: None,
         })
     }
 
@@ -190,6 +224,33 @@ impl Session {
         self.ring = on;
     }
 
+    /// Makes the session take frames at `factor` times its capacity's size and fit them shrunk
+    /// by that integer factor ([`Frame::downscaled`]), keeping each frame's image as given
+    /// (12 bytes a pixel on the host) so that [`Session::render_at_input`] brings every output
+    /// back to its size. Factor 1 fits frames as given. Only before the first frame.
+    pub fn set_input_downscale(&mut self, factor: u32) -> Result<()> {
+        if !self.scene.frames.is_empty() || self.loaded.is_some() {
+            return Err(Error::State("the input downscale is set before the first frame".into()));
+        }
+        if factor == 0 {
+            return Err(Error::Config("the input downscale must be >= 1".into()));
+        }
+        self.input = (factor > 1).then(|| InputFrames { factor, frames: Vec::new() });
+        Ok(())
+    }
+
+    /// The integer factor frames are shrunk by for the fit (1: fitted as given).
+    pub fn input_downscale(&self) -> u32 {
+        self.input.as_ref().map_or(1, |i| i.factor)
+    }
+
+    /// Frame `index` (age order) as the caller gave it: its image and camera (the fitted frame,
+    /// [`Session::frame`], when frames are fitted as given).
+    pub fn input_frame(&self, index: usize) -> Option<&Frame> {
+        let slot = self.slot(index)?;
+        Some(self.input.as_ref().map_or(&self.scene.frames[slot], |i| &i.frames[slot]))
+    }
+
     /// Adds a frame (checked against the capacity). The next fit prepares again; a fitted
     /// session uploads just this frame's slot, keeping everything else. A full session takes
     /// it only as a ring ([`Session::set_ring`]), in place of its oldest frame.
@@ -199,6 +260,24 @@ impl Session {
         }
         check_frame(&frame)?;
         let cap = self.gpu.capacity();
+        let (frame, given) = match &self.input {
+            Some(input) => {
+                let k = input.factor;
+                let (w, h) = (frame.image.width, frame.image.height);
+                if u64::from(w) > u64::from(cap.max_size.0) * u64::from(k)
+                    || u64::from(h) > u64::from(cap.max_size.1) * u64::from(k)
+                {
+                    return Err(Error::Config(format!(
+                        "frame {} is {w}x{h}, larger than the scene's maximum {}x{}",
+                        frame.stem,
+                        cap.max_size.0 * k,
+                        cap.max_size.1 * k
+                    )));
+                }
+                (frame.downscaled(k), Some(Frame { depth: None, clear: None, ..frame }))
+            }
+            None => (frame, None),
+        };
         let full = self.scene.frames.len() as u32 >= cap.frames;
         if full && !self.ring {
             return Err(Error::Config(format!("the scene is full: it was created for max_frames = {}", cap.frames)));
@@ -231,6 +310,12 @@ impl Session {
             self.scene.frames.push(frame);
             self.scene.frames.len() - 1
         };
+        if let (Some(input), Some(given)) = (&mut self.input, given) {
+            match input.frames.get_mut(slot) {
+                Some(f) => *f = given,
+                None => input.frames.push(given),
+            }
+        }
         if !self.changed.contains(&(slot as u32)) {
             self.changed.push(slot as u32);
         }
@@ -546,6 +631,75 @@ impl Session {
         crate::render::render_frame(&mut self.gpu, &self.scene.frames[slot], slot, fog_scale)
     }
 
+    /// Renders `target` at the size the caller gave ([`Session::set_input_downscale`]): a
+    /// frame at its input size, a new camera at its own (at most the capacity's size times the
+    /// factor). Rendered at the fitted size, then brought up by [`to_input_resolution`]: guided
+    /// by the frame as given (a new camera, which has none, by its foggy render interpolated
+    /// bilinearly). `dehaze` (frames only): `dehazed` is the frame dehazed ([`Session::dehaze`])
+    /// with its own detail restored, and the method is returned; else `dehazed` is the clear
+    /// render. Without a downscale, the outputs as rendered.
+    pub fn render_at_input(
+        &mut self,
+        target: Target<'_>,
+        fog_scale: f32,
+        dehaze: bool,
+    ) -> Result<(Upsampled, Option<&'static str>)> {
+        let k = self.input_downscale();
+        let cs = self.gpu.config.color_space;
+        let (guide, low, dehazed, method) = match target {
+            Target::Frame(i) => {
+                let render = self.render_frame(i, fog_scale)?;
+                let (dehazed, method) = if dehaze {
+                    let (w, h) = (render.foggy.width, render.foggy.height);
+                    let mut img = RgbImage::new(w, h);
+                    let m = self.dehaze(i, &mut |p, c| img.data[p * 3..p * 3 + 3].copy_from_slice(&c))?;
+                    (img, Some(m))
+                } else {
+                    (render.clear.clone(), None)
+                };
+                let slot = self.frame_slot(i)?;
+                (None, (render, slot), dehazed, method)
+            }
+            Target::Camera(intr, pose) => {
+                let small = intr.downscaled(k);
+                let (w, h) = (small.width, small.height);
+                let n = (w * h) as usize;
+                let mut r = FrameRender {
+                    foggy: RgbImage::new(w, h),
+                    clear: RgbImage::new(w, h),
+                    depth: vec![0.0; n],
+                    transmission: vec![0.0; n],
+                    opacity: vec![0.0; n],
+                };
+                self.render(Target::Camera(&small, pose), fog_scale, &mut |px| {
+                    let i = px.index;
+                    r.foggy.data[i * 3..i * 3 + 3].copy_from_slice(&px.out.foggy);
+                    r.clear.data[i * 3..i * 3 + 3].copy_from_slice(&px.out.clear);
+                    r.depth[i] = px.z_depth;
+                    r.transmission[i] = px.out.transmission;
+                    r.opacity[i] = px.out.opacity;
+                })?;
+                if cs == ColorSpace::Linear {
+                    r.foggy = r.foggy.to_srgb();
+                    r.clear = r.clear.to_srgb();
+                }
+                let guide = (k > 1).then(|| bilinear(&r.foggy, k, intr.width, intr.height));
+                let clear = r.clear.clone();
+                (guide, (r, usize::MAX), clear, None)
+            }
+        };
+        let (render, slot) = low;
+        let as_is = method == Some(crate::render::fused::AS_IS_METHOD);
+        let given = match (&guide, &self.input) {
+            (Some(g), _) => g,
+            (None, Some(input)) if slot != usize::MAX => &input.frames[slot].image,
+            _ => return Ok((Upsampled { per_pixel: dehazed.clone(), dehazed, render }, method)),
+        };
+        let fitted_input = if guide.is_some() { &render.foggy } else { &self.scene.frames[slot].image };
+        let fitted = Fitted { input: fitted_input, render: &render, dehazed: &dehazed, per_pixel: &dehazed };
+        Ok((to_input_resolution(given, k, &fitted, cs, OBSERVATION_TAU, as_is), method))
+    }
+
     /// The fitted scene, for saving (a loaded scene: the scene it was loaded from).
     pub fn save(&mut self) -> Result<SavedScene> {
         if let Some(saved) = &self.loaded {
@@ -585,6 +739,7 @@ impl Session {
             oldest: 0,
             loaded: Some(Box::new(saved.clone())),
             changes: Vec::new(),
+            input: None,
         })
     }
 
@@ -642,5 +797,19 @@ impl Session {
     /// The GPU state and the frames, for callers that take the session apart.
     pub fn into_parts(self) -> (GpuScene, Scene) {
         (self.gpu, self.scene)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{fitted_downscale, MAX_FITTED_PIXELS};
+
+    #[test]
+    fn the_fitted_downscale_is_the_smallest_factor_that_fits() {
+        assert_eq!(fitted_downscale(MAX_FITTED_PIXELS, MAX_FITTED_PIXELS), 1);
+        assert_eq!(fitted_downscale(MAX_FITTED_PIXELS + 1, MAX_FITTED_PIXELS), 2);
+        // 30 frames of 1920x1080: 62.2 M pixels; 1/7 leaves 1.27 M, 1/8 0.97 M.
+        assert_eq!(fitted_downscale(30 * 1920 * 1080, MAX_FITTED_PIXELS), 8);
+        assert_eq!(fitted_downscale(0, 0), 1);
     }
 }

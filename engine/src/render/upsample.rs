@@ -127,6 +127,34 @@ pub fn to_input_resolution(
     out
 }
 
+/// `img` (a render at 1/`factor` of `width` x `height`) brought to that size by bilinear
+/// interpolation between fitted pixel centres (clamped at the borders): the guide for
+/// upsampling a new camera's render, which has no input image to follow.
+pub fn bilinear(img: &RgbImage, factor: u32, width: u32, height: u32) -> RgbImage {
+    let k = f64::from(factor.max(1));
+    let (lw, lh) = (i64::from(img.width), i64::from(img.height));
+    let mut out = RgbImage::new(width, height);
+    for y in 0..height {
+        let v = ((f64::from(y) + 0.5) / k - 0.5).clamp(0.0, (lh - 1) as f64);
+        let (y0, fy) = (v.floor() as i64, v.fract());
+        let y1 = (y0 + 1).min(lh - 1);
+        for x in 0..width {
+            let u = ((f64::from(x) + 0.5) / k - 0.5).clamp(0.0, (lw - 1) as f64);
+            let (x0, fx) = (u.floor() as i64, u.fract());
+            let x1 = (x0 + 1).min(lw - 1);
+            let at = |xx: i64, yy: i64, c: usize| f64::from(img.data[((yy * lw + xx) * 3) as usize + c]);
+            let mut p = [0.0f32; 3];
+            for (c, pc) in p.iter_mut().enumerate() {
+                let top = at(x0, y0, c) * (1.0 - fx) + at(x1, y0, c) * fx;
+                let bottom = at(x0, y1, c) * (1.0 - fx) + at(x1, y1, c) * fx;
+                *pc = (top * (1.0 - fy) + bottom * fy) as f32;
+            }
+            out.set(x, y, p);
+        }
+    }
+    out
+}
+
 /// What every band reads.
 struct Sources<'a> {
     input: &'a RgbImage,
@@ -328,5 +356,29 @@ mod tests {
         // Half the fitted pixels hit nothing: the upsampled depth is 5 or 0, never in between.
         assert!(up.render.depth.iter().all(|&z| z == 0.0 || (z - 5.0).abs() < 1e-5));
         assert!(up.render.depth.contains(&0.0) && up.render.depth.iter().any(|&z| z > 0.0));
+    }
+
+    #[test]
+    fn bilinear_reproduces_a_ramp_between_pixel_centres_and_clamps_at_the_borders() {
+        let (lw, lh, factor) = (6u32, 4u32, 3u32);
+        let mut low = RgbImage::new(lw, lh);
+        for y in 0..lh {
+            for x in 0..lw {
+                low.set(x, y, [x as f32, y as f32, 1.0]);
+            }
+        }
+        let up = bilinear(&low, factor, lw * factor, lh * factor);
+        for y in 0..lh * factor {
+            for x in 0..lw * factor {
+                // Input pixel x sits at fitted coordinate (x + 0.5) / 3 - 0.5, clamped.
+                let u = ((x as f32 + 0.5) / 3.0 - 0.5).clamp(0.0, (lw - 1) as f32);
+                let v = ((y as f32 + 0.5) / 3.0 - 0.5).clamp(0.0, (lh - 1) as f32);
+                let p = up.get(x, y);
+                assert!(
+                    (p[0] - u).abs() < 1e-5 && (p[1] - v).abs() < 1e-5 && (p[2] - 1.0).abs() < 1e-6,
+                    "{x},{y}: {p:?}"
+                );
+            }
+        }
     }
 }
