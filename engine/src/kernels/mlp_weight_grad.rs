@@ -1,5 +1,5 @@
-//! `mlp_weight_grad.comp`: `dW = dz^T x`, `db = sum dz` of one layer, in 4x4 tiles over chunks
-//! of rows. Three SPIR-V variants of one source differ only in how chunk results are combined:
+//! `mlp_weight_grad.comp`: `dW = dz^T x`, `db = sum dz` of one layer, in tiles of up to 8x8
+//! over chunks of rows. Three SPIR-V variants of one source differ only in how chunk results are combined:
 //! partial sums for a deterministic second pass (`reduce_partials`), float atomics, or the
 //! compare-and-swap fallback for devices without float atomics.
 
@@ -29,7 +29,7 @@ pub static DECL_PARTIALS: KernelDecl = KernelDecl {
     spirv: super::spv!("mlp_weight_grad"),
     bindings: BINDINGS_PARTIALS,
     push_size: 12,
-    spec_count: 4,
+    spec_count: 6,
 };
 /// Float-atomic variant (needs shaderBufferFloat32AtomicAdd).
 pub static DECL_ATOMIC_FLOAT: KernelDecl = KernelDecl {
@@ -37,7 +37,7 @@ pub static DECL_ATOMIC_FLOAT: KernelDecl = KernelDecl {
     spirv: super::spv!("mlp_weight_grad_atomic_float"),
     bindings: BINDINGS_ATOMIC,
     push_size: 12,
-    spec_count: 4,
+    spec_count: 6,
 };
 /// Compare-and-swap variant (core Vulkan only).
 pub static DECL_ATOMIC_CAS: KernelDecl = KernelDecl {
@@ -45,7 +45,7 @@ pub static DECL_ATOMIC_CAS: KernelDecl = KernelDecl {
     spirv: super::spv!("mlp_weight_grad_atomic_cas"),
     bindings: BINDINGS_ATOMIC,
     push_size: 12,
-    spec_count: 4,
+    spec_count: 6,
 };
 
 /// How weight gradients are combined across row chunks.
@@ -71,14 +71,26 @@ impl GradReduce {
     }
 }
 
-/// Specialization constants: WG, IN4, OUT, ROWS_PER_CHUNK.
-pub fn spec(layer: &LayerLayout) -> [i32; 4] {
-    [WG as i32, (layer.n_in / 4) as i32, layer.n_out as i32, ROWS_PER_CHUNK as i32]
+/// A tile's size in vec4s of outputs and of inputs: 4 x 2 (16 outputs x 8 inputs) where the
+/// layer's widths allow, else the largest that divides them. Measured on lavapipe (a 100-step
+/// street fit, this kernel's ms per 10 steps): 4x4 tiles 713, 8x8 400-460, 16x8 400, 16x16
+/// 2200-2400 (the 256 accumulators spill); `bench micro`'s 64- and 128-wide layers: 8x8 245
+/// and 347 ms, 16x8 194 and 259.
+fn tile(layer: &LayerLayout) -> (u32, u32) {
+    let side = |n4: u32, most: u32| [4, 2, 1].into_iter().find(|&t| t <= most && n4 % t == 0).unwrap_or(1);
+    (side(layer.n_out / 4, 4), side(layer.n_in / 4, 2))
 }
 
-/// Workgroups: x over the layer's 4x4 tiles, y over row chunks.
+/// Specialization constants: WG, IN4, OUT, ROWS_PER_CHUNK, TJ4, TI4.
+pub fn spec(layer: &LayerLayout) -> [i32; 6] {
+    let (tj, ti) = tile(layer);
+    [WG as i32, (layer.n_in / 4) as i32, layer.n_out as i32, ROWS_PER_CHUNK as i32, tj as i32, ti as i32]
+}
+
+/// Workgroups: x over the layer's tiles, y over row chunks.
 pub fn groups(layer: &LayerLayout, rows: u32) -> [u32; 3] {
-    let tiles = (layer.n_out / 4) * (layer.n_in / 4);
+    let (tj, ti) = tile(layer);
+    let tiles = (layer.n_out / 4 / tj) * (layer.n_in / 4 / ti);
     [super::groups_for(tiles, WG), chunks(rows), 1]
 }
 
