@@ -396,14 +396,9 @@ impl Mlp {
         let groups = [kernels::groups_for(rows, mlp_layer_forward::WG), 1, 1];
         match path {
             MlpPath::PerLayer => {
-                let groups = [
-                    kernels::groups_for(rows.div_ceil(mlp_layer_forward::ROWS_PER_INVOCATION), mlp_layer_forward::WG),
-                    1,
-                    1,
-                ];
                 for (layer, l) in self.layers.iter().zip(&self.layout.layers) {
                     let push = mlp_layer_forward::Push { rows, bias_offset: self.param_base + l.bias_offset };
-                    rec.dispatch(&layer.forward, push.bytes(), groups)?;
+                    rec.dispatch(&layer.forward, push.bytes(), mlp_layer_forward::groups(l, rows))?;
                 }
                 Ok(())
             }
@@ -428,13 +423,9 @@ impl Mlp {
         let groups = [kernels::groups_for(rows, mlp_layer_backward::WG), 1, 1];
         match path {
             MlpPath::PerLayer => {
-                let groups = [
-                    kernels::groups_for(rows.div_ceil(mlp_layer_backward::ROWS_PER_INVOCATION), mlp_layer_backward::WG),
-                    1,
-                    1,
-                ];
                 for (li, layer) in self.layers.iter().enumerate().rev() {
                     let push = mlp_layer_backward::Push { rows, write_dx: u32::from(li > 0 || write_dx) };
+                    let groups = mlp_layer_backward::groups(&self.layout.layers[li], rows);
                     rec.dispatch(&layer.backward.as_ref().ok_or_else(inference)?.backward, push.bytes(), groups)?;
                 }
             }
