@@ -197,7 +197,8 @@ void snf_engine_destroy(snf_engine *engine);
  *  ::SNF_MAX_FITTED_PIXELS, as the `scatternerf fit` command line does: 30 frames of 1920x1080
  *  are fitted at 1/8 (240x135), frames of up to 1048576 pixels in all at 1/1. The host keeps
  *  each added frame as given, 12 bytes a pixel (30 frames of 1920x1080: 746 MB), beside the
- *  fitted copy.
+ *  fitted copy. A saved scene keeps each camera's size as added: loaded, it renders them at
+ *  that size (guided by its own render, the frames not being saved).
  *
  *  Frame storage on the device is 8 bytes per fitted pixel of capacity (max_frames x
  *  (max_width / downscale) x (max_height / downscale): RGBA8 and a float depth, `data.pixels`

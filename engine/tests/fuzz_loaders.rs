@@ -5,7 +5,7 @@
 //! error: no panic, no abort (an abort ends this process and fails the test), no hang (a time
 //! limit per case), and no file written by a loader. CPU only; runs in well under a minute.
 
-use scatternerf::data::camera::check_intrinsics;
+use scatternerf::data::camera::{check_intrinsics, Intrinsics};
 use scatternerf::data::files::safe_stem;
 use scatternerf::data::synthetic::{self, SyntheticConfig};
 use scatternerf::data::transforms::{load, NUMBER_KEYS, STRING_KEYS};
@@ -283,6 +283,7 @@ fn small_saved_scene() -> SavedScene {
     let intr = synthetic::intrinsics(&SyntheticConfig { width: 16, height: 10, ..Default::default() });
     let cameras = (0..3)
         .map(|i| SavedCamera {
+            input: None,
             stem: format!("frame_{i:04}"),
             intrinsics: intr,
             pose: synthetic::pose(&SyntheticConfig::default(), i),
@@ -296,6 +297,7 @@ fn small_saved_scene() -> SavedScene {
             airlight_prior: [0.8; 3],
             depth_unit_scale: 0.001,
             cameras,
+            input_downscale: 1,
         },
         snapshot: Snapshot {
             params: vec![0.01; n],
@@ -376,7 +378,7 @@ fn a_scene_being_rewritten_always_loads_whole() {
 fn each_forgery_of_the_fault_campaign_is_refused() {
     let base = small_saved_scene();
     type Forgery = (&'static str, fn(&mut SavedScene));
-    let forgeries: [Forgery; 15] = [
+    let forgeries: [Forgery; 20] = [
         ("pixels in all", |s| {
             let big = scatternerf::data::camera::Intrinsics {
                 width: 8192,
@@ -387,7 +389,7 @@ fn each_forgery_of_the_fault_campaign_is_refused() {
                 cy: 4096.0,
                 distortion: None,
             };
-            let cam = SavedCamera { stem: "big".into(), intrinsics: big, pose: s.header.cameras[0].pose };
+            let cam = SavedCamera { stem: "big".into(), intrinsics: big, pose: s.header.cameras[0].pose, input: None };
             s.header.cameras = (0..10).map(|i| SavedCamera { stem: format!("big{i}"), ..cam.clone() }).collect();
         }),
         ("size", |s| {
@@ -408,6 +410,21 @@ fn each_forgery_of_the_fault_campaign_is_refused() {
         ("not finite", |s| s.snapshot.params[3] = f32::NAN),
         ("not finite", |s| s.snapshot.adam_v[0] = -1.0),
         ("depth_unit_scale", |s| s.header.depth_unit_scale = 0.0),
+        ("input_downscale 0", |s| s.header.input_downscale = 0),
+        ("no input camera", |s| s.header.input_downscale = 2),
+        ("input_downscale 1", |s| s.header.cameras[0].input = Some(s.header.cameras[0].intrinsics)),
+        ("not the fitted one", |s| {
+            s.header.input_downscale = 2;
+            for c in &mut s.header.cameras {
+                c.input = Some(c.intrinsics);
+            }
+        }),
+        ("input_downscale 5000", |s| {
+            s.header.input_downscale = 5000;
+            for c in &mut s.header.cameras {
+                c.input = Some(Intrinsics { width: c.intrinsics.width * 5000, ..c.intrinsics });
+            }
+        }),
     ];
     for (wants, forge_it) in forgeries {
         let mut s = base.clone();

@@ -89,9 +89,10 @@ fn fit_config(c: &snf_scene_config) -> Outcome<Asked> {
     if c.reserved != 0 {
         return Err(invalid("config->reserved must be 0"));
     }
-    let pixels = u64::from(c.max_frames) * u64::from(c.max_width) * u64::from(c.max_height);
+    let pixels = u64::from(c.max_frames).saturating_mul(u64::from(c.max_width) * u64::from(c.max_height));
     let downscale = match c.downscale {
-        0 => fitted_downscale(pixels, MAX_FITTED_PIXELS),
+        // Never below one fitted pixel a side (a capacity of very many frames).
+        0 => fitted_downscale(pixels, MAX_FITTED_PIXELS).min(c.max_width.min(c.max_height)),
         k if k <= c.max_width.min(c.max_height) => k,
         k => {
             return Err(invalid(format!(
@@ -440,11 +441,9 @@ pub unsafe extern "C" fn snf_scene_render(
         }
         let camera = if r.frame >= 0 {
             let n = s.session.frame_count();
-            let f = s
-                .session
-                .input_frame(r.frame as usize)
-                .ok_or_else(|| invalid(format!("request->frame {} out of range ({n} frames)", r.frame)))?;
-            (f.intrinsics, f.pose)
+            s.session
+                .input_camera(r.frame as usize)
+                .ok_or_else(|| invalid(format!("request->frame {} out of range ({n} frames)", r.frame)))?
         } else if r.frame == -1 {
             if r.camera.is_null() {
                 return Err(invalid("request->camera is NULL with frame -1"));

@@ -206,6 +206,40 @@ int main(int argc, char **argv) {
     CHECK(depth_err < 0.15, "depth median relative error %.3f", depth_err);
     printf("result: dehazed_db %.4f depth_error %.5f\n", psnr_dehazed, depth_err);
     {
+        /* Saved and loaded, the scene renders its frames at the size sent, its clear scene as
+         * before (guided by the render instead of the frame, which a saved scene does not hold). */
+        snf_render_request rq;
+        snf_render_output ro;
+        snf_scene *loaded = NULL;
+        size_t bytes = 0;
+        uint8_t *blob, *again = (uint8_t *)malloc(px * 3);
+        double p;
+        memset(&rq, 0, sizeof rq);
+        rq.struct_size = sizeof rq;
+        rq.fog_scale = 1.0f;
+        rq.flags = SNF_RENDER_CLEAR_SCENE_ONLY;
+        memset(&ro, 0, sizeof ro);
+        ro.struct_size = sizeof ro;
+        ro.dehazed.format = SNF_FORMAT_RGB8;
+        ro.dehazed.width = s.width;
+        ro.dehazed.height = s.height;
+        ro.dehazed.data = img;
+        REQUIRE_OK(snf_scene_render(scene, &rq, &ro));
+        REQUIRE_OK(snf_scene_save_to_memory(scene, NULL, 0, &bytes));
+        blob = (uint8_t *)malloc(bytes);
+        REQUIRE_OK(snf_scene_save_to_memory(scene, blob, bytes, &bytes));
+        REQUIRE_OK(snf_scene_load_from_memory(engine, blob, bytes, &loaded));
+        ro.dehazed.data = again;
+        REQUIRE_OK(snf_scene_render(loaded, &rq, &ro));
+        p = psnr_rgb8(img, again, px * 3);
+        printf("loaded scene: frame 0's clear scene at %ux%u, %.2f dB against the scene's before saving\n", s.width,
+               s.height, p);
+        CHECK(p > 30.0, "the loaded scene renders frame 0 as before: %.2f dB", p);
+        snf_scene_destroy(loaded);
+        free(blob);
+        free(again);
+    }
+    {
         /* A new camera at the input size renders at it; one fitted pixel larger is refused. */
         snf_render_request rq;
         snf_render_output ro;

@@ -326,7 +326,7 @@ fn render_cmd(a: &mut Args) -> Result<(), String> {
             }
             None => saved.header.cameras.first().ok_or("the saved scene has no camera")?.intrinsics,
         };
-        extra.push(SavedCamera { stem: "pose".into(), intrinsics, pose });
+        extra.push(SavedCamera { stem: "pose".into(), intrinsics, pose, input: None });
     } else if intr.is_some() {
         return Err("--intrinsics needs --pose".into());
     }

@@ -32,6 +32,10 @@ pub struct SavedCamera {
     pub intrinsics: Intrinsics,
     /// Camera-to-world.
     pub pose: Pose,
+    /// The camera as the caller gave it, when the fit saw its frame shrunk by the header's
+    /// `input_downscale`: the size its outputs come back at.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub input: Option<Intrinsics>,
 }
 
 /// Everything but the arrays.
@@ -49,7 +53,17 @@ pub struct SavedHeader {
     pub depth_unit_scale: f64,
     /// The fitted cameras.
     pub cameras: Vec<SavedCamera>,
+    /// The integer factor the frames were shrunk by for the fit (1: fitted as given).
+    #[serde(default = "one")]
+    pub input_downscale: u32,
 }
+
+fn one() -> u32 {
+    1
+}
+
+/// The largest input downscale a saved scene may hold.
+const MAX_INPUT_DOWNSCALE: u32 = 4096;
 
 /// A fitted scene in memory.
 #[derive(Debug, Clone, PartialEq)]
@@ -199,11 +213,26 @@ fn validate(h: &SavedHeader, s: &Snapshot) -> std::result::Result<(), String> {
     if h.cameras.is_empty() || h.cameras.len() > MAX_CAMERAS {
         return Err(format!("{} cameras: needs 1..={MAX_CAMERAS}", h.cameras.len()));
     }
+    if !(1..=MAX_INPUT_DOWNSCALE).contains(&h.input_downscale) {
+        return Err(format!("input_downscale {} must be 1..={MAX_INPUT_DOWNSCALE}", h.input_downscale));
+    }
     let mut pixels = 0u64;
     for (i, c) in h.cameras.iter().enumerate() {
         check_intrinsics(&c.intrinsics).map_err(|e| format!("cameras[{i}].intrinsics: {e}"))?;
         check_pose(&c.pose).map_err(|e| format!("cameras[{i}].pose: {e}"))?;
         pixels += u64::from(c.intrinsics.width) * u64::from(c.intrinsics.height);
+        let k = h.input_downscale;
+        match &c.input {
+            None if k > 1 => return Err(format!("cameras[{i}]: no input camera with input_downscale {k}")),
+            Some(_) if k == 1 => return Err(format!("cameras[{i}]: an input camera with input_downscale 1")),
+            Some(inp) => {
+                check_intrinsics(inp).map_err(|e| format!("cameras[{i}].input: {e}"))?;
+                if inp.downscaled(k) != c.intrinsics {
+                    return Err(format!("cameras[{i}]: the input camera shrunk by {k} is not the fitted one"));
+                }
+            }
+            None => {}
+        }
     }
     if pixels > MAX_SCENE_PIXELS {
         return Err(format!("the cameras hold {pixels} pixels in all, more than the {MAX_SCENE_PIXELS} allowed"));
@@ -236,7 +265,12 @@ impl SavedScene {
         let cameras = scene
             .frames
             .iter()
-            .map(|f| SavedCamera { stem: files::safe_stem(&f.stem), intrinsics: f.intrinsics, pose: f.pose })
+            .map(|f| SavedCamera {
+                stem: files::safe_stem(&f.stem),
+                intrinsics: f.intrinsics,
+                pose: f.pose,
+                input: None,
+            })
             .collect();
         Ok(SavedScene {
             header: SavedHeader {
@@ -246,6 +280,7 @@ impl SavedScene {
                 airlight_prior: gpu.airlight_prior(),
                 depth_unit_scale: scene.depth_unit_scale,
                 cameras,
+                input_downscale: 1,
             },
             snapshot,
         })

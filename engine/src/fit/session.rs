@@ -49,11 +49,11 @@ pub const MAX_FITTED_PIXELS: u64 = 1 << 20;
 /// The smallest integer factor that shrinks `pixels` (all frames together) to at most
 /// `max_pixels` ([`Frame::downscaled`]: each side divided by it).
 pub fn fitted_downscale(pixels: u64, max_pixels: u64) -> u32 {
-    let mut factor = 1u32;
-    while pixels / u64::from(factor * factor) > max_pixels.max(1) {
+    let mut factor = 1u64;
+    while pixels / (factor * factor) > max_pixels.max(1) {
         factor += 1;
     }
-    factor
+    u32::try_from(factor).unwrap_or(u32::MAX)
 }
 
 /// Which medium model a session fits.
@@ -141,9 +141,16 @@ pub struct Session {
 /// integer factor: the outputs come back at their size ([`Session::render_at_input`]).
 struct InputFrames {
     factor: u32,
-    /// In slot order, as the fitted frames; their image and camera only (the fit has the
-    /// depth, shrunk).
-    frames: Vec<Frame>,
+    /// In slot order, as the fitted frames.
+    frames: Vec<InputFrame>,
+}
+
+/// One frame as the caller gave it.
+struct InputFrame {
+    /// Its camera.
+    intrinsics: Intrinsics,
+    /// Its image (the fit has the depth, shrunk); none for a loaded scene's camera.
+    image: Option<RgbImage>,
 }
 
 impl Session {
@@ -244,11 +251,13 @@ impl Session {
         self.input.as_ref().map_or(1, |i| i.factor)
     }
 
-    /// Frame `index` (age order) as the caller gave it: its image and camera (the fitted frame,
-    /// [`Session::frame`], when frames are fitted as given).
-    pub fn input_frame(&self, index: usize) -> Option<&Frame> {
+    /// The camera of frame `index` (age order) as the caller gave it: the size its outputs
+    /// come back at ([`Session::render_at_input`]; the fitted camera, [`Session::frame`], when
+    /// frames are fitted as given).
+    pub fn input_camera(&self, index: usize) -> Option<(Intrinsics, Pose)> {
         let slot = self.slot(index)?;
-        Some(self.input.as_ref().map_or(&self.scene.frames[slot], |i| &i.frames[slot]))
+        let f = &self.scene.frames[slot];
+        Some((self.input.as_ref().map_or(f.intrinsics, |i| i.frames[slot].intrinsics), f.pose))
     }
 
     /// Adds a frame (checked against the capacity). The next fit prepares again; a fitted
@@ -274,7 +283,7 @@ impl Session {
                         cap.max_size.1 * k
                     )));
                 }
-                (frame.downscaled(k), Some(Frame { depth: None, clear: None, ..frame }))
+                (frame.downscaled(k), Some(InputFrame { intrinsics: frame.intrinsics, image: Some(frame.image) }))
             }
             None => (frame, None),
         };
@@ -634,10 +643,10 @@ impl Session {
     /// Renders `target` at the size the caller gave ([`Session::set_input_downscale`]): a
     /// frame at its input size, a new camera at its own (at most the capacity's size times the
     /// factor). Rendered at the fitted size, then brought up by [`to_input_resolution`]: guided
-    /// by the frame as given (a new camera, which has none, by its foggy render interpolated
-    /// bilinearly). `dehaze` (frames only): `dehazed` is the frame dehazed ([`Session::dehaze`])
-    /// with its own detail restored, and the method is returned; else `dehazed` is the clear
-    /// render. Without a downscale, the outputs as rendered.
+    /// by the frame as given (a new camera, or a loaded scene's, which has none, by its foggy
+    /// render interpolated bilinearly). `dehaze` (frames only): `dehazed` is the frame dehazed
+    /// ([`Session::dehaze`]) with its own detail restored, and the method is returned; else
+    /// `dehazed` is the clear render. Without a downscale, the outputs as rendered.
     pub fn render_at_input(
         &mut self,
         target: Target<'_>,
@@ -646,7 +655,7 @@ impl Session {
     ) -> Result<(Upsampled, Option<&'static str>)> {
         let k = self.input_downscale();
         let cs = self.gpu.config.color_space;
-        let (guide, low, dehazed, method) = match target {
+        let (render, size, slot, dehazed, method) = match target {
             Target::Frame(i) => {
                 let render = self.render_frame(i, fog_scale)?;
                 let (dehazed, method) = if dehaze {
@@ -658,7 +667,8 @@ impl Session {
                     (render.clear.clone(), None)
                 };
                 let slot = self.frame_slot(i)?;
-                (None, (render, slot), dehazed, method)
+                let (intr, _) = self.input_camera(i).ok_or_else(|| Error::Config(format!("frame {i} out of range")))?;
+                (render, (intr.width, intr.height), Some(slot), dehazed, method)
             }
             Target::Camera(intr, pose) => {
                 let small = intr.downscaled(k);
@@ -683,21 +693,26 @@ impl Session {
                     r.foggy = r.foggy.to_srgb();
                     r.clear = r.clear.to_srgb();
                 }
-                let guide = (k > 1).then(|| bilinear(&r.foggy, k, intr.width, intr.height));
                 let clear = r.clear.clone();
-                (guide, (r, usize::MAX), clear, None)
+                (r, (intr.width, intr.height), None, clear, None)
             }
         };
-        let (render, slot) = low;
+        if k == 1 || size == (render.foggy.width, render.foggy.height) {
+            return Ok((Upsampled { per_pixel: dehazed.clone(), dehazed, render }, method));
+        }
         let as_is = method == Some(crate::render::fused::AS_IS_METHOD);
-        let given = match (&guide, &self.input) {
-            (Some(g), _) => g,
-            (None, Some(input)) if slot != usize::MAX => &input.frames[slot].image,
-            _ => return Ok((Upsampled { per_pixel: dehazed.clone(), dehazed, render }, method)),
+        // The frame as given guides its upsampling; without one, the render interpolated.
+        let given = slot.and_then(|s| self.input.as_ref().and_then(|i| i.frames[s].image.as_ref()));
+        let interpolated;
+        let (guide, fitted_input) = match (given, slot) {
+            (Some(g), Some(s)) => (g, &self.scene.frames[s].image),
+            _ => {
+                interpolated = bilinear(&render.foggy, k, size.0, size.1);
+                (&interpolated, &render.foggy)
+            }
         };
-        let fitted_input = if guide.is_some() { &render.foggy } else { &self.scene.frames[slot].image };
         let fitted = Fitted { input: fitted_input, render: &render, dehazed: &dehazed, per_pixel: &dehazed };
-        Ok((to_input_resolution(given, k, &fitted, cs, OBSERVATION_TAU, as_is), method))
+        Ok((to_input_resolution(guide, k, &fitted, cs, OBSERVATION_TAU, as_is), method))
     }
 
     /// The fitted scene, for saving (a loaded scene: the scene it was loaded from).
@@ -708,6 +723,12 @@ impl Session {
         self.initialisation()?;
         self.prepare_if_changed()?;
         let mut saved = SavedScene::from_fit(&mut self.gpu, &self.scene)?;
+        if let Some(input) = &self.input {
+            saved.header.input_downscale = input.factor;
+            for (c, f) in saved.header.cameras.iter_mut().zip(&input.frames) {
+                c.input = Some(f.intrinsics);
+            }
+        }
         // Saved in age order, as the frames are indexed (a wrapped ring keeps slot order).
         saved.header.cameras.rotate_left(self.oldest);
         Ok(saved)
@@ -739,7 +760,18 @@ impl Session {
             oldest: 0,
             loaded: Some(Box::new(saved.clone())),
             changes: Vec::new(),
-            input: None,
+            // Cameras saved with their input size render back at it; cameras added here
+            // (`extra`) at their own.
+            input: (saved.header.input_downscale > 1).then(|| InputFrames {
+                factor: saved.header.input_downscale,
+                frames: saved
+                    .header
+                    .cameras
+                    .iter()
+                    .chain(extra)
+                    .map(|c| InputFrame { intrinsics: c.input.unwrap_or(c.intrinsics), image: None })
+                    .collect(),
+            }),
         })
     }
 
@@ -811,5 +843,7 @@ mod tests {
         // 30 frames of 1920x1080: 62.2 M pixels; 1/7 leaves 1.27 M, 1/8 0.97 M.
         assert_eq!(fitted_downscale(30 * 1920 * 1080, MAX_FITTED_PIXELS), 8);
         assert_eq!(fitted_downscale(0, 0), 1);
+        // No overflow where the factor's square leaves 32 bits.
+        assert_eq!(fitted_downscale(1_000_000 * 70_000 * 70_000, 1_000_000), 70_000);
     }
 }
