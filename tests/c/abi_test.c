@@ -39,33 +39,6 @@ static int on_progress(const snf_progress *p, void *user) {
     return w->cancel_at != 0 && w->calls >= w->cancel_at;
 }
 
-static snf_image rgb8_out(uint8_t *data, uint32_t w, uint32_t h) {
-    snf_image im;
-    memset(&im, 0, sizeof im);
-    im.format = SNF_FORMAT_RGB8;
-    im.width = w;
-    im.height = h;
-    im.data = data;
-    return im;
-}
-
-static snf_render_request request_frame(int32_t frame, float fog_scale) {
-    snf_render_request r;
-    memset(&r, 0, sizeof r);
-    r.struct_size = sizeof r;
-    r.frame = frame;
-    r.fog_scale = fog_scale;
-    return r;
-}
-
-static snf_render_output output_dehazed(uint8_t *dehazed, uint32_t w, uint32_t h) {
-    snf_render_output o;
-    memset(&o, 0, sizeof o);
-    o.struct_size = sizeof o;
-    o.dehazed = rgb8_out(dehazed, w, h);
-    return o;
-}
-
 static void error_paths_without_scene(void) {
     snf_engine *e = (snf_engine *)1;
     snf_engine_config ec;

@@ -1,5 +1,6 @@
 /* What the C test programs share: the check macros (a failed CHECK counts in `failures` and the
- * program goes on; REQUIRE_OK ends it) and a test frame as an snf_frame. */
+ * program goes on; REQUIRE_OK ends it), a test frame as an snf_frame, and render requests and
+ * outputs. */
 #ifndef SNF_TEST_SUPPORT_H
 #define SNF_TEST_SUPPORT_H
 
@@ -70,6 +71,33 @@ static inline snf_frame frame_of(const test_scene *s, uint32_t i) {
     f.depth.height = s->height;
     f.depth.data = s->frame[i].depth;
     return f;
+}
+
+static inline snf_image rgb8_out(uint8_t *data, uint32_t w, uint32_t h) {
+    snf_image im;
+    memset(&im, 0, sizeof im);
+    im.format = SNF_FORMAT_RGB8;
+    im.width = w;
+    im.height = h;
+    im.data = data;
+    return im;
+}
+
+static inline snf_render_request request_frame(int32_t frame, float fog_scale) {
+    snf_render_request r;
+    memset(&r, 0, sizeof r);
+    r.struct_size = sizeof r;
+    r.frame = frame;
+    r.fog_scale = fog_scale;
+    return r;
+}
+
+static inline snf_render_output output_dehazed(uint8_t *dehazed, uint32_t w, uint32_t h) {
+    snf_render_output o;
+    memset(&o, 0, sizeof o);
+    o.struct_size = sizeof o;
+    o.dehazed = rgb8_out(dehazed, w, h);
+    return o;
 }
 
 #endif
