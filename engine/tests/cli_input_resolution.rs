@@ -65,5 +65,26 @@ fn a_capture_fitted_downscaled_gets_its_outputs_at_the_input_resolution() {
     assert!(dehazed > input + 2.0 && dehazed > dcp + 1.0, "dehazed {dehazed:.2} vs input {input:.2}, DCP {dcp:.2}");
     let mae = eval["depth_mae"].as_f64().unwrap();
     assert!(mae.is_finite() && mae < 5.0, "depth MAE {mae}");
+    // The saved scene renders its cameras at the input size too, close to the fit's own renders.
+    let rendered = dir.join("rendered");
+    run(&["render", out.join("scene.snf").to_str().unwrap(), "--out", rendered.to_str().unwrap(), "--frame", "0"]);
+    let stem = "frame_0000";
+    let load = |p: PathBuf| image::open(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display())).to_rgb8();
+    let again = load(rendered.join(format!("{stem}_foggy_k1.png")));
+    let fitted = load(out.join("frames").join(format!("{stem}_foggy.png")));
+    assert_eq!(again.dimensions(), (w, h));
+    let se: f64 = again
+        .as_raw()
+        .iter()
+        .zip(fitted.as_raw())
+        .map(|(&a, &b)| ((f64::from(a) - f64::from(b)) / 255.0).powi(2))
+        .sum();
+    let psnr = -10.0 * (se / again.as_raw().len() as f64).log10();
+    eprintln!("the saved scene renders {stem} at {w}x{h}, {psnr:.2} dB from the fit's render");
+    assert!(psnr > 30.0, "the saved scene's render of {stem} is {psnr:.2} dB from the fit's");
+    // A new pose renders at the input size as well.
+    let pose = "1,0,0,0, 0,1,0,1.5, 0,0,1,0, 0,0,0,1";
+    run(&["render", out.join("scene.snf").to_str().unwrap(), "--out", rendered.to_str().unwrap(), "--pose", pose]);
+    assert_eq!(image::image_dimensions(rendered.join("pose_foggy_k1.png")).unwrap(), (w, h));
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -5,7 +5,7 @@ use scatternerf::data::files::OutputFolder;
 use scatternerf::data::image_io::{save_gray16, save_rgb8};
 use scatternerf::data::synthetic::{self, FogModel, SyntheticConfig};
 use scatternerf::data::transforms;
-use scatternerf::fit::{BudgetPolicy, Control, FitConfig, Medium, Progress, SavedCamera, SavedScene, Session};
+use scatternerf::fit::{BudgetPolicy, Control, FitConfig, Medium, Progress, SavedCamera, SavedScene, Session, Target};
 use scatternerf::gpu::{Context, ContextOptions, DeviceSelector};
 use scatternerf::model::MediumKind;
 use scatternerf::report::{depth_u16, write_outputs, InputResolution, Report};
@@ -252,7 +252,15 @@ fn run_fit(
     let input = input.as_ref().map(|scene| InputResolution { scene, factor });
     let report =
         write_outputs(&mut session, &outcome, staging, input, &color_space_reason).map_err(|e| e.to_string())?;
-    session.save().and_then(|s| s.save(&staging.join("scene.snf"))).map_err(|e| e.to_string())?;
+    let mut saved = session.save().map_err(|e| e.to_string())?;
+    if let Some(inp) = input {
+        // `scatternerf render` brings the saved cameras back to the size of the frames given.
+        saved.header.input_downscale = factor;
+        for (c, f) in saved.header.cameras.iter_mut().zip(&inp.scene.frames) {
+            c.input = Some(f.intrinsics);
+        }
+    }
+    saved.save(&staging.join("scene.snf")).map_err(|e| e.to_string())?;
     folder.commit().map_err(|e| e.to_string())?;
     let saved = out.join("scene.snf");
     eprintln!("saved the fitted scene to {} (scatternerf render {} --out DIR ...)", saved.display(), saved.display());
@@ -324,9 +332,15 @@ fn render_cmd(a: &mut Args) -> Result<(), String> {
                 scatternerf::data::camera::check_intrinsics(&c).map_err(|e| format!("--intrinsics: {e}"))?;
                 c
             }
-            None => saved.header.cameras.first().ok_or("the saved scene has no camera")?.intrinsics,
+            None => {
+                let first = saved.header.cameras.first().ok_or("the saved scene has no camera")?;
+                first.input.unwrap_or(first.intrinsics)
+            }
         };
-        extra.push(SavedCamera { stem: "pose".into(), intrinsics, pose, input: None });
+        // At the size of the frames the fit was given: rendered shrunk as they were, then upsampled.
+        let k = saved.header.input_downscale;
+        let (fitted, input) = if k > 1 { (intrinsics.downscaled(k), Some(intrinsics)) } else { (intrinsics, None) };
+        extra.push(SavedCamera { stem: "pose".into(), intrinsics: fitted, pose, input });
     } else if intr.is_some() {
         return Err("--intrinsics needs --pose".into());
     }
@@ -353,9 +367,11 @@ fn render_cmd(a: &mut Args) -> Result<(), String> {
     std::fs::create_dir_all(&out).map_err(|e| format!("--out {}: {e}", out.display()))?;
     let err = |e: scatternerf::Error| e.to_string();
     for i in indices {
-        let r = session.render_frame(i, k).map_err(err)?;
-        let f = &session.scene().frames[i];
-        let (stem, w, h) = (&f.stem, f.image.width, f.image.height);
+        // At the size of the frames the fit was given (upsampled when it saw them shrunk).
+        let (up, _) = session.render_at_input(Target::Frame(i), k, false).map_err(err)?;
+        let r = &up.render;
+        let stem = &session.scene().frames[i].stem;
+        let (w, h) = (r.foggy.width, r.foggy.height);
         save_rgb8(&out.join(format!("{stem}_foggy_k{k}.png")), &r.foggy).map_err(err)?;
         // No observation to see through here: the fitted clear scene, named as fit names it.
         save_rgb8(&out.join(format!("{stem}_clear_render.png")), &r.clear).map_err(err)?;
