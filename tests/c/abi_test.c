@@ -112,7 +112,7 @@ int main(int argc, char **argv) {
     snf_fog_estimate fog;
     snf_counters after_create;
     fit_watch watch;
-    uint32_t steps, i, n_test = 0, errors = 1, warnings = 0, count = 0;
+    uint32_t steps, i, n_test = 0, count = 0;
     size_t px, saved_size = 0;
     uint8_t *img, *img2, *saved;
     double psnr_dehazed = 0.0, psnr_input = 0.0, psnr_render = 0.0;
@@ -403,14 +403,7 @@ int main(int argc, char **argv) {
     snf_scene_destroy(loaded);
     snf_scene_destroy(from_memory);
     snf_scene_destroy(scene);
-    REQUIRE_OK(snf_engine_validation_messages(engine, &errors, &warnings));
-    CHECK(errors == 0 && warnings == 0, "validation: %u errors, %u warnings", errors, warnings);
-    snf_engine_destroy(engine);
+    destroy_engine_validated(engine);
     free_test_scene(&s);
-    if (failures) {
-        fprintf(stderr, "%d checks failed\n", failures);
-        return 1;
-    }
-    printf("all C ABI checks passed\n");
-    return 0;
+    return checks_result("C ABI");
 }

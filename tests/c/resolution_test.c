@@ -83,7 +83,7 @@ int main(int argc, char **argv) {
     snf_scene_config sc;
     snf_footprint fp;
     snf_fit_options fo;
-    uint32_t downscale, factor, steps, i, n_test = 0, errors = 1, warnings = 0;
+    uint32_t downscale, factor, steps, i, n_test = 0;
     size_t px, k;
     double psnr_dehazed = 0.0, psnr_input = 0.0, depth_err = 0.0, first_s = 0.0, later_s = 0.0;
     uint32_t rendered = 0;
@@ -243,14 +243,7 @@ int main(int argc, char **argv) {
     free(trans);
     free(rel);
     snf_scene_destroy(scene);
-    REQUIRE_OK(snf_engine_validation_messages(engine, &errors, &warnings));
-    CHECK(errors == 0 && warnings == 0, "validation: %u errors, %u warnings", errors, warnings);
-    snf_engine_destroy(engine);
+    destroy_engine_validated(engine);
     free_test_scene(&s);
-    if (failures) {
-        fprintf(stderr, "%d checks failed\n", failures);
-        return 1;
-    }
-    printf("all resolution checks passed\n");
-    return 0;
+    return checks_result("resolution");
 }

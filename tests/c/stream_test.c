@@ -218,10 +218,5 @@ int main(int argc, char **argv) {
     deterministic(engine, &s);
     snf_engine_destroy(engine);
     free_test_scene(&s);
-    if (failures) {
-        fprintf(stderr, "%d stream checks failed\n", failures);
-        return 1;
-    }
-    printf("all stream checks passed\n");
-    return 0;
+    return checks_result("stream");
 }

@@ -100,4 +100,23 @@ static inline snf_render_output output_dehazed(uint8_t *dehazed, uint32_t w, uin
     return o;
 }
 
+/* Checks that the engine's validation layer reported nothing, then destroys the engine. */
+static inline void destroy_engine_validated(snf_engine *engine) {
+    uint32_t errors = 1, warnings = 0;
+    REQUIRE_OK(snf_engine_validation_messages(engine, &errors, &warnings));
+    CHECK(errors == 0 && warnings == 0, "validation: %u errors, %u warnings", errors, warnings);
+    snf_engine_destroy(engine);
+}
+
+/* The program's exit status: 1 (saying how many) if any check failed, else 0 ("all WHAT checks
+ * passed"). */
+static inline int checks_result(const char *what) {
+    if (failures) {
+        fprintf(stderr, "%d %s checks failed\n", failures, what);
+        return 1;
+    }
+    printf("all %s checks passed\n", what);
+    return 0;
+}
+
 #endif

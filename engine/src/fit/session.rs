@@ -20,7 +20,6 @@ use super::run::{
 };
 use super::{FitConfig, SavedCamera, SavedScene};
 use crate::data::camera::{Intrinsics, Pose};
-use crate::data::color::ColorSpace;
 use crate::data::image::RgbImage;
 use crate::data::scene::{Frame, Scene, Split};
 use crate::error::{Error, Result};
@@ -672,27 +671,11 @@ impl Session {
             }
             Target::Camera(intr, pose) => {
                 let small = intr.downscaled(k);
-                let (w, h) = (small.width, small.height);
-                let n = (w * h) as usize;
-                let mut r = FrameRender {
-                    foggy: RgbImage::new(w, h),
-                    clear: RgbImage::new(w, h),
-                    depth: vec![0.0; n],
-                    transmission: vec![0.0; n],
-                    opacity: vec![0.0; n],
-                };
-                self.render(Target::Camera(&small, pose), fog_scale, &mut |px| {
-                    let i = px.index;
-                    r.foggy.data[i * 3..i * 3 + 3].copy_from_slice(&px.out.foggy);
-                    r.clear.data[i * 3..i * 3 + 3].copy_from_slice(&px.out.clear);
-                    r.depth[i] = px.z_depth;
-                    r.transmission[i] = px.out.transmission;
-                    r.opacity[i] = px.out.opacity;
-                })?;
-                if cs == ColorSpace::Linear {
-                    r.foggy = r.foggy.to_srgb();
-                    r.clear = r.clear.to_srgb();
-                }
+                self.initialisation()?;
+                self.prepare_if_changed()?;
+                self.gpu.set_new_camera(&small, pose)?;
+                let slot = self.gpu.new_camera_slot();
+                let r = crate::render::render_camera(&mut self.gpu, &small, pose, slot, fog_scale)?;
                 let clear = r.clear.clone();
                 (r, (intr.width, intr.height), None, clear, None)
             }

@@ -38,15 +38,27 @@ pub fn z_depth(intr: &Intrinsics, pose: &Pose, index: usize, distance: f32) -> f
 
 /// Renders frame `index` of the fitted scene with the medium scaled by `fog_scale`.
 pub fn render_frame(gpu: &mut GpuScene, frame: &Frame, index: usize, fog_scale: f32) -> crate::Result<FrameRender> {
-    let (w, h) = (frame.intrinsics.width, frame.intrinsics.height);
+    render_camera(gpu, &frame.intrinsics, &frame.pose, index as u32, fog_scale)
+}
+
+/// Renders the camera `intr`, `pose` held in frame slot `slot` (a frame's, or
+/// [`GpuScene::new_camera_slot`] after [`GpuScene::set_new_camera`]).
+pub fn render_camera(
+    gpu: &mut GpuScene,
+    intr: &Intrinsics,
+    pose: &Pose,
+    slot: u32,
+    fog_scale: f32,
+) -> crate::Result<FrameRender> {
+    let (w, h) = (intr.width, intr.height);
     let mut foggy = RgbImage::new(w, h);
     let mut clear = RgbImage::new(w, h);
     let n = (w * h) as usize;
     let (mut depth, mut transmission, mut opacity) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
-    gpu.render_into(index as u32, fog_scale, &mut |i, o| {
+    gpu.render_into(slot, fog_scale, &mut |i, o| {
         foggy.data[i * 3..i * 3 + 3].copy_from_slice(&o.foggy);
         clear.data[i * 3..i * 3 + 3].copy_from_slice(&o.clear);
-        depth[i] = z_depth(&frame.intrinsics, &frame.pose, i, o.distance);
+        depth[i] = z_depth(intr, pose, i, o.distance);
         transmission[i] = o.transmission;
         opacity[i] = o.opacity;
     })?;
