@@ -126,6 +126,9 @@ pub struct Report {
     /// Seconds to bring one frame's outputs to the input resolution (median; None when fitted
     /// at it).
     pub upsampling_s_per_frame: Option<f64>,
+    /// Of the samples the output renders composited, the fraction at which the networks were
+    /// evaluated (empty-space skipping and early ray termination skip the rest).
+    pub render_samples_evaluated: f64,
     /// GPU milliseconds per kernel over the last training submit (steps_per_submit steps).
     pub kernel_ms: Vec<(String, f64)>,
     /// Quality against ground truth, where there is any.
@@ -437,6 +440,10 @@ pub fn write_outputs(
         fit: outcome.clone(),
         fitted_downscale: input.map_or(1, |i| i.factor),
         upsampling_s_per_frame: crate::stats::median(&mut upsampling_s),
+        render_samples_evaluated: {
+            let (evaluated, all) = gpu.render_samples();
+            evaluated as f64 / all.max(1) as f64
+        },
         kernel_ms: gpu.training_timings().iter().map(|t| (t.label.to_string(), t.ms)).collect(),
         evaluation: eval,
     };

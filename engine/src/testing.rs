@@ -264,4 +264,9 @@ impl Scratch {
         let s = self.slice(name);
         self.arena.download_f32(self.staging, s, n)
     }
+
+    /// Downloads `n` u32 values.
+    pub fn get_u32(&mut self, name: &str, n: usize) -> crate::Result<Vec<u32>> {
+        Ok(self.get_f32(name, n)?.into_iter().map(f32::to_bits).collect())
+    }
 }

@@ -632,7 +632,7 @@ fn occupancy_update_places_a_point_in_every_cell_and_folds_density_into_the_grid
         grid: sc.slice("grid"),
         optim_state: sc.slice("state"),
     };
-    let push = occ::Push { d_stride, warmup: 100, decay: occ::DECAY };
+    let push = occ::Push { d_stride, warmup: 100, decay: occ::DECAY, salt: 0 };
     let run = |mode| {
         let k = BoundKernel::new(&ctx, ctx.pipeline(&occ::DECL, &occ::spec(res, mode)).unwrap(), &b.slices(), "occ")
             .unwrap();

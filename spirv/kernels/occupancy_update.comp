@@ -5,11 +5,13 @@
 // MODE 1 folds the density they produced into the grid: grid = max(DECAY * grid, sigma_c), with
 // sigma_c = exp(min(raw + DENSITY_SHIFT, EXP_MAX)) as field_head computes it. Before step
 // WARMUP the grid is left empty (the sampler stays uniform while the density is still noise).
+// The render grid (render_skip) is the max over several probes per cell: one run per probe,
+// each with its own salt in the jitter's hash, decay 1, warmup 0.
 //
 // Dispatch: one invocation per cell, ceil(RES^3 / WG) workgroups.
 // Bindings: 0 positions (write, MODE 0: 3 floats per cell), 1 density_out (read, MODE 1:
 //           d_stride floats per cell), 2 grid (read-write, RES^3 floats), 3 optim_state (read).
-// Specialization: 0 WG, 1 RES, 2 MODE.
+// Specialization: 0 WG, 1 RES, 2 MODE. Push: d_stride, warmup, decay, salt (0 in training).
 #extension GL_GOOGLE_include_directive : require
 layout(constant_id = 0) const int WG = 64;
 layout(constant_id = 1) const int RES = 32;
@@ -27,6 +29,7 @@ layout(push_constant) uniform Push {
     uint d_stride;
     uint warmup;
     float decay;
+    uint salt;
 } pc;
 
 uint pcg(uint v) {
@@ -42,7 +45,7 @@ void main() {
     if (MODE == 0) {
         uint r = uint(RES);
         uvec3 v = uvec3(c % r, (c / r) % r, c / (r * r));
-        uint h = pcg(c ^ pcg(st.step * 0x9E3779B9u));
+        uint h = pcg(c ^ pcg(st.step * 0x9E3779B9u ^ pc.salt));
         vec3 jitter = vec3(float(pcg(h) >> 8u), float(pcg(h + 1u) >> 8u), float(pcg(h + 2u) >> 8u)) / 16777216.0;
         vec3 q = (vec3(v) + jitter) / float(RES);
         pos[3u * c] = q.x;

@@ -186,7 +186,10 @@ impl Arena {
         let dev = &self.ctx.device;
         let transfer = vk::BufferUsageFlags::TRANSFER_SRC | vk::BufferUsageFlags::TRANSFER_DST;
         let (usage, location) = match desc.kind {
-            BufferKind::Storage => (vk::BufferUsageFlags::STORAGE_BUFFER | transfer, MemoryLocation::GpuOnly),
+            BufferKind::Storage => (
+                vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::INDIRECT_BUFFER | transfer,
+                MemoryLocation::GpuOnly,
+            ),
             BufferKind::StorageUniform => (
                 vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::UNIFORM_BUFFER | transfer,
                 MemoryLocation::GpuOnly,

@@ -18,6 +18,13 @@ pub struct KernelTiming {
     pub ms: f64,
 }
 
+/// How a dispatch gets its workgroup counts.
+#[derive(Clone, Copy)]
+enum Launch {
+    Direct([u32; 3]),
+    Indirect(BufferSlice),
+}
+
 /// Records dispatches into a program's command buffer, inserting the barriers they need.
 pub struct Recorder<'a> {
     ctx: &'a Context,
@@ -33,10 +40,13 @@ const ALL_MEMORY: vk::AccessFlags = vk::AccessFlags::from_raw(
         | vk::AccessFlags::SHADER_WRITE.as_raw()
         | vk::AccessFlags::UNIFORM_READ.as_raw()
         | vk::AccessFlags::TRANSFER_READ.as_raw()
-        | vk::AccessFlags::TRANSFER_WRITE.as_raw(),
+        | vk::AccessFlags::TRANSFER_WRITE.as_raw()
+        | vk::AccessFlags::INDIRECT_COMMAND_READ.as_raw(),
 );
 const WORK_STAGES: vk::PipelineStageFlags = vk::PipelineStageFlags::from_raw(
-    vk::PipelineStageFlags::COMPUTE_SHADER.as_raw() | vk::PipelineStageFlags::TRANSFER.as_raw(),
+    vk::PipelineStageFlags::COMPUTE_SHADER.as_raw()
+        | vk::PipelineStageFlags::TRANSFER.as_raw()
+        | vk::PipelineStageFlags::DRAW_INDIRECT.as_raw(),
 );
 
 impl Recorder<'_> {
@@ -90,6 +100,26 @@ impl Recorder<'_> {
 
     /// Records one dispatch of `kernel` with `push` constants and `groups` workgroups.
     pub fn dispatch(&mut self, kernel: &BoundKernel, push: &[u8], groups: [u32; 3]) -> Result<()> {
+        let max = self.ctx.caps().max_workgroup_count_x;
+        if groups[0] == 0 || groups[0] > max || groups[1] == 0 || groups[2] == 0 {
+            let name = kernel.decl().name;
+            return Err(Error::Config(format!("{name}: dispatch of {groups:?} workgroups (x limit {max})")));
+        }
+        self.dispatch_of(kernel, push, Launch::Direct(groups))
+    }
+
+    /// Records one dispatch of `kernel` with `push` constants whose workgroup counts a kernel
+    /// before it wrote into `args` (a `VkDispatchIndirectCommand`, 12 bytes, at a 4-byte aligned
+    /// offset of a buffer made with indirect use). The counts must lie within the device's
+    /// limits: the kernel that writes them bounds them.
+    pub fn dispatch_indirect(&mut self, kernel: &BoundKernel, push: &[u8], args: BufferSlice) -> Result<()> {
+        if args.range < 12 || args.offset % 4 != 0 {
+            return Err(Error::Config(format!("{}: indirect arguments of {} bytes", kernel.decl().name, args.range)));
+        }
+        self.dispatch_of(kernel, push, Launch::Indirect(args))
+    }
+
+    fn dispatch_of(&mut self, kernel: &BoundKernel, push: &[u8], launch: Launch) -> Result<()> {
         let decl = kernel.decl();
         if push.len() as u32 != decl.push_size {
             return Err(Error::Config(format!(
@@ -98,10 +128,6 @@ impl Recorder<'_> {
                 push.len(),
                 decl.push_size
             )));
-        }
-        let max = self.ctx.caps().max_workgroup_count_x;
-        if groups[0] == 0 || groups[0] > max || groups[1] == 0 || groups[2] == 0 {
-            return Err(Error::Config(format!("{}: dispatch of {groups:?} workgroups (x limit {max})", decl.name)));
         }
         let mut reads = [vk::Buffer::null(); 8];
         let mut writes = [vk::Buffer::null(); 8];
@@ -116,6 +142,12 @@ impl Recorder<'_> {
                 nw += 1;
             }
         }
+        if let Launch::Indirect(args) = launch {
+            if nr < 8 {
+                reads[nr] = args.buffer;
+                nr += 1;
+            }
+        }
         self.track(&reads[..nr], &writes[..nw]);
         let dev = &self.ctx.device;
         let p = &kernel.pipeline;
@@ -127,7 +159,10 @@ impl Recorder<'_> {
             if !push.is_empty() {
                 dev.cmd_push_constants(self.cmd, p.layout, vk::ShaderStageFlags::COMPUTE, 0, push);
             }
-            dev.cmd_dispatch(self.cmd, groups[0], groups[1], groups[2]);
+            match launch {
+                Launch::Direct(g) => dev.cmd_dispatch(self.cmd, g[0], g[1], g[2]),
+                Launch::Indirect(args) => dev.cmd_dispatch_indirect(self.cmd, args.buffer, args.offset),
+            }
         }
         self.timestamp(kernel.label)
     }

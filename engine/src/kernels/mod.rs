@@ -23,7 +23,10 @@ pub mod mlp_weight_grad;
 pub mod occupancy_update;
 pub mod optim_schedule;
 pub mod reduce_partials;
+pub mod render_dispatch;
 pub mod render_loss;
+pub mod render_scatter;
+pub mod render_skip;
 pub mod render_surface;
 pub mod sample_rays;
 
@@ -87,6 +90,9 @@ pub fn all() -> Vec<&'static KernelDecl> {
         &field_head_backward::DECL,
         &field_head_backward::DECL_ATOMIC_FLOAT,
         &render_surface::DECL,
+        &render_skip::DECL,
+        &render_dispatch::DECL,
+        &render_scatter::DECL,
         &dehaze_fused::DECL,
         &frame_upload::DECL,
         &fixed_to_float::DECL,

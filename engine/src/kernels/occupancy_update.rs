@@ -23,7 +23,7 @@ pub static DECL: KernelDecl = KernelDecl {
         BindingDecl { name: "grid", kind: BindingKind::Storage, access: Access::ReadWrite },
         BindingDecl { name: "optim_state", kind: BindingKind::Storage, access: Access::Read },
     ],
-    push_size: 12,
+    push_size: 16,
     spec_count: 3,
 };
 
@@ -42,8 +42,10 @@ pub struct Push {
     pub warmup: u32,
     /// Decay per update.
     pub decay: f32,
+    /// Mixed into the points' jitter (0 in training; the probe index for the render grid).
+    pub salt: u32,
 }
-super::push_size!(Push, 12);
+super::push_size!(Push, 16);
 
 /// Named buffers.
 pub struct Bindings {

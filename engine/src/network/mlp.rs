@@ -409,6 +409,44 @@ impl Mlp {
         }
     }
 
+    /// Rows one workgroup of each dispatch of the forward pass covers, in recording order: what
+    /// a kernel sizing [`Mlp::record_forward_indirect`]'s dispatches on the GPU divides by.
+    pub fn forward_rows_per_group(&self) -> Vec<u32> {
+        match self.path {
+            MlpPath::PerLayer => self
+                .layout
+                .layers
+                .iter()
+                .map(|l| mlp_layer_forward::WG * mlp_layer_forward::rows_per_invocation(l))
+                .collect(),
+            MlpPath::Fused => vec![mlp_layer_forward::WG],
+        }
+    }
+
+    /// Records the forward pass of however many rows a kernel before it counted: dispatch `i`
+    /// takes its workgroup counts from `args[i]` (sized by [`Mlp::forward_rows_per_group`]).
+    /// The rows past the count in the last workgroup are computed from whatever they hold and
+    /// never read.
+    pub fn record_forward_indirect(&self, rec: &mut Recorder<'_>, args: &[BufferSlice]) -> Result<()> {
+        let rows = self.capacity;
+        if args.len() != self.forward_rows_per_group().len() {
+            return Err(Error::Config(format!("{} indirect arguments for the MLP's forward dispatches", args.len())));
+        }
+        match self.path {
+            MlpPath::PerLayer => {
+                for ((layer, l), &a) in self.layers.iter().zip(&self.layout.layers).zip(args) {
+                    let push = mlp_layer_forward::Push { rows, bias_offset: self.param_base + l.bias_offset };
+                    rec.dispatch_indirect(&layer.forward, push.bytes(), a)?;
+                }
+                Ok(())
+            }
+            MlpPath::Fused => {
+                let push = mlp_fused_forward::Push { rows, capacity: self.capacity, param_base: self.param_base };
+                rec.dispatch_indirect(&self.fused_forward, push.bytes(), args[0])
+            }
+        }
+    }
+
     /// Records the backward pass: expects dy in the output block of `act_grads`, accumulates
     /// weight gradients into `param_grads`, and writes `d_input` when `write_dx`.
     pub fn record_backward(&self, rec: &mut Recorder<'_>, rows: u32, write_dx: bool) -> Result<()> {

@@ -8,3 +8,4 @@ pub mod fusion;
 pub mod mlp;
 pub mod render;
 pub mod sampling;
+pub mod skipping;

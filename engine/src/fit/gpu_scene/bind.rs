@@ -5,6 +5,7 @@
 use super::compositor::Compositor;
 use super::field::Field;
 use super::media::Media;
+use super::skip::Skipping;
 use super::{Ids, Kernels};
 use crate::error::Result;
 use crate::fit::config::FitConfig;
@@ -71,13 +72,16 @@ impl Kernels {
         let atomic_grads = arena.slice(if det { ids.grads_fixed } else { ids.grads });
         let b = Binder { ctx, arena, ids, layout, config, training, atomic_grads };
         let field = Field::bind(&b)?;
-        let media = Media::bind(&b, &field.outputs(layout, b.samples()))?;
+        let outputs = field.outputs(layout, b.samples());
+        let media = Media::bind(&b, &outputs)?;
+        let skipping = Skipping::bind(&b, &field, &outputs)?;
         let linear = config.color_space == crate::data::color::ColorSpace::Linear;
         let sl = |id| b.slice(id);
         Ok(Kernels {
             compositor: Compositor::bind(&b)?,
             field,
             media,
+            skipping,
             surface: b.kernel(
                 &render_surface::DECL,
                 &[render_surface::WG as i32],

@@ -157,6 +157,14 @@ impl Field {
         self.color.record_forward(rec, n)
     }
 
+    /// The encoding and the density network at `n` points of the batch's positions (the
+    /// occupancy and render grids' probes).
+    pub(super) fn record_density(&self, rec: &mut Recorder<'_>, layout: &FieldLayout, n: u32) -> Result<()> {
+        let push = hash_encode::Push { points: n, out_stride: layout.density.shape.in_padded() };
+        rec.dispatch(&self.encode, push.bytes(), [kernels::groups_for(n, hash_encode::WG), 1, 1])?;
+        self.density.record_forward(rec, n)
+    }
+
     /// The backward passes, from the output gradients the medium's head wrote back to the
     /// grid's entries.
     pub(super) fn record_backward(&self, rec: &mut Recorder<'_>, layout: &FieldLayout, n: u32) -> Result<()> {
@@ -192,15 +200,11 @@ impl Field {
             d_stride: layout.density.shape.out_padded(),
             warmup,
             decay: occupancy_update::DECAY,
+            salt: 0,
         };
         let g = |wg| [kernels::groups_for(cells, wg), 1, 1];
         rec.dispatch(points, push.bytes(), g(occupancy_update::WG))?;
-        rec.dispatch(
-            &self.encode,
-            hash_encode::Push { points: cells, out_stride: layout.density.shape.in_padded() }.bytes(),
-            g(hash_encode::WG),
-        )?;
-        self.density.record_forward(rec, cells)?;
+        self.record_density(rec, layout, cells)?;
         rec.dispatch(update, push.bytes(), g(occupancy_update::WG))
     }
 }

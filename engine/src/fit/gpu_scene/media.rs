@@ -17,6 +17,8 @@ pub(super) struct MediumKernels {
     pub(super) kind: MediumKind,
     pub(super) layout: FieldLayout,
     head: BoundKernel,
+    /// The head bound to the samples' outputs as a skipping render scattered them back.
+    slot_head: BoundKernel,
     /// None in a render-only scene.
     backward: Option<BoundKernel>,
 }
@@ -45,6 +47,9 @@ impl Media {
             render_params: sl(ids.render_params),
         }
         .slices();
+        let mut slot_slices = head_slices;
+        slot_slices[0] = sl(ids.skip.slot_raw);
+        slot_slices[1] = sl(ids.skip.slot_rgb);
         let backward_slices = out.grads.map(|(d_grads, c_grads)| {
             field_head_backward::Bindings {
                 d_out: out.density,
@@ -68,11 +73,12 @@ impl Media {
             }
             let spec = field_head::spec(s, kind);
             let head = b.kernel(&field_head::DECL, &spec, &head_slices, "field_head")?;
+            let slot_head = b.kernel(&field_head::DECL, &spec, &slot_slices, "field_head")?;
             let backward = match &backward_slices {
                 Some(slices) => Some(b.kernel(backward_decl, &spec, slices, "field_head_backward")?),
                 None => None,
             };
-            models.push(MediumKernels { kind, layout: variant, head, backward });
+            models.push(MediumKernels { kind, layout: variant, head, slot_head, backward });
         }
         let reduce = match out.grads {
             Some(_) => Some(b.kernel(
@@ -89,19 +95,41 @@ impl Media {
     /// The head of model `m` for `n` samples; `fog_scale` None takes the fog scale from the
     /// render parameters (one render program serves every scale).
     pub(super) fn record_head(&self, rec: &mut Recorder<'_>, m: usize, n: u32, fog_scale: Option<f32>) -> Result<()> {
+        self.record_head_of(rec, m, n, fog_scale, false)
+    }
+
+    /// [`Media::record_head`] over the outputs a skipping render scattered back
+    /// ([`super::skip`]); its fog scale comes from the render parameters.
+    pub(super) fn record_slot_head(&self, rec: &mut Recorder<'_>, m: usize, n: u32) -> Result<()> {
+        self.record_head_of(rec, m, n, None, true)
+    }
+
+    fn record_head_of(
+        &self,
+        rec: &mut Recorder<'_>,
+        m: usize,
+        n: u32,
+        fog_scale: Option<f32>,
+        slots: bool,
+    ) -> Result<()> {
         let model = &self.models[m];
         let layout = &model.layout;
+        let (d_stride, c_stride) = match slots {
+            true => (1, crate::kernels::render_scatter::RGB_STRIDE),
+            false => (layout.density.shape.out_padded(), layout.color.shape.out_padded()),
+        };
         let push = field_head::Push {
             samples: n,
-            d_stride: layout.density.shape.out_padded(),
-            c_stride: layout.color.shape.out_padded(),
+            d_stride,
+            c_stride,
             medium_offset: layout.medium_offset,
             fog_scale: fog_scale.unwrap_or(1.0),
             grid_offset: layout.medium_grid_offset,
             grid: layout.config.medium_grid,
             fog_from_render_params: u32::from(fog_scale.is_none()),
         };
-        rec.dispatch(&model.head, push.bytes(), [kernels::groups_for(n, field_head::WG), 1, 1])
+        let head = if slots { &model.slot_head } else { &model.head };
+        rec.dispatch(head, push.bytes(), [kernels::groups_for(n, field_head::WG), 1, 1])
     }
 
     /// The head's backward pass of model `m` (the field's output gradients and the medium

@@ -18,6 +18,7 @@ mod frames;
 mod media;
 mod plan;
 mod render;
+mod skip;
 mod snapshot;
 mod train;
 
@@ -53,6 +54,9 @@ pub struct GpuScene {
     programs: Vec<MediumPrograms>,
     /// The dehaze program (every chunk and frame).
     dehaze: Program,
+    /// Rebuilds the render grid ([`skip`]), before a skipping render after any change
+    /// (recorded at creation, after the kernels it runs).
+    grid_program: Option<Program>,
     transfers: Transfers,
     kernels: Kernels,
     /// None in a render-only scene.
@@ -85,13 +89,18 @@ pub struct GpuScene {
     steps_done: u32,
     /// What the renders since the last change of parameters left for the fusion.
     rendered: render::Rendered,
+    /// Whether renders skip empty space ([`GpuScene::set_skipping`]).
+    skipping: bool,
 }
 
 /// The training programs of one medium model (`steps_per_submit` steps, and one step for a
 /// budget's remainder; none in a render-only scene) and its render program.
 struct MediumPrograms {
     train: Option<(Program, Program)>,
+    /// With empty-space skipping ([`skip`]).
     render: Program,
+    /// Every sample evaluated.
+    render_full: Program,
 }
 
 /// The recorded copies of the trainable state (saves, restores, parameter uploads).
@@ -110,6 +119,7 @@ struct Transfers {
 struct Kernels {
     field: field::Field,
     media: media::Media,
+    skipping: skip::Skipping,
     compositor: compositor::Compositor,
     /// The fusion's inputs kept from every render, and the fusion.
     surface: BoundKernel,
@@ -189,6 +199,7 @@ impl GpuScene {
             upload_push,
             programs: Vec::new(),
             dehaze,
+            grid_program: None,
             transfers,
             kernels,
             adam,
@@ -207,12 +218,14 @@ impl GpuScene {
             active,
             steps_done: 0,
             rendered: render::Rendered::new(cap.frames),
+            skipping: true,
         };
         gs.set_medium(gs.kernels.media.models[active].kind)?;
         for m in 0..gs.kernels.media.models.len() {
             let programs = gs.record_programs(m)?;
             gs.programs.push(programs);
         }
+        gs.grid_program = Some(gs.record_grid()?);
         let table = hash_encode::level_table(&gs.layout.levels, 0);
         gs.upload(gs.ids.levels, &table.iter().flat_map(|v| v.to_le_bytes()).collect::<Vec<u8>>())?;
         gs.write_constants()?;

@@ -10,7 +10,8 @@ use crate::gpu::{BufferId, BufferKind, MemoryPlan};
 use crate::kernels::mlp_weight_grad::GradReduce;
 use crate::kernels::render_loss::{RAY_GRAD, RAY_IN, RAY_OUT, SAMPLE_GRAD, SAMPLE_IN};
 use crate::kernels::{
-    self, dehaze_fused, field_head_backward, fixed_to_float, optim_schedule, render_surface, sample_rays,
+    self, dehaze_fused, field_head_backward, fixed_to_float, optim_schedule, render_scatter, render_skip,
+    render_surface, sample_rays,
 };
 use crate::model::FieldLayout;
 use crate::network::{AdamBuffers, Mlp, MlpIds};
@@ -85,9 +86,30 @@ pub(super) struct Ids {
     pub(super) target: BufferId,
     pub(super) dehaze_params: BufferId,
     pub(super) occupancy: BufferId,
+    pub(super) skip: SkipIds,
     pub(super) staging: BufferId,
     pub(super) density: MlpIds,
     pub(super) color: MlpIds,
+}
+
+/// The buffers of a render's empty-space skipping ([`super::skip`]).
+pub(super) struct SkipIds {
+    /// The render grid: max sigma_c over probes per cell.
+    pub(super) grid: BufferId,
+    /// Row per sample of the batch, or none.
+    pub(super) slot_row: BufferId,
+    /// Raw density per sample.
+    pub(super) slot_raw: BufferId,
+    /// Clear colour per sample.
+    pub(super) slot_rgb: BufferId,
+    /// Clear optical depth per ray.
+    pub(super) tau: BufferId,
+    /// Contracted position per row.
+    pub(super) row_pos: BufferId,
+    /// Ray direction per row.
+    pub(super) row_dir: BufferId,
+    /// Rows counter and indirect dispatch commands.
+    pub(super) counter: BufferId,
 }
 
 impl GpuScene {
@@ -185,6 +207,16 @@ impl GpuScene {
             dehaze_params: add("dehaze.params", dehaze_fused::PARAMS_BYTES, Storage)?,
             // Without cleared sampling the sampler still binds the grid: one cell, never read.
             occupancy: add("field.occupancy", cells * F32, Storage)?,
+            skip: SkipIds {
+                grid: add("render.grid", u64::from(super::skip::grid_res(config)).pow(3) * F32, Storage)?,
+                slot_row: add("render.slot_row", n * 4, Storage)?,
+                slot_raw: add("render.slot_raw", n * F32, Storage)?,
+                slot_rgb: add("render.slot_rgb", n * u64::from(render_scatter::RGB_STRIDE) * F32, Storage)?,
+                tau: add("render.tau", r * F32, Storage)?,
+                row_pos: add("render.row_pos", n * 3 * F32, Storage)?,
+                row_dir: add("render.row_dir", n * 4 * F32, Storage)?,
+                counter: add("render.counter", render_skip::COUNTER_BYTES, Storage)?,
+            },
             levels: add("field.grid_levels", layout.levels.len() as u64 * 16, Storage)?,
             params: add("field.params", p, StorageUniform)?,
             grads: add("field.grads", train(p), Storage)?,

@@ -72,11 +72,15 @@ pub(super) struct Rendered {
     target: Option<(u32, u32)>,
     /// Cameras rendered in all (every pixel of one camera counts one).
     pub(super) renders: u64,
+    /// The optimiser step the render grid was built at.
+    pub(super) grid: Option<u32>,
+    /// Samples the renders evaluated the networks at, and samples they composited.
+    pub(super) samples: (u64, u64),
 }
 
 impl Rendered {
     pub(super) fn new(frames: u32) -> Rendered {
-        Rendered { residual: vec![None; frames as usize], target: None, renders: 0 }
+        Rendered { residual: vec![None; frames as usize], target: None, renders: 0, grid: None, samples: (0, 0) }
     }
 
     /// Frame `slot` holds another frame: its renders are stale.
@@ -93,6 +97,7 @@ impl Rendered {
     pub(super) fn clear(&mut self) {
         self.residual.iter_mut().for_each(|r| *r = None);
         self.target = None;
+        self.grid = None;
     }
 }
 
@@ -115,8 +120,9 @@ impl GpuScene {
     }
 
     /// Records the render program of medium model `m` (every chunk, frame, camera and fog scale
-    /// runs it).
-    pub(super) fn record_render(&self, m: usize) -> Result<Program> {
+    /// runs it): with `skipping` the networks run only on the samples that need them
+    /// ([`super::skip`]), else on every sample.
+    pub(super) fn record_render(&self, m: usize, skipping: bool) -> Result<Program> {
         let r = self.config.rays_per_step;
         let at = self.render_staging();
         let out = self.arena.slice(self.ids.ray_out);
@@ -125,13 +131,26 @@ impl GpuScene {
         let cam_bytes = sample_rays::CAM as u64 * F32;
         let slot = self.arena.slice(self.ids.cameras).sub(u64::from(self.new_camera_slot()) * cam_bytes, cam_bytes);
         let surface = render_surface::Push { rays: r, frames: self.new_camera_slot() };
-        Program::record(&self.ctx, 32, false, |rec| {
+        let k = &self.kernels;
+        Program::record(&self.ctx, 256, false, |rec| {
             rec.copy(staging.sub(at.params, params.range), params, "render_params")?;
             rec.copy(staging.sub(at.camera, cam_bytes), slot, "new_camera")?;
-            self.kernels.compositor.record_render_batch(rec, r)?;
-            self.record_forward(rec, m, None)?;
+            k.compositor.record_render_batch(rec, r)?;
+            if skipping {
+                let layout = &k.media.models[m].layout;
+                k.skipping.record_field(rec, &k.field, layout, &self.config, r)?;
+                k.media.record_slot_head(rec, m, r * self.config.samples_per_ray)?;
+                k.compositor.record_composite(rec, r, &self.config.loss)?;
+            } else {
+                self.record_forward(rec, m, None)?;
+            }
             rec.dispatch(&self.kernels.surface, surface.bytes(), [kernels::groups_for(r, render_surface::WG), 1, 1])?;
-            rec.copy(out, staging.sub(0, out.range), "readback")
+            rec.copy(out, staging.sub(0, out.range), "readback")?;
+            if skipping {
+                // Where a training submit leaves the optimiser state: no render reads it.
+                rec.copy(k.skipping.counter(), staging.sub(out.range, 16), "readback")?;
+            }
+            Ok(())
         })
     }
 
@@ -150,6 +169,27 @@ impl GpuScene {
         // The renderer reads (and ignores) a pixel per ray: point it at the first frame's.
         self.new_camera = Some(((intr.width, intr.height), sample_rays::camera_words(intr, pose, 0)));
         Ok(())
+    }
+
+    /// Renders with empty-space skipping and early ray termination ([`super::skip`], the
+    /// default) or evaluates the networks at every sample (`false`: the reference the skipping
+    /// is measured against). Creates nothing: both render programs are recorded at creation.
+    pub fn set_skipping(&mut self, on: bool) {
+        self.skipping = on;
+    }
+
+    /// Samples at which the renders so far evaluated the networks, and samples they
+    /// composited (whole batches: a frame's last chunk counts in full).
+    pub fn render_samples(&self) -> (u64, u64) {
+        self.rendered.samples
+    }
+
+    /// Records the render grid's rebuild (at creation).
+    pub(super) fn record_grid(&self) -> Result<Program> {
+        let k = &self.kernels;
+        Program::record(&self.ctx, 8 + 8 * super::skip::GRID_PROBES, false, |rec| {
+            k.skipping.record_grid(rec, &k.field, &self.layout, &self.config)
+        })
     }
 
     /// Camera index of the new-camera slot.
@@ -173,15 +213,29 @@ impl GpuScene {
         let at = self.render_staging();
         // The slot's words are copied in by every run; without a new camera they are never read.
         let camera = self.new_camera.map(|c| c.1).unwrap_or([0.0; sample_rays::CAM]);
+        if self.skipping && self.rendered.grid != Some(self.steps_done) {
+            self.grid_program.as_mut().ok_or_else(|| Error::State("no render grid program".into()))?.run()?;
+            self.rendered.grid = Some(self.steps_done);
+        }
         let (mut first, mut residual) = (0u32, 0.0f64);
         while first < total {
             let m = self.arena.mapped_mut(self.ids.staging)?;
             let p = at.params as usize;
             m[p..p + 16].copy_from_slice(&sample_rays::render_params(index, first, fog_scale));
             super::frames::put_words(m, at.camera as usize / 4, camera.iter().map(|v| v.to_bits()));
-            self.programs.get_mut(self.active).ok_or_else(|| Error::State("no render program".into()))?.render.run()?;
+            let p = self.programs.get_mut(self.active).ok_or_else(|| Error::State("no render program".into()))?;
+            if self.skipping { &mut p.render } else { &mut p.render_full }.run()?;
             let m = self.arena.mapped(self.ids.staging)?;
             let n = (total - first).min(r) as usize;
+            let all = u64::from(r * self.config.samples_per_ray);
+            self.rendered.samples.0 += if self.skipping {
+                let at = self.arena.slice(self.ids.ray_out).range as usize + 4;
+
+                u64::from(u32::from_le_bytes([m[at], m[at + 1], m[at + 2], m[at + 3]]))
+            } else {
+                all
+            };
+            self.rendered.samples.1 += all;
             for (ray, bytes) in m.chunks_exact(RAY_OUT * 4).take(n).enumerate() {
                 let out = RayOut::from_le_bytes(bytes);
                 residual += f64::from(out.loss_rgb);

@@ -85,7 +85,7 @@ impl GpuScene {
             Some(_) => Some((record(self.config.steps_per_submit)?, record(1)?)),
             None => None,
         };
-        Ok(MediumPrograms { train, render: self.record_render(m)? })
+        Ok(MediumPrograms { train, render: self.record_render(m, true)?, render_full: self.record_render(m, false)? })
     }
 
     /// Cells of the occupancy grid (0 without cleared sampling).
