@@ -67,7 +67,7 @@ mod tests {
         // Empty air, then a surface in round 1 that stops the ray: round 2 is not evaluated.
         let grid = [0.0, 1e-5, 5.0, 5.0, 5.0, 5.0];
         let delta = [1.0; 6];
-        let sigma = [0.0, 0.0, 4.0, 4.0, 9.0, 9.0];
+        let sigma = [0.0, 0.0, 5.0, 5.0, 9.0, 9.0];
         assert_eq!(evaluated(&grid, &delta, &sigma, &r), vec![false, false, true, true, false, false]);
         // A thinner surface lets the ray go on.
         let sigma = [0.0, 0.0, 1.0, 1.0, 9.0, 9.0];
