@@ -6,6 +6,7 @@
 pub mod ablation;
 pub mod curves;
 pub mod dehaze;
+pub mod render;
 pub mod scaling;
 pub mod stream;
 

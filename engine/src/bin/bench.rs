@@ -18,7 +18,11 @@
 //! - `stream`: a stream of frames through a ring in fixed memory, each dehazed as it arrives
 //!   and followed by a short fit; seconds per frame and the dehazed error over time against a
 //!   fit from scratch (`stream.md`); `--frames N --ring R --steps K` shape it.
-//! - `all`: the six in turn.
+//! - `render`: render speed at equal error: a 12-frame 160x96 street fitted for S/6, S/2.4 and
+//!   S seconds, every frame rendered with empty-space skipping and with every sample evaluated,
+//!   seconds per frame, samples evaluated, how far apart the renders are, seconds per fused
+//!   dehazed frame (`render.md`), `--seeds N` seeds.
+//! - `all`: the seven in turn.
 //!
 //! `cargo run --release --bin bench -- [MODE] [--rows N --repeats R --csv PATH] [--seconds S
 //! --every S --out DIR]`; pick the device with `SNF_DEVICE`.
@@ -51,7 +55,7 @@ struct Args {
     checkpoint: u32,
 }
 
-const USAGE: &str = "usage: bench [micro|fits|ablation|scaling|dehaze|stream|all]
+const USAGE: &str = "usage: bench [micro|fits|ablation|scaling|dehaze|stream|render|all]
   micro:    [--rows N (65536)] [--repeats R (5)] [--csv PATH]
   fits, ablation, scaling: [--seconds S (60): fit budget] [--every S (10): evaluation interval]
             [--out DIR (out/bench)]
@@ -60,7 +64,8 @@ const USAGE: &str = "usage: bench [micro|fits|ablation|scaling|dehaze|stream|all
             compositing) and FIT (the fit's): linear (default) or display
   stream:   [--frames N (300)] [--ring R (20)] [--steps K (10): steps per new frame] [--seeds N]
             [--cells FOG:DEPTH[:SPACE[:FIT]],... (moderate:exact)] [--max-age STEPS (the default
-            surface_max_age)] [--checkpoint N (30): a fit from scratch every N frames, 0 none]";
+            surface_max_age)] [--checkpoint N (30): a fit from scratch every N frames, 0 none]
+  render:   [--seconds S (60): the last fit budget] [--seeds N]";
 
 fn parse_args() -> Result<Args, String> {
     let mut a = Args {
@@ -112,7 +117,7 @@ fn parse_args() -> Result<Args, String> {
     if !(a.seconds > 0.0 && a.every > 0.0) {
         return Err("--seconds and --every must be > 0".into());
     }
-    if !["micro", "fits", "ablation", "scaling", "dehaze", "stream", "all"].contains(&a.mode.as_str()) {
+    if !["micro", "fits", "ablation", "scaling", "dehaze", "stream", "render", "all"].contains(&a.mode.as_str()) {
         return Err(format!("unknown mode {}\n{USAGE}", a.mode));
     }
     Ok(a)
@@ -174,6 +179,9 @@ fn main() {
         }
         if m == "stream" || m == "all" {
             suite::stream(&ctx, &args)?;
+        }
+        if m == "render" || m == "all" {
+            suite::render(&ctx, &args)?;
         }
         Ok(())
     });
@@ -315,6 +323,22 @@ mod suite {
         let md = dehaze::markdown(&rows);
         println!("\n{md}");
         write(args, "dehaze.md", &md)
+    }
+
+    pub fn render(ctx: &Arc<Context>, args: &Args) -> Result<()> {
+        header(ctx, "render speed at equal error", args);
+        let budgets = [args.seconds / 6.0, args.seconds / 2.4, args.seconds];
+        let mut rows = Vec::new();
+        for seed in 1..=args.seeds {
+            let scene = bench::render::street(seed, 12, 160, 96);
+            for r in bench::render::run(ctx, seed, scene, &budgets)? {
+                println!("{}", bench::render::markdown(std::slice::from_ref(&r)).lines().last().unwrap_or_default());
+                rows.push(r);
+            }
+        }
+        let md = format!("device: {}\n\n{}", ctx.describe(), bench::render::markdown(&rows));
+        println!("\n{md}");
+        write(args, "render.md", &md)
     }
 
     pub fn stream(ctx: &Arc<Context>, args: &Args) -> Result<()> {

@@ -1,0 +1,141 @@
+//! Render speed at equal error: a street fitted for growing budgets, every frame rendered with
+//! empty-space skipping and early termination and with every sample evaluated, alternating,
+//! in the same run; seconds per frame of each, the fraction of samples evaluated, how far
+//! apart the two renders are (PSNR of the foggy renders, largest relative depth difference),
+//! and seconds per fused dehazed frame (its surfaces and clear render taken from the renders);
+//! with the held-out errors at each budget (the dehazed outputs' drift over a fit: the fitted
+//! airlight's error is reported beside them).
+
+use crate::data::scene::Scene;
+use crate::data::synthetic::{generate, FogModel, SyntheticConfig};
+use crate::error::Result;
+use crate::fit::{BudgetPolicy, Control, FitConfig, Medium, Session};
+use crate::gpu::Context;
+use crate::metrics::psnr;
+use crate::render::{fused, render_frame, FrameRender};
+use crate::stats::median;
+use std::sync::Arc;
+use std::time::Instant;
+
+/// One measurement: a seed at one fit budget.
+#[derive(Debug, Clone)]
+pub struct Row {
+    /// Scene seed.
+    pub seed: u64,
+    /// Seconds fitted so far.
+    pub fit_s: f64,
+    /// Steps fitted so far.
+    pub steps: u32,
+    /// Median seconds per frame, every sample evaluated.
+    pub full_s: f64,
+    /// Median seconds per frame with skipping.
+    pub skip_s: f64,
+    /// Fraction of the samples the skipping renders evaluated.
+    pub evaluated: f64,
+    /// Lowest PSNR between a frame's two foggy renders.
+    pub psnr_min: f64,
+    /// Largest relative depth difference between a frame's two renders.
+    pub depth_rel_max: f64,
+    /// Median seconds per fused dehazed frame after the renders.
+    pub dehaze_s: f64,
+    /// Held-out PSNR (dB) of the fused dehazed frames, the per-pixel ones and the clear
+    /// render, against the clear frames.
+    pub held_out_db: [f64; 3],
+    /// The fitted airlight's largest channel error and sigma_p's relative error.
+    pub fog_error: (f64, f64),
+}
+
+/// The benchmark's street: `frames` frames of `width` x `height` in 0.04/m fog.
+pub fn street(seed: u64, frames: u32, width: u32, height: u32) -> Scene {
+    let fog = FogModel::Homogeneous { sigma_p: 0.04 };
+    generate(&SyntheticConfig { width, height, frames, fog, seed, ..Default::default() })
+}
+
+fn renders(session: &mut Session, skipping: bool) -> Result<(Vec<FrameRender>, Vec<f64>)> {
+    let (gpu, scene) = session.parts_mut();
+    gpu.set_skipping(skipping);
+    let mut times = Vec::new();
+    let mut out = Vec::new();
+    for (i, f) in scene.frames.iter().enumerate() {
+        let t = Instant::now();
+        out.push(render_frame(gpu, f, i, 1.0)?);
+        times.push(t.elapsed().as_secs_f64());
+    }
+    Ok((out, times))
+}
+
+/// Fits `scene` with the defaults to each of `budgets` (cumulative seconds) and measures.
+pub fn run(ctx: &Arc<Context>, seed: u64, scene: Scene, budgets: &[f64]) -> Result<Vec<Row>> {
+    let config = FitConfig { seed, ..FitConfig::default() };
+    let mut session = Session::from_scene(ctx, scene, &config, Medium::Auto, BudgetPolicy::Exact)?;
+    session.prepare()?;
+    let mut rows = Vec::new();
+    let mut fitted = 0.0;
+    for &budget in budgets {
+        session.fit(None, budget - fitted, &mut |_| Control::Continue)?;
+        fitted = budget;
+        let (full, full_t) = renders(&mut session, false)?;
+        let (e0, a0) = session.gpu().render_samples();
+        let (skip, skip_t) = renders(&mut session, true)?;
+        let (e1, a1) = session.gpu().render_samples();
+        let mut psnr_min = f64::INFINITY;
+        let mut depth_rel_max = 0.0f64;
+        for (a, b) in full.iter().zip(&skip) {
+            psnr_min = psnr_min.min(psnr(&a.foggy, &b.foggy));
+            for (x, y) in a.depth.iter().zip(&b.depth) {
+                depth_rel_max = depth_rel_max.max(f64::from((x - y).abs() / x.abs().max(1e-2)));
+            }
+        }
+        let (gpu, scene) = session.parts_mut();
+        let targets: Vec<usize> = (0..scene.frames.len()).collect();
+        let t = Instant::now();
+        fused::dehaze_rendered(gpu, &scene.frames, &skip, &targets)?;
+        let dehaze_s = t.elapsed().as_secs_f64() / targets.len().max(1) as f64;
+        let (ev, _) = crate::report::evaluate(&mut session)?;
+        let db = |q: Option<crate::report::Quality>| q.map_or(f64::NAN, |q| q.psnr);
+        let held_out_db = [db(ev.dehazed), db(ev.dehazed_per_pixel), db(ev.clear_render)];
+        let fog_error = (ev.airlight_error.unwrap_or(f64::NAN), ev.sigma_p_error.unwrap_or(f64::NAN));
+        rows.push(Row {
+            seed,
+            fit_s: budget,
+            steps: session.gpu().steps_done(),
+            full_s: median(&mut full_t.clone()).unwrap_or(0.0),
+            skip_s: median(&mut skip_t.clone()).unwrap_or(0.0),
+            evaluated: (e1 - e0) as f64 / (a1 - a0).max(1) as f64,
+            psnr_min,
+            depth_rel_max,
+            dehaze_s,
+            held_out_db,
+            fog_error,
+        });
+    }
+    Ok(rows)
+}
+
+/// The rows as a markdown table.
+pub fn markdown(rows: &[Row]) -> String {
+    let mut s = String::from(
+        "| seed | fit s | steps | s / frame, every sample | s / frame, skipping | speed-up | samples evaluated | foggy PSNR between them (min) | depth difference (max) | s / fused dehazed frame | held out: fused / per pixel / clear render | airlight error | sigma_p error |\n|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|\n",
+    );
+    for r in rows {
+        s.push_str(&format!(
+            "| {} | {:.0} | {} | {:.3} | {:.3} | {:.2}x | {:.1}% | {:.1} dB | {:.2}% | {:.3} | {:.2} / {:.2} / {:.2} dB | {:.4} | {:.1}% |\n",
+            r.seed,
+            r.fit_s,
+            r.steps,
+            r.full_s,
+            r.skip_s,
+            r.full_s / r.skip_s.max(1e-9),
+            100.0 * r.evaluated,
+            r.psnr_min,
+            100.0 * r.depth_rel_max,
+            r.dehaze_s,
+            r.held_out_db[0],
+            r.held_out_db[1],
+            r.held_out_db[2],
+            r.fog_error.0,
+            100.0 * r.fog_error.1
+        ));
+    }
+    s
+}
