@@ -1,6 +1,6 @@
 //! Render speed at equal error: a street fitted for growing budgets, every frame rendered with
-//! empty-space skipping and early termination and with every sample evaluated, alternating,
-//! in the same run; seconds per frame of each, the fraction of samples evaluated, how far
+//! empty-space skipping and early termination and with every sample evaluated, alternating
+//! frame by frame in the same run; seconds per frame of each, the fraction of samples evaluated, how far
 //! apart the two renders are (PSNR of the foggy renders, largest relative depth difference),
 //! and seconds per fused dehazed frame (its surfaces and clear render taken from the renders);
 //! with the held-out errors at each budget (the dehazed outputs' drift over a fit: the fitted
@@ -51,17 +51,21 @@ pub fn street(seed: u64, frames: u32, width: u32, height: u32) -> Scene {
     generate(&SyntheticConfig { width, height, frames, fog, seed, ..Default::default() })
 }
 
-fn renders(session: &mut Session, skipping: bool) -> Result<(Vec<FrameRender>, Vec<f64>)> {
+/// Every frame rendered both ways, alternating frame by frame (the machine's speed drifts):
+/// the renders with skipping, and each way's seconds per frame.
+fn renders(session: &mut Session) -> Result<(Vec<FrameRender>, Vec<FrameRender>, [Vec<f64>; 2])> {
     let (gpu, scene) = session.parts_mut();
-    gpu.set_skipping(skipping);
-    let mut times = Vec::new();
-    let mut out = Vec::new();
+    let (mut full, mut skip, mut times) = (Vec::new(), Vec::new(), [Vec::new(), Vec::new()]);
     for (i, f) in scene.frames.iter().enumerate() {
-        let t = Instant::now();
-        out.push(render_frame(gpu, f, i, 1.0)?);
-        times.push(t.elapsed().as_secs_f64());
+        for skipping in [false, true] {
+            gpu.set_skipping(skipping);
+            let t = Instant::now();
+            let r = render_frame(gpu, f, i, 1.0)?;
+            times[usize::from(skipping)].push(t.elapsed().as_secs_f64());
+            if skipping { &mut skip } else { &mut full }.push(r);
+        }
     }
-    Ok((out, times))
+    Ok((full, skip, times))
 }
 
 /// Fits `scene` with the defaults to each of `budgets` (cumulative seconds) and measures.
@@ -74,10 +78,12 @@ pub fn run(ctx: &Arc<Context>, seed: u64, scene: Scene, budgets: &[f64]) -> Resu
     for &budget in budgets {
         session.fit(None, budget - fitted, &mut |_| Control::Continue)?;
         fitted = budget;
-        let (full, full_t) = renders(&mut session, false)?;
         let (e0, a0) = session.gpu().render_samples();
-        let (skip, skip_t) = renders(&mut session, true)?;
+        let (full, skip, [mut full_t, mut skip_t]) = renders(&mut session)?;
         let (e1, a1) = session.gpu().render_samples();
+        // The full renders count every sample as evaluated: take them out.
+        let all = (a1 - a0) / 2;
+        let evaluated = (e1 - e0 - all) as f64 / all.max(1) as f64;
         let mut psnr_min = f64::INFINITY;
         let mut depth_rel_max = 0.0f64;
         for (a, b) in full.iter().zip(&skip) {
@@ -99,9 +105,9 @@ pub fn run(ctx: &Arc<Context>, seed: u64, scene: Scene, budgets: &[f64]) -> Resu
             seed,
             fit_s: budget,
             steps: session.gpu().steps_done(),
-            full_s: median(&mut full_t.clone()).unwrap_or(0.0),
-            skip_s: median(&mut skip_t.clone()).unwrap_or(0.0),
-            evaluated: (e1 - e0) as f64 / (a1 - a0).max(1) as f64,
+            full_s: median(&mut full_t).unwrap_or(0.0),
+            skip_s: median(&mut skip_t).unwrap_or(0.0),
+            evaluated,
             psnr_min,
             depth_rel_max,
             dehaze_s,

@@ -171,9 +171,11 @@ impl GpuScene {
         Ok(())
     }
 
-    /// Renders with empty-space skipping and early ray termination ([`super::skip`], the
-    /// default) or evaluates the networks at every sample (`false`: the reference the skipping
-    /// is measured against). Creates nothing: both render programs are recorded at creation.
+    /// Renders with empty-space skipping and early ray termination where it pays
+    /// ([`super::skip`], the default: a camera whose middle chunk evaluated more than
+    /// [`super::skip::PAYS_BELOW`] of its samples is rendered on without it) or evaluates the
+    /// networks at every sample (`false`: the reference the skipping is measured against).
+    /// Creates nothing: both render programs are recorded at creation.
     pub fn set_skipping(&mut self, on: bool) {
         self.skipping = on;
     }
@@ -217,31 +219,41 @@ impl GpuScene {
             self.grid_program.as_mut().ok_or_else(|| Error::State("no render grid program".into()))?.run()?;
             self.rendered.grid = Some(self.steps_done);
         }
-        let (mut first, mut residual) = (0u32, 0.0f64);
-        while first < total {
+        // The middle chunk goes first, with skipping: where it evaluated most of its samples
+        // (a young fit's field is dense everywhere) the rest of the camera is rendered without
+        // (skipping's compaction costs more than it saves there). The choice depends on the
+        // parameters and the camera alone, so a camera renders the same image every time.
+        let chunks = total.div_ceil(r);
+        let order = std::iter::once(chunks / 2).chain((0..chunks).filter(|&c| c != chunks / 2));
+        let (mut skip_rest, mut residual) = (self.skipping, 0.0f64);
+        for (k, chunk) in order.enumerate() {
+            let first = chunk * r;
+            let skipping = if k == 0 { self.skipping } else { skip_rest };
             let m = self.arena.mapped_mut(self.ids.staging)?;
             let p = at.params as usize;
             m[p..p + 16].copy_from_slice(&sample_rays::render_params(index, first, fog_scale));
             super::frames::put_words(m, at.camera as usize / 4, camera.iter().map(|v| v.to_bits()));
             let p = self.programs.get_mut(self.active).ok_or_else(|| Error::State("no render program".into()))?;
-            if self.skipping { &mut p.render } else { &mut p.render_full }.run()?;
+            if skipping { &mut p.render } else { &mut p.render_full }.run()?;
             let m = self.arena.mapped(self.ids.staging)?;
             let n = (total - first).min(r) as usize;
             let all = u64::from(r * self.config.samples_per_ray);
-            self.rendered.samples.0 += if self.skipping {
+            let evaluated = if skipping {
                 let at = self.arena.slice(self.ids.ray_out).range as usize + 4;
-
                 u64::from(u32::from_le_bytes([m[at], m[at + 1], m[at + 2], m[at + 3]]))
             } else {
                 all
             };
+            if k == 0 && skipping {
+                skip_rest = (evaluated as f64) < super::skip::PAYS_BELOW * all as f64;
+            }
+            self.rendered.samples.0 += evaluated;
             self.rendered.samples.1 += all;
             for (ray, bytes) in m.chunks_exact(RAY_OUT * 4).take(n).enumerate() {
                 let out = RayOut::from_le_bytes(bytes);
                 residual += f64::from(out.loss_rgb);
                 sink(first as usize + ray, &out);
             }
-            first += r;
         }
         self.rendered.renders += 1;
         if fog_scale == 1.0 {

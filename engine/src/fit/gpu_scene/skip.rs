@@ -28,6 +28,10 @@ pub const GRID_PROBES: u32 = 8;
 /// dispatches: 8 rendered a fitted street's 30 frames in 15.7 s, 4 in 18.6 s, every sample
 /// in 28.9 s).
 pub const ROUNDS: u32 = 8;
+/// The fraction of a chunk's samples evaluated below which skipping pays on lavapipe: a frame
+/// rendered with it took 0.81-0.94x the time of evaluating every sample at 87-98% evaluated,
+/// 0.95-0.97x at 78-80%, and 1.3-1.55x faster at 54% (`bench render`, 2026-12-21).
+pub const PAYS_BELOW: f64 = 0.7;
 
 /// The render grid's cells per axis under `config`.
 pub fn grid_res(config: &FitConfig) -> u32 {
