@@ -51,9 +51,12 @@ pub fn street(seed: u64, frames: u32, width: u32, height: u32) -> Scene {
     generate(&SyntheticConfig { width, height, frames, fog, seed, ..Default::default() })
 }
 
-/// Every frame rendered both ways, alternating frame by frame (the machine's speed drifts):
-/// the renders with skipping, and each way's seconds per frame.
-fn renders(session: &mut Session) -> Result<(Vec<FrameRender>, Vec<FrameRender>, [Vec<f64>; 2])> {
+/// Every frame rendered both ways, alternating frame by frame (the machine's speed drifts).
+///
+/// Every frame's renders without and with skipping, and each way's seconds per frame.
+type BothWays = (Vec<FrameRender>, Vec<FrameRender>, [Vec<f64>; 2]);
+
+fn renders(session: &mut Session) -> Result<BothWays> {
     let (gpu, scene) = session.parts_mut();
     let (mut full, mut skip, mut times) = (Vec::new(), Vec::new(), [Vec::new(), Vec::new()]);
     for (i, f) in scene.frames.iter().enumerate() {
