@@ -43,6 +43,9 @@ pub struct Row {
     pub held_out_db: [f64; 3],
     /// The fitted airlight's largest channel error and sigma_p's relative error.
     pub fog_error: (f64, f64),
+    /// Views fused per pixel with a surface (mean over frames), and the observation noise the
+    /// fusion's noise model took from the renders' residual.
+    pub fusion: (f64, f64),
 }
 
 /// The benchmark's street: `frames` frames of `width` x `height` in 0.04/m fog.
@@ -98,8 +101,10 @@ pub fn run(ctx: &Arc<Context>, seed: u64, scene: Scene, budgets: &[f64]) -> Resu
         let (gpu, scene) = session.parts_mut();
         let targets: Vec<usize> = (0..scene.frames.len()).collect();
         let t = Instant::now();
-        fused::dehaze_rendered(gpu, &scene.frames, &skip, &targets)?;
+        let dehazed = fused::dehaze_rendered(gpu, &scene.frames, &skip, &targets)?;
         let dehaze_s = t.elapsed().as_secs_f64() / targets.len().max(1) as f64;
+        let views = dehazed.iter().map(|d| d.mean_views).sum::<f64>() / dehazed.len().max(1) as f64;
+        let observation = fused::fusion(gpu, None)?.0.noise.observation;
         let (ev, _) = crate::report::evaluate(&mut session)?;
         let db = |q: Option<crate::report::Quality>| q.map_or(f64::NAN, |q| q.psnr);
         let held_out_db = [db(ev.dehazed), db(ev.dehazed_per_pixel), db(ev.clear_render)];
@@ -116,6 +121,7 @@ pub fn run(ctx: &Arc<Context>, seed: u64, scene: Scene, budgets: &[f64]) -> Resu
             dehaze_s,
             held_out_db,
             fog_error,
+            fusion: (views, observation),
         });
     }
     Ok(rows)
@@ -124,11 +130,11 @@ pub fn run(ctx: &Arc<Context>, seed: u64, scene: Scene, budgets: &[f64]) -> Resu
 /// The rows as a markdown table.
 pub fn markdown(rows: &[Row]) -> String {
     let mut s = String::from(
-        "| seed | fit s | steps | s / frame, every sample | s / frame, skipping | speed-up | samples evaluated | foggy PSNR between them (min) | depth difference (max) | s / fused dehazed frame | held out: fused / per pixel / clear render | airlight error | sigma_p error |\n|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|\n",
+        "| seed | fit s | steps | s / frame, every sample | s / frame, skipping | speed-up | samples evaluated | foggy PSNR between them (min) | depth difference (max) | s / fused dehazed frame | held out: fused / per pixel / clear render | airlight error | sigma_p error | views fused | observation noise |\n|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|---:|---:|\n",
     );
     for r in rows {
         s.push_str(&format!(
-            "| {} | {:.0} | {} | {:.3} | {:.3} | {:.2}x | {:.1}% | {:.1} dB | {:.2}% | {:.3} | {:.2} / {:.2} / {:.2} dB | {:.4} | {:.1}% |\n",
+            "| {} | {:.0} | {} | {:.3} | {:.3} | {:.2}x | {:.1}% | {:.1} dB | {:.2}% | {:.3} | {:.2} / {:.2} / {:.2} dB | {:.4} | {:.1}% | {:.2} | {:.4} |\n",
             r.seed,
             r.fit_s,
             r.steps,
@@ -143,7 +149,9 @@ pub fn markdown(rows: &[Row]) -> String {
             r.held_out_db[1],
             r.held_out_db[2],
             r.fog_error.0,
-            100.0 * r.fog_error.1
+            100.0 * r.fog_error.1,
+            r.fusion.0,
+            r.fusion.1
         ));
     }
     s
