@@ -41,6 +41,8 @@ pub struct Row {
     /// Held-out PSNR (dB) of the fused dehazed frames, the per-pixel ones and the clear
     /// render, against the clear frames.
     pub held_out_db: [f64; 3],
+    /// The fused frames' held-out PSNR over the pixels with input depth and without.
+    pub fused_near_far: (f64, f64),
     /// The fitted airlight's largest channel error and sigma_p's relative error.
     pub fog_error: (f64, f64),
     /// Views fused per pixel with a surface (mean over frames), and the observation noise the
@@ -108,6 +110,11 @@ pub fn run(ctx: &Arc<Context>, seed: u64, scene: Scene, budgets: &[f64]) -> Resu
         let (ev, _) = crate::report::evaluate(&mut session)?;
         let db = |q: Option<crate::report::Quality>| q.map_or(f64::NAN, |q| q.psnr);
         let held_out_db = [db(ev.dehazed), db(ev.dehazed_per_pixel), db(ev.clear_render)];
+        let fused_near_far = ev
+            .near_far
+            .iter()
+            .find(|n| n.output == "fused")
+            .map_or((f64::NAN, f64::NAN), |n| (n.near.unwrap_or(f64::NAN), n.far.unwrap_or(f64::NAN)));
         let fog_error = (ev.airlight_error.unwrap_or(f64::NAN), ev.sigma_p_error.unwrap_or(f64::NAN));
         rows.push(Row {
             seed,
@@ -120,6 +127,7 @@ pub fn run(ctx: &Arc<Context>, seed: u64, scene: Scene, budgets: &[f64]) -> Resu
             depth_rel_max,
             dehaze_s,
             held_out_db,
+            fused_near_far,
             fog_error,
             fusion: (views, observation),
         });
@@ -130,11 +138,11 @@ pub fn run(ctx: &Arc<Context>, seed: u64, scene: Scene, budgets: &[f64]) -> Resu
 /// The rows as a markdown table.
 pub fn markdown(rows: &[Row]) -> String {
     let mut s = String::from(
-        "| seed | fit s | steps | s / frame, every sample | s / frame, skipping | speed-up | samples evaluated | foggy PSNR between them (min) | depth difference (max) | s / fused dehazed frame | held out: fused / per pixel / clear render | airlight error | sigma_p error | views fused | observation noise |\n|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|---:|---:|\n",
+        "| seed | fit s | steps | s / frame, every sample | s / frame, skipping | speed-up | samples evaluated | foggy PSNR between them (min) | depth difference (max) | s / fused dehazed frame | held out: fused / per pixel / clear render | fused near / far | airlight error | sigma_p error | views fused | observation noise |\n|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---|---:|---:|---:|---:|\n",
     );
     for r in rows {
         s.push_str(&format!(
-            "| {} | {:.0} | {} | {:.3} | {:.3} | {:.2}x | {:.1}% | {:.1} dB | {:.2}% | {:.3} | {:.2} / {:.2} / {:.2} dB | {:.4} | {:.1}% | {:.2} | {:.4} |\n",
+            "| {} | {:.0} | {} | {:.3} | {:.3} | {:.2}x | {:.1}% | {:.1} dB | {:.2}% | {:.3} | {:.2} / {:.2} / {:.2} dB | {:.2} / {:.2} dB | {:.4} | {:.1}% | {:.2} | {:.4} |\n",
             r.seed,
             r.fit_s,
             r.steps,
@@ -148,6 +156,8 @@ pub fn markdown(rows: &[Row]) -> String {
             r.held_out_db[0],
             r.held_out_db[1],
             r.held_out_db[2],
+            r.fused_near_far.0,
+            r.fused_near_far.1,
             r.fog_error.0,
             100.0 * r.fog_error.1,
             r.fusion.0,
