@@ -16,6 +16,9 @@ use crate::kernels::{self, optim_schedule, render_surface, sample_rays, PushCons
 
 /// Where the programs' inputs sit in the staging buffer (after the readback region).
 pub(super) struct StagingLayout {
+    /// A skipping render's counter words (rows of its last round, of the chunk), where a
+    /// training submit leaves the optimiser state: no render reads that.
+    skip_counter: u64,
     params: u64,
     camera: u64,
     dehaze: u64,
@@ -28,6 +31,7 @@ pub(super) fn staging_layout(arena: &Arena, ids: &Ids) -> StagingLayout {
     let params = readback.div_ceil(256) * 256;
     let dehaze = params + 512;
     StagingLayout {
+        skip_counter: arena.slice(ids.ray_out).range,
         params,
         camera: params + 256,
         dehaze,
@@ -147,8 +151,7 @@ impl GpuScene {
             rec.dispatch(&self.kernels.surface, surface.bytes(), [kernels::groups_for(r, render_surface::WG), 1, 1])?;
             rec.copy(out, staging.sub(0, out.range), "readback")?;
             if skipping {
-                // Where a training submit leaves the optimiser state: no render reads it.
-                rec.copy(k.skipping.counter(), staging.sub(out.range, 16), "readback")?;
+                rec.copy(k.skipping.counter(), staging.sub(at.skip_counter, 16), "readback")?;
             }
             Ok(())
         })
@@ -239,7 +242,7 @@ impl GpuScene {
             let n = (total - first).min(r) as usize;
             let all = u64::from(r * self.config.samples_per_ray);
             let evaluated = if skipping {
-                let at = self.arena.slice(self.ids.ray_out).range as usize + 4;
+                let at = at.skip_counter as usize + 4;
                 u64::from(u32::from_le_bytes([m[at], m[at + 1], m[at + 2], m[at + 3]]))
             } else {
                 all
