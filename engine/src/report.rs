@@ -25,6 +25,7 @@ use crate::render::upsample::{to_input_resolution, Fitted};
 use crate::render::{contact_sheet, dehaze_observed, depth_color, gray, render_frame, FrameRender, OBSERVATION_TAU};
 use serde::Serialize;
 use std::path::Path;
+use std::time::Instant;
 
 /// PSNR and SSIM of a set of images, averaged over frames.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
@@ -129,10 +130,27 @@ pub struct Report {
     /// Of the samples the output renders composited, the fraction at which the networks were
     /// evaluated (empty-space skipping and early ray termination skip the rest).
     pub render_samples_evaluated: f64,
+    /// Wall seconds of the output phase, by part.
+    pub output_seconds: OutputSeconds,
     /// GPU milliseconds per kernel over the last training submit (steps_per_submit steps).
     pub kernel_ms: Vec<(String, f64)>,
     /// Quality against ground truth, where there is any.
     pub evaluation: Evaluation,
+}
+
+/// Where the output phase's wall time went (seconds; per frame where named so).
+#[derive(Clone, Copy, Debug, Default, Serialize)]
+pub struct OutputSeconds {
+    /// Rendering one frame's foggy and clear colour, depth and transmission (mean).
+    pub render_per_frame: f64,
+    /// Dehazing every frame: the fusion over all views and the per-pixel inversion.
+    pub dehaze: f64,
+    /// Bringing the outputs to the input resolution (all frames; 0 when fitted at it).
+    pub upsample: f64,
+    /// Encoding and writing the PNGs.
+    pub write: f64,
+    /// Comparing with the ground truth (SSIM, the dark channel prior baseline, the contact sheet).
+    pub evaluate: f64,
 }
 
 /// The outputs compared on near and far pixels, in [`Evaluation::near_far`]'s order.
@@ -307,7 +325,7 @@ pub fn evaluate(session: &mut Session) -> Result<(Evaluation, FogEstimate)> {
     let fog = gpu.fog()?;
     let mut ev = Evaluator::new(scene);
     let targets: Vec<usize> = (0..scene.frames.len()).filter(|&i| ev.evaluates(&scene.frames[i])).collect();
-    let (renders, dehazed) = dehazed_frames(gpu, scene, &fog, &targets)?;
+    let (renders, dehazed) = dehazed_frames(gpu, scene, &fog, &targets, &mut OutputSeconds::default())?;
     for (&i, (fused, per_pixel)) in targets.iter().zip(&dehazed) {
         ev.add(&scene.frames[i], &renders[i], fused, per_pixel);
     }
@@ -324,14 +342,19 @@ fn dehazed_frames(
     scene: &Scene,
     fog: &FogEstimate,
     targets: &[usize],
+    seconds: &mut OutputSeconds,
 ) -> Result<(Vec<FrameRender>, Vec<Dehazed>)> {
+    let t0 = Instant::now();
     let renders =
         scene.frames.iter().enumerate().map(|(i, f)| render_frame(gpu, f, i, 1.0)).collect::<Result<Vec<_>>>()?;
+    seconds.render_per_frame = t0.elapsed().as_secs_f64() / renders.len().max(1) as f64;
+    let t0 = Instant::now();
     let fused = dehaze_rendered(gpu, &scene.frames, &renders, targets)?;
     let per_pixel = |&i: &usize| {
         dehaze_observed(&scene.frames[i].image, &renders[i], fog.airlight, gpu.config.color_space, OBSERVATION_TAU)
     };
     let dehazed = fused.into_iter().zip(targets.iter().map(per_pixel)).collect();
+    seconds.dehaze = t0.elapsed().as_secs_f64();
     Ok((renders, dehazed))
 }
 
@@ -369,7 +392,8 @@ pub fn write_outputs(
     let mut ev = Evaluator::new(scene);
     let mut sheet_rows = Vec::new();
     let all: Vec<usize> = (0..scene.frames.len()).collect();
-    let (renders, outputs) = dehazed_frames(gpu, scene, &fog, &all)?;
+    let mut seconds = OutputSeconds::default();
+    let (renders, outputs) = dehazed_frames(gpu, scene, &fog, &all, &mut seconds)?;
     let mut upsampling_s = Vec::new();
     for (i, ((fitted, r), (fused, per_pixel))) in scene.frames.iter().zip(&renders).zip(&outputs).enumerate() {
         // The frame as given and its outputs at its size.
@@ -380,6 +404,7 @@ pub fn write_outputs(
             let low = Fitted { input: &fitted.image, render: r, dehazed: &fused.image, per_pixel };
             let u = to_input_resolution(&f.image, inp.factor, &low, gpu.config.color_space, OBSERVATION_TAU, as_is);
             upsampling_s.push(t0.elapsed().as_secs_f64());
+            seconds.upsample += t0.elapsed().as_secs_f64();
             (f, u)
         });
         let (f, r, fused, per_pixel) = match &up {
@@ -389,6 +414,7 @@ pub fn write_outputs(
         let dehazed = &fused.image;
         let (w, h) = (f.image.width, f.image.height);
         let stem = &f.stem;
+        let t0 = Instant::now();
         save_rgb8(&frames_dir.join(format!("{stem}_foggy.png")), &r.foggy)?;
         save_rgb8(&frames_dir.join(format!("{stem}_dehazed.png")), dehazed)?;
         save_rgb8(&frames_dir.join(format!("{stem}_dehazed_pixel.png")), per_pixel)?;
@@ -397,9 +423,11 @@ pub fn write_outputs(
         save_gray16(&frames_dir.join(format!("{stem}_depth.png")), w, h, &raw)?;
         save_rgb8(&frames_dir.join(format!("{stem}_depth_color.png")), &depth_color(&r.depth, w, h))?;
         save_rgb8(&frames_dir.join(format!("{stem}_transmission.png")), &gray(&r.transmission, w, h))?;
+        seconds.write += t0.elapsed().as_secs_f64();
         if !ev.evaluates(f) {
             continue;
         }
+        let t0 = Instant::now();
         ev.add(f, r, fused, per_pixel);
         if up.is_some() {
             ev.foggy_fitted.add(&renders[i].foggy, &fitted.image);
@@ -416,9 +444,12 @@ pub fn write_outputs(
             row.push(gray(&lr.transmission, lw, lh));
             sheet_rows.push(row);
         }
+        seconds.evaluate += t0.elapsed().as_secs_f64();
     }
+    let t0 = Instant::now();
     save_rgb8(&out.join("contact_sheet.png"), &contact_sheet(&sheet_rows))?;
     let eval = ev.finish(scene, &fog, gpu.normalization().centre[1]);
+    seconds.evaluate += t0.elapsed().as_secs_f64();
     let fog_json = serde_json::json!({ "sigma_p": fog.sigma_p, "airlight": fog.airlight });
     let p = out.join("fog_estimate.json");
     std::fs::write(&p, serde_json::to_string_pretty(&fog_json).unwrap_or_default()).map_err(|e| io_error(&p, e))?;
@@ -444,6 +475,7 @@ pub fn write_outputs(
             let (evaluated, all) = gpu.render_samples();
             evaluated as f64 / all.max(1) as f64
         },
+        output_seconds: seconds,
         kernel_ms: gpu.training_timings().iter().map(|t| (t.label.to_string(), t.ms)).collect(),
         evaluation: eval,
     };
