@@ -132,6 +132,9 @@ pub struct Report {
     pub render_samples_evaluated: f64,
     /// Wall seconds of the output phase, by part.
     pub output_seconds: OutputSeconds,
+    /// The fusion's observation noise and render error as measured on the data (None: too
+    /// few pixels with a measured surface, and the fit's residual stood in).
+    pub fusion_noise: Option<crate::reference::fusion::Calibration>,
     /// GPU milliseconds per kernel over the last training submit (steps_per_submit steps).
     pub kernel_ms: Vec<(String, f64)>,
     /// Quality against ground truth, where there is any.
@@ -476,6 +479,7 @@ pub fn write_outputs(
             evaluated as f64 / all.max(1) as f64
         },
         output_seconds: seconds,
+        fusion_noise: gpu.calibration(),
         kernel_ms: gpu.training_timings().iter().map(|t| (t.label.to_string(), t.ms)).collect(),
         evaluation: eval,
     };

@@ -123,6 +123,8 @@ fn noise() -> NoiseModel {
         max_footprint_ratio: 1.5,
         min_transmission: 1e-3,
         consistency_sigmas: 2.5,
+        misregistration: 0.8,
+        blend: 0.15,
     }
 }
 

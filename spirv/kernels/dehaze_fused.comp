@@ -52,6 +52,8 @@ layout(std430, set = 0, binding = 5) readonly buffer Params {
     float max_footprint_ratio;
     float min_transmission;
     float consistency;
+    float misregistration;
+    float blend;       // the per-pixel blend's tau (reference::fusion::NoiseModel::blend)
 } prm;
 layout(std430, set = 0, binding = 6) writeonly buffer Out { float outv[]; };
 
@@ -175,7 +177,7 @@ void main() {
                 float shift = camera_project(gc, x + t_std * dir, muv) ? distance(muv, uv) : cam[gc + 12u] * t_std / d;
                 vec3 range;
                 vec3 value = bilinear(gc, uv, range);
-                if (!invert(value, range * (prm.resampling + shift), optical_depth(d, seen_at), a, ob)) continue;
+                if (!invert(value, range * ((prm.resampling + shift) * prm.misregistration), optical_depth(d, seen_at), a, ob)) continue;
                 if (has_anchor) {
                     vec3 off = ob.color - anchor.color;
                     vec3 ds = ob.shared_std - anchor.shared_std;
@@ -188,9 +190,21 @@ void main() {
             shared_sum += ob.shared_std / ob.var;
             used += 1u;
         }
-        float render_w = 1.0 / (prm.render_std * prm.render_std);
+        // The render is gated as the views are: left out where it disagrees with their mean.
+        // The render's error grows as the fog hides the surface (reference::fusion::NoiseModel::render).
+        float lt = max(exp(-optical_depth(t, index)), prm.min_transmission);
+        float r2 = prm.render_std * prm.render_std / (lt * lt);
+        bool agrees = true;
+        for (int k = 0; k < 3; ++k) {
+            if (weight[k] > 0.0) {
+                float sh = shared_sum[k] / weight[k];
+                float off = sum[k] / weight[k] - render[k];
+                agrees = agrees && off * off <= k2 * (1.0 / weight[k] + sh * sh + r2);
+            }
+        }
+        float render_w = agrees ? 1.0 / r2 : 0.0;
         vec3 color = render;
-        vec3 sd = vec3(prm.render_std);
+        vec3 sd = vec3(sqrt(r2));
         for (int k = 0; k < 3; ++k) {
             if (weight[k] > 0.0) {
                 float sh = shared_sum[k] / weight[k];
@@ -210,7 +224,7 @@ void main() {
     float tr = target[4u * p + 3u];
     float l = clamp(tr, 0.0, 1.0);
     if (!(tr == tr)) l = 0.0;
-    float tau = prm.observation / prm.render_std;
+    float tau = prm.blend;
     float wb = l > 0.0 ? l * l / (l * l + tau * tau) : 0.0;
     vec3 inverted = wb > 0.0 ? (obs - a * (1.0 - l)) / l : render;
     vec3 color = clamp(wb * inverted + (1.0 - wb) * render, 0.0, 1.0);

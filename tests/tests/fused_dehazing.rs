@@ -46,6 +46,40 @@ fn fused_dehazing_beats_the_per_pixel_inversion_and_dcp_in_dense_fog() {
     testing::assert_no_validation_messages(&ctx);
 }
 
+/// In light fog with sensor noise (0.01, 8-bit frames) the single observation is already
+/// clean, and views misregistered by a fraction of a pixel are worse than it: the fusion must
+/// weigh them by the noise the data shows, not by what the fit could not explain. The scales
+/// are measured ([`scatternerf::reference::fusion::calibrate`]): the pixel noise lies near the
+/// noise added, well below the fit's residual, and the fused near pixels come out far above the
+/// per-pixel inversion (`bench dehaze`'s light street after 30 s: fused 28.3-28.6 dB with the
+/// residual as the noise, 34.7-36.3 with the measured scales, per pixel 27.7-28.1; here, after
+/// 100 steps, 32.6 vs 24.0).
+#[test]
+fn the_fusion_measures_its_noise_and_trusts_clean_observations_in_light_fog() {
+    let Some(ctx) = testing::context(ContextOptions::default()) else { return };
+    let mut scene = synthetic::generate(&SyntheticConfig {
+        fog: FogModel::Homogeneous { sigma_p: 0.015 },
+        seed: 5,
+        ..Default::default()
+    });
+    synthetic::add_sensor_noise(&mut scene, 0.01, 5);
+    let config = FitConfig { steps: 100, ..FitConfig::default() };
+    let mut s = Session::from_scene(&ctx, scene, &config, Medium::Auto, BudgetPolicy::Exact).unwrap();
+    s.fit(Some(100), 0.0, &mut |_| Control::Continue).unwrap();
+    let (eval, _) = evaluate(&mut s).unwrap();
+    let c = s.gpu().calibration().expect("a street with depth is calibrated");
+    let residual = s.gpu().observation_std(None).unwrap();
+    let nf = |name: &str| eval.near_far.iter().find(|n| n.output == name).unwrap().clone();
+    let (f, p) = (nf("fused").near.unwrap(), nf("per_pixel").near.unwrap());
+    eprintln!("light fog: {c:?}, fit residual {residual:.4}; near pixels fused {f:.2} dB, per pixel {p:.2}");
+    assert!(c.observation > 0.004 && c.observation < 0.016, "{c:?}");
+    assert!(c.observation < 0.5 * residual, "{c:?} vs residual {residual}");
+    assert!(c.misregistration < 2.0 && c.render > c.observation, "{c:?}");
+    assert!(f > p + 3.0, "fused near {f:.2} dB vs per pixel {p:.2}");
+    drop(s);
+    testing::assert_no_validation_messages(&ctx);
+}
+
 /// A dehaze re-renders only the frames whose surfaces are older than `surface_max_age` steps
 /// (and the dehazed frame's clear render when it is not of the current step); at 0, every frame
 /// after every fit. Counted in renders of a whole camera.

@@ -409,6 +409,12 @@ fn print_table(r: &Report) {
         }
     }
     println!("dehazed: {}", e.dehazed_method);
+    if let Some(c) = &r.fusion_noise {
+        println!(
+            "fusion noise measured on the frames: observation {:.4}, render {:.4} (compositing space; {} view pairs, {} pixels)",
+            c.observation, c.render, c.pairs, c.pixels
+        );
+    }
     let f = &r.fog;
     println!(
         "\nfog: sigma_p {:.4} /unit (visibility {:.1}), airlight [{:.3}, {:.3}, {:.3}], medium {:?}",

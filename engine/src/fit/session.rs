@@ -625,6 +625,7 @@ impl Session {
         }
         self.prepare_if_changed()?;
         let slot = self.frame_slot(index)?;
+        crate::render::fused::calibrate_if_due(&mut self.gpu, &self.scene.frames, Some(slot))?;
         let frame = &self.scene.frames[slot];
         let (fusion, method) = crate::render::fused::fusion(&mut self.gpu, Some(slot))?;
         crate::render::fused::dehaze_into(&mut self.gpu, frame, slot, &fusion, &mut |i, c, _| sink(i, c))?;

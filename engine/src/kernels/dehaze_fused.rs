@@ -80,6 +80,8 @@ pub fn params(frame: u32, first: u32, frames: u32, f: &Fusion) -> [u8; PARAMS_BY
         n.max_footprint_ratio,
         n.min_transmission,
         n.consistency_sigmas,
+        n.misregistration,
+        n.blend,
     ];
     let mut b = [0u8; PARAMS_BYTES as usize];
     for (k, v) in [frame, first, frames, mode].iter().enumerate() {

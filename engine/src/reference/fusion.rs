@@ -19,6 +19,7 @@
 //! the caller ([`fuse_pixel`] returns None).
 
 use crate::data::camera::{project, ray, Intrinsics, Pose};
+use serde::Serialize;
 
 /// One frame as the fusion reads it.
 #[derive(Debug, Clone, Copy)]
@@ -108,7 +109,9 @@ pub struct NoiseModel {
     /// A resampled observation's misregistration error, as a fraction of the range of the
     /// pixels it interpolates (0 on flat surfaces, large on edges).
     pub resampling: f64,
-    /// Standard deviation of the fitted clear render's error.
+    /// Standard deviation of the fitted clear render's error where nothing hides the surface:
+    /// at a pixel whose path has transmission l, s_render / l (the fit saw the surface only
+    /// through that fog, and what it learned of it is scaled by l).
     pub render: f64,
     /// The occlusion test: a view sees X when its own distance there is within this fraction
     /// of |X - o_g|.
@@ -121,6 +124,15 @@ pub struct NoiseModel {
     /// A view is fused only where its inversion lies within this many combined standard
     /// deviations of the target's own (when the target has an observation).
     pub consistency_sigmas: f64,
+    /// Scale of the whole misregistration slack (resampling and depth shift): 1 as stated,
+    /// or as [`calibrate`] measured it.
+    pub misregistration: f64,
+    /// The per-pixel blend's weight on the inversion, l^2 / (l^2 + blend^2)
+    /// ([`crate::render::blend_observation`]; [`crate::render::OBSERVATION_TAU`]): where no
+    /// surface was measured, the inversion's error is the fitted surface's, not the pixel noise
+    /// the calibration measures (with the calibrated ratio instead, the far pixels of a ground-fog
+    /// street fell from 14.3 to 12.4 dB).
+    pub blend: f64,
 }
 
 /// One fused pixel.
@@ -163,6 +175,10 @@ pub fn bilinear(image: &[f32], width: u32, height: u32, u: f64, v: f64) -> ([f64
 #[derive(Debug, Clone, Copy)]
 struct Observation {
     color: [f64; 3],
+    /// The path's transmission.
+    l: f64,
+    /// Misregistration slack per channel (0 for the view's own pixel).
+    slack: [f64; 3],
     /// Variance of the error independent between views (the pixel's noise).
     var: [f64; 3],
     /// Standard deviation of the error all views share (the fog's and the airlight's).
@@ -213,7 +229,7 @@ fn observe(
                 None => view.intrinsics.fx * std / d,
             };
             let (value, range) = bilinear(image, vw, vh, u, v);
-            (value, range.map(|r| r * (noise.resampling + shift)), pixel)
+            (value, range.map(|r| r * (noise.resampling + shift) * noise.misregistration), pixel)
         }
     };
     let Path { tau, inscatter } = medium.path(o, x, view, pixel);
@@ -221,7 +237,7 @@ fn observe(
     if l < noise.min_transmission {
         return None;
     }
-    let mut out = Observation { color: [0.0; 3], var: [0.0; 3], shared: [0.0; 3] };
+    let mut out = Observation { color: [0.0; 3], l, slack, var: [0.0; 3], shared: [0.0; 3] };
     for c in 0..3 {
         // (I - S) / l, written as the excess over the path's mean airlight (S = A (1 - l) for
         // a homogeneous medium) so the fog's error term reads (I - A) / l.
@@ -286,18 +302,149 @@ pub fn fuse_pixel(
     }
     // The views' mean: the independent noise falls with their number, the shared error does
     // not (it is the weighted mean of theirs). Then the render joins as one more estimate.
-    let render_w = 1.0 / noise.render.powi(2);
-    let (mut color, mut std) = (render, [noise.render; 3]);
+    // The render is gated as the views are: where it disagrees with their mean beyond the
+    // gate, it shows something else (a surface the fit got wrong, fog it absorbed) and is
+    // left out.
+    let views_var = |c: usize| 1.0 / weight[c] + (shared[c] / weight[c]).powi(2);
+    let o = [t_view.pose[0][3], t_view.pose[1][3], t_view.pose[2][3]];
+    let l = (-medium.path(o, x, t_view, index).tau).exp().max(noise.min_transmission);
+    let render_var = (noise.render / l).powi(2);
+    let k2 = noise.consistency_sigmas.powi(2);
+    let agrees = (0..3)
+        .all(|c| weight[c] <= 0.0 || (sum[c] / weight[c] - render[c]).powi(2) <= k2 * (views_var(c) + render_var));
+    let render_w = if agrees { 1.0 / render_var } else { 0.0 };
+    let (mut color, mut std) = (render, [render_var.sqrt(); 3]);
     for c in 0..3 {
         if weight[c] > 0.0 {
-            let var = 1.0 / weight[c] + (shared[c] / weight[c]).powi(2);
-            let (mean, w) = (sum[c] / weight[c], 1.0 / var);
+            let (mean, w) = (sum[c] / weight[c], 1.0 / views_var(c));
             color[c] = (mean * w + render[c] * render_w) / (w + render_w);
             std[c] = (w + render_w).recip().sqrt();
         }
         color[c] = color[c].clamp(0.0, 1.0);
     }
     Some(Fused { color, std, views: used })
+}
+
+/// The fusion's noise scales measured on the data ([`calibrate`]).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Calibration {
+    /// Standard deviation of an observed pixel (compositing space): what two views of one
+    /// surface point disagree by where misregistration cannot move them.
+    pub observation: f64,
+    /// Standard deviation of the fitted clear render's error: what it disagrees with the
+    /// frames' own inversions by where the fog hides little.
+    pub render: f64,
+    /// Scale of the stated misregistration slack ([`NoiseModel::misregistration`]): what the
+    /// pairs with the most slack disagree by, beyond the observation noise.
+    pub misregistration: f64,
+    /// View pairs (per channel) behind `observation`.
+    pub pairs: usize,
+    /// Pixels (per channel) behind `render`.
+    pub pixels: usize,
+}
+
+/// Median of a chi-square variable with one degree of freedom: a variance from the median of
+/// squared Gaussian errors, robust to the outliers (missed occlusions, moving objects) the
+/// mean would follow.
+const CHI2_1_MEDIAN: f64 = 0.454_936_4;
+
+/// Largest misregistration scale [`calibrate`] returns (four times the stated slack): where the
+/// views are all flat, the scale is not seen in the data and this bounds it.
+pub const MAX_MISREGISTRATION: f64 = 4.0;
+
+/// Fewest samples a calibrated scale is taken from.
+pub const MIN_CALIBRATION_SAMPLES: usize = 200;
+
+/// Measures the noise model's free scales on the data instead of assuming them. At every
+/// `stride`-th pixel with a measured surface of each view in `renders` (its index and the
+/// fitted clear render, compositing space, RGB), the view's own inversion J is compared with
+/// each other view's inversion J_g of the same point (found and gated as [`fuse_pixel`] finds
+/// them, before the consistency test), whose error model is
+/// (J_g - J)^2 = s_obs^2 (1 / l_g^2 + 1 / l^2) + (k m_g / l_g)^2 (m_g: the stated
+/// misregistration slack, k its scale). s_obs comes from the flattest quarter of the pairs
+/// (least slack), k from the half with the most, the render's error s_render from
+/// (J_fit - J)^2 = (s_render^2 + s_obs^2) / l^2 ([`NoiseModel::render`]). Each scale is
+/// the one whose normalised squared errors have the chi-square median (robust to the
+/// outliers, missed occlusions and moving objects, the mean would follow). None where there
+/// are fewer than [`MIN_CALIBRATION_SAMPLES`] samples of either kind.
+pub fn calibrate(
+    views: &[View<'_>],
+    renders: &[(usize, &[f32])],
+    medium: &PathMedium,
+    noise: &NoiseModel,
+    stride: usize,
+) -> Option<Calibration> {
+    let stated = NoiseModel { misregistration: 1.0, ..*noise };
+    // (squared difference, noise gain 1 / l_g^2 + 1 / l^2, squared slack / l_g^2)
+    let (mut pairs, mut fits) = (Vec::new(), Vec::new());
+    for &(t, render) in renders {
+        let view = views.get(t)?;
+        let w = view.intrinsics.width as usize;
+        for index in (0..view.distance.len()).step_by(stride.max(1)) {
+            let d = f64::from(view.distance[index]);
+            if !(d > 0.0 && d.is_finite() && view.measured[index]) {
+                continue;
+            }
+            let r = ray(view.intrinsics, view.pose, (index % w) as f64 + 0.5, (index / w) as f64 + 0.5);
+            let x = [0, 1, 2].map(|k| r.origin[k] + d * r.dir[k]);
+            let Some(own) = observe(view, x, medium, &stated, Finding::Own(index)) else { continue };
+            let footprint = d / view.intrinsics.fx;
+            let found = Finding::Projected { dir: r.dir, std: f64::from(view.distance_std[index]) };
+            for (g, other) in views.iter().enumerate() {
+                if g == t || footprint_at(other, x) > stated.max_footprint_ratio * footprint {
+                    continue;
+                }
+                let Some(obs) = observe(other, x, medium, &stated, found) else { continue };
+                for c in 0..3 {
+                    let gain = obs.l.powi(-2) + own.l.powi(-2);
+                    pairs.push(((obs.color[c] - own.color[c]).powi(2), gain, (obs.slack[c] / obs.l).powi(2)));
+                }
+            }
+            for c in 0..3 {
+                fits.push((f64::from(render[index * 3 + c]) - own.color[c]).powi(2) * own.l * own.l);
+            }
+        }
+    }
+    if pairs.len() < 4 * MIN_CALIBRATION_SAMPLES || fits.len() < MIN_CALIBRATION_SAMPLES {
+        return None;
+    }
+    pairs.sort_by(|a, b| a.2.total_cmp(&b.2));
+    let n = pairs.len();
+    let (flat, textured) = (&pairs[..n / 4], &pairs[n / 2..]);
+    let floor = 0.5 / 255.0;
+    // The median of e / v(scale) as the scale grows: it falls, and the scale sought is where
+    // it meets the chi-square median.
+    let normalised_median = |v: &dyn Fn(&(f64, f64, f64)) -> f64, set: &[(f64, f64, f64)]| {
+        let mut r: Vec<f64> = set.iter().map(|p| p.0 / v(p).max(1e-30)).collect();
+        crate::stats::median(&mut r).unwrap_or(0.0)
+    };
+    let solve = |f: &dyn Fn(f64) -> f64, hi: f64| {
+        if f(0.0) <= CHI2_1_MEDIAN {
+            return 0.0;
+        }
+        let (mut lo, mut hi) = (0.0, hi);
+        for _ in 0..40 {
+            let mid = 0.5 * (lo + hi);
+            if f(mid) > CHI2_1_MEDIAN {
+                lo = mid;
+            } else {
+                hi = mid;
+            }
+        }
+        hi
+    };
+    let mut observation = floor;
+    let mut misregistration = 1.0;
+    for _ in 0..2 {
+        let k2 = misregistration * misregistration;
+        observation = solve(&|s: f64| normalised_median(&|p| s * s * p.1 + k2 * p.2, flat), 1.0).max(floor);
+        let s2 = observation * observation;
+        misregistration =
+            solve(&|k: f64| normalised_median(&|p| s2 * p.1 + k * k * p.2, textured), MAX_MISREGISTRATION);
+    }
+    let scaled = crate::stats::median(&mut fits)? / CHI2_1_MEDIAN;
+    let render = (scaled - observation * observation).max(0.0).sqrt().max(observation);
+    Some(Calibration { observation, render, misregistration, pairs: pairs.len(), pixels: fits.len() })
 }
 
 /// A fitted surface is taken where the fitted clear opacity is at least this.
@@ -378,7 +525,7 @@ pub fn dehaze_pixel(
         return Dehazed { color: obs, std: noise.render, views: 0, fused: false };
     }
     let l = if transmission.is_finite() { transmission.clamp(0.0, 1.0) } else { 0.0 };
-    let tau = noise.observation / noise.render;
+    let tau = noise.blend;
     let color = crate::render::blend_observation(obs, render, l, airlight, tau);
     let std = ((l / noise.observation).powi(2) + noise.render.powi(-2)).sqrt().recip();
     Dehazed { color, std, views: 0, fused: false }
@@ -442,6 +589,8 @@ mod tests {
             max_footprint_ratio: 1.5,
             min_transmission: 1e-3,
             consistency_sigmas: 3.0,
+            misregistration: 1.0,
+            blend: 0.1,
         }
     }
 
@@ -546,5 +695,87 @@ mod tests {
         vs[1].transmission = &dark;
         let f = fuse_pixel(&vs, 0, 12 * 32 + 16, [0.3; 3], &PathMedium::Rendered { airlight: a }, &noise).unwrap();
         assert_eq!(f.views, 2);
+    }
+
+    /// One camera of [`textured_wall`]: intrinsics, pose, distances, image, clear render.
+    type WallView = (Intrinsics, Pose, Vec<f32>, Vec<f32>, Vec<f32>);
+
+    /// A textured wall seen by four cameras through fog sigma, with Gaussian-like pixel noise
+    /// `noise` (sum of three uniforms), and each camera's clear render off by `render_err / l`
+    /// (l: its path's transmission).
+    fn textured_wall(sigma: f64, noise: f64, render_err: f64) -> Vec<WallView> {
+        let mut rng = crate::rng::Lcg(11);
+        let a = [0.8, 0.8, 0.85];
+        let mut gauss = move || rng.next_signed() + rng.next_signed() + rng.next_signed();
+        [0.0, -3.0, -6.0, -9.0]
+            .iter()
+            .map(|&z| {
+                let (intr, pose) = camera(z);
+                let n = (intr.width * intr.height) as usize;
+                let (mut dist, mut img, mut render) = (vec![0.0f32; n], vec![0.0f32; n * 3], vec![0.0f32; n * 3]);
+                for i in 0..n {
+                    let r = ray(&intr, &pose, (i % 32) as f64 + 0.5, (i / 32) as f64 + 0.5);
+                    let t = (z + 30.0) * r.z_to_distance;
+                    dist[i] = t as f32;
+                    let p = [0, 1, 2].map(|k| r.origin[k] + t * r.dir[k]);
+                    let l = (-sigma * t).exp();
+                    for c in 0..3 {
+                        let j = 0.45 + 0.3 * (0.7 * p[0] + 0.4 * c as f64).sin() * (0.5 * p[1]).cos();
+                        img[i * 3 + c] = (j * l + a[c] * (1.0 - l) + noise * gauss()) as f32;
+                        render[i * 3 + c] = (j + render_err / l * gauss()) as f32;
+                    }
+                }
+                (intr, pose, dist, img, render)
+            })
+            .collect()
+    }
+
+    #[test]
+    fn calibration_measures_the_pixel_noise_and_the_render_error() {
+        for (noise, render_err) in [(0.01, 0.03), (0.03, 0.1)] {
+            let w = textured_wall(0.03, noise, render_err);
+            let ones = [1.0f32; 768];
+            let std = [0.0f32; 768];
+            let vs: Vec<View<'_>> = w
+                .iter()
+                .map(|(intrinsics, pose, distance, img, _)| View {
+                    intrinsics,
+                    pose,
+                    image: Some(img),
+                    distance,
+                    measured: &[true; 768],
+                    distance_std: &std,
+                    transmission: &ones,
+                })
+                .collect();
+            let medium = PathMedium::Homogeneous { sigma_p: 0.03, airlight: [0.8, 0.8, 0.85] };
+            let renders: Vec<(usize, &[f32])> = w.iter().enumerate().map(|(k, v)| (k, v.4.as_slice())).collect();
+            let c = calibrate(&vs, &renders, &medium, &model(), 1).unwrap();
+            // A resampled view averages up to four pixels' noise, so pairs disagree by a little
+            // less than two independent pixels would: the scale the model applies to both.
+            assert!(c.observation > 0.7 * noise && c.observation < 1.15 * noise, "{c:?} vs {noise}");
+            assert!((c.render / render_err - 1.0).abs() < 0.2, "{c:?} vs {render_err}");
+            assert!(c.misregistration <= 4.0, "{c:?}");
+        }
+    }
+
+    #[test]
+    fn calibration_needs_measured_surfaces() {
+        let w = textured_wall(0.03, 0.01, 0.03);
+        let (ones, std, none) = ([1.0f32; 768], [0.0f32; 768], [false; 768]);
+        let vs: Vec<View<'_>> = w
+            .iter()
+            .map(|(intrinsics, pose, distance, img, _)| View {
+                intrinsics,
+                pose,
+                image: Some(img),
+                distance,
+                measured: &none,
+                distance_std: &std,
+                transmission: &ones,
+            })
+            .collect();
+        let medium = PathMedium::Homogeneous { sigma_p: 0.03, airlight: [0.8; 3] };
+        assert!(calibrate(&vs, &[(0, w[0].4.as_slice())], &medium, &model(), 1).is_none());
     }
 }

@@ -1,9 +1,10 @@
 //! Dehazed frames of a fitted scene, fused on the GPU from every frame that sees each pixel's
 //! surface ([`crate::reference::fusion`] is the method, `dehaze_fused.comp` applies it): the
-//! fusion's inputs (the fitted fog, the stated noise model from the fit's own residual) and
-//! the frames it makes.
+//! fusion's inputs (the fitted fog, the stated noise model with its scales measured on the
+//! data) and the frames it makes.
 
 use super::{codec, FrameRender, OBSERVATION_TAU};
+use crate::data::camera::ray;
 use crate::data::image::RgbImage;
 use crate::data::scene::Frame;
 use crate::error::Result;
@@ -11,7 +12,7 @@ use crate::fit::gpu_scene::DehazedPixel;
 use crate::fit::GpuScene;
 use crate::kernels::dehaze_fused::Fusion;
 use crate::model::MediumKind;
-use crate::reference::fusion::{Mode, NoiseModel};
+use crate::reference::fusion::{Calibration, Mode, NoiseModel, PathMedium, View};
 
 /// Relative uncertainty of a path's optical depth assumed by the fusion (the fitted sigma_p is
 /// trusted to about 10%).
@@ -49,10 +50,11 @@ pub struct FusedFrame {
 /// The fitted medium and the noise model the fusion uses, with how it dehazes: fused through
 /// the homogeneous medium, fused through the views' rendered transmissions with the `field`
 /// medium, the frames as they are with none (a blend with the render would only add the render's error). The
-/// noise model: observation noise from the foggy renders' residual (renders the frames whose
-/// renders are stale, frame `next` last: the first to be dehazed), the airlight's from its
-/// disagreement with the data's dark-channel prior, the render's 1 / [`OBSERVATION_TAU`] times
-/// the observation's.
+/// noise model: the observation noise, the misregistration scale and the render's error as
+/// [`calibrate`] measured them ([`GpuScene::calibration`]); without a measurement, the foggy
+/// renders' residual (renders the frames whose renders are stale, frame `next` last: the first
+/// to be dehazed) and the render's 1 / [`OBSERVATION_TAU`] times it; the airlight's from its
+/// disagreement with the data's dark-channel prior.
 pub fn fusion(gpu: &mut GpuScene, next: Option<usize>) -> Result<(Fusion, &'static str)> {
     let fog = gpu.fog()?;
     let (mode, sigma_p, method) = match gpu.layout.config.medium {
@@ -65,9 +67,21 @@ pub fn fusion(gpu: &mut GpuScene, next: Option<usize>) -> Result<(Fusion, &'stat
         _ => (mode, method),
     };
     let airlight = fog.airlight.map(codec(gpu.config.color_space).0);
+    let residual = gpu.observation_std(next.map(|i| i as u32))?;
+    let mut noise = stated_noise(gpu, airlight, residual);
+    if let Some(c) = gpu.calibration() {
+        noise.observation = c.observation;
+        noise.render = c.render;
+        noise.misregistration = c.misregistration;
+    }
+    Ok((Fusion { mode, sigma_p, airlight, noise }, method))
+}
+
+/// The noise model as stated, with observation noise `observation` (`airlight`: the fitted
+/// one, compositing space).
+fn stated_noise(gpu: &GpuScene, airlight: [f64; 3], observation: f64) -> NoiseModel {
     let prior = gpu.airlight_prior();
-    let observation = gpu.observation_std(next.map(|i| i as u32))?;
-    let noise = NoiseModel {
+    NoiseModel {
         observation,
         optical_depth_rel: OPTICAL_DEPTH_REL,
         airlight: (0..3).map(|c| (prior[c] - airlight[c]).abs()).fold(0.5 / 255.0, f64::max),
@@ -77,8 +91,117 @@ pub fn fusion(gpu: &mut GpuScene, next: Option<usize>) -> Result<(Fusion, &'stat
         max_footprint_ratio: 1.5,
         min_transmission: 1e-3,
         consistency_sigmas: 2.5,
+        misregistration: 1.0,
+        blend: OBSERVATION_TAU,
+    }
+}
+
+/// Frames the calibration reads renders of (evenly spaced, with depth).
+pub const CALIBRATION_FRAMES: usize = 4;
+
+/// Pixels per frame the calibration samples at most.
+const CALIBRATION_PIXELS: usize = 4096;
+
+/// Measures the fusion's noise scales on the data ([`crate::reference::fusion::calibrate`]) at
+/// the frames `targets`, given `renders` (frame index and its render at fog scale 1 with the
+/// current parameters; the targets' among them, and any other frame's the caller has: a frame
+/// without one takes part through its measured depth alone), and keeps them for the fusions
+/// that follow ([`GpuScene::set_calibration`]); without enough pixels with a measured surface,
+/// the noise model stays the fit's residual. Returns what was measured.
+pub fn calibrate(
+    gpu: &mut GpuScene,
+    frames: &[Frame],
+    renders: &[(usize, &FrameRender)],
+    targets: &[usize],
+) -> Result<Option<Calibration>> {
+    let fog = gpu.fog()?;
+    let (dec, space) = (codec(gpu.config.color_space).0, gpu.config.color_space);
+    let airlight = fog.airlight.map(dec);
+    let medium = match gpu.layout.config.medium {
+        MediumKind::None => return Ok(None),
+        MediumKind::Homogeneous => PathMedium::Homogeneous { sigma_p: fog.sigma_p, airlight },
+        MediumKind::Field => PathMedium::Rendered { airlight },
     };
-    Ok((Fusion { mode, sigma_p, airlight, noise }, method))
+    // Its thresholds alone: the scales are what is measured.
+    let base = stated_noise(gpu, airlight, 0.5 / 255.0);
+    let decoded: Vec<Vec<f32>> = frames.iter().map(|f| f.image.in_space(space).data).collect();
+    let rendered = |i: usize| renders.iter().find(|r| r.0 == i).map(|r| r.1);
+    let mut surfaces = Vec::with_capacity(frames.len());
+    for (i, f) in frames.iter().enumerate() {
+        let n = f.image.pixels();
+        let (mut dist, mut measured, mut std) = (vec![0.0f32; n], vec![false; n], vec![0.0f32; n]);
+        let mut transmission = vec![0.0f32; n];
+        let w = f.image.width as usize;
+        let r = rendered(i);
+        for p in 0..n {
+            let to_distance = || ray(&f.intrinsics, &f.pose, (p % w) as f64 + 0.5, (p / w) as f64 + 0.5).z_to_distance;
+            let m = f
+                .depth
+                .as_ref()
+                .map(|d| d[p])
+                .filter(|&z| z > 0.0 && z.is_finite())
+                .map(|z| f64::from(z) * to_distance());
+            let (fitted, opacity) = match r {
+                Some(r) => (f64::from(r.depth[p]) * to_distance(), f64::from(r.opacity[p])),
+                None => (0.0, 0.0),
+            };
+            let (d, s) = crate::reference::fusion::surface(m, fitted, opacity);
+            // Without a render, only measured surfaces: the occlusion test needs a distance.
+            if m.is_some() || r.is_some() {
+                (dist[p], std[p], measured[p]) = (d as f32, s as f32, m.is_some());
+            }
+            transmission[p] = r.map_or(0.0, |r| r.transmission[p]);
+        }
+        surfaces.push((dist, measured, std, transmission));
+    }
+    let views: Vec<View<'_>> = frames
+        .iter()
+        .zip(&decoded)
+        .zip(&surfaces)
+        .map(|((f, img), (distance, measured, distance_std, transmission))| View {
+            intrinsics: &f.intrinsics,
+            pose: &f.pose,
+            image: Some(img),
+            distance,
+            measured,
+            distance_std,
+            transmission,
+        })
+        .collect();
+    let clears: Vec<(usize, Vec<f32>)> = targets
+        .iter()
+        .filter_map(|&i| rendered(i).map(|r| (i, r.clear.data.iter().map(|&v| dec(f64::from(v)) as f32).collect())))
+        .collect();
+    let targets: Vec<(usize, &[f32])> = clears.iter().map(|(i, c)| (*i, c.as_slice())).collect();
+    let stride = frames.iter().map(|f| f.image.pixels()).max().unwrap_or(0).div_ceil(CALIBRATION_PIXELS).max(1);
+    let c = crate::reference::fusion::calibrate(&views, &targets, &medium, &base, stride);
+    gpu.set_calibration(c);
+    Ok(c)
+}
+
+/// Measures the fusion's noise ([`calibrate`]) where it is due
+/// ([`GpuScene::calibration_due`]), rendering the frames it needs (not frame `last` where it
+/// can: [`calibration_frames`]).
+pub fn calibrate_if_due(gpu: &mut GpuScene, frames: &[Frame], last: Option<usize>) -> Result<()> {
+    if !gpu.calibration_due() {
+        return Ok(());
+    }
+    let chosen = calibration_frames(frames, last);
+    let renders = chosen.iter().map(|&i| super::render_frame(gpu, &frames[i], i, 1.0)).collect::<Result<Vec<_>>>()?;
+    let pairs: Vec<(usize, &FrameRender)> = chosen.iter().copied().zip(&renders).collect();
+    calibrate(gpu, frames, &pairs, &chosen).map(|_| ())
+}
+
+/// Up to [`CALIBRATION_FRAMES`] frames with depth, evenly spaced, other than `last` where
+/// others have depth: the frames [`calibrate`] needs renders of (frame `last` is to be
+/// dehazed next, and rendered last so that its clear render is the one the fusion reads).
+pub fn calibration_frames(frames: &[Frame], last: Option<usize>) -> Vec<usize> {
+    let mut with_depth: Vec<usize> = (0..frames.len()).filter(|&i| frames[i].depth.is_some()).collect();
+    if with_depth.len() > 1 {
+        with_depth.retain(|&i| Some(i) != last);
+    }
+    let k = with_depth.len().min(CALIBRATION_FRAMES);
+    (0..k).map(|j| with_depth[j * with_depth.len() / k]).collect()
 }
 
 /// Dehazes `frame` (frame `index` of a fitted scene) as `fusion` says, handing `sink` each
@@ -135,6 +258,10 @@ pub fn dehaze_rendered(
     renders: &[FrameRender],
     targets: &[usize],
 ) -> Result<Vec<FusedFrame>> {
+    if gpu.calibration_due() {
+        let all: Vec<(usize, &FrameRender)> = renders.iter().enumerate().collect();
+        calibrate(gpu, frames, &all, &calibration_frames(frames, None))?;
+    }
     let (f, method) = fusion(gpu, targets.first().copied())?;
     let dec = codec(gpu.config.color_space).0;
     targets

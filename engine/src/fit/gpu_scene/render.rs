@@ -13,6 +13,7 @@ use crate::gpu::{Arena, Context, Program};
 use crate::kernels::dehaze_fused::{self, Fusion};
 use crate::kernels::render_loss::{RayOut, RAY_OUT};
 use crate::kernels::{self, optim_schedule, render_surface, sample_rays, PushConstants};
+use crate::reference::fusion::Calibration;
 
 /// Where the programs' inputs sit in the staging buffer (after the readback region).
 pub(super) struct StagingLayout {
@@ -80,11 +81,21 @@ pub(super) struct Rendered {
     pub(super) grid: Option<u32>,
     /// Samples the renders evaluated the networks at, and samples they composited.
     pub(super) samples: (u64, u64),
+    /// The fusion's noise measured on the data, and the step it was measured at.
+    /// (None where the data gave too few samples).
+    calibration: Option<(u32, Option<Calibration>)>,
 }
 
 impl Rendered {
     pub(super) fn new(frames: u32) -> Rendered {
-        Rendered { residual: vec![None; frames as usize], target: None, renders: 0, grid: None, samples: (0, 0) }
+        Rendered {
+            residual: vec![None; frames as usize],
+            target: None,
+            renders: 0,
+            grid: None,
+            samples: (0, 0),
+            calibration: None,
+        }
     }
 
     /// Frame `slot` holds another frame: its renders are stale.
@@ -102,6 +113,7 @@ impl Rendered {
         self.residual.iter_mut().for_each(|r| *r = None);
         self.target = None;
         self.grid = None;
+        self.calibration = None;
     }
 }
 
@@ -288,6 +300,25 @@ impl GpuScene {
     /// renders cost: [`FitConfig::surface_max_age`](crate::fit::FitConfig::surface_max_age)).
     pub fn renders(&self) -> u64 {
         self.rendered.renders
+    }
+
+    /// The fusion's noise as last measured on the data ([`crate::render::fused::calibrate`]),
+    /// unless the parameters were set since or it is older than
+    /// [`FitConfig::surface_max_age`](crate::fit::FitConfig::surface_max_age) steps.
+    pub fn calibration(&self) -> Option<Calibration> {
+        self.rendered.calibration.filter(|c| !self.too_old(c.0)).and_then(|c| c.1)
+    }
+
+    /// Whether the fusion's noise is due to be measured: never since the parameters were set,
+    /// or too many steps ago.
+    pub fn calibration_due(&self) -> bool {
+        self.rendered.calibration.is_none_or(|c| self.too_old(c.0))
+    }
+
+    /// Keeps `calibration` (measured at the current step; None: the data gave too few
+    /// samples) for the fusions that follow.
+    pub fn set_calibration(&mut self, calibration: Option<Calibration>) {
+        self.rendered.calibration = Some((self.steps_done, calibration));
     }
 
     /// Whether a render made at optimiser step `step` is too old for the fusion now.
