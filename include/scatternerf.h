@@ -404,19 +404,23 @@ typedef struct snf_render_request {
 typedef struct snf_render_output {
     uint32_t struct_size;   /**< sizeof(snf_render_output). */
     uint32_t reserved;      /**< Zero. */
-    /** The clear scene, a colour format. For an added frame: the frame itself dehazed. With a
-     *  homogeneous medium, each pixel with measured depth is fused from every frame that sees
-     *  its surface (each observation inverted through its own path, occlusion-tested against
-     *  that frame's depth, weighted by the inverse of its variance, with the fitted clear scene
-     *  as one more estimate); other pixels, and every pixel with the FIELD medium, invert the
-     *  frame's own observation where the fog lets the surface through and lean on the fitted
-     *  clear scene where it hides it; with no medium fitted (SNF_MEDIUM_NONE, also what AUTO
-     *  chooses without evidence of fog) the frame is returned exactly as it is. A dehazed
-     *  output renders first every frame whose surface the fusion has not seen yet (a frame
-     *  added, or every frame after the first fit) or saw more than 50 training steps ago, then
-     *  the frame itself at the current fit; so the first after a long fit renders every frame
-     *  once, and one after a short fit (a stream's few steps per frame) only a few; at
-     *  fog_scale 1 the frame's own render is shared with `foggy`, `depth` and `transmission`.
+    /** The clear scene, a colour format. For an added frame: the frame itself dehazed. Each
+     *  pixel with measured depth is fused from every frame that sees its surface (each
+     *  observation inverted through its own path: the homogeneous fog's, or with the FIELD
+     *  medium the transmission that frame's render saw; occlusion-tested against that frame's
+     *  depth, weighted by the inverse of its variance, with the fitted clear scene as one more
+     *  estimate, each left out where it disagrees with the frame's own); the pixel noise,
+     *  misregistration and render error of those variances are measured on up to 4 frames with
+     *  depth before the first dehazed output after a fit and again every 50 training steps (up
+     *  to 4 more frame renders, and the frame's own once more). Other pixels invert the frame's own observation where the fog
+     *  lets the surface through and lean on the fitted clear scene where it hides it; with no
+     *  medium fitted (SNF_MEDIUM_NONE, also what AUTO chooses without evidence of fog) the
+     *  frame is returned exactly as it is. A dehazed output renders first every frame whose
+     *  surface the fusion has not seen yet (a frame added, or every frame after the first fit)
+     *  or saw more than 50 training steps ago, then the frame itself at the current fit; so
+     *  the first after a long fit renders every frame once, and one after a short fit (a
+     *  stream's few steps per frame) only a few; at fog_scale 1 the frame's own render is
+     *  shared with `foggy`, `depth` and `transmission`.
      *  For a new camera or a loaded scene, or with
      *  ::SNF_RENDER_CLEAR_SCENE_ONLY: the fitted clear scene rendered alone. */
     snf_image dehazed;
