@@ -730,24 +730,26 @@ mod tests {
             .collect()
     }
 
+    /// The views of [`textured_wall`], its depth measured or not.
+    fn wall_views(w: &[WallView], measured: bool) -> Vec<View<'_>> {
+        w.iter()
+            .map(|(intrinsics, pose, distance, img, _)| View {
+                intrinsics,
+                pose,
+                image: Some(img),
+                distance,
+                measured: if measured { &[true; 768] } else { &[false; 768] },
+                distance_std: &[0.0; 768],
+                transmission: &[1.0; 768],
+            })
+            .collect()
+    }
+
     #[test]
     fn calibration_measures_the_pixel_noise_and_the_render_error() {
         for (noise, render_err) in [(0.01, 0.03), (0.03, 0.1)] {
             let w = textured_wall(0.03, noise, render_err);
-            let ones = [1.0f32; 768];
-            let std = [0.0f32; 768];
-            let vs: Vec<View<'_>> = w
-                .iter()
-                .map(|(intrinsics, pose, distance, img, _)| View {
-                    intrinsics,
-                    pose,
-                    image: Some(img),
-                    distance,
-                    measured: &[true; 768],
-                    distance_std: &std,
-                    transmission: &ones,
-                })
-                .collect();
+            let vs = wall_views(&w, true);
             let medium = PathMedium::Homogeneous { sigma_p: 0.03, airlight: [0.8, 0.8, 0.85] };
             let renders: Vec<(usize, &[f32])> = w.iter().enumerate().map(|(k, v)| (k, v.4.as_slice())).collect();
             let c = calibrate(&vs, &renders, &medium, &model(), 1).unwrap();
@@ -762,19 +764,7 @@ mod tests {
     #[test]
     fn calibration_needs_measured_surfaces() {
         let w = textured_wall(0.03, 0.01, 0.03);
-        let (ones, std, none) = ([1.0f32; 768], [0.0f32; 768], [false; 768]);
-        let vs: Vec<View<'_>> = w
-            .iter()
-            .map(|(intrinsics, pose, distance, img, _)| View {
-                intrinsics,
-                pose,
-                image: Some(img),
-                distance,
-                measured: &none,
-                distance_std: &std,
-                transmission: &ones,
-            })
-            .collect();
+        let vs = wall_views(&w, false);
         let medium = PathMedium::Homogeneous { sigma_p: 0.03, airlight: [0.8; 3] };
         assert!(calibrate(&vs, &[(0, w[0].4.as_slice())], &medium, &model(), 1).is_none());
     }
