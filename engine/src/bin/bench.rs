@@ -22,7 +22,11 @@
 //!   S seconds, every frame rendered with empty-space skipping and with every sample evaluated,
 //!   seconds per frame, samples evaluated, how far apart the renders are, seconds per fused
 //!   dehazed frame (`render.md`), `--seeds N` seeds.
-//! - `all`: the seven in turn.
+//! - `capture`: a capture as its tool published it (`--scene DIR`, transforms.json), fitted at
+//!   the command line's downscale (`--max-pixels`) under the named configurations
+//!   (`--configs`, default `auto`) for S seconds, its held-out foggy re-render against time
+//!   (`capture.md`, `capture.csv`); not part of `all`.
+//! - `all`: the seven above `capture` in turn.
 //!
 //! `cargo run --release --bin bench -- [MODE] [--rows N --repeats R --csv PATH] [--seconds S
 //! --every S --out DIR]`; pick the device with `SNF_DEVICE`.
@@ -53,9 +57,12 @@ struct Args {
     steps: u32,
     max_age: Option<u32>,
     checkpoint: u32,
+    scene: Option<std::path::PathBuf>,
+    configs: String,
+    max_pixels: u64,
 }
 
-const USAGE: &str = "usage: bench [micro|fits|ablation|scaling|dehaze|stream|render|all]
+const USAGE: &str = "usage: bench [micro|fits|ablation|scaling|dehaze|stream|render|capture|all]
   micro:    [--rows N (65536)] [--repeats R (5)] [--csv PATH]
   fits, ablation, scaling: [--seconds S (60): fit budget] [--every S (10): evaluation interval]
             [--out DIR (out/bench)]
@@ -65,7 +72,10 @@ const USAGE: &str = "usage: bench [micro|fits|ablation|scaling|dehaze|stream|ren
   stream:   [--frames N (300)] [--ring R (20)] [--steps K (10): steps per new frame] [--seeds N]
             [--cells FOG:DEPTH[:SPACE[:FIT]],... (moderate:exact)] [--max-age STEPS (the default
             surface_max_age)] [--checkpoint N (30): a fit from scratch every N frames, 0 none]
-  render:   [--seconds S (60): the last fit budget] [--seeds N]";
+  render:   [--seconds S (60): the last fit budget] [--seeds N]
+  capture:  --scene DIR [--seconds S] [--every S] [--configs NAME,... (auto)] [--max-pixels N
+            (1048576)]: a transforms.json capture's held-out re-render against time; NAME one
+            of auto, none, homogeneous, field, small, large, display, cleared";
 
 fn parse_args() -> Result<Args, String> {
     let mut a = Args {
@@ -83,6 +93,9 @@ fn parse_args() -> Result<Args, String> {
         steps: 10,
         max_age: None,
         checkpoint: 30,
+        scene: None,
+        configs: "auto".into(),
+        max_pixels: scatternerf::fit::MAX_FITTED_PIXELS,
     };
     let mut it = std::env::args().skip(1).peekable();
     if let Some(m) = it.next_if(|m| !m.starts_with('-')) {
@@ -104,6 +117,9 @@ fn parse_args() -> Result<Args, String> {
             "--steps" => a.steps = val()?.parse().map_err(|e| format!("--steps: {e}"))?,
             "--max-age" => a.max_age = Some(val()?.parse().map_err(|e| format!("--max-age: {e}"))?),
             "--checkpoint" => a.checkpoint = val()?.parse().map_err(|e| format!("--checkpoint: {e}"))?,
+            "--scene" => a.scene = Some(val()?.into()),
+            "--configs" => a.configs = val()?,
+            "--max-pixels" => a.max_pixels = val()?.parse().map_err(|e| format!("--max-pixels: {e}"))?,
             "-h" | "--help" => {
                 println!("{USAGE}");
                 std::process::exit(0);
@@ -117,8 +133,13 @@ fn parse_args() -> Result<Args, String> {
     if !(a.seconds > 0.0 && a.every > 0.0) {
         return Err("--seconds and --every must be > 0".into());
     }
-    if !["micro", "fits", "ablation", "scaling", "dehaze", "stream", "render", "all"].contains(&a.mode.as_str()) {
+    if !["micro", "fits", "ablation", "scaling", "dehaze", "stream", "render", "capture", "all"]
+        .contains(&a.mode.as_str())
+    {
         return Err(format!("unknown mode {}\n{USAGE}", a.mode));
+    }
+    if a.mode == "capture" && a.scene.is_none() {
+        return Err(format!("capture needs --scene DIR\n{USAGE}"));
     }
     Ok(a)
 }
@@ -182,6 +203,9 @@ fn main() {
         }
         if m == "render" || m == "all" {
             suite::render(&ctx, &args)?;
+        }
+        if m == "capture" {
+            suite::capture(&ctx, &args)?;
         }
         Ok(())
     });
@@ -271,6 +295,50 @@ mod suite {
             }
         }
         Ok(())
+    }
+
+    pub fn capture(ctx: &Arc<Context>, args: &Args) -> Result<()> {
+        let dir = args.scene.as_deref().expect("checked by parse_args");
+        header(ctx, &format!("a capture as published: {}", dir.display()), args);
+        let scene = scatternerf::data::transforms::load(dir)?;
+        for w in &scene.warnings {
+            println!("warning: {w}");
+        }
+        let factor = scatternerf::fit::fitted_downscale(scene.pixel_count(), args.max_pixels);
+        let scene = scene.downscaled(factor);
+        let (w, h) = scene.frames.first().map_or((0, 0), |f| (f.image.width, f.image.height));
+        println!(
+            "{} frames ({} held out), fitted at 1/{factor} ({w}x{h})",
+            scene.frames.len(),
+            scene.split(scatternerf::data::Split::Test).count()
+        );
+        let known = curves::configurations();
+        let mut all = Vec::new();
+        for name in args.configs.split(',') {
+            let named = known
+                .iter()
+                .find(|n| n.name == name)
+                .ok_or_else(|| Error::Config(format!("--configs: unknown configuration {name:?}")))?;
+            let c = curves::fit_curve(ctx, &scene, "capture", named, args.seconds, args.every, &mut |p| {
+                let q = |q: Option<scatternerf::report::Quality>| {
+                    q.map_or("n/a".into(), |q| format!("{:.2} dB / {:.3}", q.psnr, q.ssim))
+                };
+                println!(
+                    "  {:>11}  {:6.1} s  step {:5}  {:7.0} rays/s  held-out re-render {}  dehazed {}",
+                    named.name,
+                    p.seconds,
+                    p.steps,
+                    p.rays_per_s,
+                    q(p.eval.foggy),
+                    q(p.eval.dehazed)
+                );
+            })?;
+            all.push(c);
+        }
+        let md = curves::markdown(&all, None);
+        println!("\n{md}");
+        write(args, "capture.md", &md)?;
+        write(args, "capture.csv", &curves::csv(&all))
     }
 
     pub fn ablation(ctx: &Arc<Context>, args: &Args) -> Result<()> {

@@ -455,15 +455,30 @@ pub const GEOMETRY_WARMUP_STEPS: u32 = 60;
 /// fitted airlight. The same surface seen from two distances fixes sigma_p whether its depth
 /// was measured or fitted, and the estimate does not depend on the sigma_p the warm-up
 /// assumed (on the built-in street, a 1/radius = 0.04 start gave 0.066 for 0.08, 0.036 for
-/// 0.04, 0.018 for 0.015).
-pub fn fog_from_geometry(gpu: &mut GpuScene, scene: &Scene, priors: Priors) -> Result<Priors> {
+/// 0.04, 0.018 for 0.015). At most [`GEOMETRY_MEASURE_PIXELS`] pixels are rendered for it (and
+/// never fewer than 8 frames). `progress` hears the warm-up's submits; a cancel ends the
+/// warm-up there.
+pub fn fog_from_geometry(
+    gpu: &mut GpuScene,
+    scene: &Scene,
+    priors: Priors,
+    progress: &mut dyn FnMut(&Progress) -> Control,
+) -> Result<Priors> {
     if gpu.config.field.medium != MediumKind::Homogeneous {
         gpu.set_medium(MediumKind::Homogeneous)?;
     }
     start_from_priors(gpu, &priors)?;
-    train(gpu, GEOMETRY_WARMUP_STEPS, 0.0, &mut |_| Control::Continue)?;
-    measure_on_geometry(gpu, scene, priors, usize::MAX)
+    train(gpu, GEOMETRY_WARMUP_STEPS, 0.0, progress)?;
+    let frame_pixels =
+        scene.frames.first().map_or(1, |f| (u64::from(f.image.width) * u64::from(f.image.height)).max(1));
+    let frames = (GEOMETRY_MEASURE_PIXELS / frame_pixels).max(8) as usize;
+    measure_on_geometry(gpu, scene, priors, frames)
 }
+
+/// Pixels rendered at most to measure the fog on a warm-up's geometry (each costs a render:
+/// 2.3 s for a 108x192 frame on lavapipe, and rendering all 43 training frames of instant-ngp's
+/// fox at 1/10 took 98 s); the built-in street's 11 training frames of 128x80 are all rendered.
+pub const GEOMETRY_MEASURE_PIXELS: u64 = 1 << 17;
 
 /// The priors with the multi-view Koschmieder estimates measured on the fitted geometry of
 /// `gpu`: at most `max_frames` training frames, evenly spread over the clip (each is rendered),

@@ -360,6 +360,12 @@ impl Session {
     /// [`Session::fit`] calls it, and so does rendering a frame added since; call it first to
     /// read the medium choice before fitting.
     pub fn prepare(&mut self) -> Result<()> {
+        self.prepare_reporting(&mut |_| Control::Continue)
+    }
+
+    /// [`Session::prepare`], `progress` hearing the submits of a warm-up fit (a clip without
+    /// depth) and cancelling it.
+    fn prepare_reporting(&mut self, progress: &mut dyn FnMut(&Progress) -> Control) -> Result<()> {
         if self.loaded.is_some() {
             return Err(Error::State("a loaded scene holds no frames to fit; it renders and reports its fog".into()));
         }
@@ -391,7 +397,7 @@ impl Session {
         let warmed = self.medium == Medium::Auto && self.scene.frames.iter().all(|f| f.depth.is_none());
         let mut haze = None;
         if warmed {
-            priors = fog_from_geometry(&mut self.gpu, &self.scene, priors)?;
+            priors = fog_from_geometry(&mut self.gpu, &self.scene, priors, progress)?;
             if let Some(s) = priors.sigma_multiview.filter(|s| s * priors.norm.radius >= HAZE_DEPTH_MIN_OPTICAL_DEPTH) {
                 let reading = HazeReading { sigma_p: s, airlight: priors.airlight };
                 if let Some((p, measured)) = depth_from_haze(&mut self.scene, self.gpu.config.color_space, &reading) {
@@ -487,8 +493,10 @@ impl Session {
     }
 
     /// Fits `steps` more steps (None: until the time limit) or for `time_limit_s` seconds
-    /// (0: no limit), whichever ends first, continuing from the current state. `progress` is
-    /// called after every submit and may cancel.
+    /// (0: no limit) from the call, whichever ends first, continuing from the current state.
+    /// A first fit's preparation is inside the time (for a clip without depth it holds a
+    /// warm-up fit and the fog's measurement on its geometry: 45 s of instant-ngp's fox on
+    /// lavapipe). `progress` is called after every submit and may cancel.
     pub fn fit(
         &mut self,
         steps: Option<u32>,
@@ -498,15 +506,13 @@ impl Session {
         if steps.is_none() && time_limit_s <= 0.0 {
             return Err(Error::Config("a fit needs a step or a time budget".into()));
         }
-        self.prepare()?;
-        let until = steps.map_or(u32::MAX, |s| self.gpu.steps_done().saturating_add(s));
-        if (self.unmeasured.is_none() && self.held.is_none()) || self.gpu.steps_done() >= until {
-            return train(&mut self.gpu, until, time_limit_s, progress);
-        }
-        // The warm-up, the measurement, the hold, then the rest of the budget: one time budget
-        // and one clock for the progress over all of them (and over calls: a caller fitting in
-        // short calls gets the same warm-up and hold).
+        // The preparation (for a clip without depth, a warm-up fit and the fog measured on its
+        // geometry), the warm-up, the measurement, the hold, then the rest of the budget: one
+        // time budget and one clock for the progress over all of them (and over calls: a
+        // caller fitting in short calls gets the same warm-up and hold).
         let start = std::time::Instant::now();
+        self.prepare_reporting(progress)?;
+        let until = steps.map_or(u32::MAX, |s| self.gpu.steps_done().saturating_add(s));
         let mut leg = |gpu: &mut GpuScene, to: u32| -> Result<TrainEnd> {
             let t0 = start.elapsed().as_secs_f64();
             let left = if time_limit_s > 0.0 { (time_limit_s - t0).max(1e-3) } else { 0.0 };
@@ -518,6 +524,9 @@ impl Session {
                 ..end
             })
         };
+        if (self.unmeasured.is_none() && self.held.is_none()) || self.gpu.steps_done() >= until {
+            return leg(&mut self.gpu, until);
+        }
         let done = |e: &TrainEnd, gpu: &GpuScene| e.cancelled || e.time_limited || gpu.steps_done() >= until;
         let mut end = None;
         if self.unmeasured.is_some() {
