@@ -344,15 +344,18 @@ typedef struct snf_progress {
 } snf_progress;
 
 /** Called after every submit (a submit runs 10 steps; the last steps of a step budget run one
- *  per submit, so that the budget holds exactly); return nonzero to cancel, which stops the fit
- *  after that submit (a cancel latency of at most 10 steps). Must not throw or longjmp. */
+ *  per submit, so that the budget holds exactly), the submits of a first fit's warm-up on
+ *  frames without depth included; return nonzero to cancel, which stops the fit after that
+ *  submit (a cancel latency of at most 10 steps; a cancel during the warm-up still measures the
+ *  fog on its geometry first, at most 2^17 rendered pixels: about 18 s for instant-ngp's fox
+ *  on lavapipe). Must not throw or longjmp. */
 typedef int (*snf_progress_fn)(const snf_progress *progress, void *user_data);
 
 /** How long to fit. At least one of steps and time_limit_s must be nonzero. */
 typedef struct snf_fit_options {
     uint32_t struct_size;     /**< sizeof(snf_fit_options). */
     uint32_t steps;           /**< Steps to run in this call (0: until the time limit). */
-    double time_limit_s;      /**< Stop after this many seconds (0: none). */
+    double time_limit_s;      /**< Stop after this many seconds from the call (0: none); a first fit's preparation is inside them (for frames without depth, a 60-step warm-up fit and the fog measured on its geometry). */
     snf_progress_fn progress; /**< Or NULL. */
     void *user_data;          /**< Passed to progress. */
 } snf_fit_options;

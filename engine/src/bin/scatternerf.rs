@@ -233,12 +233,13 @@ fn run_fit(
         scene_dir.display(),
         session.memory_plan()
     );
-    session.prepare().map_err(|e| e.to_string())?;
-    eprintln!("{}", session.medium_reason());
+    // The medium is chosen inside the fit, and inside its time budget (for frames without
+    // depth, after a warm-up fit whose progress is shown).
     install_signal_handlers();
     let end = session.fit(Some(config.steps), config.time_limit_s, &mut progress_bar);
     // The progress line ends here, whatever the fit returned.
     eprintln!();
+    eprintln!("{}", session.medium_reason());
     let outcome = end.and_then(|e| session.outcome(e)).map_err(|e| e.to_string())?;
     let interrupted = outcome.cancelled && interrupted();
     if interrupted {
