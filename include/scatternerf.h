@@ -355,7 +355,7 @@ typedef int (*snf_progress_fn)(const snf_progress *progress, void *user_data);
 typedef struct snf_fit_options {
     uint32_t struct_size;     /**< sizeof(snf_fit_options). */
     uint32_t steps;           /**< Steps to run in this call (0: until the time limit). */
-    double time_limit_s;      /**< Stop after this many seconds from the call (0: none); a first fit's preparation is inside them (for frames without depth, a 60-step warm-up fit and the fog measured on its geometry). */
+    double time_limit_s;      /**< Stop after this many seconds from the call (0: none); a first fit's preparation is inside them (for frames without depth, a 60-step warm-up fit and the fog measured on its geometry, which run in whole however short the budget: at least one submit of the fit follows). */
     snf_progress_fn progress; /**< Or NULL. */
     void *user_data;          /**< Passed to progress. */
 } snf_fit_options;

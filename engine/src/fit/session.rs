@@ -495,8 +495,9 @@ impl Session {
     /// Fits `steps` more steps (None: until the time limit) or for `time_limit_s` seconds
     /// (0: no limit) from the call, whichever ends first, continuing from the current state.
     /// A first fit's preparation is inside the time (for a clip without depth it holds a
-    /// warm-up fit and the fog's measurement on its geometry: 45 s of instant-ngp's fox on
-    /// lavapipe). `progress` is called after every submit and may cancel.
+    /// warm-up fit and the fog's measurement on its geometry: 46-57 s of instant-ngp's fox on
+    /// lavapipe, run in whole however short the budget; one submit of the fit follows).
+    /// `progress` is called after every submit and may cancel.
     pub fn fit(
         &mut self,
         steps: Option<u32>,
