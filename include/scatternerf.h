@@ -347,8 +347,8 @@ typedef struct snf_progress {
  *  per submit, so that the budget holds exactly), the submits of a first fit's warm-up on
  *  frames without depth included; return nonzero to cancel, which stops the fit after that
  *  submit (a cancel latency of at most 10 steps; a cancel during the warm-up still measures the
- *  fog on its geometry first, at most 2^17 rendered pixels: about 18 s for instant-ngp's fox
- *  on lavapipe). Must not throw or longjmp. */
+ *  fog on its geometry, at most 2^17 rendered pixels: about 18 s for instant-ngp's fox on
+ *  lavapipe, and runs one submit of the fit; the warm-up's progress has `steps` 60). Must not throw or longjmp. */
 typedef int (*snf_progress_fn)(const snf_progress *progress, void *user_data);
 
 /** How long to fit. At least one of steps and time_limit_s must be nonzero. */

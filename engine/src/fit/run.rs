@@ -456,7 +456,7 @@ pub const GEOMETRY_WARMUP_STEPS: u32 = 60;
 /// was measured or fitted, and the estimate does not depend on the sigma_p the warm-up
 /// assumed (on the built-in street, a 1/radius = 0.04 start gave 0.066 for 0.08, 0.036 for
 /// 0.04, 0.018 for 0.015). At most [`GEOMETRY_MEASURE_PIXELS`] pixels are rendered for it (and
-/// never fewer than 8 frames). `progress` hears the warm-up's submits; a cancel ends the
+/// never fewer than [`MEASURED_FOG_FRAMES`](super::session::MEASURED_FOG_FRAMES) frames). `progress` hears the warm-up's submits; a cancel ends the
 /// warm-up there.
 pub fn fog_from_geometry(
     gpu: &mut GpuScene,
@@ -471,7 +471,7 @@ pub fn fog_from_geometry(
     train(gpu, GEOMETRY_WARMUP_STEPS, 0.0, progress)?;
     let frame_pixels =
         scene.frames.first().map_or(1, |f| (u64::from(f.image.width) * u64::from(f.image.height)).max(1));
-    let frames = (GEOMETRY_MEASURE_PIXELS / frame_pixels).max(8) as usize;
+    let frames = (GEOMETRY_MEASURE_PIXELS / frame_pixels).max(super::session::MEASURED_FOG_FRAMES as u64) as usize;
     measure_on_geometry(gpu, scene, priors, frames)
 }
 

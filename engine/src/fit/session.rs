@@ -508,9 +508,10 @@ impl Session {
             return Err(Error::Config("a fit needs a step or a time budget".into()));
         }
         // The preparation (for a clip without depth, a warm-up fit and the fog measured on its
-        // geometry), the warm-up, the measurement, the hold, then the rest of the budget: one
-        // time budget and one clock for the progress over all of them (and over calls: a
-        // caller fitting in short calls gets the same warm-up and hold).
+        // geometry), then for a fog that did not start from a measurement its warm-up,
+        // measurement and hold, then the rest of the budget: one time budget and one clock for
+        // the progress over all of them (and over calls: a caller fitting in short calls gets
+        // the same warm-up and hold).
         let start = std::time::Instant::now();
         self.prepare_reporting(progress)?;
         let until = steps.map_or(u32::MAX, |s| self.gpu.steps_done().saturating_add(s));
