@@ -124,7 +124,7 @@ impl MlpFixture {
         let adam_m = plan.add("net.adam_m", pbytes, BufferKind::Storage)?;
         let adam_v = plan.add("net.adam_v", pbytes, BufferKind::Storage)?;
         let norm = plan.add("optim.norm_partials", AdamBuffers::NORM_PARTIALS_BYTES, BufferKind::Storage)?;
-        let state = plan.add("optim.state", crate::kernels::optim_schedule::STATE_BYTES, BufferKind::Storage)?;
+        let state = plan.add("optim.state", crate::kernels::optim_schedule::STATE_BUFFER_BYTES, BufferKind::Storage)?;
         let net = Mlp::plan(&mut plan, "net", &layout, capacity, reduce)?;
         let staging = plan.add("staging", 4 << 20, BufferKind::Staging)?;
         let arena = Arena::new(ctx, plan, 1 << 30)?;
@@ -212,6 +212,13 @@ impl MlpFixture {
         let n = self.mlp.layout().param_floats as usize;
         let src = self.arena.slice(id);
         self.arena.download_f32(self.staging, src, n)
+    }
+
+    /// Writes the host's learning-rate schedule after the optimiser state.
+    pub fn write_schedule(&mut self, schedule: &crate::kernels::optim_schedule::Schedule) -> crate::Result<()> {
+        use crate::kernels::optim_schedule::{SCHEDULE_BYTES, STATE_BYTES};
+        let dst = self.arena.slice(self.state).sub(STATE_BYTES, SCHEDULE_BYTES);
+        self.arena.upload(self.staging, dst, &schedule.to_bytes())
     }
 
     /// Downloads the optimiser state.

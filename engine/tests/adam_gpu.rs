@@ -1,7 +1,8 @@
 //! The GPU optimiser (grad_norm -> optim_schedule -> adam) against the f64 reference over
 //! several steps: schedule with warm-up and decay, global-norm clipping, and steps with
 //! non-finite gradients skipped, counted and harmless; and the scaled rate of a tail of the
-//! parameters (a fitted scene's medium block).
+//! parameters (a fitted scene's medium block); and a host-written schedule taking over the
+//! decay mid-run (a fit's time budget), clamped at its end.
 //!
 //! Tolerance: each step is a handful of f32 operations per parameter (relative error ~1e-6),
 //! but m/sqrt(v) amplifies relative error where v is tiny; 1e-5 relative on the parameters
@@ -9,6 +10,7 @@
 
 use scatternerf::gpu::{ContextOptions, Program};
 use scatternerf::kernels::mlp_weight_grad::GradReduce;
+use scatternerf::kernels::optim_schedule::Schedule;
 use scatternerf::model::{Activation, MlpShape};
 use scatternerf::network::{AdamConfig, LrTail};
 use scatternerf::reference::adam::{self as ref_adam, AdamState};
@@ -16,19 +18,25 @@ use scatternerf::testing::{self, assert_close, Lcg, MlpFixture};
 
 #[test]
 fn adam_steps_match_the_reference_including_clipping_schedule_and_skips() {
-    steps_match_the_reference(None);
+    steps_match_the_reference(None, false);
+}
+
+#[test]
+fn a_host_schedule_takes_over_the_decay_and_clamps_at_its_end() {
+    steps_match_the_reference(None, true);
 }
 
 #[test]
 fn a_tail_of_the_parameters_steps_at_its_scaled_rate() {
     // A tail that starts mid-workgroup, at a rate far from 1 in both directions.
-    steps_match_the_reference(Some((0.61, 0.25)));
-    steps_match_the_reference(Some((0.3, 3.0)));
+    steps_match_the_reference(Some((0.61, 0.25)), false);
+    steps_match_the_reference(Some((0.3, 3.0)), false);
 }
 
 /// Seven steps on the GPU and in the reference; `tail`: the fraction of the parameters where
-/// the tail starts and its rate factor.
-fn steps_match_the_reference(tail: Option<(f64, f32)>) {
+/// the tail starts and its rate factor; `host_schedule`: from step 1 on, a host schedule
+/// (progress 0.3 + 0.3 per applied step, so it clamps at 1 two steps later).
+fn steps_match_the_reference(tail: Option<(f64, f32)>, host_schedule: bool) {
     let Some(ctx) = testing::context(ContextOptions::default()) else { return };
     let cfg = AdamConfig {
         lr: 1e-2,
@@ -70,6 +78,11 @@ fn steps_match_the_reference(tail: Option<(f64, f32)>) {
         if step == 5 {
             g[n - 1] = f32::INFINITY;
         }
+        if host_schedule && step == 1 {
+            let s = Schedule { base: st.step, p0: 0.3, dp: 0.3, on: 1 };
+            fx.write_schedule(&s).unwrap();
+            st.schedule = Some(s);
+        }
         let dst = fx.arena.slice(fx.grads);
         fx.arena.upload_f32(fx.staging, dst, &g).unwrap();
         prog.run().unwrap();
@@ -90,6 +103,10 @@ fn steps_match_the_reference(tail: Option<(f64, f32)>) {
         }
         if step == 3 {
             assert!(out.scale < 1.0, "the large step must be clipped");
+        }
+        if host_schedule && step == 6 {
+            // Steps 2 and 5 were skipped: step 6 is applied step 5, clamped at lr_final.
+            assert!((out.lr - f64::from(cfg.lr_final)).abs() < 1e-9, "step {step}: lr {}", out.lr);
         }
         let p = fx.download_params_like(fx.params).unwrap();
         assert_close(&format!("params after step {step}"), &p, &p_ref, 1e-5, 1e-7);

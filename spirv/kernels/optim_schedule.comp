@@ -4,13 +4,17 @@
 //   norm  = sqrt(sum of partial sums);  skip the step if any gradient was non-finite
 //   scale = max_norm > 0 ? min(1, max_norm / norm) : 1           (global-norm clipping)
 //   t     = number of applied steps including this one (skipped steps do not advance t)
-//   lr    = lr0 * (lr_final / lr0)^(min(t-1, decay_steps) / decay_steps) * min(1, t / warmup)
+//   lr    = lr0 * (lr_final / lr0)^progress * min(1, t / warmup)
+//   progress = min(t-1, decay_steps) / decay_steps, or where the host wrote a schedule (a fit's
+//              budget: its steps are known only as they run, so the host re-plans between
+//              submits) clamp(p0 + (t-1-base) * dp, 0, 1)
 //   bc    = 1 - beta^t                                              (Adam bias corrections)
 // 1 - beta^t cancels catastrophically in f32 for beta2 = 0.999 (and pow() is approximate on
 // some drivers), so it is computed as (1 - beta) * S_t with S_t = 1 + beta * S_{t-1}, a sum of
 // positive terms: (1 - beta) is exact in f32 (Sterbenz) and S_t has relative error ~t*2^-24.
 // State layout (uint/float words): 0 step, 1 skipped, 2 grad_norm, 3 lr, 4 scale, 5 skip_now,
-// 6 bc1, 7 bc2, 8 sum1, 9 sum2 (mirrored by engine/src/kernels/optim_schedule.rs).
+// 6 bc1, 7 bc2, 8 sum1, 9 sum2; then the host's schedule, read only: 10 base, 11 p0, 12 dp,
+// 13 on (0: the push constants' decay_steps) (mirrored by engine/src/kernels/optim_schedule.rs).
 //
 // Dispatch: exactly one workgroup. Bindings: 0 partials (read), 1 state (read-write).
 // Specialization: 0 WG. Push: groups, lr0, lr_final, decay_steps, warmup_steps, max_norm,
@@ -30,6 +34,10 @@ layout(std430, set = 0, binding = 1) buffer State {
     float bc2;
     float sum1;
     float sum2;
+    uint sched_base;
+    float sched_p0;
+    float sched_dp;
+    uint sched_on;
 } st;
 
 layout(push_constant) uniform Push {
@@ -80,6 +88,7 @@ void main() {
     if (pc.max_norm > 0.0 && norm > pc.max_norm) scale = pc.max_norm / norm;
     st.scale = scale;
     float progress = pc.decay_steps > 0u ? float(min(t - 1u, pc.decay_steps)) / float(pc.decay_steps) : 0.0;
+    if (st.sched_on != 0u) progress = clamp(st.sched_p0 + float(t - 1u - st.sched_base) * st.sched_dp, 0.0, 1.0);
     float lr = pc.lr0 * pow(pc.lr_final / pc.lr0, progress);
     if (pc.warmup_steps > 0u) lr *= min(1.0, float(t) / float(pc.warmup_steps));
     st.lr = lr;

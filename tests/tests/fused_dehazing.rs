@@ -9,6 +9,7 @@
 use scatternerf::data::synthetic::{self, FogModel, SyntheticConfig};
 use scatternerf::fit::{BudgetPolicy, Control, FitConfig, Medium, Session};
 use scatternerf::gpu::ContextOptions;
+use scatternerf::render::fused::MIN_OPTICAL_DEPTH_REL;
 use scatternerf::report::evaluate;
 use scatternerf::testing;
 
@@ -42,6 +43,12 @@ fn fused_dehazing_beats_the_per_pixel_inversion_and_dcp_in_dense_fog() {
     for (stem, std, views) in &eval.fused_confidence {
         assert!(std.is_finite() && *std > 0.0 && *views >= 2.0, "{stem}: std {std}, views {views}");
     }
+    // The fog measured on the fused pairs lies within three of its stated standard errors (at
+    // least the fusion's 1% floor) and 5% of the truth (measured: 0.0816, 2.0% off, stated
+    // 2.2%: the airlight's 0.0018 error, read as fog by the far, dim pairs).
+    let fog = s.gpu().calibration().and_then(|c| c.fog).expect("the fog is measured on the fused pairs");
+    let err = (fog.sigma_p / 0.08 - 1.0).abs();
+    assert!(err < 3.0 * fog.rel_std.max(MIN_OPTICAL_DEPTH_REL) && err < 0.05, "{fog:?}");
     drop(s);
     testing::assert_no_validation_messages(&ctx);
 }
@@ -53,7 +60,9 @@ fn fused_dehazing_beats_the_per_pixel_inversion_and_dcp_in_dense_fog() {
 /// noise added, well below the fit's residual, and the fused near pixels come out far above the
 /// per-pixel inversion (`bench dehaze`'s light street after 30 s: fused 28.3-28.6 dB with the
 /// residual as the noise, 34.7-36.3 with the measured scales, per pixel 27.7-28.1; here, after
-/// 100 steps, 32.6 vs 24.0).
+/// 100 steps, 31.9 vs 24.0). The fog is measured on the same pairs and the fusion inverts
+/// through it (here that cost 0.65 dB on the near pixels: 32.58 through the fitted fog with a
+/// stated 10%, the engine of 2026-12-22 before; the measurement is 1.8% off on this street).
 #[test]
 fn the_fusion_measures_its_noise_and_trusts_clean_observations_in_light_fog() {
     let Some(ctx) = testing::context(ContextOptions::default()) else { return };
@@ -76,6 +85,19 @@ fn the_fusion_measures_its_noise_and_trusts_clean_observations_in_light_fog() {
     assert!(c.observation < 0.5 * residual, "{c:?} vs residual {residual}");
     assert!(c.misregistration < 2.0 && c.render > c.observation, "{c:?}");
     assert!(f > p + 3.0, "fused near {f:.2} dB vs per pixel {p:.2}");
+    // The fog is measured on the fused pairs too, and it is the one the fusion inverts through.
+    let fog = c.fog.expect("a homogeneous medium's fog is measured");
+    let (fusion, _) = scatternerf::render::fused::fusion(s.gpu(), None).unwrap();
+    eprintln!("measured fog {fog:?}, fitted {:.5}", s.gpu().fog().unwrap().sigma_p);
+    // (Measured: 0.01526, 1.8% off, stated 0.9%; the fitted one 2.7% off.)
+    let err = (fog.sigma_p / 0.015 - 1.0).abs();
+    assert!(err < 3.0 * fog.rel_std.max(MIN_OPTICAL_DEPTH_REL) && err < 0.05 && fog.rel_std < 0.03, "{fog:?}");
+    assert_eq!(fusion.sigma_p, Some(fog.sigma_p));
+    assert!(
+        (fusion.noise.optical_depth_rel - fog.rel_std.max(MIN_OPTICAL_DEPTH_REL)).abs() < 1e-12,
+        "{:?}",
+        fusion.noise
+    );
     drop(s);
     testing::assert_no_validation_messages(&ctx);
 }

@@ -243,7 +243,7 @@ fn a_diverging_learning_rate_is_skipped_and_reported_not_propagated() {
     config.adam.max_grad_norm = 1e30;
     let mut gpu = GpuScene::create(&ctx, Capacity::of(&scene), &config).unwrap();
     initialise(&mut gpu, &scene).unwrap();
-    let e = train(&mut gpu, config.steps, 0.0, &mut |_| Control::Continue).expect_err("lr 1e15 must diverge");
+    let e = train(&mut gpu, config.steps, 0.0, None, &mut |_| Control::Continue).expect_err("lr 1e15 must diverge");
     let e = e.to_string();
     eprintln!("lr 1e15: {e}");
     assert!(e.contains("non-finite") && e.contains("diverged") && e.contains("learning rate"), "{e}");

@@ -144,7 +144,7 @@ fn a_loaded_scene_is_render_only_and_renders_what_was_fitted() {
     assert!(matches!(loaded.fit(Some(1), 0.0, &mut |_| Control::Continue), Err(Error::State(_))));
     assert!(matches!(loaded.add_frame(scene.frames[0].clone()), Err(Error::State(_))));
     assert!(matches!(loaded.gpu().snapshot(), Err(Error::State(_))));
-    assert!(matches!(loaded.gpu().run_steps(true), Err(Error::State(_))));
+    assert!(matches!(loaded.gpu().run_steps(true, None), Err(Error::State(_))));
     assert_eq!(loaded.save().unwrap(), saved, "saving a loaded scene gives back what was loaded");
     drop((fitted, loaded));
     testing::assert_no_validation_messages(&ctx);

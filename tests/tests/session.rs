@@ -1,10 +1,12 @@
 //! The engine's one fitting session, as the command line, the C ABI and the bench use it: the
 //! `auto` medium on ground fog (the field model, chosen and fitted), cleared sampling end to
-//! end, a fit continued across calls, and the call-order errors.
+//! end, a fit continued across calls, the call-order errors, and the learning rate decayed over
+//! a time budget (one call's or the configured one's over calls).
 
 use scatternerf::data::synthetic::{self, FogModel, SyntheticConfig};
 use scatternerf::data::{Scene, Split};
-use scatternerf::fit::{BudgetPolicy, Control, FitConfig, Medium, Session, Target};
+use scatternerf::fit::gpu_scene::{budget_progress, BUDGET_HOLD};
+use scatternerf::fit::{BudgetPolicy, Control, FitConfig, LrSchedule, Medium, Session, Target};
 use scatternerf::gpu::ContextOptions;
 use scatternerf::metrics::psnr;
 use scatternerf::model::MediumKind;
@@ -251,5 +253,61 @@ fn a_fit_started_from_a_wrong_fog_measures_it_after_the_warm_up() {
         assert!(s.medium_reason().contains("measured on the geometry"), "{}", s.medium_reason());
         assert!((fitted - 0.04).abs() < 0.1 * 0.04, "seed {seed}: started at {start}, ended at {fitted}");
     }
+    testing::assert_no_validation_messages(&ctx);
+}
+
+/// How far the learning rate has decayed (0: `lr`, 1: `lr_final`) at the last applied step,
+/// and the steps applied.
+fn lr_progress(s: &mut Session) -> (f64, u32) {
+    let state = scatternerf::kernels::optim_schedule::State::from_bytes(&s.gpu().snapshot().unwrap().state);
+    let adam = s.config().adam;
+    let ratio = f64::from(adam.lr_final) / f64::from(adam.lr);
+    ((f64::from(state.lr) / f64::from(adam.lr)).ln() / ratio.ln(), state.step)
+}
+
+#[test]
+fn a_timed_fit_decays_its_learning_rate_over_its_budget_and_a_later_call_does_not_raise_it() {
+    let Some(ctx) = testing::context(ContextOptions::default()) else { return };
+    // At the configured pace (10000 steps) the rate would barely move in these budgets.
+    let base = scatternerf_tests::short_fit(10_000, 5, 16, 16);
+    let street = scene(FogModel::Homogeneous { sigma_p: 0.04 });
+    let fixed = Medium::Fixed(MediumKind::Homogeneous);
+    let fit = |s: &mut Session, seconds: f64| s.fit(None, seconds, &mut |_| Control::Continue).unwrap();
+    // The last submit of a budget starts less than a submit (well under a second here) before
+    // its end, and is planned to reach the end's rate.
+    let near_the_end = budget_progress(0.9);
+
+    // One call of 6 s ends at (nearly) the final rate.
+    let mut s = Session::from_scene(&ctx, street.clone(), &base, fixed, BudgetPolicy::Exact).unwrap();
+    fit(&mut s, 6.0);
+    let (p, steps) = lr_progress(&mut s);
+    eprintln!("one 6 s call: {steps} steps, decay progress {p:.3} (the step pace: {:.3})", f64::from(steps) / 1e4);
+    assert!(p > near_the_end && p <= 1.0 + 1e-4, "decay progress {p:.3} after a 6 s fit of {steps} steps");
+    assert!(f64::from(steps) / 1e4 < 0.1, "{steps} steps: the test needs a pace that would not decay");
+    // A later call (its own budget starts at the initial rate) continues from there, never up.
+    fit(&mut s, 1.5);
+    let (again, _) = lr_progress(&mut s);
+    assert!(again >= p - 1e-4, "a second call raised the rate: progress {p:.3} -> {again:.3}");
+
+    // A configured budget is the whole fit's: two calls of 4 s share 8 s, so the first ends
+    // still at the initial rate (half the budget, within the hold) and the second decays.
+    let config = FitConfig { time_limit_s: 8.0, ..base };
+    let mut s = Session::from_scene(&ctx, street.clone(), &config, fixed, BudgetPolicy::Exact).unwrap();
+    fit(&mut s, 4.0);
+    let (half, steps) = lr_progress(&mut s);
+    fit(&mut s, 4.0);
+    let (whole, all) = lr_progress(&mut s);
+    eprintln!("8 s configured, two 4 s calls: progress {half:.3} at {steps} steps, {whole:.3} at {all}");
+    assert!(BUDGET_HOLD > 0.55 && half.abs() < 1e-4, "progress {half:.3} halfway through a configured 8 s budget");
+    assert!(whole > near_the_end, "progress {whole:.3} at the end of a configured 8 s budget");
+
+    // The step schedule keeps the configured pace whatever the budget.
+    let steps_lr = FitConfig { lr_schedule: LrSchedule::Steps, ..base };
+    let mut s = Session::from_scene(&ctx, street, &steps_lr, fixed, BudgetPolicy::Exact).unwrap();
+    fit(&mut s, 3.0);
+    let (p, steps) = lr_progress(&mut s);
+    let pace = f64::from(steps - 1) / 1e4;
+    assert!((p - pace).abs() < 1e-3, "progress {p:.4} after {steps} steps at the step pace ({pace:.4})");
+    drop(s);
     testing::assert_no_validation_messages(&ctx);
 }

@@ -54,7 +54,8 @@ pub struct Named {
 }
 
 /// The configurations compared on one scene: `auto` (default capacity), each fixed medium,
-/// small and large capacity (auto medium), display-space compositing, and cleared sampling.
+/// small and large capacity (auto medium), display-space compositing, cleared sampling, and
+/// the learning rate decayed over `decay_steps` steps instead of the time budget.
 pub fn configurations() -> Vec<Named> {
     let base = FitConfig::default();
     let with_medium = |m| FitConfig { field: FieldConfig { medium: m, ..base.field }, ..base };
@@ -76,6 +77,7 @@ pub fn configurations() -> Vec<Named> {
     };
     let display = FitConfig { color_space: crate::data::color::ColorSpace::Display, ..base };
     let cleared = FitConfig { cleared_sampling: true, ..base };
+    let step_lr = FitConfig { lr_schedule: crate::fit::LrSchedule::Steps, ..base };
     vec![
         Named { name: "auto", config: base, auto: true },
         Named { name: "none", config: with_medium(MediumKind::None), auto: false },
@@ -85,6 +87,7 @@ pub fn configurations() -> Vec<Named> {
         Named { name: "large", config: large, auto: true },
         Named { name: "display", config: display, auto: true },
         Named { name: "cleared", config: cleared, auto: true },
+        Named { name: "step-lr", config: step_lr, auto: true },
     ]
 }
 
@@ -101,7 +104,10 @@ pub fn fit_curve(
 ) -> Result<Curve> {
     let start = Instant::now();
     let medium = if named.auto { Medium::Auto } else { Medium::Fixed(named.config.field.medium) };
-    let mut session = Session::from_scene(ctx, scene.clone(), &named.config, medium, BudgetPolicy::Exact)?;
+    // The whole curve is one fit of `budget_s` (its learning rate decays over it), evaluated
+    // between calls.
+    let config = FitConfig { time_limit_s: budget_s, ..named.config };
+    let mut session = Session::from_scene(ctx, scene.clone(), &config, medium, BudgetPolicy::Exact)?;
     session.prepare()?;
     let mut seconds = start.elapsed().as_secs_f64();
     let mut points = Vec::new();

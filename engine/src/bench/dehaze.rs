@@ -71,6 +71,10 @@ pub struct Row {
     pub steps: u32,
     /// |sigma_p - truth| / truth.
     pub sigma_p_error: f64,
+    /// |sigma_p - truth| / truth of the fog the fusion inverted through: the one measured on
+    /// the fused pairs ([`crate::reference::fusion::MeasuredFog`]); None where it used the
+    /// fitted one.
+    pub fused_sigma_p_error: Option<f64>,
     /// The medium `auto` chose.
     pub medium: crate::model::MediumKind,
     /// Scores in [`OUTPUTS`] order.
@@ -117,6 +121,7 @@ pub fn run_cell(ctx: &Arc<Context>, cell: Cell, seconds: f64) -> Result<Row> {
     // Without a modelled medium, the fog measured (on sensor or fitted depth) is the estimate.
     let measured = s.outcome(end)?.sigma_multiview;
     let (eval, fog_fit) = evaluate(&mut s)?;
+    let fused_sigma = s.gpu().calibration().and_then(|c| c.fog).map(|f| f.sigma_p);
     let nf = |name: &str| eval.near_far.iter().find(|n| n.output == name).cloned().unwrap_or_default();
     let mut scores: Vec<Scores> = [
         ("input", eval.foggy_input),
@@ -156,6 +161,7 @@ pub fn run_cell(ctx: &Arc<Context>, cell: Cell, seconds: f64) -> Result<Row> {
         steps: end.last.step,
         sigma_p_error: (measured.filter(|_| fog_fit.sigma_p == 0.0).unwrap_or(fog_fit.sigma_p) - truth_sigma).abs()
             / truth_sigma.max(1e-12),
+        fused_sigma_p_error: fused_sigma.map(|f| (f - truth_sigma).abs() / truth_sigma.max(1e-12)),
         medium: fog_fit.medium,
         scores,
     })
@@ -163,7 +169,7 @@ pub fn run_cell(ctx: &Arc<Context>, cell: Cell, seconds: f64) -> Result<Row> {
 
 /// The table: one line per cell, every output as PSNR all (SSIM all) / PSNR near / PSNR far.
 pub fn markdown(rows: &[Row]) -> String {
-    let mut md = String::from("| fog | space (fit) | depth | seed | s | steps | medium | sigma_p err |");
+    let mut md = String::from("| fog | space (fit) | depth | seed | s | steps | medium | sigma_p err (fused) |");
     for o in OUTPUTS {
         md.push_str(&format!(" {o} all (SSIM) / near / far |"));
     }
@@ -178,14 +184,15 @@ pub fn markdown(rows: &[Row]) -> String {
         };
         let space = format!("{} ({})", name(r.cell.color_space), name(r.cell.fit_space));
         md.push_str(&format!(
-            "| {} | {space} | {} | {} | {:.0} | {} | {:?} | {:.1}% |",
+            "| {} | {space} | {} | {} | {:.0} | {} | {:?} | {:.1}% ({}) |",
             r.cell.fog,
             r.cell.depth.name(),
             r.cell.seed,
             r.seconds,
             r.steps,
             r.medium,
-            100.0 * r.sigma_p_error
+            100.0 * r.sigma_p_error,
+            r.fused_sigma_p_error.map_or("-".to_string(), |e| format!("{:.1}%", 100.0 * e))
         ));
         for s in &r.scores {
             md.push_str(&format!(" {:.2} ({:.3}) / {} / {} |", s.all, s.ssim, f(s.near), f(s.far)));

@@ -75,7 +75,7 @@ const USAGE: &str = "usage: bench [micro|fits|ablation|scaling|dehaze|stream|ren
   render:   [--seconds S (60): the last fit budget] [--seeds N]
   capture:  --scene DIR [--seconds S] [--every S] [--configs NAME,... (auto)] [--max-pixels N
             (1048576)]: a transforms.json capture's held-out re-render against time; NAME one
-            of auto, none, homogeneous, field, small, large, display, cleared";
+            of auto, none, homogeneous, field, small, large, display, cleared, step-lr";
 
 fn parse_args() -> Result<Args, String> {
     let mut a = Args {

@@ -452,9 +452,10 @@ fn fit_config(a: &mut Args, mut c: FitConfig) -> Result<(FitConfig, Auto), Strin
     }
     if let Some(s) = a.ranged::<u32>("steps", 1..=10_000_000)? {
         c.steps = s;
-        // A short fit keeps the configured decay (600 steps by default), as a timed fit does:
-        // decaying within 100 steps cost 0.7 dB of clear render and 0.9 m of depth MAE on
-        // the street (two seeds); the field is under-trained at that budget.
+        // Without --time a short fit keeps the configured pace (600 steps by default):
+        // decaying within 100 steps cost 0.7 dB of clear render and 0.9 m of depth MAE on the
+        // street (two seeds); the field is under-trained at that budget. With --time the
+        // schedule runs on the budget (FitConfig::lr_schedule), which ends with the steps.
         c.adam.decay_steps = c.adam.decay_steps.max(s);
     }
     if let Some(t) = a.ranged::<f64>("time", 0.0..=1e7)? {

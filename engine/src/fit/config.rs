@@ -64,6 +64,26 @@ pub struct FitConfig {
     /// 4.1-5.7 s to 0.4-2.2 s (median 4.68 to 0.97 s), each frame within -0.11..+0.06 dB of
     /// its dehaze at age 0 (docs/bench/stream_surface_age.md).
     pub surface_max_age: u32,
+    /// What the learning rate's decay (`adam.lr` to `adam.lr_final`) runs over. Default
+    /// [`LrSchedule::Budget`].
+    pub lr_schedule: LrSchedule,
+}
+
+/// What the learning rate's decay runs over.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LrSchedule {
+    /// The fit's time budget where it has one (`time_limit_s`, over the session's calls, or
+    /// else the fit call's): `adam.lr` for its first
+    /// [`BUDGET_HOLD`](crate::fit::gpu_scene::BUDGET_HOLD), then the decay, reaching
+    /// `lr_final` at the budget's end (or at the fit's step budget where that ends first);
+    /// each submit's steps planned from the seconds per step measured so far. Without a time
+    /// budget, `adam.decay_steps` steps. The rate never rises: a later call continues from
+    /// where an earlier one left it.
+    #[default]
+    Budget,
+    /// `adam.decay_steps` steps always (a timed fit ends wherever the decay has reached).
+    Steps,
 }
 
 impl Default for FitConfig {
@@ -87,6 +107,7 @@ impl Default for FitConfig {
             occupancy_warmup: 100,
             deterministic: false,
             surface_max_age: 50,
+            lr_schedule: LrSchedule::Budget,
         }
     }
 }

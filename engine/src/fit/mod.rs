@@ -6,7 +6,7 @@ pub mod composite;
 pub mod config;
 pub mod gpu_scene;
 
-pub use config::FitConfig;
+pub use config::{FitConfig, LrSchedule};
 pub use gpu_scene::{GpuScene, Normalization, StepReport};
 pub mod run;
 

@@ -119,10 +119,12 @@ pub fn fog_prior(scene: &Scene, radius: f64, color_space: ColorSpace) -> ([f64; 
 /// in the compositing space. Points come from the depth maps of training frames, are
 /// projected into the neighbouring frames (up to 4 apart), kept when that frame's depth agrees
 /// within 2% (not occluded) and the distances differ by more than 5% of the scene radius; per
-/// channel with |C_j - A| > 0.05 the ratio gives one sigma. Returns the median of at least 200
-/// such estimates (clamped to >= 1e-6), or None when the scene lacks depth or parallax.
+/// channel with |C_j - A| > 0.05 the ratio gives one sigma. The median of at least 200 such
+/// estimates starts the profile likelihood over the same pairs ([`profile_sigma`]), which
+/// returns the estimate (clamped to >= 1e-6); None when the scene lacks depth or parallax.
 pub fn multiview_sigma(scene: &Scene, color_space: ColorSpace, airlight: [f64; 3], radius: f64) -> Option<f64> {
     median_sigma(&multiview_estimates(scene, color_space, airlight, radius))
+        .map(|m| profile_sigma(scene, color_space, airlight, radius, m))
 }
 
 /// The median of multi-view estimates (clamped to >= 1e-6), or None with fewer than 200.
@@ -138,6 +140,8 @@ fn median_sigma(estimates: &[(f64, [f64; 3])]) -> Option<f64> {
 /// `d_i` along its ray and pixel `j` of `fj` at distance `d_j` (not occluded there, distances
 /// apart by more than 5% of the scene radius), with `mid`, the midpoint of the two light paths.
 pub struct ViewPair<'a> {
+    /// The first frame's index among the training frames with depth.
+    pub anchor: usize,
     /// The first frame and its pixel.
     pub fi: &'a crate::data::Frame,
     /// Pixel index in `fi`.
@@ -187,7 +191,7 @@ pub fn view_pairs(scene: &Scene, radius: f64, visit: &mut dyn FnMut(&ViewPair)) 
                     }
                     // The light travels from p to each camera: the midpoint of the two paths.
                     let mid = [0, 1, 2].map(|k| 0.5 * p[k] + 0.25 * (r.origin[k] + oj[k]));
-                    visit(&ViewPair { fi, i, fj, j, d_i, d_j, mid });
+                    visit(&ViewPair { anchor: a, fi, i, fj, j, d_i, d_j, mid });
                 }
             }
         }
@@ -329,9 +333,28 @@ impl Priors {
         let norm = super::Normalization::of(scene);
         let (airlight, sigma_dcp) = fog_prior(scene, norm.radius, color_space);
         let estimates = multiview_estimates(scene, color_space, airlight, norm.radius);
-        let sigma_multiview = median_sigma(&estimates);
+        let sigma_multiview = multiview_sigma(scene, color_space, airlight, norm.radius);
         Priors { norm, airlight, sigma_dcp, estimates, sigma_multiview }
     }
+}
+
+/// The multi-view fog of `scene` by the profile likelihood over its [`view_pairs`]
+/// ([`crate::reference::fusion::measure_fog`]: the median of the pairs' log ratios, `median`,
+/// came out 0.2-5.7% high on generated streets with 0.01 sensor noise, this within 1.6%
+/// through the dark-channel airlight), or `median` where too few frames have pairs.
+fn profile_sigma(scene: &Scene, color_space: ColorSpace, airlight: [f64; 3], radius: f64, median: f64) -> f64 {
+    use crate::reference::fusion::{measure_fog, FogPair};
+    let mut pairs = Vec::new();
+    view_pairs(scene, radius, &mut |p| {
+        let observed = |f, i| [0, 1, 2].map(|c| composited(f, i, c, color_space));
+        pairs.push(FogPair {
+            observed: [observed(p.fi, p.i), observed(p.fj, p.j)],
+            distance: [p.d_i, p.d_j],
+            slack2: [0.0; 3],
+            anchor: p.anchor,
+        });
+    });
+    measure_fog(&pairs, airlight, 0.0, median, 1.0, 0.0).map_or(median, |f| f.sigma_p.max(1e-6))
 }
 
 /// Refuses a frame with a non-finite colour, naming the frame and the pixel (non-finite depth
@@ -390,13 +413,49 @@ pub fn start_from_priors(gpu: &mut GpuScene, priors: &Priors) -> Result<Initiali
     })
 }
 
+/// A fit's budget as its learning-rate schedule sees it: a time budget, which may span several
+/// calls of [`train`], and the step budget of the same fit where it has one (the schedule
+/// ends with whichever ends first).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Horizon {
+    /// Seconds of the time budget.
+    pub total_s: f64,
+    /// Seconds of it spent when the [`train`] call starts.
+    pub spent_s: f64,
+    /// The fit's first step and the step it ends at, where it has a step budget.
+    pub steps: Option<(u32, u32)>,
+}
+
+impl Horizon {
+    /// The fraction of the budget gone `elapsed_s` into the call at `step`, and per step of
+    /// `step_seconds`.
+    fn fraction(&self, elapsed_s: f64, step: u32, step_seconds: f64) -> (f64, f64) {
+        let by_time = ((self.spent_s + elapsed_s) / self.total_s, step_seconds / self.total_s);
+        match self.steps {
+            Some((first, end)) if end > first => {
+                let n = f64::from(end - first);
+                let by_steps = (f64::from(step.saturating_sub(first)) / n, 1.0 / n);
+                if by_steps.0 > by_time.0 {
+                    by_steps
+                } else {
+                    by_time
+                }
+            }
+            _ => by_time,
+        }
+    }
+}
+
 /// Trains until the optimiser has applied `until_step` steps in all (or `time_limit_s` seconds
-/// pass, 0 = none, or `progress` cancels). Calling it again continues where it stopped. The
-/// loop allocates nothing.
+/// pass, 0 = none, or `progress` cancels). With a `horizon`, the learning rate follows the
+/// fit's budget ([`crate::fit::gpu_scene::budget_progress`]), its steps planned before every
+/// submit from the seconds per step measured so far; else the configured pace
+/// (`decay_steps`). Calling it again continues where it stopped. The loop allocates nothing.
 pub fn train(
     gpu: &mut GpuScene,
     until_step: u32,
     time_limit_s: f64,
+    horizon: Option<Horizon>,
     progress: &mut dyn FnMut(&Progress) -> Control,
 ) -> Result<TrainEnd> {
     let start = Instant::now();
@@ -405,10 +464,15 @@ pub fn train(
     let mut last =
         Progress { step: first, steps: until_step, loss: f64::NAN, psnr: f64::NAN, seconds: 0.0, skipped: 0 };
     let (mut cancelled, mut time_limited) = (false, false);
+    let mut submitted = 0u64;
     while last.step < until_step {
         // The budget holds exactly: its remainder runs as single steps.
         let single = until_step - last.step < gpu.config.steps_per_submit;
-        let StepReport { loss, rgb_mse, state } = gpu.run_steps(single)?;
+        // Until a submit was timed, its steps take the rate of its start.
+        let budget =
+            horizon.map(|h| h.fraction(start.elapsed().as_secs_f64(), last.step, gpu.step_seconds.unwrap_or(0.0)));
+        let StepReport { loss, rgb_mse, state } = gpu.run_steps(single, budget)?;
+        submitted += u64::from(if single { 1 } else { gpu.config.steps_per_submit });
         last = Progress {
             step: state.step,
             steps: until_step,
@@ -417,7 +481,10 @@ pub fn train(
             seconds: start.elapsed().as_secs_f64(),
             skipped: state.skipped,
         };
-        if progress(&last) == Control::Cancel {
+        let cancel = progress(&last) == Control::Cancel;
+        // Everything a submit of this loop costs, the callback's time included.
+        gpu.step_seconds = Some(start.elapsed().as_secs_f64() / submitted as f64);
+        if cancel {
             cancelled = true;
             break;
         }
@@ -468,7 +535,7 @@ pub fn fog_from_geometry(
         gpu.set_medium(MediumKind::Homogeneous)?;
     }
     start_from_priors(gpu, &priors)?;
-    train(gpu, GEOMETRY_WARMUP_STEPS, 0.0, progress)?;
+    train(gpu, GEOMETRY_WARMUP_STEPS, 0.0, None, progress)?;
     let frame_pixels =
         scene.frames.first().map_or(1, |f| (u64::from(f.image.width) * u64::from(f.image.height)).max(1));
     let frames = (GEOMETRY_MEASURE_PIXELS / frame_pixels).max(super::session::MEASURED_FOG_FRAMES as u64) as usize;
@@ -569,7 +636,8 @@ pub fn depth_from_haze(scene: &mut Scene, color_space: ColorSpace, reading: &Haz
         f.depth = Some(reading.read(f, color_space));
     }
     let mut priors = Priors::of(scene, color_space);
-    let Some(measured) = priors.sigma_multiview else {
+    // The check's agreement factor was measured with the median ([`HAZE_DEPTH_AGREEMENT`]).
+    let Some(measured) = median_sigma(&priors.estimates) else {
         scene.frames.iter_mut().for_each(|f| f.depth = None);
         return None;
     };
@@ -662,6 +730,22 @@ mod tests {
 
     fn scene(fog: FogModel, cs: ColorSpace) -> Scene {
         generate(&SyntheticConfig { width: 64, height: 40, frames: 6, fog, color_space: cs, ..Default::default() })
+    }
+
+    #[test]
+    fn the_profile_estimate_of_a_noisy_street_is_within_its_tolerance() {
+        use crate::data::synthetic::{add_sensor_noise, generate, SyntheticConfig};
+        for (seed, sigma) in [(1, 0.04), (2, 0.08), (3, 0.015)] {
+            let cfg = SyntheticConfig { fog: FogModel::Homogeneous { sigma_p: sigma }, seed, ..Default::default() };
+            let mut s = generate(&cfg);
+            add_sensor_noise(&mut s, 0.01, seed);
+            let r = super::super::Normalization::of(&s).radius;
+            let a = cfg.airlight_srgb.map(crate::data::color::srgb_to_linear);
+            let median = median_sigma(&multiview_estimates(&s, ColorSpace::Linear, a, r)).unwrap();
+            let est = multiview_sigma(&s, ColorSpace::Linear, a, r).unwrap();
+            // The median was 2.1% (0.04), 3.3% (0.08) and 2.7% (0.015) high on these streets.
+            assert!((est / sigma - 1.0).abs() < 0.015, "seed {seed}: {est} vs {sigma} (median {median})");
+        }
     }
 
     #[test]

@@ -15,10 +15,10 @@
 use super::gpu_scene::{Capacity, GpuScene};
 use super::run::{
     check_frame, choose_medium_from, depth_from_haze, fog_from_geometry, measure_on_geometry, start_from_priors, train,
-    upload_frames, Control, FitOutcome, FogEstimate, HazeReading, Initialisation, Priors, Progress, TrainEnd,
+    upload_frames, Control, FitOutcome, FogEstimate, HazeReading, Horizon, Initialisation, Priors, Progress, TrainEnd,
     GEOMETRY_WARMUP_STEPS, HAZE_DEPTH_AGREEMENT, HAZE_DEPTH_MIN_OPTICAL_DEPTH,
 };
-use super::{FitConfig, SavedCamera, SavedScene};
+use super::{FitConfig, LrSchedule, SavedCamera, SavedScene};
 use crate::data::camera::{Intrinsics, Pose};
 use crate::data::image::RgbImage;
 use crate::data::scene::{Frame, Scene, Split};
@@ -134,6 +134,10 @@ pub struct Session {
     /// The frames as the caller gave them, when they are fitted shrunk
     /// ([`Session::set_input_downscale`]).
     input: Option<InputFrames>,
+    /// Seconds spent in [`Session::prepare`] and [`Session::fit`] so far: a configured time
+    /// budget (`FitConfig::time_limit_s`) is the whole fit's, over calls, and the learning
+    /// rate's schedule ends with it.
+    spent_s: f64,
 }
 
 /// The frames of a session as the caller gave them, when the fit sees them shrunk by an
@@ -207,6 +211,7 @@ impl Session {
             loaded: None,
             changes: plan.changes,
             input: None,
+            spent_s: 0.0,
         })
     }
 
@@ -360,7 +365,10 @@ impl Session {
     /// [`Session::fit`] calls it, and so does rendering a frame added since; call it first to
     /// read the medium choice before fitting.
     pub fn prepare(&mut self) -> Result<()> {
-        self.prepare_reporting(&mut |_| Control::Continue)
+        let start = std::time::Instant::now();
+        let r = self.prepare_reporting(&mut |_| Control::Continue);
+        self.spent_s += start.elapsed().as_secs_f64();
+        r
     }
 
     /// [`Session::prepare`], `progress` hearing the submits of a warm-up fit (a clip without
@@ -513,13 +521,35 @@ impl Session {
         // the progress over all of them (and over calls: a caller fitting in short calls gets
         // the same warm-up and hold).
         let start = std::time::Instant::now();
+        let end = self.fit_timed(steps, time_limit_s, start, progress);
+        self.spent_s += start.elapsed().as_secs_f64();
+        end
+    }
+
+    /// [`Session::fit`] from `start`.
+    fn fit_timed(
+        &mut self,
+        steps: Option<u32>,
+        time_limit_s: f64,
+        start: std::time::Instant,
+        progress: &mut dyn FnMut(&Progress) -> Control,
+    ) -> Result<TrainEnd> {
         self.prepare_reporting(progress)?;
         let until = steps.map_or(u32::MAX, |s| self.gpu.steps_done().saturating_add(s));
+        // The learning rate decays to its final value by the end of the fit's time budget: the
+        // configured one, over calls, where there is one (a caller fitting in short calls), else
+        // this call's; without either, at the configured pace.
+        let configured = self.gpu.config.time_limit_s;
+        let (total_s, spent_s) = if configured > 0.0 { (configured, self.spent_s) } else { (time_limit_s, 0.0) };
+        let budget = total_s > 0.0 && self.gpu.config.lr_schedule == LrSchedule::Budget;
+        let step_budget = steps.map(|_| (self.gpu.steps_done(), until));
         let mut leg = |gpu: &mut GpuScene, to: u32| -> Result<TrainEnd> {
             let t0 = start.elapsed().as_secs_f64();
             let left = if time_limit_s > 0.0 { (time_limit_s - t0).max(1e-3) } else { 0.0 };
-            let end =
-                train(gpu, to, left, &mut |p| progress(&Progress { seconds: p.seconds + t0, steps: until, ..*p }))?;
+            let horizon = budget.then_some(Horizon { total_s, spent_s: spent_s + t0, steps: step_budget });
+            let end = train(gpu, to, left, horizon, &mut |p| {
+                progress(&Progress { seconds: p.seconds + t0, steps: until, ..*p })
+            })?;
             Ok(TrainEnd {
                 seconds: start.elapsed().as_secs_f64(),
                 last: Progress { seconds: end.last.seconds + t0, ..end.last },
@@ -767,6 +797,7 @@ impl Session {
                     .map(|c| InputFrame { intrinsics: c.input.unwrap_or(c.intrinsics), image: None })
                     .collect(),
             }),
+            spent_s: 0.0,
         })
     }
 

@@ -266,12 +266,13 @@ impl Arena {
 
     /// Mutable host view of a staging buffer.
     pub fn mapped_mut(&mut self, id: BufferId) -> Result<&mut [u8]> {
+        // No allocation unless it fails: a training submit writes its schedule through it.
         let b = &mut self.buffers[id.0];
-        let name = b.desc.name.clone();
+        let desc = &b.desc;
         b.allocation
             .as_mut()
             .and_then(|a| a.mapped_slice_mut())
-            .ok_or(Error::BufferLimit { name, reason: "not host-visible".into() })
+            .ok_or_else(|| Error::BufferLimit { name: desc.name.clone(), reason: "not host-visible".into() })
     }
 
     /// The context this arena allocates from.

@@ -44,9 +44,44 @@ pub struct State {
     pub sum2: f32,
 }
 
-/// Bytes of [`State`].
+/// Bytes of [`State`] (what a snapshot saves).
 pub const STATE_BYTES: u64 = 40;
 const _: () = assert!(std::mem::size_of::<State>() == STATE_BYTES as usize);
+
+/// Bytes of the state buffer: the [`State`], then the host's [`Schedule`].
+pub const STATE_BUFFER_BYTES: u64 = STATE_BYTES + SCHEDULE_BYTES;
+
+/// A learning-rate schedule the host writes after the [`State`] between submits: applied step
+/// t decays at progress `clamp(p0 + (t - 1 - base) * dp, 0, 1)` instead of the push constants'
+/// `min(t - 1, decay_steps) / decay_steps`. A fit with a time budget knows its steps only as
+/// they run, so the host re-plans them before each submit. All zero: the push constants'.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Schedule {
+    /// Steps applied before the first step this schedule plans.
+    pub base: u32,
+    /// Progress of step `base + 1`.
+    pub p0: f32,
+    /// Progress per applied step.
+    pub dp: f32,
+    /// 1: this schedule; 0: the push constants'.
+    pub on: u32,
+}
+
+/// Bytes of [`Schedule`].
+pub const SCHEDULE_BYTES: u64 = 16;
+const _: () = assert!(std::mem::size_of::<Schedule>() == SCHEDULE_BYTES as usize);
+
+impl Schedule {
+    /// The little-endian words the kernel reads.
+    pub fn to_bytes(&self) -> [u8; SCHEDULE_BYTES as usize] {
+        let mut b = [0u8; SCHEDULE_BYTES as usize];
+        for (i, w) in [self.base, self.p0.to_bits(), self.dp.to_bits(), self.on].into_iter().enumerate() {
+            b[4 * i..4 * i + 4].copy_from_slice(&w.to_le_bytes());
+        }
+        b
+    }
+}
 
 impl State {
     /// Decodes the state from 10 little-endian words.
@@ -94,7 +129,7 @@ super::push_size!(Push, 32);
 pub struct Bindings {
     /// Output of grad_norm.
     pub partials: BufferSlice,
-    /// The 40-byte optimiser state.
+    /// The optimiser state ([`STATE_BUFFER_BYTES`]).
     pub state: BufferSlice,
 }
 

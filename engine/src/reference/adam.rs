@@ -2,6 +2,7 @@
 //! the learning-rate schedule, and AdamW with bias correction (mirrors `optim_schedule.comp`
 //! and `adam.comp`).
 
+use crate::kernels::optim_schedule::Schedule;
 use crate::network::{AdamConfig, LrTail};
 
 /// Optimiser state of the reference.
@@ -15,6 +16,8 @@ pub struct AdamState {
     pub m: Vec<f64>,
     /// Second moments.
     pub v: Vec<f64>,
+    /// The host's schedule, where one is written (else `decay_steps`).
+    pub schedule: Option<Schedule>,
 }
 
 /// What one step did.
@@ -32,9 +35,18 @@ pub struct StepOutcome {
 
 /// `lr(t) = lr0 (lr_final/lr0)^(min(t-1, T)/T) * min(1, t/warmup)` for applied step t >= 1.
 pub fn learning_rate(cfg: &AdamConfig, t: u32) -> f64 {
+    scheduled_learning_rate(cfg, None, t)
+}
+
+/// [`learning_rate`] with the decay progress of a host's `schedule` where one is given:
+/// `clamp(p0 + (t - 1 - base) dp, 0, 1)` for `(t-1)/T`.
+pub fn scheduled_learning_rate(cfg: &AdamConfig, schedule: Option<&Schedule>, t: u32) -> f64 {
     let (lr0, lr1) = (f64::from(cfg.lr), f64::from(cfg.lr_final));
-    let progress =
-        if cfg.decay_steps > 0 { f64::from((t - 1).min(cfg.decay_steps)) / f64::from(cfg.decay_steps) } else { 0.0 };
+    let progress = match schedule {
+        Some(s) => (f64::from(s.p0) + f64::from(t - 1 - s.base) * f64::from(s.dp)).clamp(0.0, 1.0),
+        None if cfg.decay_steps > 0 => f64::from((t - 1).min(cfg.decay_steps)) / f64::from(cfg.decay_steps),
+        None => 0.0,
+    };
     let mut lr = lr0 * (lr1 / lr0).powf(progress);
     if cfg.warmup_steps > 0 {
         lr *= (f64::from(t) / f64::from(cfg.warmup_steps)).min(1.0);
@@ -70,7 +82,7 @@ pub fn step_with_tail(
     let t = state.step;
     let max_norm = f64::from(cfg.max_grad_norm);
     let scale = if max_norm > 0.0 && grad_norm > max_norm { max_norm / grad_norm } else { 1.0 };
-    let lr = learning_rate(cfg, t);
+    let lr = scheduled_learning_rate(cfg, state.schedule.as_ref(), t);
     let (b1, b2) = (f64::from(cfg.beta1), f64::from(cfg.beta2));
     let bc1 = 1.0 - b1.powi(t as i32);
     let bc2 = 1.0 - b2.powi(t as i32);

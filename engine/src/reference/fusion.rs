@@ -175,6 +175,10 @@ pub fn bilinear(image: &[f32], width: u32, height: u32, u: f64, v: f64) -> ([f64
 #[derive(Debug, Clone, Copy)]
 struct Observation {
     color: [f64; 3],
+    /// The colour observed (compositing space), before the inversion.
+    observed: [f64; 3],
+    /// Distance from the view's camera to the point.
+    distance: f64,
     /// The path's transmission.
     l: f64,
     /// Misregistration slack per channel (0 for the view's own pixel).
@@ -237,7 +241,8 @@ fn observe(
     if l < noise.min_transmission {
         return None;
     }
-    let mut out = Observation { color: [0.0; 3], l, slack, var: [0.0; 3], shared: [0.0; 3] };
+    let mut out =
+        Observation { color: [0.0; 3], observed: obs, distance: d, l, slack, var: [0.0; 3], shared: [0.0; 3] };
     for c in 0..3 {
         // (I - S) / l, written as the excess over the path's mean airlight (S = A (1 - l) for
         // a homogeneous medium) so the fog's error term reads (I - A) / l.
@@ -341,6 +346,9 @@ pub struct Calibration {
     pub pairs: usize,
     /// Pixels (per channel) behind `render`.
     pub pixels: usize,
+    /// The homogeneous fog measured on the same pairs ([`MeasuredFog`]; None for the `field`
+    /// medium, or with too few pairs), through which the other scales were measured.
+    pub fog: Option<MeasuredFog>,
 }
 
 /// Median of a chi-square variable with one degree of freedom: a variance from the median of
@@ -365,8 +373,10 @@ pub const MIN_CALIBRATION_SAMPLES: usize = 200;
 /// (least slack), k from the half with the most, the render's error s_render from
 /// (J_fit - J)^2 = (s_render^2 + s_obs^2) / l^2 ([`NoiseModel::render`]). Each scale is
 /// the one whose normalised squared errors have the chi-square median (robust to the
-/// outliers, missed occlusions and moving objects, the mean would follow). None where there
-/// are fewer than [`MIN_CALIBRATION_SAMPLES`] samples of either kind.
+/// outliers, missed occlusions and moving objects, the mean would follow). With a homogeneous
+/// medium the fog itself is measured on the same pairs ([`measure_fog`]) and the scales again
+/// through it. None where there are fewer than [`MIN_CALIBRATION_SAMPLES`] samples of either
+/// kind.
 pub fn calibrate(
     views: &[View<'_>],
     renders: &[(usize, &[f32])],
@@ -374,10 +384,48 @@ pub fn calibrate(
     noise: &NoiseModel,
     stride: usize,
 ) -> Option<Calibration> {
+    let (first, fog_pairs) = measure_scales(views, renders, medium, noise, stride)?;
+    let PathMedium::Homogeneous { sigma_p, airlight } = *medium else { return Some(first) };
+    let Some(fog) =
+        measure_fog(&fog_pairs, airlight, noise.airlight, sigma_p, first.observation, first.misregistration)
+    else {
+        return Some(first);
+    };
+    // The render's error and the pairs' disagreement were measured through the fitted fog,
+    // whose error they then include: measured again through the fog the fusion will use.
+    let medium = PathMedium::Homogeneous { sigma_p: fog.sigma_p, airlight };
+    let (again, _) = measure_scales(views, renders, &medium, noise, stride)?;
+    Some(Calibration { fog: Some(fog), ..again })
+}
+
+/// One surface point seen by an anchor view and another view, for [`measure_fog`].
+#[derive(Debug, Clone, Copy)]
+pub struct FogPair {
+    /// The colour each view observed (compositing space).
+    pub observed: [[f64; 3]; 2],
+    /// Each camera's distance to the point.
+    pub distance: [f64; 2],
+    /// The second observation's squared misregistration slack per channel (0 for an exact
+    /// pixel of both).
+    pub slack2: [f64; 3],
+    /// The view the point was taken from (the standard error comes from the anchors' separate
+    /// estimates).
+    pub anchor: usize,
+}
+
+/// The scales of [`calibrate`] measured through `medium`, and the pairs of observations of
+/// one point a fog measurement can use.
+fn measure_scales(
+    views: &[View<'_>],
+    renders: &[(usize, &[f32])],
+    medium: &PathMedium,
+    noise: &NoiseModel,
+    stride: usize,
+) -> Option<(Calibration, Vec<FogPair>)> {
     let stated = NoiseModel { misregistration: 1.0, ..*noise };
     // (squared difference, noise gain 1 / l_g^2 + 1 / l^2, squared slack / l_g^2)
-    let (mut pairs, mut fits) = (Vec::new(), Vec::new());
-    for &(t, render) in renders {
+    let (mut pairs, mut fits, mut fog_pairs) = (Vec::new(), Vec::new(), Vec::new());
+    for (anchor, &(t, render)) in renders.iter().enumerate() {
         let view = views.get(t)?;
         let w = view.intrinsics.width as usize;
         for index in (0..view.distance.len()).step_by(stride.max(1)) {
@@ -399,6 +447,12 @@ pub fn calibrate(
                     let gain = obs.l.powi(-2) + own.l.powi(-2);
                     pairs.push(((obs.color[c] - own.color[c]).powi(2), gain, (obs.slack[c] / obs.l).powi(2)));
                 }
+                fog_pairs.push(FogPair {
+                    observed: [own.observed, obs.observed],
+                    distance: [own.distance, obs.distance],
+                    slack2: obs.slack.map(|s| s * s),
+                    anchor,
+                });
             }
             for c in 0..3 {
                 fits.push((f64::from(render[index * 3 + c]) - own.color[c]).powi(2) * own.l * own.l);
@@ -444,7 +498,133 @@ pub fn calibrate(
     }
     let scaled = crate::stats::median(&mut fits)? / CHI2_1_MEDIAN;
     let render = (scaled - observation * observation).max(0.0).sqrt().max(observation);
-    Some(Calibration { observation, render, misregistration, pairs: pairs.len(), pixels: fits.len() })
+    let c = Calibration { observation, render, misregistration, pairs: pairs.len(), pixels: fits.len(), fog: None };
+    Some((c, fog_pairs))
+}
+
+/// A homogeneous fog measured on the pairs of views the fusion fuses ([`calibrate`]).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct MeasuredFog {
+    /// Extinction (1 / scene unit).
+    pub sigma_p: f64,
+    /// Its relative standard error: the spread of the estimates made from each anchor view's
+    /// pairs alone, over the square root of their number, and the change one standard
+    /// deviation of the airlight makes, in quadrature.
+    pub rel_std: f64,
+    /// Pairs of views of one point (per channel) behind it.
+    pub pairs: usize,
+}
+
+/// Pairs [`measure_fog`] uses at most (each gives three channels).
+pub const MAX_FOG_PAIRS: usize = 20_000;
+
+/// Normalised squared residual above which a pair counts as an outlier (a missed occlusion, a
+/// moving object) and adds only this to [`measure_fog`]'s cost: three standard deviations.
+const FOG_OUTLIER_CHI2: f64 = 9.0;
+
+/// The homogeneous extinction that best explains `pairs` through `airlight`, searched within
+/// a factor of 4 of `start`: per pair and channel, the excesses over the airlight
+/// e_k = I_k - A = J l_k + n_k (l_k = exp(-sigma D_k)) share one unknown clear colour J, and
+/// minimising over J leaves (e_0 l_1 - e_1 l_0)^2 / (l_1^2 v_0 + l_0^2 v_1) (v_k: the
+/// observation's variance, `observation`^2 plus the misregistration slack scaled by
+/// `misregistration`), the profile likelihood, truncated at [`FOG_OUTLIER_CHI2`]; the
+/// variances are then rescaled to the residuals' own median and the search run again, so a
+/// rough `observation` (or 1, unknown) only sets the first pass. The median of the pairs' log
+/// ratios (the start's estimate) divides by a noisy excess and comes out 0.2-5.7% high on the
+/// generated streets (sensor noise 0.01, true airlight); this, within 1%. Its standard error:
+/// the anchors' separate estimates' spread and the change an airlight error of `airlight_std`
+/// makes, together; None with fewer than two anchors of
+/// [`MIN_CALIBRATION_SAMPLES`] pairs (per channel) each.
+pub fn measure_fog(
+    pairs: &[FogPair],
+    airlight: [f64; 3],
+    airlight_std: f64,
+    start: f64,
+    observation: f64,
+    misregistration: f64,
+) -> Option<MeasuredFog> {
+    if !(start > 0.0 && start.is_finite()) {
+        return None;
+    }
+    // Evenly thinned to at most MAX_FOG_PAIRS: more moves the estimate by less than its error.
+    let keep = pairs.len().div_ceil(MAX_FOG_PAIRS).max(1);
+    let pairs: Vec<FogPair> = pairs.iter().step_by(keep).copied().collect();
+    let noise = FogNoise { s2: observation * observation, k2: misregistration * misregistration, q: 1.0 };
+    let anchors = pairs.iter().map(|p| p.anchor + 1).max().unwrap_or(0);
+    let groups: Vec<Vec<&FogPair>> = (0..anchors)
+        .map(|a| pairs.iter().filter(|p| p.anchor == a).collect())
+        .filter(|g: &Vec<_>| g.len() * 3 >= MIN_CALIBRATION_SAMPLES)
+        .collect();
+    if groups.len() < 2 {
+        return None;
+    }
+    let all: Vec<&FogPair> = pairs.iter().collect();
+    let first = fit_sigma(&all, airlight, noise, start, 4.0, 32);
+    let mut r: Vec<f64> = all.iter().flat_map(|p| (0..3).map(move |c| noise.residual(p, c, airlight, first))).collect();
+    let q = crate::stats::median(&mut r)? / CHI2_1_MEDIAN;
+    let noise = FogNoise { q: if q > 0.0 && q.is_finite() { q } else { 1.0 }, ..noise };
+    let sigma_p = fit_sigma(&all, airlight, noise, first, 1.3, 8);
+    let each: Vec<f64> = groups.iter().map(|g| fit_sigma(g, airlight, noise, sigma_p, 1.3, 8)).collect();
+    let n = each.len() as f64;
+    let mean = each.iter().sum::<f64>() / n;
+    let spread = (each.iter().map(|e| (e - mean).powi(2)).sum::<f64>() / (n - 1.0) / n).sqrt();
+    // The airlight it assumes is uncertain too: far, dim pairs read an airlight error as fog
+    // (on a noise-free dense street the estimate was 2% off with an airlight 0.0018 off and an
+    // anchor spread of 0.3%).
+    let shifted = |d: f64| fit_sigma(&all, airlight.map(|a| a + d), noise, sigma_p, 1.3, 8);
+    let from_airlight =
+        if airlight_std > 0.0 { 0.5 * (shifted(airlight_std) - shifted(-airlight_std)).abs() } else { 0.0 };
+    Some(MeasuredFog { sigma_p, rel_std: spread.hypot(from_airlight) / sigma_p, pairs: pairs.len() * 3 })
+}
+
+/// The variances of [`measure_fog`]'s residuals: the observation's (squared), the
+/// misregistration scale's (squared), and a factor on both.
+#[derive(Debug, Clone, Copy)]
+struct FogNoise {
+    s2: f64,
+    k2: f64,
+    q: f64,
+}
+
+impl FogNoise {
+    /// Normalised squared residual of pair `p`, channel `c`, through `airlight` and `sigma`.
+    fn residual(&self, p: &FogPair, c: usize, airlight: [f64; 3], sigma: f64) -> f64 {
+        let l = p.distance.map(|d| (-sigma * d).exp());
+        let e = [p.observed[0][c] - airlight[c], p.observed[1][c] - airlight[c]];
+        let v = self.q * (l[1] * l[1] * self.s2 + l[0] * l[0] * (self.s2 + self.k2 * p.slack2[c]));
+        (e[0] * l[1] - e[1] * l[0]).powi(2) / v.max(1e-30)
+    }
+}
+
+/// The sigma of least truncated cost over `set`: a scan in log sigma over centre / span ..
+/// centre * span, then a golden-section search around its best point.
+fn fit_sigma(set: &[&FogPair], airlight: [f64; 3], noise: FogNoise, centre: f64, span: f64, steps: usize) -> f64 {
+    let cost = |sigma: f64| {
+        set.iter()
+            .map(|p| (0..3).map(|c| noise.residual(p, c, airlight, sigma).min(FOG_OUTLIER_CHI2)).sum::<f64>())
+            .sum::<f64>()
+    };
+    let (lo, hi) = ((centre / span).ln(), (centre * span).ln());
+    let at = |k: usize| lo + (hi - lo) * k as f64 / steps as f64;
+    let scan: Vec<f64> = (0..=steps).map(|k| cost(at(k).exp())).collect();
+    let best = (0..=steps).min_by(|&a, &b| scan[a].total_cmp(&scan[b])).unwrap_or(0);
+    let (mut a, mut b) = (at(best.saturating_sub(1)), at((best + 1).min(steps)));
+    let g = 0.5 * (5f64.sqrt() - 1.0);
+    let (mut x1, mut x2) = (b - g * (b - a), a + g * (b - a));
+    let (mut c1, mut c2) = (cost(x1.exp()), cost(x2.exp()));
+    // 20 rounds shrink the bracket (two scan steps) by 1.5e4.
+    for _ in 0..20 {
+        if c1 < c2 {
+            (b, x2, c2) = (x2, x1, c1);
+            x1 = b - g * (b - a);
+            c1 = cost(x1.exp());
+        } else {
+            (a, x1, c1) = (x1, x2, c2);
+            x2 = a + g * (b - a);
+            c2 = cost(x2.exp());
+        }
+    }
+    (0.5 * (a + b)).exp()
 }
 
 /// A fitted surface is taken where the fitted clear opacity is at least this.
@@ -759,6 +939,31 @@ mod tests {
             assert!((c.render / render_err - 1.0).abs() < 0.2, "{c:?} vs {render_err}");
             assert!(c.misregistration <= 4.0, "{c:?}");
         }
+    }
+
+    #[test]
+    fn calibration_measures_the_fog_from_a_wrong_start() {
+        for noise in [0.01, 0.003] {
+            let w = textured_wall(0.03, noise, 0.03);
+            let vs = wall_views(&w, true);
+            let renders: Vec<(usize, &[f32])> = w.iter().enumerate().map(|(k, v)| (k, v.4.as_slice())).collect();
+            for start in [0.015, 0.03, 0.06] {
+                let medium = PathMedium::Homogeneous { sigma_p: start, airlight: [0.8, 0.8, 0.85] };
+                let c = calibrate(&vs, &renders, &medium, &model(), 1).unwrap();
+                let fog = c.fog.expect("four anchors with measured surfaces");
+                // Within its stated standard error (three of them), which falls with the noise.
+                let err = (fog.sigma_p / 0.03 - 1.0).abs();
+                assert!(err < 3.0 * fog.rel_std && fog.rel_std < 8.0 * noise, "noise {noise}, from {start}: {fog:?}");
+                // The render's error, measured again through the measured fog, is the one made.
+                assert!((c.render / 0.03 - 1.0).abs() < 0.2, "from {start}: {c:?}");
+            }
+        }
+        // The field medium's paths are its render's: nothing to measure.
+        let w = textured_wall(0.03, 0.01, 0.03);
+        let vs = wall_views(&w, true);
+        let renders: Vec<(usize, &[f32])> = w.iter().enumerate().map(|(k, v)| (k, v.4.as_slice())).collect();
+        let rendered = calibrate(&vs, &renders, &PathMedium::Rendered { airlight: [0.8, 0.8, 0.85] }, &model(), 1);
+        assert!(rendered.is_none_or(|c| c.fog.is_none()));
     }
 
     #[test]

@@ -14,9 +14,15 @@ use crate::kernels::dehaze_fused::Fusion;
 use crate::model::MediumKind;
 use crate::reference::fusion::{Calibration, Mode, NoiseModel, PathMedium, View};
 
-/// Relative uncertainty of a path's optical depth assumed by the fusion (the fitted sigma_p is
-/// trusted to about 10%).
+/// Relative uncertainty of a path's optical depth assumed by the fusion where the fog was not
+/// measured on the data (the fitted sigma_p is trusted to about 10%).
 pub const OPTICAL_DEPTH_REL: f64 = 0.1;
+
+/// Least relative uncertainty of a measured fog's optical depth the fusion states
+/// ([`crate::reference::fusion::MeasuredFog`]): its anchors' spread can say less than the
+/// estimate's error (0.0-1.1% on the generated streets in 30 s fits, up to 3.1% at 60 s in
+/// dense fog, 1.8% on the light-fog test street with a stated 0.9%).
+pub const MIN_OPTICAL_DEPTH_REL: f64 = 0.01;
 
 /// How frames with a homogeneous medium are dehazed.
 pub const FUSED_METHOD: &str = "fused: every frame that sees each pixel's measured surface, by inverse variance";
@@ -69,10 +75,18 @@ pub fn fusion(gpu: &mut GpuScene, next: Option<usize>) -> Result<(Fusion, &'stat
     let airlight = fog.airlight.map(codec(gpu.config.color_space).0);
     let residual = gpu.observation_std(next.map(|i| i as u32))?;
     let mut noise = stated_noise(gpu, airlight, residual);
+    let mut sigma_p = sigma_p;
     if let Some(c) = gpu.calibration() {
         noise.observation = c.observation;
         noise.render = c.render;
         noise.misregistration = c.misregistration;
+        // The fog measured on the pairs the fusion fuses, rather than the fitted one: the fit
+        // trades the fog against the clear scene and drifts from it (on the built-in street at
+        // 450 steps the fused near pixels were 30.4 dB through the fitted fog, 42.3 through this).
+        if let (Mode::Fused, Some(_), Some(f)) = (mode, sigma_p, c.fog) {
+            sigma_p = Some(f.sigma_p);
+            noise.optical_depth_rel = f.rel_std.max(MIN_OPTICAL_DEPTH_REL);
+        }
     }
     Ok((Fusion { mode, sigma_p, airlight, noise }, method))
 }

@@ -26,7 +26,7 @@ use plan::Ids;
 pub use plan::{Capacity, Normalization};
 pub use render::DehazedPixel;
 pub use snapshot::Snapshot;
-pub use train::StepReport;
+pub use train::{budget_progress, StepReport, BUDGET_HOLD};
 
 use super::config::FitConfig;
 use crate::data::scene::Scene;
@@ -87,6 +87,12 @@ pub struct GpuScene {
     active: usize,
     /// The optimiser's step counter as last read back.
     steps_done: u32,
+    /// The learning-rate decay progress the last applied step took (0 to 1; the host's
+    /// schedule, [`GpuScene::run_steps`]; 0 before any).
+    lr_progress: f64,
+    /// Wall seconds per training step, as the last fit measured them (plans a time budget's
+    /// steps).
+    pub step_seconds: Option<f64>,
     /// What the renders since the last change of parameters left for the fusion.
     rendered: render::Rendered,
     /// Whether renders skip empty space ([`GpuScene::set_skipping`]).
@@ -217,6 +223,8 @@ impl GpuScene {
             param_capacity,
             active,
             steps_done: 0,
+            lr_progress: 0.0,
+            step_seconds: None,
             rendered: render::Rendered::new(cap.frames),
             skipping: true,
         };
@@ -309,6 +317,7 @@ impl GpuScene {
     pub fn clear_optimizer(&mut self) -> Result<()> {
         self.clear_program.run()?;
         self.steps_done = 0;
+        self.lr_progress = 0.0;
         self.rendered.clear();
         Ok(())
     }

@@ -175,9 +175,10 @@ impl GpuScene {
             * F32;
         let readback = r * RAY_OUT as u64 * F32 + optim_schedule::STATE_BYTES;
         // Readback, then (256-aligned) the render parameters, the new camera's words, the
-        // dehaze parameters and the scene constants (render::staging_layout).
+        // learning-rate schedule, the dehaze parameters and the scene constants
+        // (render::staging_layout).
         let staging = (readback.div_ceil(256) * 256
-            + 2 * 256
+            + 3 * 256
             + dehaze_fused::PARAMS_BYTES.div_ceil(256) * 256
             + sample_rays::SCENE_CONSTANTS_BYTES)
             .max(4 << 20);
@@ -233,7 +234,7 @@ impl GpuScene {
             adam_m: add("field.adam_m", train(p), Storage)?,
             adam_v: add("field.adam_v", train(p), Storage)?,
             norm_partials: add("optim.norm_partials", train(AdamBuffers::NORM_PARTIALS_BYTES), Storage)?,
-            state: add("optim.state", optim_schedule::STATE_BYTES, Storage)?,
+            state: add("optim.state", optim_schedule::STATE_BUFFER_BYTES, Storage)?,
             head_partials: add("field.head_partials", train(head_partials), Storage)?,
             density: mlp(&mut plan, "density", &layout.density)?,
             color: mlp(&mut plan, "color", &layout.color)?,

@@ -22,6 +22,9 @@ pub(super) struct StagingLayout {
     skip_counter: u64,
     params: u64,
     camera: u64,
+    /// The host's learning-rate schedule, which each training submit copies after the
+    /// optimiser state.
+    pub(super) schedule: u64,
     dehaze: u64,
     pub(super) constants: u64,
 }
@@ -30,11 +33,12 @@ pub(super) struct StagingLayout {
 pub(super) fn staging_layout(arena: &Arena, ids: &Ids) -> StagingLayout {
     let readback = arena.slice(ids.ray_out).range + optim_schedule::STATE_BYTES;
     let params = readback.div_ceil(256) * 256;
-    let dehaze = params + 512;
+    let dehaze = params + 768;
     StagingLayout {
         skip_counter: arena.slice(ids.ray_out).range,
         params,
         camera: params + 256,
+        schedule: params + 512,
         dehaze,
         constants: dehaze + dehaze_fused::PARAMS_BYTES.div_ceil(256) * 256,
     }
@@ -131,7 +135,7 @@ pub struct DehazedPixel {
 }
 
 impl GpuScene {
-    fn render_staging(&self) -> StagingLayout {
+    pub(super) fn render_staging(&self) -> StagingLayout {
         staging_layout(&self.arena, &self.ids)
     }
 

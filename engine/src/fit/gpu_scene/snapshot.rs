@@ -61,6 +61,12 @@ impl GpuScene {
             t.occupancy.upload_f32(a, &s.occupancy)?;
         }
         self.steps_done = optim_schedule::State::from_bytes(&s.state).step;
+        // Where the steps' own schedule has it (a snapshot keeps no host schedule).
+        let decay = self.config.adam.decay_steps;
+        self.lr_progress = match (decay, self.steps_done) {
+            (0, _) | (_, 0) => 0.0,
+            (d, t) => (f64::from(t - 1) / f64::from(d)).min(1.0),
+        };
         self.rendered.clear();
         Ok(())
     }

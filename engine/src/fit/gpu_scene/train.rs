@@ -52,6 +52,21 @@ impl GpuScene {
     }
 }
 
+/// The fraction of a fit's time budget spent at the initial learning rate before it decays
+/// to its final one at the budget's end. Fits of a minute or a few on lavapipe are still
+/// learning fast. On the built-in street, against the 600-step pace, a 60 s fit (seed 1)
+/// that decayed over its whole budget lost 2.5 dB of held-out re-render and one that held 0.6
+/// of it 0.45 dB; holding 0.8 gained 0.36 dB (3 seeds, 150 steps; clear render +0.18 dB,
+/// depth MAE -6%), level with no decay at all (within 0.1 dB at 150 and 450 steps; README).
+pub const BUDGET_HOLD: f64 = 0.8;
+
+/// The learning rate's decay progress (0: `lr`, 1: `lr_final`, exponential between) at
+/// fraction `f` of a fit's time budget: [`BUDGET_HOLD`] of it at the initial rate, then the
+/// decay (may be below 0: the kernel clamps).
+pub fn budget_progress(f: f64) -> f64 {
+    (f - BUDGET_HOLD) / (1.0 - BUDGET_HOLD)
+}
+
 /// What one submit of training steps reports (read from mapped memory: no allocation).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct StepReport {
@@ -64,15 +79,20 @@ pub struct StepReport {
 }
 
 impl GpuScene {
-    /// Records the programs of medium model `m` (at creation): an occupancy update, then
-    /// `steps_per_submit` steps (or one step), then copies of the last batch's ray outputs and
-    /// the optimiser state to the staging buffer; and the render program.
+    /// Records the programs of medium model `m` (at creation): the host's learning-rate
+    /// schedule copied in, an occupancy update, then `steps_per_submit` steps (or one step),
+    /// then copies of the last batch's ray outputs and the optimiser state to the staging
+    /// buffer; and the render program.
     pub(super) fn record_programs(&self, m: usize) -> Result<MediumPrograms> {
         let out = self.arena.slice(self.ids.ray_out);
-        let state = self.arena.slice(self.ids.state).sub(0, optim_schedule::STATE_BYTES);
+        let whole = self.arena.slice(self.ids.state);
+        let state = whole.sub(0, optim_schedule::STATE_BYTES);
+        let schedule = whole.sub(optim_schedule::STATE_BYTES, optim_schedule::SCHEDULE_BYTES);
         let staging = self.arena.slice(self.ids.staging);
+        let at = self.render_staging().schedule;
         let record = |k: u32| {
             Program::record(&self.ctx, 64 * k + 16, true, |rec| {
+                rec.copy(staging.sub(at, schedule.range), schedule, "lr_schedule")?;
                 self.record_occupancy(rec)?;
                 for _ in 0..k {
                     self.record_step(rec, m)?;
@@ -100,8 +120,21 @@ impl GpuScene {
     }
 
     /// Runs one submit of `steps_per_submit` training steps (`single`: of one step, for the
-    /// remainder of a step budget) and reports. Allocates nothing.
-    pub fn run_steps(&mut self, single: bool) -> Result<StepReport> {
+    /// remainder of a step budget) and reports. With `budget`, the fraction of the fit's budget
+    /// gone at this submit's first step and per step, the learning rate follows the budget
+    /// ([`budget_progress`]); else the configured pace (`decay_steps`). It never rises: where
+    /// an earlier fit left it lower it stays there until the schedule passes. Allocates nothing.
+    pub fn run_steps(&mut self, single: bool, budget: Option<(f64, f64)>) -> Result<StepReport> {
+        let (p0, dp) = match (budget, self.config.adam.decay_steps) {
+            (Some((f, df)), _) => (budget_progress(f), df / (1.0 - BUDGET_HOLD)),
+            (None, 0) => (0.0, 0.0),
+            (None, d) => (f64::from(self.steps_done) / f64::from(d), 1.0 / f64::from(d)),
+        };
+        let (p0, dp) = if p0 >= self.lr_progress { (p0, dp) } else { (self.lr_progress, 0.0) };
+        let schedule = optim_schedule::Schedule { base: self.steps_done, p0: p0 as f32, dp: dp as f32, on: 1 };
+        let at = self.render_staging().schedule as usize;
+        self.arena.mapped_mut(self.ids.staging)?[at..at + optim_schedule::SCHEDULE_BYTES as usize]
+            .copy_from_slice(&schedule.to_bytes());
         let p = self.programs.get_mut(self.active).ok_or_else(|| Error::State("no training program".into()))?;
         let (train, train_one) =
             p.train.as_mut().ok_or_else(|| Error::State("a render-only scene does not train".into()))?;
@@ -115,6 +148,9 @@ impl GpuScene {
         }
         let sb = r * RAY_OUT * 4;
         let state = optim_schedule::State::from_bytes(&m[sb..sb + optim_schedule::STATE_BYTES as usize]);
+        if let Some(applied) = state.step.checked_sub(schedule.base + 1) {
+            self.lr_progress = self.lr_progress.max((p0 + f64::from(applied) * dp).clamp(0.0, 1.0));
+        }
         self.steps_done = state.step;
         Ok(StepReport { loss: loss / r as f64, rgb_mse: mse / r as f64, state })
     }
