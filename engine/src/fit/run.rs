@@ -323,18 +323,26 @@ pub struct Priors {
     pub sigma_dcp: f64,
     /// The individual multi-view estimates (sigma, path midpoint).
     pub estimates: Vec<(f64, [f64; 3])>,
-    /// Their median, where there are enough.
+    /// The multi-view estimate where there are enough ([`multiview_sigma`]).
     pub sigma_multiview: Option<f64>,
 }
 
 impl Priors {
     /// The priors of `scene`'s training frames, composited in `color_space`.
     pub fn of(scene: &Scene, color_space: ColorSpace) -> Priors {
+        let mut p = Priors::unmeasured(scene, color_space);
+        p.sigma_multiview =
+            median_sigma(&p.estimates).map(|m| profile_sigma(scene, color_space, p.airlight, p.norm.radius, m));
+        p
+    }
+
+    /// [`Priors::of`] without the multi-view estimate (`sigma_multiview` None), for a caller
+    /// that sets its own.
+    fn unmeasured(scene: &Scene, color_space: ColorSpace) -> Priors {
         let norm = super::Normalization::of(scene);
         let (airlight, sigma_dcp) = fog_prior(scene, norm.radius, color_space);
         let estimates = multiview_estimates(scene, color_space, airlight, norm.radius);
-        let sigma_multiview = multiview_sigma(scene, color_space, airlight, norm.radius);
-        Priors { norm, airlight, sigma_dcp, estimates, sigma_multiview }
+        Priors { norm, airlight, sigma_dcp, estimates, sigma_multiview: None }
     }
 }
 
@@ -635,7 +643,7 @@ pub fn depth_from_haze(scene: &mut Scene, color_space: ColorSpace, reading: &Haz
     for f in &mut scene.frames {
         f.depth = Some(reading.read(f, color_space));
     }
-    let mut priors = Priors::of(scene, color_space);
+    let mut priors = Priors::unmeasured(scene, color_space);
     // The check's agreement factor was measured with the median ([`HAZE_DEPTH_AGREEMENT`]).
     let Some(measured) = median_sigma(&priors.estimates) else {
         scene.frames.iter_mut().for_each(|f| f.depth = None);
