@@ -198,9 +198,9 @@ fn a_clear_capture_without_depth_gets_no_fog_and_dehazing_returns_the_input() {
 #[test]
 fn a_foggy_clip_without_depth_reads_its_depth_from_the_haze_and_dehazes_better_than_its_input() {
     // Cameras only, in fog: the warm-up's fitted depth measures the fog (multi-view), the haze
-    // read at that fog gives every frame a depth (dark channel), and the fit starts at that fog
-    // and trains on that depth; each frame is dehazed per pixel through the fitted fog and
-    // geometry. (Dehazed through the warm-up's geometry alone, frames came out worse than the
+    // read at that fog gives every frame a depth (dark channel), and the fit continues from the
+    // warm-up's geometry with its medium started at that fog, training on that depth; each frame
+    // is dehazed per pixel through the fitted fog and geometry. (Dehazed through the warm-up's geometry alone, frames came out worse than the
     // input, so they were once returned as they are.)
     let Some(ctx) = testing::context(ContextOptions::default()) else { return };
     for (sigma, seed) in [(0.04, 3), (0.08, 5)] {

@@ -398,27 +398,52 @@ pub fn initialise(gpu: &mut GpuScene, scene: &Scene) -> Result<Initialisation> {
 /// multi-view sigma_p (or the configured `sigma_p_init`, or the dark-channel one) and, for the
 /// field medium, its per-vertex estimates. Clears the optimiser.
 pub fn start_from_priors(gpu: &mut GpuScene, priors: &Priors) -> Result<Initialisation> {
-    let config = gpu.config;
     let layout = gpu.layout.clone();
+    let init = initialisation(gpu, priors);
+    let mut params = initial_params(&layout, gpu.config.seed, init.sigma_init, priors.airlight);
+    if layout.config.medium == MediumKind::Field {
+        let grid =
+            medium::field_initial_grid(&priors.estimates, &priors.norm, layout.config.medium_grid, init.sigma_init);
+        medium::start_grid(&layout, &mut params, &grid);
+    }
+    gpu.set_params(&params, priors.airlight)?;
+    Ok(init)
+}
+
+/// [`start_from_priors`] for the medium alone: the clear scene the parameters hold (a warm-up
+/// fit's geometry) is kept, the medium starts from `priors` and the optimiser anew. A clip
+/// without depth whose depth was read from its haze continues from its warm-up instead of
+/// fitting from scratch: its warm-up is inside the time budget, and a 30 s fit of a
+/// moderate-fog street that restarted after it had 10 steps left and came out below its
+/// input (11.45 dB vs 14.41; continued, 14.96). At 60 s (seeds 1, 2; `bench dehaze`,
+/// docs/bench/dehaze_no_depth_continued_2026-12-22.md) moderate fog went from 17.98 / 17.31
+/// to 18.71 / 18.11 dB, its sigma_p error from 9.4 / 6.7% to 0.3 / 0.3%; dense fog from
+/// 15.22 / 15.02 to 15.66 / 14.79 dB (SSIM 0.527 / 0.530 to 0.563 / 0.573).
+pub fn restart_medium(gpu: &mut GpuScene, priors: &Priors) -> Result<Initialisation> {
+    let layout = gpu.layout.clone();
+    let init = initialisation(gpu, priors);
+    let mut params = gpu.params()?;
+    medium::start(&layout, &mut params, init.sigma_init, priors.airlight);
+    gpu.set_params(&params, priors.airlight)?;
+    Ok(init)
+}
+
+/// Where a fit starts its medium from `priors`.
+fn initialisation(gpu: &GpuScene, priors: &Priors) -> Initialisation {
+    let config = gpu.config;
     let a_space = priors.airlight;
     let sigma_init = config.sigma_p_init.or(priors.sigma_multiview).unwrap_or(priors.sigma_dcp);
     let a_enc = match config.color_space {
         ColorSpace::Linear => a_space.map(linear_to_srgb),
         ColorSpace::Display => a_space,
     };
-    let mut params = initial_params(&layout, config.seed, sigma_init, a_space);
-    if layout.config.medium == MediumKind::Field {
-        let grid = medium::field_initial_grid(&priors.estimates, &priors.norm, layout.config.medium_grid, sigma_init);
-        medium::start_grid(&layout, &mut params, &grid);
-    }
-    gpu.set_params(&params, a_space)?;
-    Ok(Initialisation {
+    Initialisation {
         sigma_init,
         sigma_multiview: priors.sigma_multiview,
         sigma_remeasured: None,
         sigma_dcp: priors.sigma_dcp,
         airlight_prior: a_enc,
-    })
+    }
 }
 
 /// A fit's budget as its learning-rate schedule sees it: a time budget, which may span several

@@ -14,9 +14,9 @@
 
 use super::gpu_scene::{Capacity, GpuScene};
 use super::run::{
-    check_frame, choose_medium_from, depth_from_haze, fog_from_geometry, measure_on_geometry, start_from_priors, train,
-    upload_frames, Control, FitOutcome, FogEstimate, HazeReading, Horizon, Initialisation, Priors, Progress, TrainEnd,
-    GEOMETRY_WARMUP_STEPS, HAZE_DEPTH_AGREEMENT, HAZE_DEPTH_MIN_OPTICAL_DEPTH,
+    check_frame, choose_medium_from, depth_from_haze, fog_from_geometry, measure_on_geometry, restart_medium,
+    start_from_priors, train, upload_frames, Control, FitOutcome, FogEstimate, HazeReading, Horizon, Initialisation,
+    Priors, Progress, TrainEnd, GEOMETRY_WARMUP_STEPS, HAZE_DEPTH_AGREEMENT, HAZE_DEPTH_MIN_OPTICAL_DEPTH,
 };
 use super::{FitConfig, LrSchedule, SavedCamera, SavedScene};
 use crate::data::camera::{Intrinsics, Pose};
@@ -461,7 +461,12 @@ impl Session {
         if medium != self.gpu.config.field.medium {
             self.gpu.set_medium(medium)?;
         }
-        let init = start_from_priors(&mut self.gpu, &priors)?;
+        // Depth read from the haze: the fit goes on from the warm-up's geometry.
+        let init = if self.gpu.depth_from_haze.is_some() {
+            restart_medium(&mut self.gpu, &priors)?
+        } else {
+            start_from_priors(&mut self.gpu, &priors)?
+        };
         // A homogeneous fog that did not start from the data's multi-view measurement (a given
         // sigma_p_init, or no measurement from the sensor's depth) is measured on the fitted
         // geometry after the warm-up: the fit itself does not move sigma_p far from where it
