@@ -512,10 +512,13 @@ fn main() {
             "demo" => {
                 let out = PathBuf::from(a.take("out").unwrap_or_else(|| "out/demo".into()));
                 let device = a.take("device");
-                // Sized for the 3-minute budget on a 2-core machine with lavapipe: ~600 steps.
+                // Sized for two minutes in all on a 2-core machine with lavapipe: the fit stops at
+                // 100 s (260 steps on 2026-12-22) or 600 steps. Its dehazed output was better at
+                // 100 s than at 150 s (390 steps, the same day: 24.11 / 0.937 against 23.14 /
+                // 0.920; the foggy re-render 0.8 dB and the clear render 0.3 dB lower; README).
                 let d = FitConfig::default();
                 let adam = scatternerf::network::AdamConfig { decay_steps: 600, ..d.adam };
-                let defaults = FitConfig { steps: 600, time_limit_s: 150.0, adam, ..d };
+                let defaults = FitConfig { steps: 600, time_limit_s: 100.0, adam, ..d };
                 let (config, auto) = fit_config(&mut a, defaults)?;
                 a.finish()?;
                 if let Some(x) = a.positional.first() {
