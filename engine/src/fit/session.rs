@@ -427,7 +427,7 @@ impl Session {
             // through the warm-up's fitted geometry alone, frames came out worse than their
             // input (moderate fog: 11.6 dB vs 14.4, light: 8.8 vs 18.6).
             reason = format!(
-                "auto: no depth, so depth read from the haze (dark channel: t = 1 - dark(I / A) = exp(-sigma_p d)) at sigma_p {:.4}/unit, measured on the fitted depth of a {GEOMETRY_WARMUP_STEPS}-step warm-up, where the fit starts; on the depth read, sigma_p {measured:.4} (within {HAZE_DEPTH_AGREEMENT}x), {}",
+                "auto: no depth, so depth read from the haze (dark channel: t = 1 - dark(I / A) = exp(-sigma_p d)) at sigma_p {:.4}/unit, measured on the fitted depth of a {GEOMETRY_WARMUP_STEPS}-step warm-up, where the fit continues from that warm-up (its fog started there); on the depth read, sigma_p {measured:.4} (within {HAZE_DEPTH_AGREEMENT}x), {}",
                 reading.sigma_p,
                 reason.trim_start_matches("auto: ")
             );
