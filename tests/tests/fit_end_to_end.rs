@@ -2,7 +2,8 @@
 //! command line uses, with asserted quality floors. Sized to run in well under a minute each
 //! (64x40 frames, 256 rays x 32 samples per step); the floors are what such a short fit must
 //! reach, far below what the demo reaches, and each would fail if a piece were broken (no fog
-//! learned, medium collapsed, dehazing making things worse, NaN).
+//! learned, medium collapsed, dehazing making things worse, NaN), and a restart of the medium
+//! alone keeps the clear scene.
 
 use scatternerf::data::synthetic::{self, FogModel, SyntheticConfig};
 use scatternerf::data::Split;
@@ -164,4 +165,34 @@ fn the_physical_airlight_weighting_recovers_the_airlight_better_than_the_printed
         errors.push(a);
     }
     assert!(errors[0] < errors[1], "physical {} vs printed {}", errors[0], errors[1]);
+}
+
+/// A clip whose depth is read from its haze continues from its warm-up
+/// (`fit::run::restart_medium`): the clear scene's parameters are kept bit for bit, the medium
+/// starts again from the priors and the optimiser anew, while `start_from_priors` starts the
+/// clear scene over.
+#[test]
+fn restarting_the_medium_keeps_the_clear_scene_and_starts_the_fog_again() {
+    use scatternerf::fit::run::{restart_medium, start_from_priors, Priors};
+    let Some(ctx) = testing::context(ContextOptions::default()) else { return };
+    let scene = scene(FogModel::Homogeneous { sigma_p: 0.04 });
+    let fitted = fit(&ctx, &scene, &small_fit(20, 2), &mut |_| Control::Continue).unwrap();
+    let mut gpu = fitted.gpu;
+    let before = gpu.params().unwrap();
+    let m = gpu.layout.medium_offset as usize;
+    let priors = Priors::of(&scene, gpu.config.color_space);
+    let init = restart_medium(&mut gpu, &priors).unwrap();
+    let after = gpu.params().unwrap();
+    assert_eq!(before[..m], after[..m], "the clear scene's parameters changed");
+    assert_eq!(gpu.steps_done(), 0, "the optimiser did not start anew");
+    let fog = fog_estimate(&gpu.layout, &after, gpu.config.color_space).sigma_p;
+    assert!((fog / init.sigma_init - 1.0).abs() < 1e-4, "the fog {fog} did not start at {}", init.sigma_init);
+    // The fit had moved the fog away from its start: the restart is seen.
+    let fitted_fog = fog_estimate(&gpu.layout, &before, gpu.config.color_space).sigma_p;
+    assert!((fitted_fog / init.sigma_init - 1.0).abs() > 1e-4, "the fit left the fog at its start: {fitted_fog}");
+    start_from_priors(&mut gpu, &priors).unwrap();
+    let fresh = gpu.params().unwrap();
+    assert!(before[..m] != fresh[..m], "start_from_priors kept the clear scene");
+    drop(gpu);
+    testing::assert_no_validation_messages(&ctx);
 }
