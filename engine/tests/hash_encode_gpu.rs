@@ -18,13 +18,21 @@ use scatternerf::reference::field;
 use scatternerf::testing::{self, assert_close, max_abs, Lcg, Scratch};
 
 fn run(opts: ContextOptions, deterministic: bool) {
+    // Every feature count the layout allows; one level fewer with 1 feature, so that the kernel's
+    // pairs of floats end on a half pair (the float after the levels is zeroed).
+    for (features, levels) in [(2, 6), (1, 5), (4, 3)] {
+        run_grid(opts.clone(), deterministic, features, levels);
+    }
+}
+
+fn run_grid(opts: ContextOptions, deterministic: bool, features: u32, levels: u32) {
     let Some(ctx) = testing::context(opts) else { return };
     if deterministic && !ctx.caps().int64_atomics {
         eprintln!("skipped: no 64-bit integer atomics on this device");
         return;
     }
     let cfg = FieldConfig {
-        grid: HashGridConfig { levels: 6, features: 2, log2_table: 12, base_resolution: 4, max_resolution: 96 },
+        grid: HashGridConfig { levels, features, log2_table: 12, base_resolution: 4, max_resolution: 96 },
         ..Default::default()
     };
     let layout = cfg.layout().unwrap();
@@ -76,8 +84,12 @@ fn run(opts: ContextOptions, deterministic: bool) {
         r.dispatch(&fwd, he::Push { points: n as u32, out_stride: stride as u32 }.bytes(), groups)
     })
     .unwrap();
+    sc.put_f32("enc", &vec![7.0; n * stride]).unwrap();
     p.run().unwrap();
     let enc = sc.get_f32("enc", n * stride).unwrap();
+    if dims % 2 == 1 {
+        assert!((0..n).all(|k| enc[k * stride + dims] == 0.0), "the float after an odd encoding is not zeroed");
+    }
     let p64: Vec<f64> = params.iter().map(|&v| f64::from(v)).collect();
     let mut gpu_enc = Vec::new();
     let mut ref_enc = Vec::new();
@@ -87,7 +99,7 @@ fn run(opts: ContextOptions, deterministic: bool) {
     }
     let max_res = f64::from(layout.levels.last().unwrap().resolution);
     let weight_err = 8.0 * max_res * f64::from(f32::EPSILON) / 2.0;
-    assert_close("hash encoding", &gpu_enc, &ref_enc, 1e-5, weight_err * max_abs(&p64));
+    assert_close(&format!("hash encoding ({features} features)"), &gpu_enc, &ref_enc, 1e-5, weight_err * max_abs(&p64));
 
     sc.put_f32("enc", &d_enc).unwrap();
     let decl = heb::decl(ctx.caps().float32_atomic_add, deterministic);

@@ -42,10 +42,13 @@ void main() {
             any = any || g[f] != 0.0;
         }
         if (!any) continue;
+        uvec3 c;
+        vec3 fr;
+        level_cell(level, u, c, fr);
         for (uint k = 0u; k < 8u; ++k) {
             uint off;
             float w;
-            corner(level, uint(FEATURES), u, k, off, w);
+            cell_corner(level, uint(FEATURES), c, fr, k, off, w);
             if (w == 0.0) continue;
             for (int f = 0; f < FEATURES; ++f) add(off + uint(f), w * g[f]);
         }

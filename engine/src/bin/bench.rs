@@ -33,11 +33,12 @@
 
 use scatternerf::gpu::{Arena, BoundKernel, BufferKind, Context, ContextOptions, MemoryPlan, Program};
 use scatternerf::kernels::mlp_weight_grad::GradReduce;
-use scatternerf::kernels::{empty, fp32_peak, PushConstants};
+use scatternerf::kernels::{self, empty, fp32_peak, hash_encode as he, hash_encode_backward as heb, PushConstants};
+use scatternerf::model::field_layout::FieldConfig;
 use scatternerf::model::{Activation, MlpShape};
 use scatternerf::network::{AdamConfig, MlpPath, PathChoice};
 use scatternerf::reference;
-use scatternerf::testing::{Lcg, MlpFixture};
+use scatternerf::testing::{Lcg, MlpFixture, Scratch};
 use std::io::Write;
 use std::sync::Arc;
 use std::time::Instant;
@@ -479,6 +480,7 @@ fn run(ctx: &Arc<Context>, args: &Args) -> scatternerf::Result<()> {
     ] {
         bench_mlp(ctx, args, shape, peak, &mut rows)?;
     }
+    bench_grid(ctx, args, &mut rows)?;
 
     println!("| measurement | value | unit | note |\n|---|---:|---|---|");
     for r in &rows {
@@ -643,6 +645,94 @@ fn bench_mlp(
             m.rows,
             breakdown.join(", ")
         ),
+    });
+    Ok(())
+}
+
+/// The default field's hash encoding and its backward scatter on `args.rows` random points:
+/// points per second, with the forward's error against the f64 reference on the first points.
+fn bench_grid(ctx: &Arc<Context>, args: &Args, rows: &mut Vec<Row>) -> scatternerf::Result<()> {
+    let layout = FieldConfig::default().layout()?;
+    let g = layout.config.grid;
+    let grid_floats = layout.density_offset as usize;
+    let n = args.rows as usize;
+    let stride = layout.density.shape.in_padded() as usize;
+    let dims = g.output_dims() as usize;
+    let mut rng = Lcg(7);
+    let params: Vec<f32> = (0..grid_floats).map(|_| rng.next_signed() as f32 * 1e-2).collect();
+    let pos: Vec<f32> = (0..3 * n).map(|_| (0.5 * (rng.next_signed() + 1.0)) as f32).collect();
+    let mut sc = Scratch::new(
+        ctx,
+        &[
+            ("pos", (n * 12) as u64),
+            ("levels", 16 * layout.levels.len() as u64),
+            ("params", (grid_floats * 4) as u64),
+            ("enc", (n * stride * 4) as u64),
+            ("grads", (grid_floats * 4) as u64),
+        ],
+    )?;
+    sc.put_f32("pos", &pos)?;
+    sc.put_u32("levels", &he::level_table(&layout.levels, 0))?;
+    sc.put_f32("params", &params)?;
+    let name = format!("hash grid {}x{} (2^{} entries), {n} points", g.levels, g.features, g.log2_table);
+    let groups = [kernels::groups_for(n as u32, he::WG), 1, 1];
+    let fwd = BoundKernel::new(
+        ctx,
+        ctx.pipeline(&he::DECL, &he::spec(&layout))?,
+        &he::Bindings {
+            pos: sc.slice("pos"),
+            levels: sc.slice("levels"),
+            params: sc.slice("params"),
+            enc: sc.slice("enc"),
+        }
+        .slices(),
+        "hash_encode",
+    )?;
+    let push = he::Push { points: n as u32, out_stride: stride as u32 };
+    let mut prog = Program::record(ctx, 1, true, |r| r.dispatch(&fwd, push.bytes(), groups))?;
+    let ms = time_ms(&mut prog, args.repeats)?;
+    drop(prog);
+    let check = 64.min(n);
+    let enc = sc.get_f32("enc", check * stride)?;
+    let p64: Vec<f64> = params.iter().map(|&v| f64::from(v)).collect();
+    let err = (0..check)
+        .flat_map(|k| {
+            let u = [0, 1, 2].map(|c| f64::from(pos[3 * k + c]));
+            let want = reference::field::hash_encode(&layout, &p64, u);
+            let got = enc[k * stride..k * stride + dims].to_vec();
+            want.into_iter().zip(got).map(|(w, g)| (w - f64::from(g)).abs())
+        })
+        .fold(0.0, f64::max);
+    rows.push(Row {
+        what: format!("{name} forward"),
+        value: n as f64 / (ms * 1e-3) / 1e6,
+        unit: "M points/s",
+        note: format!("{ms:.1} ms, max |err| {err:.1e} vs f64 (table values up to 1e-2)"),
+    });
+    let d_enc: Vec<f32> =
+        (0..n * stride).map(|k| if k % stride < dims { rng.next_signed() as f32 } else { 0.0 }).collect();
+    sc.put_f32("enc", &d_enc)?;
+    let decl = heb::decl(ctx.caps().float32_atomic_add, false);
+    let bwd = BoundKernel::new(
+        ctx,
+        ctx.pipeline(decl, &heb::spec(&layout))?,
+        &heb::Bindings {
+            pos: sc.slice("pos"),
+            levels: sc.slice("levels"),
+            d_enc: sc.slice("enc"),
+            grads: sc.slice("grads"),
+        }
+        .slices(),
+        "hash_encode_backward",
+    )?;
+    let push = heb::Push { points: n as u32, in_stride: stride as u32 };
+    let mut prog = Program::record(ctx, 1, true, |r| r.dispatch(&bwd, push.bytes(), groups))?;
+    let ms = time_ms(&mut prog, args.repeats)?;
+    rows.push(Row {
+        what: format!("{name} backward, {}", decl.name),
+        value: n as f64 / (ms * 1e-3) / 1e6,
+        unit: "M points/s",
+        note: format!("{ms:.1} ms, {} atomic adds per point", g.levels * 8 * g.features),
     });
     Ok(())
 }
