@@ -123,8 +123,19 @@ pub fn fog_prior(scene: &Scene, radius: f64, color_space: ColorSpace) -> ([f64; 
 /// estimates starts the profile likelihood over the same pairs ([`profile_sigma`]), which
 /// returns the estimate (clamped to >= 1e-6); None when the scene lacks depth or parallax.
 pub fn multiview_sigma(scene: &Scene, color_space: ColorSpace, airlight: [f64; 3], radius: f64) -> Option<f64> {
-    median_sigma(&multiview_estimates(scene, color_space, airlight, radius))
-        .map(|m| profile_sigma(scene, color_space, airlight, radius, m))
+    sigma_of_estimates(scene, color_space, airlight, radius, &multiview_estimates(scene, color_space, airlight, radius))
+}
+
+/// [`multiview_sigma`] from the estimates already made: their median starts the profile
+/// likelihood.
+fn sigma_of_estimates(
+    scene: &Scene,
+    color_space: ColorSpace,
+    airlight: [f64; 3],
+    radius: f64,
+    estimates: &[(f64, [f64; 3])],
+) -> Option<f64> {
+    median_sigma(estimates).map(|m| profile_sigma(scene, color_space, airlight, radius, m))
 }
 
 /// The median of multi-view estimates (clamped to >= 1e-6), or None with fewer than 200.
@@ -331,8 +342,7 @@ impl Priors {
     /// The priors of `scene`'s training frames, composited in `color_space`.
     pub fn of(scene: &Scene, color_space: ColorSpace) -> Priors {
         let mut p = Priors::unmeasured(scene, color_space);
-        p.sigma_multiview =
-            median_sigma(&p.estimates).map(|m| profile_sigma(scene, color_space, p.airlight, p.norm.radius, m));
+        p.sigma_multiview = sigma_of_estimates(scene, color_space, p.airlight, p.norm.radius, &p.estimates);
         p
     }
 

@@ -51,6 +51,15 @@ const _: () = assert!(std::mem::size_of::<State>() == STATE_BYTES as usize);
 /// Bytes of the state buffer: the [`State`], then the host's [`Schedule`].
 pub const STATE_BUFFER_BYTES: u64 = STATE_BYTES + SCHEDULE_BYTES;
 
+/// Decay progress of optimiser step `t` (from 1) on the configured pace, as the push constants
+/// give it: `min(t - 1, decay_steps) / decay_steps`, 0 without a decay or before the first step.
+pub fn paced_progress(t: u32, decay_steps: u32) -> f64 {
+    if decay_steps == 0 || t == 0 {
+        return 0.0;
+    }
+    f64::from((t - 1).min(decay_steps)) / f64::from(decay_steps)
+}
+
 /// A learning-rate schedule the host writes after the [`State`] between submits: applied step
 /// t decays at progress `clamp(p0 + (t - 1 - base) * dp, 0, 1)` instead of the push constants'
 /// `min(t - 1, decay_steps) / decay_steps`. A fit with a time budget knows its steps only as

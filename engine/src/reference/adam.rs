@@ -2,7 +2,7 @@
 //! the learning-rate schedule, and AdamW with bias correction (mirrors `optim_schedule.comp`
 //! and `adam.comp`).
 
-use crate::kernels::optim_schedule::Schedule;
+use crate::kernels::optim_schedule::{paced_progress, Schedule};
 use crate::network::{AdamConfig, LrTail};
 
 /// Optimiser state of the reference.
@@ -44,8 +44,7 @@ pub fn scheduled_learning_rate(cfg: &AdamConfig, schedule: Option<&Schedule>, t:
     let (lr0, lr1) = (f64::from(cfg.lr), f64::from(cfg.lr_final));
     let progress = match schedule {
         Some(s) => (f64::from(s.p0) + f64::from(t - 1 - s.base) * f64::from(s.dp)).clamp(0.0, 1.0),
-        None if cfg.decay_steps > 0 => f64::from((t - 1).min(cfg.decay_steps)) / f64::from(cfg.decay_steps),
-        None => 0.0,
+        None => paced_progress(t, cfg.decay_steps),
     };
     let mut lr = lr0 * (lr1 / lr0).powf(progress);
     if cfg.warmup_steps > 0 {

@@ -62,11 +62,7 @@ impl GpuScene {
         }
         self.steps_done = optim_schedule::State::from_bytes(&s.state).step;
         // Where the steps' own schedule has it (a snapshot keeps no host schedule).
-        let decay = self.config.adam.decay_steps;
-        self.lr_progress = match (decay, self.steps_done) {
-            (0, _) | (_, 0) => 0.0,
-            (d, t) => (f64::from(t - 1) / f64::from(d)).min(1.0),
-        };
+        self.lr_progress = optim_schedule::paced_progress(self.steps_done, self.config.adam.decay_steps);
         self.rendered.clear();
         Ok(())
     }

@@ -128,7 +128,7 @@ impl GpuScene {
         let (p0, dp) = match (budget, self.config.adam.decay_steps) {
             (Some((f, df)), _) => (budget_progress(f), df / (1.0 - BUDGET_HOLD)),
             (None, 0) => (0.0, 0.0),
-            (None, d) => (f64::from(self.steps_done) / f64::from(d), 1.0 / f64::from(d)),
+            (None, d) => (optim_schedule::paced_progress(self.steps_done + 1, d), 1.0 / f64::from(d)),
         };
         let (p0, dp) = if p0 >= self.lr_progress { (p0, dp) } else { (self.lr_progress, 0.0) };
         let schedule = optim_schedule::Schedule { base: self.steps_done, p0: p0 as f32, dp: dp as f32, on: 1 };
