@@ -26,8 +26,10 @@ pub fn spec(layout: &FieldLayout) -> [i32; 3] {
 }
 
 /// The level table the kernels read: uvec4(resolution, entries, hashed, offset) per level,
-/// offsets relative to the start of the bound parameter buffer.
+/// offsets relative to the start of the bound parameter buffer. Every offset is even: the
+/// encoding reads the table in pairs of floats (the layout starts each level on 64 floats).
 pub fn level_table(levels: &[GridLevel], param_base: u32) -> Vec<u32> {
+    debug_assert!(levels.iter().all(|l| (param_base + l.offset) % 2 == 0), "a grid level starts on an odd float");
     levels.iter().flat_map(|l| [l.resolution, l.entries, u32::from(l.hashed), param_base + l.offset]).collect()
 }
 
