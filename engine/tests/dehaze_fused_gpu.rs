@@ -3,7 +3,7 @@
 //! wall through fog past a pillar that hides part of it from some of them, with a sky that
 //! has no surface, depth holes, fitted surfaces that disagree with the measured ones, and
 //! noisy 8-bit frames; in every mode (the fusion through the homogeneous fog and through the
-//! views' rendered transmissions), both compositing spaces.
+//! views' rendered transmissions and through a height fog), both compositing spaces.
 //!
 //! Tolerance: the kernel works in f32 (a few hundred operations per view), the reference in
 //! f64 on the same f32 inputs: colours within 2e-3 + 1e-3 relative, standard deviations within
@@ -20,6 +20,7 @@ use scatternerf::kernels::render_surface as rs;
 use scatternerf::kernels::sample_rays::{camera_words, render_params, CAM};
 use scatternerf::kernels::{groups_for, PushConstants};
 use scatternerf::reference::fusion::{dehaze_pixel, surface, Mode, NoiseModel, PathMedium, View};
+use scatternerf::reference::height_fog::HeightProfile;
 use scatternerf::testing::{self, Lcg};
 
 const W: u32 = 48;
@@ -198,15 +199,25 @@ fn dehaze_fused_matches_the_reference_in_every_mode() {
         let airlight = AIRLIGHT.map(|v| f64::from(v as f32));
         let homogeneous = PathMedium::Homogeneous { sigma_p: f64::from(SIGMA as f32), airlight };
         let rendered = PathMedium::Rendered { airlight };
+        // Values f32 holds exactly; the street spans heights -16..3, e^2 at the bottom.
+        let profile = HeightProfile { up: [0.0, 1.0, 0.0], base: 0.5, scale: 8.0 };
+        let height = PathMedium::Height { sigma_p: f64::from(SIGMA as f32), profile, airlight };
         let (mut pixels, mut differing, mut multi_view) = (0usize, 0usize, 0usize);
-        let mut fused_by_path = [0.0f64; 2];
+        let mut fused_by_path = [0.0f64; 3];
         for (mode, sigma_p, medium) in [
             (Mode::Fused, Some(SIGMA), &homogeneous),
             (Mode::Fused, None, &rendered),
+            (Mode::Fused, Some(SIGMA), &height),
             (Mode::PerPixel, Some(SIGMA), &homogeneous),
             (Mode::AsIs, Some(SIGMA), &homogeneous),
         ] {
-            let fusion = Fusion { mode, sigma_p, airlight: AIRLIGHT, noise: noise() };
+            let path = match medium {
+                PathMedium::Homogeneous { .. } => 0,
+                PathMedium::Rendered { .. } => 1,
+                PathMedium::Height { .. } => 2,
+            };
+            let height = matches!(medium, PathMedium::Height { .. }).then_some(profile);
+            let fusion = Fusion { mode, sigma_p, height, airlight: AIRLIGHT, noise: noise() };
             for target in 0..VIEWS {
                 // The target's clear render and transmission: anything, the kernel only reads them.
                 let tgt: Vec<f32> = (0..n * rs::TARGET).map(|_| u(&mut rng) as f32).collect();
@@ -230,7 +241,7 @@ fn dehaze_fused_matches_the_reference_in_every_mode() {
                         mode,
                     );
                     if mode == Mode::Fused && want.fused {
-                        fused_by_path[usize::from(sigma_p.is_none())] += want.color[0];
+                        fused_by_path[path] += want.color[0];
                     }
                     let close = (0..3)
                         .all(|c| (f64::from(g[c]) - want.color[c]).abs() <= 2e-3 + 1e-3 * want.color[c].abs())
@@ -249,9 +260,11 @@ fn dehaze_fused_matches_the_reference_in_every_mode() {
         assert!(differing * 200 <= pixels, "{differing} of {pixels} pixels differ from the reference");
         // Not a vacuous comparison: most measured pixels were seen by several views.
         assert!(multi_view * 3 > n * VIEWS / 2, "only {multi_view} pixels fused two or more views");
-        // And the two paths are told apart (the rendered fog is 20% denser than the true one).
-        let [h, r] = fused_by_path;
+        // And the paths are told apart (the rendered fog is 20% denser than the true one, the
+        // height fog denser below the cameras and thinner above).
+        let [h, r, z] = fused_by_path;
         assert!((h - r).abs() > 1e-3 * h, "the rendered path fused as the homogeneous one: {h} vs {r}");
+        assert!((h - z).abs() > 1e-3 * h, "the height fog fused as the homogeneous one: {h} vs {z}");
         eprintln!("linear {linear}: {differing} of {pixels} pixels differ; {multi_view} fused from 2+ views");
     }
     testing::assert_no_validation_messages(&ctx);

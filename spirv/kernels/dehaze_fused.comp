@@ -4,8 +4,9 @@
 // every frame that sees it (its own distance there agrees: the occlusion test; its pixel
 // footprint at X is not much coarser; its inversion agrees with the frame's own within
 // `consistency` combined sigma), each observation is inverted through its own path (the
-// homogeneous fog's, MODE_FUSED; or the transmission that view's render saw at the pixel,
-// MODE_FUSED_RENDERED, for a medium the kernel does not integrate), and they are fused by
+// homogeneous fog's, MODE_FUSED; a height fog's, MODE_FUSED_HEIGHT; or the transmission that
+// view's render saw at the pixel, MODE_FUSED_RENDERED, for a medium the kernel does not
+// integrate), and they are fused by
 // inverse variance with the clear render (the noise model of reference::fusion). Elsewhere (and everywhere in MODE_PER_PIXEL) the observation is
 // inverted through the render's transmission and blended with the render where the fog hides
 // the surface, except where the pixel has no surface at all (measured or fitted: the sky),
@@ -27,6 +28,7 @@ const uint MODE_AS_IS = 0u;
 const uint MODE_PER_PIXEL = 1u;
 const uint MODE_FUSED = 2u;
 const uint MODE_FUSED_RENDERED = 3u;
+const uint MODE_FUSED_HEIGHT = 4u;
 const uint SURFACE = 3u;
 
 layout(std430, set = 0, binding = 0) readonly buffer Cameras { float cam[]; };
@@ -54,6 +56,11 @@ layout(std430, set = 0, binding = 5) readonly buffer Params {
     float consistency;
     float misregistration;
     float blend;       // the per-pixel blend's tau (reference::fusion::NoiseModel::blend)
+    float up_x;        // MODE_FUSED_HEIGHT: sigma_p e^{-(up . x - base) / scale}
+    float up_y;
+    float up_z;
+    float base;
+    float scale;
 } prm;
 layout(std430, set = 0, binding = 6) writeonly buffer Out { float outv[]; };
 
@@ -72,11 +79,28 @@ struct Observation {
     vec3 shared_std;
 };
 
-// The optical depth to a point at distance d that pixel `index` (of all frames) sees.
-float optical_depth(float d, uint index) {
-    if (prm.mode != MODE_FUSED_RENDERED) return prm.sigma_p * d;
-    float l = surfaces[SURFACE * index + 2u];
-    return l > 0.0 ? -log(min(l, 1.0)) : 1e30;
+// (1 - e^{-x}) / x (reference::height_fog::mean_decay), by its series near 0 where f32
+// cancellation would cost digits.
+float mean_decay(float x) {
+    x = max(x, -50.0);
+    if (abs(x) < 1e-2) return 1.0 - x * (0.5 - x * (1.0 / 6.0 - x / 24.0));
+    return (1.0 - exp(-x)) / x;
+}
+
+// The optical depth of the path from camera `o` to the point `x` at distance d that pixel
+// `index` (of all frames) sees.
+float optical_depth(vec3 o, vec3 x, float d, uint index) {
+    if (prm.mode == MODE_FUSED_RENDERED) {
+        float l = surfaces[SURFACE * index + 2u];
+        return l > 0.0 ? -log(min(l, 1.0)) : 1e30;
+    }
+    if (prm.mode == MODE_FUSED_HEIGHT) {
+        vec3 up = vec3(prm.up_x, prm.up_y, prm.up_z);
+        float ho = dot(up, o) - prm.base;
+        float hx = dot(up, x) - prm.base;
+        return prm.sigma_p * d * exp(min(-ho / prm.scale, 50.0)) * mean_decay((hx - ho) / prm.scale);
+    }
+    return prm.sigma_p * d;
 }
 
 // Inverts observation `obs` (misregistration `slack`) through optical depth tau.
@@ -143,7 +167,7 @@ void main() {
     vec3 render = vec3(target[4u * p], target[4u * p + 1u], target[4u * p + 2u]);
     vec3 a = vec3(prm.airlight_r, prm.airlight_g, prm.airlight_b);
     float t = surfaces[SURFACE * index];
-    bool fusing = prm.mode == MODE_FUSED || prm.mode == MODE_FUSED_RENDERED;
+    bool fusing = prm.mode >= MODE_FUSED;
     if (fusing && depth[index] > 0.0 && t > 0.0) {
         float z_to_distance;
         vec3 dir = camera_ray(tc, vec2(float(p % w) + 0.5, float(p / w) + 0.5), z_to_distance);
@@ -151,7 +175,7 @@ void main() {
         float footprint = t / cam[tc + 12u];
         float t_std = surfaces[SURFACE * index + 1u];
         Observation anchor;
-        bool has_anchor = invert(obs, vec3(0.0), optical_depth(t, index), a, anchor);
+        bool has_anchor = invert(obs, vec3(0.0), optical_depth(camera_origin(tc), x, t, index), a, anchor);
         vec3 sum = vec3(0.0);
         vec3 weight = vec3(0.0);
         vec3 shared_sum = vec3(0.0);
@@ -177,7 +201,7 @@ void main() {
                 float shift = camera_project(gc, x + t_std * dir, muv) ? distance(muv, uv) : cam[gc + 12u] * t_std / d;
                 vec3 range;
                 vec3 value = bilinear(gc, uv, range);
-                if (!invert(value, range * ((prm.resampling + shift) * prm.misregistration), optical_depth(d, seen_at), a, ob)) continue;
+                if (!invert(value, range * ((prm.resampling + shift) * prm.misregistration), optical_depth(og, x, d, seen_at), a, ob)) continue;
                 if (has_anchor) {
                     vec3 off = ob.color - anchor.color;
                     vec3 ds = ob.shared_std - anchor.shared_std;
@@ -192,7 +216,7 @@ void main() {
         }
         // The render is gated as the views are: left out where it disagrees with their mean.
         // The render's error grows as the fog hides the surface (reference::fusion::NoiseModel::render).
-        float lt = max(exp(-optical_depth(t, index)), prm.min_transmission);
+        float lt = max(exp(-optical_depth(camera_origin(tc), x, t, index)), prm.min_transmission);
         float r2 = prm.render_std * prm.render_std / (lt * lt);
         bool agrees = true;
         for (int k = 0; k < 3; ++k) {

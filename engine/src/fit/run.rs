@@ -167,6 +167,10 @@ pub struct ViewPair<'a> {
     pub d_j: f64,
     /// Midpoint of the two light paths (world coordinates).
     pub mid: [f64; 3],
+    /// The point both see, and each camera's centre (world coordinates).
+    pub point: [f64; 3],
+    /// See `point`.
+    pub cameras: [[f64; 3]; 2],
 }
 
 /// Every [`ViewPair`] of `scene`: points from the depth maps of training frames (every second
@@ -202,7 +206,7 @@ pub fn view_pairs(scene: &Scene, radius: f64, visit: &mut dyn FnMut(&ViewPair)) 
                     }
                     // The light travels from p to each camera: the midpoint of the two paths.
                     let mid = [0, 1, 2].map(|k| 0.5 * p[k] + 0.25 * (r.origin[k] + oj[k]));
-                    visit(&ViewPair { anchor: a, fi, i, fj, j, d_i, d_j, mid });
+                    visit(&ViewPair { anchor: a, fi, i, fj, j, d_i, d_j, mid, point: p, cameras: [r.origin, oj] });
                 }
             }
         }
@@ -368,6 +372,10 @@ fn profile_sigma(scene: &Scene, color_space: ColorSpace, airlight: [f64; 3], rad
         pairs.push(FogPair {
             observed: [observed(p.fi, p.i), observed(p.fj, p.j)],
             distance: [p.d_i, p.d_j],
+            cameras: p.cameras,
+            point: p.point,
+            // Not used: the fog is measured here, not compared with a render's.
+            transmission: [1.0; 2],
             slack2: [0.0; 3],
             anchor: p.anchor,
         });

@@ -3,6 +3,7 @@
 
 use crate::gpu::{Access, BindingDecl, BindingKind, BufferSlice, KernelDecl};
 use crate::reference::fusion::{Mode, NoiseModel};
+use crate::reference::height_fog::HeightProfile;
 
 /// Workgroup size.
 pub const WG: u32 = 64;
@@ -10,7 +11,7 @@ pub const WG: u32 = 64;
 /// fused, two unused.
 pub const OUT: usize = 8;
 /// Bytes of the [`params`] record.
-pub const PARAMS_BYTES: u64 = 80;
+pub const PARAMS_BYTES: u64 = 96;
 
 /// The kernel.
 pub static DECL: KernelDecl = KernelDecl {
@@ -51,6 +52,9 @@ pub struct Fusion {
     /// The fused views' paths: through a homogeneous extinction (1 / scene unit), or with None
     /// through each view's rendered transmission ([`crate::reference::fusion::PathMedium::Rendered`]).
     pub sigma_p: Option<f64>,
+    /// With `sigma_p`: a height fog of this profile, sigma_p being its extinction at the base
+    /// ([`crate::reference::fusion::PathMedium::Height`]); None: homogeneous.
+    pub height: Option<HeightProfile>,
     /// Airlight, compositing space.
     pub airlight: [f64; 3],
     /// The noise model.
@@ -62,10 +66,12 @@ pub fn params(frame: u32, first: u32, frames: u32, f: &Fusion) -> [u8; PARAMS_BY
     let mode = match f.mode {
         Mode::AsIs => 0u32,
         Mode::PerPixel => 1,
+        Mode::Fused if f.sigma_p.is_some() && f.height.is_some() => 4,
         Mode::Fused if f.sigma_p.is_some() => 2,
         Mode::Fused => 3,
     };
     let n = &f.noise;
+    let h = f.height.unwrap_or(HeightProfile { up: [0.0, 1.0, 0.0], base: 0.0, scale: f64::INFINITY });
     let floats = [
         f.sigma_p.unwrap_or(0.0),
         f.airlight[0],
@@ -82,6 +88,11 @@ pub fn params(frame: u32, first: u32, frames: u32, f: &Fusion) -> [u8; PARAMS_BY
         n.consistency_sigmas,
         n.misregistration,
         n.blend,
+        h.up[0],
+        h.up[1],
+        h.up[2],
+        h.base,
+        h.scale.min(f64::from(f32::MAX)),
     ];
     let mut b = [0u8; PARAMS_BYTES as usize];
     for (k, v) in [frame, first, frames, mode].iter().enumerate() {

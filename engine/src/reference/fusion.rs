@@ -18,6 +18,7 @@
 //! Pixels with no measured surface (sky, beyond the sensor, a clip without depth) are left to
 //! the caller ([`fuse_pixel`] returns None).
 
+use super::height_fog::HeightProfile;
 use crate::data::camera::{project, ray, Intrinsics, Pose};
 use serde::Serialize;
 
@@ -67,6 +68,17 @@ pub enum PathMedium {
         /// c_p.
         airlight: [f64; 3],
     },
+    /// Height fog, extinction sigma_p e^{-(h - base) / scale} at height h along `profile.up`,
+    /// with one airlight: its in-scatter along any path is still A (1 - l), so only the
+    /// optical depth differs from the homogeneous medium's ([`super::height_fog`]).
+    Height {
+        /// Extinction at the profile's base height.
+        sigma_p: f64,
+        /// Where and how fast it falls with height.
+        profile: HeightProfile,
+        /// c_p.
+        airlight: [f64; 3],
+    },
 }
 
 /// What the medium does to light along one path: its optical depth and the airlight it
@@ -87,6 +99,7 @@ impl PathMedium {
             |tau: f64, airlight: [f64; 3]| Path { tau, inscatter: airlight.map(|c| c * -(-tau).exp_m1()) };
         match *self {
             PathMedium::Homogeneous { sigma_p, airlight } => homogeneous(sigma_p * len, airlight),
+            PathMedium::Height { sigma_p, profile, airlight } => homogeneous(sigma_p * profile.length(a, b), airlight),
             PathMedium::Rendered { airlight } => {
                 let l = f64::from(view.transmission[pixel]);
                 let tau = if l > 0.0 { -l.min(1.0).ln() } else { f64::INFINITY };
@@ -146,7 +159,7 @@ pub struct Fused {
     pub views: u32,
 }
 
-fn dist(a: [f64; 3], b: [f64; 3]) -> f64 {
+pub(super) fn dist(a: [f64; 3], b: [f64; 3]) -> f64 {
     (0..3).map(|k| (a[k] - b[k]).powi(2)).sum::<f64>().sqrt()
 }
 
@@ -179,6 +192,8 @@ struct Observation {
     observed: [f64; 3],
     /// Distance from the view's camera to the point.
     distance: f64,
+    /// The view's camera.
+    origin: [f64; 3],
     /// The path's transmission.
     l: f64,
     /// Misregistration slack per channel (0 for the view's own pixel).
@@ -241,8 +256,16 @@ fn observe(
     if l < noise.min_transmission {
         return None;
     }
-    let mut out =
-        Observation { color: [0.0; 3], observed: obs, distance: d, l, slack, var: [0.0; 3], shared: [0.0; 3] };
+    let mut out = Observation {
+        color: [0.0; 3],
+        observed: obs,
+        distance: d,
+        origin: o,
+        l,
+        slack,
+        var: [0.0; 3],
+        shared: [0.0; 3],
+    };
     for c in 0..3 {
         // (I - S) / l, written as the excess over the path's mean airlight (S = A (1 - l) for
         // a homogeneous medium) so the fog's error term reads (I - A) / l.
@@ -385,17 +408,36 @@ pub fn calibrate(
     stride: usize,
 ) -> Option<Calibration> {
     let (first, fog_pairs) = measure_scales(views, renders, medium, noise, stride)?;
-    let PathMedium::Homogeneous { sigma_p, airlight } = *medium else { return Some(first) };
-    let Some(fog) =
-        measure_fog(&fog_pairs, airlight, noise.airlight, sigma_p, first.observation, first.misregistration)
-    else {
-        return Some(first);
+    let (observation, misregistration) = (first.observation, first.misregistration);
+    let fog = match *medium {
+        PathMedium::Homogeneous { sigma_p, airlight } => {
+            measure_fog(&fog_pairs, airlight, noise.airlight, sigma_p, observation, misregistration)
+        }
+        // A medium the fusion cannot integrate is replaced only where a height fog measured on
+        // the same pairs explains them better than the render's own paths do.
+        PathMedium::Rendered { airlight } => {
+            let axis = HeightProfile::of_poses(views.iter().map(|v| v.pose), 1.0)?;
+            super::height_fog::measure(&fog_pairs, airlight, noise.airlight, axis, observation, misregistration)
+                .filter(|f| f.gain_over_render.is_some_and(|g| g > 0.0))
+        }
+        PathMedium::Height { .. } => None,
     };
+    let (Some(fog), Some(airlight)) = (fog, medium.airlight()) else { return Some(first) };
     // The render's error and the pairs' disagreement were measured through the fitted fog,
     // whose error they then include: measured again through the fog the fusion will use.
-    let medium = PathMedium::Homogeneous { sigma_p: fog.sigma_p, airlight };
-    let (again, _) = measure_scales(views, renders, &medium, noise, stride)?;
+    let (again, _) = measure_scales(views, renders, &fog.medium(airlight), noise, stride)?;
     Some(Calibration { fog: Some(fog), ..again })
+}
+
+impl PathMedium {
+    /// Its airlight.
+    pub fn airlight(&self) -> Option<[f64; 3]> {
+        match *self {
+            PathMedium::Homogeneous { airlight, .. }
+            | PathMedium::Rendered { airlight }
+            | PathMedium::Height { airlight, .. } => Some(airlight),
+        }
+    }
 }
 
 /// One surface point seen by an anchor view and another view, for [`measure_fog`].
@@ -405,6 +447,12 @@ pub struct FogPair {
     pub observed: [[f64; 3]; 2],
     /// Each camera's distance to the point.
     pub distance: [f64; 2],
+    /// Each camera's centre.
+    pub cameras: [[f64; 3]; 2],
+    /// The point.
+    pub point: [f64; 3],
+    /// Each path's transmission through the medium the pairs were found with.
+    pub transmission: [f64; 2],
     /// The second observation's squared misregistration slack per channel (0 for an exact
     /// pixel of both).
     pub slack2: [f64; 3],
@@ -450,6 +498,9 @@ fn measure_scales(
                 fog_pairs.push(FogPair {
                     observed: [own.observed, obs.observed],
                     distance: [own.distance, obs.distance],
+                    cameras: [own.origin, obs.origin],
+                    point: x,
+                    transmission: [own.l, obs.l],
                     slack2: obs.slack.map(|s| s * s),
                     anchor,
                 });
@@ -513,10 +564,42 @@ pub struct MeasuredFog {
     pub rel_std: f64,
     /// Pairs of views of one point (per channel) behind it.
     pub pairs: usize,
+    /// Where it is a height fog: its profile (sigma_p is then the extinction at the base);
+    /// None: homogeneous.
+    pub profile: Option<HeightProfile>,
+    /// Where it was measured to replace the render's paths: how much better it explains the
+    /// pairs than they do (their truncated chi-square cost minus its own); None otherwise.
+    pub gain_over_render: Option<f64>,
+}
+
+impl MeasuredFog {
+    /// The medium the fusion inverts through.
+    pub fn medium(&self, airlight: [f64; 3]) -> PathMedium {
+        match self.profile {
+            Some(profile) => PathMedium::Height { sigma_p: self.sigma_p, profile, airlight },
+            None => PathMedium::Homogeneous { sigma_p: self.sigma_p, airlight },
+        }
+    }
 }
 
 /// Pairs [`measure_fog`] uses at most (each gives three channels).
 pub const MAX_FOG_PAIRS: usize = 20_000;
+
+/// `pairs` evenly thinned to at most [`MAX_FOG_PAIRS`]: more moves a fog estimate by less than
+/// its error.
+pub(super) fn thinned(pairs: &[FogPair]) -> Vec<FogPair> {
+    pairs.iter().step_by(pairs.len().div_ceil(MAX_FOG_PAIRS).max(1)).copied().collect()
+}
+
+/// `pairs` grouped by anchor view, the groups of at least [`MIN_CALIBRATION_SAMPLES`]
+/// residuals: the separate estimates a fog's standard error is read from.
+pub(super) fn anchor_groups(pairs: &[FogPair]) -> Vec<Vec<&FogPair>> {
+    let anchors = pairs.iter().map(|p| p.anchor + 1).max().unwrap_or(0);
+    (0..anchors)
+        .map(|a| pairs.iter().filter(|p| p.anchor == a).collect())
+        .filter(|g: &Vec<_>| g.len() * 3 >= MIN_CALIBRATION_SAMPLES)
+        .collect()
+}
 
 /// Normalised squared residual above which a pair counts as an outlier (a missed occlusion, a
 /// moving object) and adds only this to [`measure_fog`]'s cost: three standard deviations.
@@ -546,23 +629,13 @@ pub fn measure_fog(
     if !(start > 0.0 && start.is_finite()) {
         return None;
     }
-    // Evenly thinned to at most MAX_FOG_PAIRS: more moves the estimate by less than its error.
-    let keep = pairs.len().div_ceil(MAX_FOG_PAIRS).max(1);
-    let pairs: Vec<FogPair> = pairs.iter().step_by(keep).copied().collect();
-    let noise = FogNoise { s2: observation * observation, k2: misregistration * misregistration, q: 1.0 };
-    let anchors = pairs.iter().map(|p| p.anchor + 1).max().unwrap_or(0);
-    let groups: Vec<Vec<&FogPair>> = (0..anchors)
-        .map(|a| pairs.iter().filter(|p| p.anchor == a).collect())
-        .filter(|g: &Vec<_>| g.len() * 3 >= MIN_CALIBRATION_SAMPLES)
-        .collect();
+    let pairs = thinned(pairs);
+    let groups = anchor_groups(&pairs);
     if groups.len() < 2 {
         return None;
     }
     let all: Vec<&FogPair> = pairs.iter().collect();
-    let first = fit_sigma(&all, airlight, noise, start, 4.0, 32);
-    let mut r: Vec<f64> = all.iter().flat_map(|p| (0..3).map(move |c| noise.residual(p, c, airlight, first))).collect();
-    let q = crate::stats::median(&mut r)? / CHI2_1_MEDIAN;
-    let noise = FogNoise { q: if q > 0.0 && q.is_finite() { q } else { 1.0 }, ..noise };
+    let (first, noise) = FogNoise::rescaled(&all, airlight, observation, misregistration, start)?;
     let sigma_p = fit_sigma(&all, airlight, noise, first, 1.3, 8);
     let each: Vec<f64> = groups.iter().map(|g| fit_sigma(g, airlight, noise, sigma_p, 1.3, 8)).collect();
     let n = each.len() as f64;
@@ -574,19 +647,43 @@ pub fn measure_fog(
     let shifted = |d: f64| fit_sigma(&all, airlight.map(|a| a + d), noise, sigma_p, 1.3, 8);
     let from_airlight =
         if airlight_std > 0.0 { 0.5 * (shifted(airlight_std) - shifted(-airlight_std)).abs() } else { 0.0 };
-    Some(MeasuredFog { sigma_p, rel_std: spread.hypot(from_airlight) / sigma_p, pairs: pairs.len() * 3 })
+    Some(MeasuredFog {
+        sigma_p,
+        rel_std: spread.hypot(from_airlight) / sigma_p,
+        pairs: pairs.len() * 3,
+        profile: None,
+        gain_over_render: None,
+    })
 }
 
 /// The variances of [`measure_fog`]'s residuals: the observation's (squared), the
 /// misregistration scale's (squared), and a factor on both.
 #[derive(Debug, Clone, Copy)]
-struct FogNoise {
+pub(super) struct FogNoise {
     s2: f64,
     k2: f64,
     q: f64,
 }
 
 impl FogNoise {
+    /// A first homogeneous fit of `set` from `start` (within a factor of 4) at the stated
+    /// variances, and the variances rescaled to its residuals' median: the sigma and the noise
+    /// every later fit of the same pairs uses. None without residuals.
+    pub(super) fn rescaled(
+        set: &[&FogPair],
+        airlight: [f64; 3],
+        observation: f64,
+        misregistration: f64,
+        start: f64,
+    ) -> Option<(f64, FogNoise)> {
+        let noise = FogNoise { s2: observation * observation, k2: misregistration * misregistration, q: 1.0 };
+        let first = fit_sigma(set, airlight, noise, start, 4.0, 32);
+        let mut r: Vec<f64> =
+            set.iter().flat_map(|p| (0..3).map(move |c| noise.residual(p, c, airlight, first))).collect();
+        let q = crate::stats::median(&mut r)? / CHI2_1_MEDIAN;
+        Some((first, FogNoise { q: if q > 0.0 && q.is_finite() { q } else { 1.0 }, ..noise }))
+    }
+
     /// Normalised squared residual of pair `p`, channel `c`, through `airlight` and `sigma`.
     fn residual(&self, p: &FogPair, c: usize, airlight: [f64; 3], sigma: f64) -> f64 {
         let l = p.distance.map(|d| (-sigma * d).exp());
@@ -598,12 +695,15 @@ impl FogNoise {
 
 /// The sigma of least truncated cost over `set`: a scan in log sigma over centre / span ..
 /// centre * span, then a golden-section search around its best point.
-fn fit_sigma(set: &[&FogPair], airlight: [f64; 3], noise: FogNoise, centre: f64, span: f64, steps: usize) -> f64 {
-    let cost = |sigma: f64| {
-        set.iter()
-            .map(|p| (0..3).map(|c| noise.residual(p, c, airlight, sigma).min(FOG_OUTLIER_CHI2)).sum::<f64>())
-            .sum::<f64>()
-    };
+pub(super) fn fit_sigma(
+    set: &[&FogPair],
+    airlight: [f64; 3],
+    noise: FogNoise,
+    centre: f64,
+    span: f64,
+    steps: usize,
+) -> f64 {
+    let cost = |sigma: f64| truncated_cost(set, airlight, noise, sigma);
     let (lo, hi) = ((centre / span).ln(), (centre * span).ln());
     let at = |k: usize| lo + (hi - lo) * k as f64 / steps as f64;
     let scan: Vec<f64> = (0..=steps).map(|k| cost(at(k).exp())).collect();
@@ -625,6 +725,12 @@ fn fit_sigma(set: &[&FogPair], airlight: [f64; 3], noise: FogNoise, centre: f64,
         }
     }
     (0.5 * (a + b)).exp()
+}
+
+/// The cost [`fit_sigma`] minimises: the normalised squared residuals of `set` through
+/// `sigma`, each truncated at [`FOG_OUTLIER_CHI2`].
+pub(super) fn truncated_cost(set: &[&FogPair], airlight: [f64; 3], noise: FogNoise, sigma: f64) -> f64 {
+    set.iter().map(|p| (0..3).map(|c| noise.residual(p, c, airlight, sigma).min(FOG_OUTLIER_CHI2)).sum::<f64>()).sum()
 }
 
 /// A fitted surface is taken where the fitted clear opacity is at least this.
@@ -884,6 +990,11 @@ mod tests {
     /// `noise` (sum of three uniforms), and each camera's clear render off by `render_err / l`
     /// (l: its path's transmission).
     fn textured_wall(sigma: f64, noise: f64, render_err: f64) -> Vec<WallView> {
+        textured_wall_in(sigma, None, noise, render_err)
+    }
+
+    /// [`textured_wall`] through a height fog of `profile` (sigma at its base) where given.
+    fn textured_wall_in(sigma: f64, profile: Option<HeightProfile>, noise: f64, render_err: f64) -> Vec<WallView> {
         let mut rng = crate::rng::Lcg(11);
         let a = [0.8, 0.8, 0.85];
         let mut gauss = move || rng.next_signed() + rng.next_signed() + rng.next_signed();
@@ -898,7 +1009,7 @@ mod tests {
                     let t = (z + 30.0) * r.z_to_distance;
                     dist[i] = t as f32;
                     let p = [0, 1, 2].map(|k| r.origin[k] + t * r.dir[k]);
-                    let l = (-sigma * t).exp();
+                    let l = (-sigma * profile.map_or(t, |h| h.length(r.origin, p))).exp();
                     for c in 0..3 {
                         let j = 0.45 + 0.3 * (0.7 * p[0] + 0.4 * c as f64).sin() * (0.5 * p[1]).cos();
                         img[i * 3 + c] = (j * l + a[c] * (1.0 - l) + noise * gauss()) as f32;
@@ -958,12 +1069,58 @@ mod tests {
                 assert!((c.render / 0.03 - 1.0).abs() < 0.2, "from {start}: {c:?}");
             }
         }
-        // The field medium's paths are its render's: nothing to measure.
-        let w = textured_wall(0.03, 0.01, 0.03);
-        let vs = wall_views(&w, true);
+    }
+
+    /// Views of `w` whose renders saw transmission exp(-`sigma` t) to their surfaces.
+    fn rendered_transmissions(w: &[WallView], sigma: f64) -> Vec<Vec<f32>> {
+        w.iter().map(|v| v.2.iter().map(|&t| (-sigma * f64::from(t)).exp() as f32).collect()).collect()
+    }
+
+    #[test]
+    fn calibration_replaces_wrong_rendered_paths_by_the_fog_the_pairs_measure() {
+        let airlight = [0.8, 0.8, 0.85];
+        let up = HeightProfile { up: [0.0, 1.0, 0.0], base: 0.0, scale: 8.0 };
+        for (profile, rendered_sigma) in [(Some(up), 0.05), (Some(up), 0.02), (None, 0.015), (None, 0.06)] {
+            let w = textured_wall_in(0.05, profile, 0.01, 0.03);
+            let l = rendered_transmissions(&w, rendered_sigma);
+            let vs: Vec<View<'_>> =
+                wall_views(&w, true).into_iter().zip(&l).map(|(v, l)| View { transmission: l, ..v }).collect();
+            let renders: Vec<(usize, &[f32])> = w.iter().enumerate().map(|(k, v)| (k, v.4.as_slice())).collect();
+            let c = calibrate(&vs, &renders, &PathMedium::Rendered { airlight }, &model(), 1).unwrap();
+            let fog =
+                c.fog.unwrap_or_else(|| panic!("{profile:?} rendered at {rendered_sigma}: kept the render's paths"));
+            let err = (fog.sigma_p / 0.05 - 1.0).abs();
+            assert!(err < 0.05 && err < 3.0 * fog.rel_std.max(0.01), "{profile:?}: {fog:?}");
+            assert!(fog.gain_over_render.is_some_and(|g| g > 0.0), "{fog:?}");
+            match (profile, fog.profile) {
+                (Some(want), Some(got)) => {
+                    assert!((got.scale / want.scale - 1.0).abs() < 0.15, "{got:?} vs {want:?}");
+                    assert!(got.base.abs() < 1e-9 && (got.up[1] - 1.0).abs() < 1e-12, "{got:?}");
+                }
+                (None, None) => {}
+                (want, got) => panic!("fog with profile {want:?} measured as {got:?}: {fog:?}"),
+            }
+        }
+        // Where the render's paths are the true fog's, nothing measured explains the pairs better.
+        let w = textured_wall_in(0.05, Some(up), 0.01, 0.03);
+        let l: Vec<Vec<f32>> = w
+            .iter()
+            .map(|(intr, pose, dist, _, _)| {
+                (0..dist.len())
+                    .map(|i| {
+                        let r = ray(intr, pose, (i % 32) as f64 + 0.5, (i / 32) as f64 + 0.5);
+                        let t = f64::from(dist[i]);
+                        let p = [0, 1, 2].map(|k| r.origin[k] + t * r.dir[k]);
+                        (-0.05 * up.length(r.origin, p)).exp() as f32
+                    })
+                    .collect()
+            })
+            .collect();
+        let vs: Vec<View<'_>> =
+            wall_views(&w, true).into_iter().zip(&l).map(|(v, l)| View { transmission: l, ..v }).collect();
         let renders: Vec<(usize, &[f32])> = w.iter().enumerate().map(|(k, v)| (k, v.4.as_slice())).collect();
-        let rendered = calibrate(&vs, &renders, &PathMedium::Rendered { airlight: [0.8, 0.8, 0.85] }, &model(), 1);
-        assert!(rendered.is_none_or(|c| c.fog.is_none()));
+        let c = calibrate(&vs, &renders, &PathMedium::Rendered { airlight }, &model(), 1).unwrap();
+        assert!(c.fog.is_none_or(|f| f.profile.is_some_and(|p| (p.scale / 8.0 - 1.0).abs() < 0.15)), "{c:?}");
     }
 
     #[test]

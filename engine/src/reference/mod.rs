@@ -5,6 +5,7 @@
 pub mod adam;
 pub mod field;
 pub mod fusion;
+pub mod height_fog;
 pub mod mlp;
 pub mod render;
 pub mod sampling;

@@ -31,6 +31,13 @@ pub const FUSED_METHOD: &str = "fused: every frame that sees each pixel's measur
 /// ([`crate::reference::fusion::PathMedium::Rendered`], which says why).
 pub const FUSED_RENDERED_METHOD: &str =
     "fused: every frame that sees each pixel's measured surface, by inverse variance, each through its render's transmission";
+/// How frames with the `field` medium are dehazed where a height fog measured on the views'
+/// pairs explains them better than the renders' transmissions: as [`FUSED_METHOD`] through it.
+pub const FUSED_HEIGHT_METHOD: &str =
+    "fused: every frame that sees each pixel's measured surface, by inverse variance, through the height fog measured on the views";
+/// As [`FUSED_HEIGHT_METHOD`] where the measured fog is homogeneous.
+pub const FUSED_MEASURED_METHOD: &str =
+    "fused: every frame that sees each pixel's measured surface, by inverse variance, through the homogeneous fog measured on the views";
 /// How frames whose depth was read from their haze are dehazed, and why: fused through that
 /// depth (15-25% off at the median on the generated streets) the held-out frames came out
 /// 2.9 dB below per pixel in moderate fog and 1.0 dB in dense fog (their pixels with a
@@ -75,7 +82,7 @@ pub fn fusion(gpu: &mut GpuScene, next: Option<usize>) -> Result<(Fusion, &'stat
     let airlight = fog.airlight.map(codec(gpu.config.color_space).0);
     let residual = gpu.observation_std(next.map(|i| i as u32))?;
     let mut noise = stated_noise(gpu, airlight, residual);
-    let mut sigma_p = sigma_p;
+    let (mut sigma_p, mut height, mut method) = (sigma_p, None, method);
     if let Some(c) = gpu.calibration() {
         noise.observation = c.observation;
         noise.render = c.render;
@@ -83,12 +90,20 @@ pub fn fusion(gpu: &mut GpuScene, next: Option<usize>) -> Result<(Fusion, &'stat
         // The fog measured on the pairs the fusion fuses, rather than the fitted one: the fit
         // trades the fog against the clear scene and drifts from it (on the built-in street at
         // 450 steps the fused near pixels were 30.4 dB through the fitted fog, 42.3 through this).
-        if let (Mode::Fused, Some(_), Some(f)) = (mode, sigma_p, c.fog) {
+        // With the `field` medium the calibration keeps a fog only where it explains the pairs
+        // better than the renders' transmissions ([`crate::reference::height_fog::measure`]).
+        if let (Mode::Fused, Some(f)) = (mode, c.fog) {
             sigma_p = Some(f.sigma_p);
+            height = f.profile;
             noise.optical_depth_rel = f.rel_std.max(MIN_OPTICAL_DEPTH_REL);
+            method = match (f.profile, gpu.layout.config.medium) {
+                (Some(_), _) => FUSED_HEIGHT_METHOD,
+                (None, MediumKind::Field) => FUSED_MEASURED_METHOD,
+                (None, _) => FUSED_METHOD,
+            };
         }
     }
-    Ok((Fusion { mode, sigma_p, airlight, noise }, method))
+    Ok((Fusion { mode, sigma_p, height, airlight, noise }, method))
 }
 
 /// The noise model as stated, with observation noise `observation` (`airlight`: the fitted
