@@ -369,8 +369,10 @@ pub struct Calibration {
     pub pairs: usize,
     /// Pixels (per channel) behind `render`.
     pub pixels: usize,
-    /// The homogeneous fog measured on the same pairs ([`MeasuredFog`]; None for the `field`
-    /// medium, or with too few pairs), through which the other scales were measured.
+    /// The fog measured on the same pairs ([`MeasuredFog`]), through which the other scales
+    /// were measured: homogeneous for a homogeneous medium; for the `field` medium a height
+    /// (or homogeneous) fog, only where it explains the pairs better than the renders'
+    /// transmissions ([`super::height_fog::measure`]); None with too few pairs.
     pub fog: Option<MeasuredFog>,
 }
 
@@ -396,9 +398,8 @@ pub const MIN_CALIBRATION_SAMPLES: usize = 200;
 /// (least slack), k from the half with the most, the render's error s_render from
 /// (J_fit - J)^2 = (s_render^2 + s_obs^2) / l^2 ([`NoiseModel::render`]). Each scale is
 /// the one whose normalised squared errors have the chi-square median (robust to the
-/// outliers, missed occlusions and moving objects, the mean would follow). With a homogeneous
-/// medium the fog itself is measured on the same pairs ([`measure_fog`]) and the scales again
-/// through it. None where there are fewer than [`MIN_CALIBRATION_SAMPLES`] samples of either
+/// outliers, missed occlusions and moving objects, the mean would follow). The fog itself is
+/// measured on the same pairs ([`Calibration::fog`]) and the scales again through it. None where there are fewer than [`MIN_CALIBRATION_SAMPLES`] samples of either
 /// kind.
 pub fn calibrate(
     views: &[View<'_>],
