@@ -248,6 +248,14 @@ void main() {
     float tr = target[4u * p + 3u];
     float l = clamp(tr, 0.0, 1.0);
     if (!(tr == tr)) l = 0.0;
+    if (prm.mode == MODE_FUSED || prm.mode == MODE_FUSED_HEIGHT) {
+        // A fog the kernel integrates: the pixels it could not fuse go through it too, along
+        // their (fitted) surface, not through the render's transmission.
+        float z_to_distance;
+        vec3 dir = camera_ray(tc, vec2(float(p % w) + 0.5, float(p / w) + 0.5), z_to_distance);
+        vec3 o = camera_origin(tc);
+        l = exp(-optical_depth(o, o + t * dir, t, index));
+    }
     float tau = prm.blend;
     float wb = l > 0.0 ? l * l / (l * l + tau * tau) : 0.0;
     vec3 inverted = wb > 0.0 ? (obs - a * (1.0 - l)) / l : render;

@@ -811,7 +811,20 @@ pub fn dehaze_pixel(
         // the observation as it is.
         return Dehazed { color: obs, std: noise.render, views: 0, fused: false };
     }
-    let l = if transmission.is_finite() { transmission.clamp(0.0, 1.0) } else { 0.0 };
+    let l = match (mode, medium) {
+        // Fused through a fog the kernel integrates: the pixels it could not fuse are inverted
+        // through that fog too, along their (fitted) surface, not through the render's.
+        (Mode::Fused, PathMedium::Homogeneous { .. } | PathMedium::Height { .. }) => {
+            let v = &views[target];
+            let w = v.intrinsics.width as usize;
+            let r = ray(v.intrinsics, v.pose, (index % w) as f64 + 0.5, (index / w) as f64 + 0.5);
+            let d = f64::from(v.distance[index]);
+            let x = [0, 1, 2].map(|k| r.origin[k] + d * r.dir[k]);
+            (-medium.path(r.origin, x, v, index).tau).exp()
+        }
+        _ if transmission.is_finite() => transmission.clamp(0.0, 1.0),
+        _ => 0.0,
+    };
     let tau = noise.blend;
     let color = crate::render::blend_observation(obs, render, l, airlight, tau);
     let std = ((l / noise.observation).powi(2) + noise.render.powi(-2)).sqrt().recip();
