@@ -196,3 +196,31 @@ fn restarting_the_medium_keeps_the_clear_scene_and_starts_the_fog_again() {
     drop(gpu);
     testing::assert_no_validation_messages(&ctx);
 }
+
+/// A clip whose depth was read from its haze is returned as it is until the fit on that depth
+/// has run `HAZE_DEPTH_MIN_STEPS` since its restart (a budget the warm-up nearly fills left 10
+/// steps, and frames dehazed through them came out below the input), and dehazed per pixel
+/// from then on.
+#[test]
+fn frames_whose_depth_was_read_from_the_haze_wait_for_the_fit_on_it() {
+    use scatternerf::fit::run::{train, HazeReading};
+    use scatternerf::reference::fusion::Mode;
+    use scatternerf::render::fused::{self, HAZE_DEPTH_MIN_STEPS};
+    let Some(ctx) = testing::context(ContextOptions::default()) else { return };
+    let scene = scene(FogModel::Homogeneous { sigma_p: 0.04 });
+    let short = HAZE_DEPTH_MIN_STEPS - 10;
+    let mut gpu = fit(&ctx, &scene, &small_fit(short, 2), &mut |_| Control::Continue).unwrap().gpu;
+    let (f, _) = fused::fusion(&mut gpu, None).unwrap();
+    assert_eq!(f.mode, Mode::Fused, "with the sensor's depth the frames are fused");
+    gpu.depth_from_haze = Some(HazeReading { sigma_p: 0.04, airlight: [0.8; 3] });
+    let (f, method) = fused::fusion(&mut gpu, None).unwrap();
+    assert_eq!((f.mode, method), (Mode::AsIs, fused::HAZE_DEPTH_UNFITTED_METHOD), "after {short} steps");
+    assert!(fused::returns_frames_as_is(method));
+    assert!(gpu.steps_done() < HAZE_DEPTH_MIN_STEPS);
+    train(&mut gpu, HAZE_DEPTH_MIN_STEPS, 0.0, None, &mut |_| Control::Continue).unwrap();
+    assert!(gpu.steps_done() >= HAZE_DEPTH_MIN_STEPS);
+    let (f, method) = fused::fusion(&mut gpu, None).unwrap();
+    assert_eq!((f.mode, method), (Mode::PerPixel, fused::HAZE_DEPTH_METHOD), "after {HAZE_DEPTH_MIN_STEPS} steps");
+    drop(gpu);
+    testing::assert_no_validation_messages(&ctx);
+}

@@ -730,7 +730,7 @@ impl Session {
         if k == 1 || size == (render.foggy.width, render.foggy.height) {
             return Ok((Upsampled { per_pixel: dehazed.clone(), dehazed, render }, method));
         }
-        let as_is = method == Some(crate::render::fused::AS_IS_METHOD);
+        let as_is = method.is_some_and(crate::render::fused::returns_frames_as_is);
         // The frame as given guides its upsampling; without one, the render interpolated.
         let given = slot.and_then(|s| self.input.as_ref().and_then(|i| i.frames[s].image.as_ref()));
         let interpolated;

@@ -44,8 +44,25 @@ pub const FUSED_MEASURED_METHOD: &str =
 /// reading; 150 steps, seeds 3 and 4): the reprojection lands on other surfaces.
 pub const HAZE_DEPTH_METHOD: &str =
     "per pixel: each frame through the fitted fog and the geometry fitted to the depth read from its haze (no depth given)";
+/// Steps the fit on the depth read from the haze must have run (since it restarted from the
+/// warm-up) before its frames are dehazed through it. Fewer, and the frames are returned as
+/// they are ([`HAZE_DEPTH_UNFITTED_METHOD`]): with a budget the warm-up nearly fills (30 s on
+/// the generated streets: 10 steps after it), the output came out below the foggy input in
+/// PSNR or SSIM in 4 of 6 cells (moderate, dense and ground fog, seeds 1 and 2; ground 8.6 vs
+/// 12.0 dB); after 30-70 steps (60 s) it was above it in all 4 cells run
+/// (`docs/bench/dehaze_no_depth_budget_2026-12-23.md`).
+pub const HAZE_DEPTH_MIN_STEPS: u32 = 30;
+/// How frames whose depth was read from their haze are returned before the fit on that depth
+/// has run [`HAZE_DEPTH_MIN_STEPS`].
+pub const HAZE_DEPTH_UNFITTED_METHOD: &str =
+    "none: no depth given, and the fit on the depth read from the haze has run too few steps to dehaze through (fit longer): the frames as they are";
 /// How frames without a modelled medium are dehazed.
 pub const AS_IS_METHOD: &str = "none: no fog modelled, the frames as they are";
+
+/// Whether `method` returns the frames as they are (no fog modelled, or too little fitted).
+pub fn returns_frames_as_is(method: &str) -> bool {
+    method == AS_IS_METHOD || method == HAZE_DEPTH_UNFITTED_METHOD
+}
 
 /// One frame's dehazed output.
 #[derive(Debug, Clone)]
@@ -76,6 +93,9 @@ pub fn fusion(gpu: &mut GpuScene, next: Option<usize>) -> Result<(Fusion, &'stat
         MediumKind::Homogeneous => (Mode::Fused, Some(fog.sigma_p), FUSED_METHOD),
     };
     let (mode, method) = match mode {
+        Mode::Fused if gpu.depth_from_haze.is_some() && gpu.steps_done() < HAZE_DEPTH_MIN_STEPS => {
+            (Mode::AsIs, HAZE_DEPTH_UNFITTED_METHOD)
+        }
         Mode::Fused if gpu.depth_from_haze.is_some() => (Mode::PerPixel, HAZE_DEPTH_METHOD),
         _ => (mode, method),
     };
