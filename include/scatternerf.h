@@ -49,7 +49,7 @@ extern "C" {
 /** @name Version (of this header; compare with snf_version() at run time) */
 /**@{*/
 #define SNF_VERSION_MAJOR 0
-#define SNF_VERSION_MINOR 2
+#define SNF_VERSION_MINOR 3
 #define SNF_VERSION_PATCH 0
 /** Packed as (major << 16) | (minor << 8) | patch. */
 #define SNF_VERSION ((SNF_VERSION_MAJOR << 16) | (SNF_VERSION_MINOR << 8) | SNF_VERSION_PATCH)
@@ -457,6 +457,24 @@ typedef struct snf_fog_estimate {
     /** NUL-terminated: how the medium was chosen and the fog measured, and why, with the
      *  numbers (truncated to fit). */
     char reason[512];
+    /** The fog the dehazed output inverts through: measured at the first dehazed render after
+     *  a fit, on pairs of frames that see one surface point of the sensor's depth from two
+     *  distances. Its extinction (1/unit) at height dehaze_base along dehaze_up. NAN before
+     *  that render, on frames without depth or a loaded scene, with no medium, and for FIELD
+     *  where the fitted field's own transmissions explained the frames better (the output
+     *  then goes through those). */
+    double dehaze_sigma_p;
+    /** Its relative standard error (NAN with dehaze_sigma_p). */
+    double dehaze_sigma_rel_std;
+    /** Ground fog: the scale height H (units) over which the extinction falls by e upwards;
+     *  INFINITY for a homogeneous fog (NAN with dehaze_sigma_p). At a point x the extinction
+     *  is dehaze_sigma_p * exp(-(dot(dehaze_up, x) - dehaze_base) / H). */
+    double dehaze_scale_height;
+    /** Ground fog: the unit up axis (the cameras' mean, world coordinates); 0 otherwise. */
+    double dehaze_up[3];
+    /** Ground fog: the height along dehaze_up (the cameras' mean) where the extinction is
+     *  dehaze_sigma_p; 0 otherwise. */
+    double dehaze_base;
 } snf_fog_estimate;
 
 /** Reads the fog estimate (::SNF_ERROR_STATE before any fit). */

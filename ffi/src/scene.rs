@@ -532,6 +532,17 @@ pub unsafe extern "C" fn snf_scene_fog_estimate(scene: *mut SnfScene, fog: *mut 
         out.visibility = e.visibility;
         out.sigma_measured = s.session.fog_measured().unwrap_or(f64::NAN);
         write_c_string(&mut out.reason, s.session.medium_reason());
+        let measured = s.session.gpu().calibration().and_then(|c| c.fog);
+        out.dehaze_sigma_p = measured.map_or(f64::NAN, |f| f.sigma_p);
+        out.dehaze_sigma_rel_std = measured.map_or(f64::NAN, |f| f.rel_std);
+        let profile = measured.and_then(|f| f.profile);
+        out.dehaze_scale_height = match (measured, profile) {
+            (None, _) => f64::NAN,
+            (Some(_), None) => f64::INFINITY,
+            (Some(_), Some(p)) => p.scale,
+        };
+        out.dehaze_up = profile.map_or([0.0; 3], |p| p.up);
+        out.dehaze_base = profile.map_or(0.0, |p| p.base);
         Ok(SNF_OK)
     })
 }

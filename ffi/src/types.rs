@@ -294,6 +294,16 @@ pub struct snf_fog_estimate {
     pub sigma_measured: f64,
     /// How the medium was chosen, NUL-terminated.
     pub reason: [std::ffi::c_char; 512],
+    /// The fog the dehazed output inverts through, or NAN.
+    pub dehaze_sigma_p: f64,
+    /// Its relative standard error, or NAN.
+    pub dehaze_sigma_rel_std: f64,
+    /// Scale height (INFINITY: homogeneous), or NAN.
+    pub dehaze_scale_height: f64,
+    /// Up axis of a height fog, or 0.
+    pub dehaze_up: [f64; 3],
+    /// Base height of a height fog, or 0.
+    pub dehaze_base: f64,
 }
 
 /// Every struct's size and field offsets, as the layout test compares them with the header's.
@@ -324,7 +334,7 @@ pub fn layout_table() -> Vec<(String, usize)> {
         snf_fit_result { steps, skipped, cancelled, seconds, loss, psnr }
         snf_render_request { frame, camera, fog_scale, flags }
         snf_render_output { dehazed, foggy, depth, transmission }
-        snf_fog_estimate { medium, sigma_p, airlight, visibility, sigma_measured, reason }
+        snf_fog_estimate { medium, sigma_p, airlight, visibility, sigma_measured, reason, dehaze_sigma_p, dehaze_sigma_rel_std, dehaze_scale_height, dehaze_up, dehaze_base }
     }
 }
 

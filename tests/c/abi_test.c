@@ -315,6 +315,18 @@ int main(int argc, char **argv) {
            psnr_render, psnr_input);
     if (floors) CHECK(psnr_dehazed > psnr_input + 1.0, "dehazed %.2f vs input %.2f", psnr_dehazed, psnr_input);
 
+    /* The fog the dehazed renders went through, measured on the frames' depth at the first. */
+    REQUIRE_OK(snf_scene_fog_estimate(scene, &fog));
+    printf("dehaze fog: sigma_p %.4f (rel. std %.3f), scale height %g\n", fog.dehaze_sigma_p, fog.dehaze_sigma_rel_std,
+           fog.dehaze_scale_height);
+    CHECK(isnan(fog.dehaze_sigma_p) == isnan(fog.dehaze_scale_height), "dehaze fog fields agree");
+    if (floors) {
+        CHECK(fabs(fog.dehaze_sigma_p - s.sigma_p) < 0.3 * s.sigma_p && fog.dehaze_sigma_rel_std > 0.0,
+              "dehaze sigma_p %.4f vs %.4f", fog.dehaze_sigma_p, s.sigma_p);
+        CHECK(isinf(fog.dehaze_scale_height) && fog.dehaze_up[1] == 0.0 && fog.dehaze_base == 0.0,
+              "a homogeneous fog: scale height %g", fog.dehaze_scale_height);
+    }
+
     /* Render errors; a new camera equal to frame 0's renders frame 0 exactly. */
     {
         snf_render_request rq = request_frame(0, 1.0f);
@@ -385,6 +397,7 @@ int main(int argc, char **argv) {
         CHECK(f2.sigma_p == fog.sigma_p && f2.medium == fog.medium, "loaded fog estimate");
         CHECK(isnan(f2.sigma_measured) && strncmp(f2.reason, "loaded", 6) == 0, "a loaded scene measured nothing: %s",
               f2.reason);
+        CHECK(isnan(f2.dehaze_sigma_p) && isnan(f2.dehaze_scale_height), "a loaded scene measured no dehaze fog");
         EXPECT_STATUS(snf_scene_fit(loaded, &fo, NULL), SNF_ERROR_STATE);
     }
     saved[saved_size / 2] ^= 0x5a;
