@@ -204,12 +204,15 @@ fn dehaze_fused_matches_the_reference_in_every_mode() {
         let height = PathMedium::Height { sigma_p: f64::from(SIGMA as f32), profile, airlight };
         let (mut pixels, mut differing, mut multi_view) = (0usize, 0usize, 0usize);
         let mut fused_by_path = [0.0f64; 3];
-        for (mode, sigma_p, medium) in [
-            (Mode::Fused, Some(SIGMA), &homogeneous),
-            (Mode::Fused, None, &rendered),
-            (Mode::Fused, Some(SIGMA), &height),
-            (Mode::PerPixel, Some(SIGMA), &homogeneous),
-            (Mode::AsIs, Some(SIGMA), &homogeneous),
+        // The renders' transmissions went through 1.2 SIGMA (`street`).
+        let seen = Some(f64::from((1.2 * SIGMA) as f32));
+        for (mode, sigma_p, medium, render_sigma_p) in [
+            (Mode::Fused, Some(SIGMA), &homogeneous, seen),
+            (Mode::Fused, Some(SIGMA), &homogeneous, None),
+            (Mode::Fused, None, &rendered, None),
+            (Mode::Fused, Some(SIGMA), &height, None),
+            (Mode::PerPixel, Some(SIGMA), &homogeneous, seen),
+            (Mode::AsIs, Some(SIGMA), &homogeneous, seen),
         ] {
             let path = match medium {
                 PathMedium::Homogeneous { .. } => 0,
@@ -217,7 +220,7 @@ fn dehaze_fused_matches_the_reference_in_every_mode() {
                 PathMedium::Height { .. } => 2,
             };
             let height = matches!(medium, PathMedium::Height { .. }).then_some(profile);
-            let fusion = Fusion { mode, sigma_p, height, airlight: AIRLIGHT, noise: noise() };
+            let fusion = Fusion { mode, sigma_p, height, render_sigma_p, airlight: AIRLIGHT, noise: noise() };
             for target in 0..VIEWS {
                 // The target's clear render and transmission: anything, the kernel only reads them.
                 let tgt: Vec<f32> = (0..n * rs::TARGET).map(|_| u(&mut rng) as f32).collect();
@@ -235,6 +238,7 @@ fn dehaze_fused_matches_the_reference_in_every_mode() {
                         i,
                         render,
                         f64::from(tgt[i * 4 + 3]),
+                        render_sigma_p,
                         airlight,
                         medium,
                         &noise(),

@@ -61,6 +61,7 @@ layout(std430, set = 0, binding = 5) readonly buffer Params {
     float up_z;
     float base;
     float scale;
+    float render_sigma; // > 0: the fitted homogeneous extinction the render's transmissions saw
 } prm;
 layout(std430, set = 0, binding = 6) writeonly buffer Out { float outv[]; };
 
@@ -249,12 +250,15 @@ void main() {
     float l = clamp(tr, 0.0, 1.0);
     if (!(tr == tr)) l = 0.0;
     if (prm.mode == MODE_FUSED || prm.mode == MODE_FUSED_HEIGHT) {
-        // A fog the kernel integrates: the pixels it could not fuse go through it too, along
-        // their (fitted) surface, not through the render's transmission.
+        // A fog the kernel integrates: the pixels it could not fuse go through it too. For a
+        // homogeneous fog the render saw (fitted), the render's transmission with its fog
+        // replaced by this one; else along their fitted surface (reference::fusion::dehaze_pixel).
         float z_to_distance;
         vec3 dir = camera_ray(tc, vec2(float(p % w) + 0.5, float(p / w) + 0.5), z_to_distance);
         vec3 o = camera_origin(tc);
-        l = exp(-optical_depth(o, o + t * dir, t, index));
+        l = (prm.mode == MODE_FUSED && prm.render_sigma > 0.0)
+            ? (l > 0.0 ? pow(l, prm.sigma_p / prm.render_sigma) : 0.0)
+            : exp(-optical_depth(o, o + t * dir, t, index));
     }
     float tau = prm.blend;
     float wb = l > 0.0 ? l * l / (l * l + tau * tau) : 0.0;

@@ -52,6 +52,7 @@ struct Args {
     every: f64,
     out: std::path::PathBuf,
     seeds: u64,
+    first_seed: u64,
     cells: Option<String>,
     frames: u32,
     ring: u32,
@@ -67,7 +68,7 @@ const USAGE: &str = "usage: bench [micro|fits|ablation|scaling|dehaze|stream|ren
   micro:    [--rows N (65536)] [--repeats R (5)] [--csv PATH]
   fits, ablation, scaling: [--seconds S (60): fit budget] [--every S (10): evaluation interval]
             [--out DIR (out/bench)]
-  dehaze:   [--seconds S] [--seeds N (2)] [--cells FOG:DEPTH[:SPACE[:FIT]],... (all)]
+  dehaze:   [--seconds S] [--seeds N (2)] [--first-seed K (1): seeds K..K+N-1] [--cells FOG:DEPTH[:SPACE[:FIT]],... (all)]
             FOG: light, moderate, dense, ground; DEPTH: exact, stereo, none; SPACE (the fog's
             compositing) and FIT (the fit's): linear (default) or display
   stream:   [--frames N (300)] [--ring R (20)] [--steps K (10): steps per new frame] [--seeds N]
@@ -88,6 +89,7 @@ fn parse_args() -> Result<Args, String> {
         every: 10.0,
         out: "out/bench".into(),
         seeds: 2,
+        first_seed: 1,
         cells: None,
         frames: 300,
         ring: 20,
@@ -112,6 +114,7 @@ fn parse_args() -> Result<Args, String> {
             "--every" => a.every = val()?.parse().map_err(|e| format!("--every: {e}"))?,
             "--out" => a.out = val()?.into(),
             "--seeds" => a.seeds = val()?.parse().map_err(|e| format!("--seeds: {e}"))?,
+            "--first-seed" => a.first_seed = val()?.parse().map_err(|e| format!("--first-seed: {e}"))?,
             "--cells" => a.cells = Some(val()?),
             "--frames" => a.frames = val()?.parse().map_err(|e| format!("--frames: {e}"))?,
             "--ring" => a.ring = val()?.parse().map_err(|e| format!("--ring: {e}"))?,
@@ -380,9 +383,9 @@ mod suite {
         header(ctx, "dehazing where it is hard", args);
         let mut rows = Vec::new();
         let all = "light:exact,light:stereo,light:none,moderate:exact,moderate:stereo,moderate:none,\
-                   moderate:exact:display,dense:exact,dense:stereo,dense:none,ground:exact,ground:none";
+                   moderate:exact:display,dense:exact,dense:stereo,dense:none,ground:exact,ground:stereo,ground:none";
         for (fog, depth, color_space, fit_space) in cells(args, all)? {
-            for seed in 1..=args.seeds {
+            for seed in args.first_seed..args.first_seed + args.seeds {
                 let cell = dehaze::Cell { fog, color_space, fit_space, depth, seed };
                 let row = dehaze::run_cell(ctx, cell, args.seconds)?;
                 println!("{}", dehaze::markdown(std::slice::from_ref(&row)).lines().last().unwrap_or_default());

@@ -780,7 +780,9 @@ pub struct Dehazed {
 
 /// Dehazes pixel `index` of `views[target]` (the spec of `dehaze_fused.comp`): `render` is
 /// the fitted clear render there and `transmission` the render's medium transmission to its
-/// surface (compositing space), `airlight` the fitted airlight. A pixel dehazed per pixel has
+/// surface (compositing space), `render_sigma_p` the homogeneous extinction that transmission
+/// went through, where it did (see [`crate::kernels::dehaze_fused::Fusion::render_sigma_p`]),
+/// `airlight` the fitted airlight. A pixel dehazed per pixel has
 /// the standard deviation of the blend of its inversion (variance s^2 / l^2) with the render
 /// (s_render^2): 1 / sqrt(l^2 / s^2 + 1 / s_render^2).
 #[allow(clippy::too_many_arguments)]
@@ -790,6 +792,7 @@ pub fn dehaze_pixel(
     index: usize,
     render: [f64; 3],
     transmission: f64,
+    render_sigma_p: Option<f64>,
     airlight: [f64; 3],
     medium: &PathMedium,
     noise: &NoiseModel,
@@ -811,9 +814,23 @@ pub fn dehaze_pixel(
         // the observation as it is.
         return Dehazed { color: obs, std: noise.render, views: 0, fused: false };
     }
+    let rendered = if transmission.is_finite() { transmission.clamp(0.0, 1.0) } else { 0.0 };
     let l = match (mode, medium) {
-        // Fused through a fog the kernel integrates: the pixels it could not fuse are inverted
-        // through that fog too, along their (fitted) surface, not through the render's.
+        // Fused through a homogeneous fog the render saw fitted: the render's transmission with
+        // that fog replaced by the fusion's, l^(sigma_p / render_sigma_p), the render's geometry
+        // kept. Along the fitted surface instead, the far pixels of light fog came out 0.6 dB
+        // higher (16.17 / 15.73 vs 15.59 / 15.21 dB, `bench dehaze` seeds 1 and 2), but a
+        // dense-fog sky 15.1 vs 20.1 dB (`tests/tests/fused_dehazing.rs`); the smaller of the two
+        // transmissions gave the same sky.
+        (Mode::Fused, &PathMedium::Homogeneous { sigma_p, .. }) if render_sigma_p.is_some_and(|s| s > 0.0) => {
+            if rendered > 0.0 {
+                rendered.powf(sigma_p / render_sigma_p.unwrap_or(1.0))
+            } else {
+                0.0
+            }
+        }
+        // Fused through a fog the kernel integrates and the render did not see (the height fog
+        // measured for the `field` medium): along the pixel's fitted surface.
         (Mode::Fused, PathMedium::Homogeneous { .. } | PathMedium::Height { .. }) => {
             let v = &views[target];
             let w = v.intrinsics.width as usize;
@@ -822,8 +839,7 @@ pub fn dehaze_pixel(
             let x = [0, 1, 2].map(|k| r.origin[k] + d * r.dir[k]);
             (-medium.path(r.origin, x, v, index).tau).exp()
         }
-        _ if transmission.is_finite() => transmission.clamp(0.0, 1.0),
-        _ => 0.0,
+        _ => rendered,
     };
     let tau = noise.blend;
     let color = crate::render::blend_observation(obs, render, l, airlight, tau);
