@@ -638,23 +638,37 @@ pub fn measure_fog(
     let all: Vec<&FogPair> = pairs.iter().collect();
     let (first, noise) = FogNoise::rescaled(&all, airlight, observation, misregistration, start)?;
     let sigma_p = fit_sigma(&all, airlight, noise, first, 1.3, 8);
-    let each: Vec<f64> = groups.iter().map(|g| fit_sigma(g, airlight, noise, sigma_p, 1.3, 8)).collect();
+    Some(MeasuredFog {
+        sigma_p,
+        rel_std: relative_std(&pairs, airlight, airlight_std, noise, sigma_p),
+        pairs: pairs.len() * 3,
+        profile: None,
+        gain_over_render: None,
+    })
+}
+
+/// The relative standard error of extinction `sigma_p` fitted on `pairs`: the spread of the
+/// estimates each anchor view's pairs make alone over the square root of their number, and
+/// the change one standard deviation of the airlight makes, in quadrature.
+pub(super) fn relative_std(
+    pairs: &[FogPair],
+    airlight: [f64; 3],
+    airlight_std: f64,
+    noise: FogNoise,
+    sigma_p: f64,
+) -> f64 {
+    let each: Vec<f64> = anchor_groups(pairs).iter().map(|g| fit_sigma(g, airlight, noise, sigma_p, 1.3, 8)).collect();
     let n = each.len() as f64;
     let mean = each.iter().sum::<f64>() / n;
     let spread = (each.iter().map(|e| (e - mean).powi(2)).sum::<f64>() / (n - 1.0) / n).sqrt();
     // The airlight it assumes is uncertain too: far, dim pairs read an airlight error as fog
     // (on a noise-free dense street the estimate was 2% off with an airlight 0.0018 off and an
     // anchor spread of 0.3%).
+    let all: Vec<&FogPair> = pairs.iter().collect();
     let shifted = |d: f64| fit_sigma(&all, airlight.map(|a| a + d), noise, sigma_p, 1.3, 8);
     let from_airlight =
         if airlight_std > 0.0 { 0.5 * (shifted(airlight_std) - shifted(-airlight_std)).abs() } else { 0.0 };
-    Some(MeasuredFog {
-        sigma_p,
-        rel_std: spread.hypot(from_airlight) / sigma_p,
-        pairs: pairs.len() * 3,
-        profile: None,
-        gain_over_render: None,
-    })
+    spread.hypot(from_airlight) / sigma_p
 }
 
 /// The variances of [`measure_fog`]'s residuals: the observation's (squared), the

@@ -14,7 +14,9 @@
 //! scale height of ground fog; the fused output through the render's transmissions came out
 //! below the single-frame oracle on ground fog (16.6 vs 19.5 dB on pixels with depth).
 
-use super::fusion::{anchor_groups, dist, fit_sigma, thinned, truncated_cost, FogNoise, FogPair, MeasuredFog};
+use super::fusion::{
+    anchor_groups, dist, fit_sigma, relative_std, thinned, truncated_cost, FogNoise, FogPair, MeasuredFog,
+};
 use crate::data::camera::Pose;
 use serde::Serialize;
 
@@ -181,18 +183,9 @@ pub fn measure(
     // The paths' own transmissions as lengths at sigma 1.
     let own: Vec<FogPair> = pairs.iter().map(|p| FogPair { distance: p.transmission.map(|l| -l.ln()), ..*p }).collect();
     let own_cost = truncated_cost(&own.iter().collect::<Vec<_>>(), airlight, noise, 1.0);
-    let groups = anchor_groups(&fog_pairs);
-    let each: Vec<f64> = groups.iter().map(|g| fit_sigma(g, airlight, noise, sigma_p, 1.3, 8)).collect();
-    let n = each.len() as f64;
-    let mean = each.iter().sum::<f64>() / n;
-    let spread = (each.iter().map(|e| (e - mean).powi(2)).sum::<f64>() / (n - 1.0) / n).sqrt();
-    let set: Vec<&FogPair> = fog_pairs.iter().collect();
-    let shifted = |d: f64| fit_sigma(&set, airlight.map(|a| a + d), noise, sigma_p, 1.3, 8);
-    let from_airlight =
-        if airlight_std > 0.0 { 0.5 * (shifted(airlight_std) - shifted(-airlight_std)).abs() } else { 0.0 };
     Some(MeasuredFog {
         sigma_p,
-        rel_std: spread.hypot(from_airlight) / sigma_p,
+        rel_std: relative_std(&fog_pairs, airlight, airlight_std, noise, sigma_p),
         pairs: pairs.len() * 3,
         profile,
         gain_over_render: Some(own_cost - cost),
