@@ -399,8 +399,8 @@ pub const MIN_CALIBRATION_SAMPLES: usize = 200;
 /// (J_fit - J)^2 = (s_render^2 + s_obs^2) / l^2 ([`NoiseModel::render`]). Each scale is
 /// the one whose normalised squared errors have the chi-square median (robust to the
 /// outliers, missed occlusions and moving objects, the mean would follow). The fog itself is
-/// measured on the same pairs ([`Calibration::fog`]) and the scales again through it. None where there are fewer than [`MIN_CALIBRATION_SAMPLES`] samples of either
-/// kind.
+/// measured on the same pairs ([`Calibration::fog`]) and the scales again through it. None
+/// where there are fewer than [`MIN_CALIBRATION_SAMPLES`] samples of either kind.
 pub fn calibrate(
     views: &[View<'_>],
     renders: &[(usize, &[f32])],
@@ -423,7 +423,8 @@ pub fn calibrate(
         }
         PathMedium::Height { .. } => None,
     };
-    let (Some(fog), Some(airlight)) = (fog, medium.airlight()) else { return Some(first) };
+    let Some(fog) = fog else { return Some(first) };
+    let airlight = medium.airlight();
     // The render's error and the pairs' disagreement were measured through the fitted fog,
     // whose error they then include: measured again through the fog the fusion will use.
     let (again, _) = measure_scales(views, renders, &fog.medium(airlight), noise, stride)?;
@@ -432,11 +433,11 @@ pub fn calibrate(
 
 impl PathMedium {
     /// Its airlight.
-    pub fn airlight(&self) -> Option<[f64; 3]> {
+    pub fn airlight(&self) -> [f64; 3] {
         match *self {
             PathMedium::Homogeneous { airlight, .. }
             | PathMedium::Rendered { airlight }
-            | PathMedium::Height { airlight, .. } => Some(airlight),
+            | PathMedium::Height { airlight, .. } => airlight,
         }
     }
 }
@@ -631,8 +632,7 @@ pub fn measure_fog(
         return None;
     }
     let pairs = thinned(pairs);
-    let groups = anchor_groups(&pairs);
-    if groups.len() < 2 {
+    if anchor_groups(&pairs).len() < 2 {
         return None;
     }
     let all: Vec<&FogPair> = pairs.iter().collect();
