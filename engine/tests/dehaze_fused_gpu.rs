@@ -101,7 +101,9 @@ fn street(cams: &[(Intrinsics, Pose)], linear: bool, rng: &mut Lcg) -> Street {
             let measured = (t.is_finite() && u(rng) > 0.1).then_some(t);
             s.depth.push(measured.map_or(0.0, |t| (t / r.z_to_distance) as f32));
             let fitted = if t.is_finite() { t * (1.0 + 0.04 * rng.next_signed()) } else { 80.0 };
-            let opacity = if t.is_finite() && u(rng) > 0.2 { 0.9 } else { 0.3 };
+            // Sky pixels too may carry an opaque fitted surface (their observation is the
+            // airlight: kept as observed).
+            let opacity = if u(rng) > 0.2 { 0.9 } else { 0.3 };
             let (d, sd) = surface(measured.map(|t| f64::from(t as f32)), f64::from(fitted as f32), opacity);
             // The render's transmission: its own fog (20% off the true one) to its own surface,
             // nothing through where it sees none.
@@ -204,15 +206,13 @@ fn dehaze_fused_matches_the_reference_in_every_mode() {
         let height = PathMedium::Height { sigma_p: f64::from(SIGMA as f32), profile, airlight };
         let (mut pixels, mut differing, mut multi_view) = (0usize, 0usize, 0usize);
         let mut fused_by_path = [0.0f64; 3];
-        // The renders' transmissions went through 1.2 SIGMA (`street`).
-        let seen = Some(f64::from((1.2 * SIGMA) as f32));
-        for (mode, sigma_p, medium, render_sigma_p) in [
-            (Mode::Fused, Some(SIGMA), &homogeneous, seen),
-            (Mode::Fused, Some(SIGMA), &homogeneous, None),
-            (Mode::Fused, None, &rendered, None),
-            (Mode::Fused, Some(SIGMA), &height, None),
-            (Mode::PerPixel, Some(SIGMA), &homogeneous, seen),
-            (Mode::AsIs, Some(SIGMA), &homogeneous, seen),
+        let mut kept_as_airlight = 0usize;
+        for (mode, sigma_p, medium) in [
+            (Mode::Fused, Some(SIGMA), &homogeneous),
+            (Mode::Fused, None, &rendered),
+            (Mode::Fused, Some(SIGMA), &height),
+            (Mode::PerPixel, Some(SIGMA), &homogeneous),
+            (Mode::AsIs, Some(SIGMA), &homogeneous),
         ] {
             let path = match medium {
                 PathMedium::Homogeneous { .. } => 0,
@@ -220,7 +220,7 @@ fn dehaze_fused_matches_the_reference_in_every_mode() {
                 PathMedium::Height { .. } => 2,
             };
             let height = matches!(medium, PathMedium::Height { .. }).then_some(profile);
-            let fusion = Fusion { mode, sigma_p, height, render_sigma_p, airlight: AIRLIGHT, noise: noise() };
+            let fusion = Fusion { mode, sigma_p, height, airlight: AIRLIGHT, noise: noise() };
             for target in 0..VIEWS {
                 // The target's clear render and transmission: anything, the kernel only reads them.
                 let tgt: Vec<f32> = (0..n * rs::TARGET).map(|_| u(&mut rng) as f32).collect();
@@ -238,7 +238,6 @@ fn dehaze_fused_matches_the_reference_in_every_mode() {
                         i,
                         render,
                         f64::from(tgt[i * 4 + 3]),
-                        render_sigma_p,
                         airlight,
                         medium,
                         &noise(),
@@ -258,12 +257,22 @@ fn dehaze_fused_matches_the_reference_in_every_mode() {
                         eprintln!("{mode:?} linear {linear} view {target} pixel {i}: GPU {g:?} vs reference {want:?}");
                     }
                     multi_view += usize::from(want.views >= 2);
+                    let obs = [0, 1, 2].map(|c| f64::from(st.decoded[target][i * 3 + c]));
+                    kept_as_airlight += usize::from(
+                        mode == Mode::Fused
+                            && path == 0
+                            && !want.fused
+                            && distances[target][i] > 0.0
+                            && want.color == obs,
+                    );
                 }
             }
         }
         assert!(differing * 200 <= pixels, "{differing} of {pixels} pixels differ from the reference");
         // Not a vacuous comparison: most measured pixels were seen by several views.
         assert!(multi_view * 3 > n * VIEWS / 2, "only {multi_view} pixels fused two or more views");
+        // And the sky's fitted surfaces reached the airlight test.
+        assert!(kept_as_airlight > 20, "only {kept_as_airlight} pixels kept as the airlight");
         // And the paths are told apart (the rendered fog is 20% denser than the true one, the
         // height fog denser below the cameras and thinner above).
         let [h, r, z] = fused_by_path;

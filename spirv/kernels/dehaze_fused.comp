@@ -7,10 +7,12 @@
 // homogeneous fog's, MODE_FUSED; a height fog's, MODE_FUSED_HEIGHT; or the transmission that
 // view's render saw at the pixel, MODE_FUSED_RENDERED, for a medium the kernel does not
 // integrate), and they are fused by
-// inverse variance with the clear render (the noise model of reference::fusion). Elsewhere (and everywhere in MODE_PER_PIXEL) the observation is
-// inverted through the render's transmission and blended with the render where the fog hides
-// the surface, except where the pixel has no surface at all (measured or fitted: the sky),
-// which is returned as observed; MODE_AS_IS returns the observation. Output per pixel (8 floats): colour
+// inverse variance with the clear render (the noise model of reference::fusion). Elsewhere (and
+// everywhere in MODE_PER_PIXEL) the observation is inverted, through the measured fog along the
+// fitted surface in MODE_FUSED and MODE_FUSED_HEIGHT, else through the render's transmission,
+// and blended with the render where the fog hides the surface, except where the pixel has no
+// surface at all (measured or fitted: the sky) or, in MODE_FUSED, cannot be told from the
+// airlight: returned as observed. MODE_AS_IS returns the observation. Output per pixel (8 floats): colour
 // (compositing space), its standard deviation (mean over channels), views fused, 1 if fused.
 //
 // Dispatch: one invocation per output pixel of the chunk, ceil(count / WG) workgroups.
@@ -61,7 +63,7 @@ layout(std430, set = 0, binding = 5) readonly buffer Params {
     float up_z;
     float base;
     float scale;
-    float render_sigma; // > 0: the fitted homogeneous extinction the render's transmissions saw
+    float airlight_chi2; // reference::fusion::AIRLIGHT_LIKE_CHI2
 } prm;
 layout(std430, set = 0, binding = 6) writeonly buffer Out { float outv[]; };
 
@@ -250,15 +252,19 @@ void main() {
     float l = clamp(tr, 0.0, 1.0);
     if (!(tr == tr)) l = 0.0;
     if (prm.mode == MODE_FUSED || prm.mode == MODE_FUSED_HEIGHT) {
-        // A fog the kernel integrates: the pixels it could not fuse go through it too. For a
-        // homogeneous fog the render saw (fitted), the render's transmission with its fog
-        // replaced by this one; else along their fitted surface (reference::fusion::dehaze_pixel).
+        // A fog the kernel integrates: the pixels it could not fuse go through it too, along
+        // their fitted surface; in a homogeneous fog, those that cannot be told from the
+        // airlight are kept as observed (reference::fusion::dehaze_pixel).
         float z_to_distance;
         vec3 dir = camera_ray(tc, vec2(float(p % w) + 0.5, float(p / w) + 0.5), z_to_distance);
         vec3 o = camera_origin(tc);
-        l = (prm.mode == MODE_FUSED && prm.render_sigma > 0.0)
-            ? (l > 0.0 ? pow(l, prm.sigma_p / prm.render_sigma) : 0.0)
-            : exp(-optical_depth(o, o + t * dir, t, index));
+        vec3 e = obs - a;
+        float s2 = prm.observation * prm.observation + prm.airlight_std * prm.airlight_std;
+        if (prm.mode == MODE_FUSED && dot(e, e) <= prm.airlight_chi2 * s2) {
+            write_out(i, obs, prm.render_std, 0.0, 0.0);
+            return;
+        }
+        l = exp(-optical_depth(o, o + t * dir, t, index));
     }
     float tau = prm.blend;
     float wb = l > 0.0 ? l * l / (l * l + tau * tau) : 0.0;

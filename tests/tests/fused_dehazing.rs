@@ -1,10 +1,10 @@
 //! Multi-view fused dehazing end to end: a street in dense fog (sigma_p 0.08 /m, visibility
 //! 37 m), fitted with the defaults, dehazed by fusing every frame that sees each surface. The
 //! fused frames must beat the per-pixel inversion, the dark channel prior and the foggy input
-//! on the held-out frames, on the near pixels (with input depth) by a margin, and do no worse
-//! than the per-pixel inversion on the far ones (the sky here; both lose to the input there, a
-//! known failure of issue 11); the fitted airlight must be right (every inversion amplifies
-//! its error by (1 - l) / l).
+//! on the held-out frames, on the near pixels (with input depth) by a margin; on the far ones
+//! (the sky here, pure airlight in a homogeneous fog) they must keep the observation, which
+//! the per-pixel inversion loses to; the fitted airlight must be right (every inversion
+//! amplifies its error by (1 - l) / l).
 
 use scatternerf::data::synthetic::{self, FogModel, SyntheticConfig};
 use scatternerf::fit::{BudgetPolicy, Control, FitConfig, Medium, Session};
@@ -40,6 +40,7 @@ fn fused_dehazing_beats_the_per_pixel_inversion_and_dcp_in_dense_fog() {
     assert!(fused > per_pixel + 1.0 && fused > dcp + 1.0 && fused > input + 3.0, "fused {fused:.2} dB");
     assert!(f.near.unwrap() > p.near.unwrap() + 2.0 && f.near.unwrap() > d.near.unwrap() + 2.0);
     assert!(f.far.unwrap() > p.far.unwrap() - 0.5, "far: fused {:?} vs per pixel {:?}", f.far, p.far);
+    assert!(f.far.unwrap() > i.far.unwrap() - 0.1, "far: fused {:?} vs input {:?}", f.far, i.far);
     for (stem, std, views) in &eval.fused_confidence {
         assert!(std.is_finite() && *std > 0.0 && *views >= 2.0, "{stem}: std {std}, views {views}");
     }

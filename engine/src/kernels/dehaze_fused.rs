@@ -55,12 +55,6 @@ pub struct Fusion {
     /// With `sigma_p`: a height fog of this profile, sigma_p being its extinction at the base
     /// ([`crate::reference::fusion::PathMedium::Height`]); None: homogeneous.
     pub height: Option<HeightProfile>,
-    /// Where the medium is homogeneous, the extinction the render's transmissions went through
-    /// (the fitted one): a pixel the fusion cannot fuse is inverted through its render's
-    /// transmission l rescaled to `sigma_p`, l^(sigma_p / render_sigma_p), which keeps the
-    /// render's geometry (a sky it left thin). None: through `sigma_p`'s fog along the pixel's
-    /// fitted surface ([`crate::reference::fusion::dehaze_pixel`]).
-    pub render_sigma_p: Option<f64>,
     /// Airlight, compositing space.
     pub airlight: [f64; 3],
     /// The noise model.
@@ -99,7 +93,7 @@ pub fn params(frame: u32, first: u32, frames: u32, f: &Fusion) -> [u8; PARAMS_BY
         h.up[2],
         h.base,
         h.scale.min(f64::from(f32::MAX)),
-        f.render_sigma_p.unwrap_or(0.0),
+        crate::reference::fusion::AIRLIGHT_LIKE_CHI2,
     ];
     let mut b = [0u8; PARAMS_BYTES as usize];
     for (k, v) in [frame, first, frames, mode].iter().enumerate() {

@@ -779,6 +779,18 @@ pub enum Mode {
     Fused,
 }
 
+/// A pixel is taken for the airlight when its squared distance from it, over the variance of
+/// an observation and of the airlight, is at most this: the 1% tail of chi-square with 3
+/// degrees of freedom (one per channel), so 1 in 100 pixels of pure airlight is still dehazed.
+pub const AIRLIGHT_LIKE_CHI2: f64 = 11.34;
+
+/// Whether `obs` cannot be told from `airlight` within the noise model
+/// ([`AIRLIGHT_LIKE_CHI2`]).
+pub fn airlight_like(obs: [f64; 3], airlight: [f64; 3], noise: &NoiseModel) -> bool {
+    let e2: f64 = (0..3).map(|c| (obs[c] - airlight[c]).powi(2)).sum();
+    e2 <= AIRLIGHT_LIKE_CHI2 * (noise.observation.powi(2) + noise.airlight.powi(2))
+}
+
 /// One dehazed pixel.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Dehazed {
@@ -794,9 +806,7 @@ pub struct Dehazed {
 
 /// Dehazes pixel `index` of `views[target]` (the spec of `dehaze_fused.comp`): `render` is
 /// the fitted clear render there and `transmission` the render's medium transmission to its
-/// surface (compositing space), `render_sigma_p` the homogeneous extinction that transmission
-/// went through, where it did (see [`crate::kernels::dehaze_fused::Fusion::render_sigma_p`]),
-/// `airlight` the fitted airlight. A pixel dehazed per pixel has
+/// surface (compositing space), `airlight` the fitted airlight. A pixel dehazed per pixel has
 /// the standard deviation of the blend of its inversion (variance s^2 / l^2) with the render
 /// (s_render^2): 1 / sqrt(l^2 / s^2 + 1 / s_render^2).
 #[allow(clippy::too_many_arguments)]
@@ -806,7 +816,6 @@ pub fn dehaze_pixel(
     index: usize,
     render: [f64; 3],
     transmission: f64,
-    render_sigma_p: Option<f64>,
     airlight: [f64; 3],
     medium: &PathMedium,
     noise: &NoiseModel,
@@ -830,22 +839,21 @@ pub fn dehaze_pixel(
     }
     let rendered = if transmission.is_finite() { transmission.clamp(0.0, 1.0) } else { 0.0 };
     let l = match (mode, medium) {
-        // Fused through a homogeneous fog the render saw fitted: the render's transmission with
-        // that fog replaced by the fusion's, l^(sigma_p / render_sigma_p), the render's geometry
-        // kept. Along the fitted surface instead, the far pixels of light fog came out 0.6 dB
-        // higher (16.17 / 15.73 vs 15.59 / 15.21 dB, `bench dehaze` seeds 1 and 2), but a
-        // dense-fog sky 15.1 vs 20.1 dB (`tests/tests/fused_dehazing.rs`); the smaller of the two
-        // transmissions gave the same sky.
-        (Mode::Fused, &PathMedium::Homogeneous { sigma_p, .. }) if render_sigma_p.is_some_and(|s| s > 0.0) => {
-            if rendered > 0.0 {
-                rendered.powf(sigma_p / render_sigma_p.unwrap_or(1.0))
-            } else {
-                0.0
-            }
-        }
-        // Fused through a fog the kernel integrates and the render did not see (the height fog
-        // measured for the `field` medium): along the pixel's fitted surface.
+        // Fused through a fog the kernel integrates: along the pixel's fitted surface. In a
+        // homogeneous fog, a pixel that cannot be told from the airlight (its sky, whatever lies
+        // deep in it) lets nothing of the scene through, and the render there is a guess the fog
+        // never constrained: the observation is kept. The fitted surface alone painted a
+        // dense-fog sky with the render (15.1 vs 20.1 dB, `tests/tests/fused_dehazing.rs`); the
+        // render's transmission rescaled to the measured fog, which spared that sky,
+        // under-dehazed the far field of light fog (15.59 / 15.21 vs 16.22 / 15.67 dB now, `bench
+        // dehaze` light exact seeds 1 and 2; DCP 15.93 / 15.46). A height fog's sky is seen
+        // through a finite fog, and the test cost its far pixels 1.4-2.4 dB on the ground-fog
+        // streets (what looks like the airlight there is the far road deep in the ground fog,
+        // which the measured profile sees through): not applied.
         (Mode::Fused, PathMedium::Homogeneous { .. } | PathMedium::Height { .. }) => {
+            if matches!(medium, PathMedium::Homogeneous { .. }) && airlight_like(obs, airlight, noise) {
+                return Dehazed { color: obs, std: noise.render, views: 0, fused: false };
+            }
             let v = &views[target];
             let w = v.intrinsics.width as usize;
             let r = ray(v.intrinsics, v.pose, (index % w) as f64 + 0.5, (index / w) as f64 + 0.5);
@@ -939,6 +947,38 @@ mod tests {
         // The std is that of the three inversions combined: 1 / sqrt(sum l_g^2) x 0.01.
         let expect = 0.01 / [30.0, 25.0, 20.0].iter().map(|d: &f64| (-0.1 * d).exp()).sum::<f64>().sqrt();
         assert!((f.std[0] - expect).abs() < 0.02 * expect, "{} vs {expect}", f.std[0]);
+    }
+
+    #[test]
+    fn unfused_pixels_go_along_their_fitted_surface_unless_they_look_like_the_airlight() {
+        let (j, a) = ([0.2, 0.5, 0.7], [0.8, 0.8, 0.85]);
+        let render = [0.5; 3];
+        let i = 12 * 32 + 16;
+        for (sigma, kept) in [(0.02, false), (0.4, true)] {
+            let w = wall(sigma, j, a, 0.0);
+            let mut v = views(&w);
+            // Nothing measured: the fitted surfaces (here exact) are all there is.
+            for view in &mut v {
+                view.measured = &[false; 768];
+            }
+            let medium = PathMedium::Homogeneous { sigma_p: sigma, airlight: a };
+            let obs = [0, 1, 2].map(|c| f64::from(w[0].3[i * 3 + c]));
+            let d = dehaze_pixel(&v, 0, i, render, 1.0, a, &medium, &model(), Mode::Fused);
+            assert!(!d.fused && d.views == 0, "{d:?}");
+            assert_eq!(airlight_like(obs, a, &model()), kept, "sigma {sigma}: {obs:?}");
+            if kept {
+                // l = e^-12: the render would have been returned; the observation is.
+                assert_eq!(d.color, obs, "sigma {sigma}");
+            } else {
+                // l = e^-0.6: the blend leans on the inversion, which is exact here.
+                let l = (-sigma * f64::from(w[0].2[i])).exp();
+                let wb = l * l / (l * l + 0.01);
+                for c in 0..3 {
+                    let want = wb * j[c] + (1.0 - wb) * render[c];
+                    assert!((d.color[c] - want).abs() < 1e-6, "{:?} vs {want}", d.color);
+                }
+            }
+        }
     }
 
     #[test]

@@ -123,8 +123,7 @@ pub fn fusion(gpu: &mut GpuScene, next: Option<usize>) -> Result<(Fusion, &'stat
             };
         }
     }
-    let render_sigma_p = (gpu.layout.config.medium == MediumKind::Homogeneous).then_some(fog.sigma_p);
-    Ok((Fusion { mode, sigma_p, height, render_sigma_p, airlight, noise }, method))
+    Ok((Fusion { mode, sigma_p, height, airlight, noise }, method))
 }
 
 /// The noise model as stated, with observation noise `observation` (`airlight`: the fitted
