@@ -214,13 +214,17 @@ fn frames_whose_depth_was_read_from_the_haze_wait_for_the_fit_on_it() {
     assert_eq!(f.mode, Mode::Fused, "with the sensor's depth the frames are fused");
     gpu.depth_from_haze = Some(HazeReading { sigma_p: 0.04, airlight: [0.8; 3] });
     let (f, method) = fused::fusion(&mut gpu, None).unwrap();
-    assert_eq!((f.mode, method), (Mode::AsIs, fused::HAZE_DEPTH_UNFITTED_METHOD), "after {short} steps");
-    assert!(fused::returns_frames_as_is(method));
+    assert_eq!((f.mode, method), (Mode::AsIs, fused::DehazeMethod::HazeDepthUnfitted), "after {short} steps");
+    assert!(method.returns_frames_as_is());
     assert!(gpu.steps_done() < HAZE_DEPTH_MIN_STEPS);
     train(&mut gpu, HAZE_DEPTH_MIN_STEPS, 0.0, None, &mut |_| Control::Continue).unwrap();
     assert!(gpu.steps_done() >= HAZE_DEPTH_MIN_STEPS);
     let (f, method) = fused::fusion(&mut gpu, None).unwrap();
-    assert_eq!((f.mode, method), (Mode::PerPixel, fused::HAZE_DEPTH_METHOD), "after {HAZE_DEPTH_MIN_STEPS} steps");
+    assert_eq!(
+        (f.mode, method),
+        (Mode::PerPixel, fused::DehazeMethod::HazeDepth),
+        "after {HAZE_DEPTH_MIN_STEPS} steps"
+    );
     drop(gpu);
     testing::assert_no_validation_messages(&ctx);
 }

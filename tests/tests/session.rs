@@ -148,7 +148,7 @@ fn frames_added_after_a_fit_join_it_and_render_without_refitting() {
             finite &= c.iter().all(|v| v.is_finite() && (0.0..=1.0).contains(v));
         })
         .unwrap();
-    assert!(dehazed == rendered && finite && method.starts_with("fused"), "{dehazed} pixels, {method}");
+    assert!(dehazed == rendered && finite && method.fuses(), "{dehazed} pixels, {method}");
     assert_eq!(s.gpu().normalization(), norm, "joining frames moved the fit's coordinates");
     assert_eq!(s.fog().unwrap(), fog, "joining frames changed the fitted fog");
     assert_eq!(s.steps_done(), 80, "joining frames reset the optimiser");

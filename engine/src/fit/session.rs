@@ -664,7 +664,11 @@ impl Session {
     /// The first call after a fit or after new frames renders every frame once (the fusion
     /// needs each one's surface); a render of this frame at fog scale 1 just before makes its
     /// own render free. A loaded scene holds no pixels to dehaze: [`Error::State`].
-    pub fn dehaze(&mut self, index: usize, sink: &mut dyn FnMut(usize, [f32; 3])) -> Result<&'static str> {
+    pub fn dehaze(
+        &mut self,
+        index: usize,
+        sink: &mut dyn FnMut(usize, [f32; 3]),
+    ) -> Result<crate::render::fused::DehazeMethod> {
         self.initialisation()?;
         if self.loaded.is_some() {
             return Err(Error::State("a loaded scene holds no pixels to dehaze: render its clear scene".into()));
@@ -698,7 +702,7 @@ impl Session {
         target: Target<'_>,
         fog_scale: f32,
         dehaze: bool,
-    ) -> Result<(Upsampled, Option<&'static str>)> {
+    ) -> Result<(Upsampled, Option<crate::render::fused::DehazeMethod>)> {
         let k = self.input_downscale();
         let cs = self.gpu.config.color_space;
         let (render, size, slot, dehazed, method) = match target {
@@ -730,7 +734,7 @@ impl Session {
         if k == 1 || size == (render.foggy.width, render.foggy.height) {
             return Ok((Upsampled { per_pixel: dehazed.clone(), dehazed, render }, method));
         }
-        let as_is = method.is_some_and(crate::render::fused::returns_frames_as_is);
+        let as_is = method.is_some_and(|m| m.returns_frames_as_is());
         // The frame as given guides its upsampling; without one, the render interpolated.
         let given = slot.and_then(|s| self.input.as_ref().and_then(|i| i.frames[s].image.as_ref()));
         let interpolated;

@@ -24,45 +24,83 @@ pub const OPTICAL_DEPTH_REL: f64 = 0.1;
 /// dense fog, 1.8% on the light-fog test street with a stated 0.9%).
 pub const MIN_OPTICAL_DEPTH_REL: f64 = 0.01;
 
-/// How frames with a homogeneous medium are dehazed.
-pub const FUSED_METHOD: &str = "fused: every frame that sees each pixel's measured surface, by inverse variance";
-/// How frames with the `field` medium are dehazed: as [`FUSED_METHOD`], each view's path
-/// through the fog being the transmission its render saw
-/// ([`crate::reference::fusion::PathMedium::Rendered`], which says why).
-pub const FUSED_RENDERED_METHOD: &str =
-    "fused: every frame that sees each pixel's measured surface, by inverse variance, each through its render's transmission";
-/// How frames with the `field` medium are dehazed where a height fog measured on the views'
-/// pairs explains them better than the renders' transmissions: as [`FUSED_METHOD`] through it.
-pub const FUSED_HEIGHT_METHOD: &str =
-    "fused: every frame that sees each pixel's measured surface, by inverse variance, through the height fog measured on the views";
-/// As [`FUSED_HEIGHT_METHOD`] where the measured fog is homogeneous.
-pub const FUSED_MEASURED_METHOD: &str =
-    "fused: every frame that sees each pixel's measured surface, by inverse variance, through the homogeneous fog measured on the views";
-/// How frames whose depth was read from their haze are dehazed, and why: fused through that
-/// depth (15-25% off at the median on the generated streets) the held-out frames came out
-/// 2.9 dB below per pixel in moderate fog and 1.0 dB in dense fog (their pixels with a
-/// reading; 150 steps, seeds 3 and 4): the reprojection lands on other surfaces.
-pub const HAZE_DEPTH_METHOD: &str =
-    "per pixel: each frame through the fitted fog and the geometry fitted to the depth read from its haze (no depth given)";
+/// How a frame is dehazed: what [`fusion`] chose, its text saying why (report.json's
+/// `dehazed_method`, the command line's `dehazed:` line).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DehazeMethod {
+    /// A homogeneous medium: every frame that sees each pixel's measured surface, fused by
+    /// inverse variance.
+    Fused,
+    /// The `field` medium: as [`DehazeMethod::Fused`], each view's path through the fog being
+    /// the transmission its render saw ([`crate::reference::fusion::PathMedium::Rendered`],
+    /// which says why).
+    FusedRendered,
+    /// The `field` medium where a height fog measured on the views' pairs explains them better
+    /// than the renders' transmissions: as [`DehazeMethod::Fused`] through it.
+    FusedHeight,
+    /// As [`DehazeMethod::FusedHeight`] where the measured fog is homogeneous.
+    FusedMeasured,
+    /// Depth read from the haze (none given): per pixel. Fused through that depth (15-25% off
+    /// at the median on the generated streets) the held-out frames came out 2.9 dB below per
+    /// pixel in moderate fog and 1.0 dB in dense fog (their pixels with a reading; 150 steps,
+    /// seeds 3 and 4): the reprojection lands on other surfaces.
+    HazeDepth,
+    /// Depth read from the haze, but the fit on it has run fewer than [`HAZE_DEPTH_MIN_STEPS`]:
+    /// the frames as they are.
+    HazeDepthUnfitted,
+    /// No medium modelled: the frames as they are.
+    AsIs,
+}
+
+impl DehazeMethod {
+    /// What is done, and why, in words.
+    pub fn text(self) -> &'static str {
+        match self {
+            Self::Fused => "fused: every frame that sees each pixel's measured surface, by inverse variance",
+            Self::FusedRendered => {
+                "fused: every frame that sees each pixel's measured surface, by inverse variance, each through its render's transmission"
+            }
+            Self::FusedHeight => {
+                "fused: every frame that sees each pixel's measured surface, by inverse variance, through the height fog measured on the views"
+            }
+            Self::FusedMeasured => {
+                "fused: every frame that sees each pixel's measured surface, by inverse variance, through the homogeneous fog measured on the views"
+            }
+            Self::HazeDepth => {
+                "per pixel: each frame through the fitted fog and the geometry fitted to the depth read from its haze (no depth given)"
+            }
+            Self::HazeDepthUnfitted => {
+                "none: no depth given, and the fit on the depth read from the haze has run too few steps to dehaze through (fit longer): the frames as they are"
+            }
+            Self::AsIs => "none: no fog modelled, the frames as they are",
+        }
+    }
+
+    /// Whether the pixels with a measured surface are fused across the views.
+    pub fn fuses(self) -> bool {
+        matches!(self, Self::Fused | Self::FusedRendered | Self::FusedHeight | Self::FusedMeasured)
+    }
+
+    /// Whether the frames are returned as they are (no fog modelled, or too little fitted).
+    pub fn returns_frames_as_is(self) -> bool {
+        matches!(self, Self::AsIs | Self::HazeDepthUnfitted)
+    }
+}
+
+impl std::fmt::Display for DehazeMethod {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.text())
+    }
+}
+
 /// Steps the fit on the depth read from the haze must have run (since it restarted from the
 /// warm-up) before its frames are dehazed through it. Fewer, and the frames are returned as
-/// they are ([`HAZE_DEPTH_UNFITTED_METHOD`]): with a budget the warm-up nearly fills (30 s on
+/// they are ([`DehazeMethod::HazeDepthUnfitted`]): with a budget the warm-up nearly fills (30 s on
 /// the generated streets: 10 steps after it), the output came out below the foggy input in
 /// PSNR or SSIM in 4 of 6 cells (moderate, dense and ground fog, seeds 1 and 2; ground 8.6 vs
 /// 12.0 dB); after 30-70 steps (60 s) it was above it in all 4 cells run
 /// (`docs/bench/dehaze_no_depth_budget_2026-12-23.md`).
 pub const HAZE_DEPTH_MIN_STEPS: u32 = 30;
-/// How frames whose depth was read from their haze are returned before the fit on that depth
-/// has run [`HAZE_DEPTH_MIN_STEPS`].
-pub const HAZE_DEPTH_UNFITTED_METHOD: &str =
-    "none: no depth given, and the fit on the depth read from the haze has run too few steps to dehaze through (fit longer): the frames as they are";
-/// How frames without a modelled medium are dehazed.
-pub const AS_IS_METHOD: &str = "none: no fog modelled, the frames as they are";
-
-/// Whether `method` returns the frames as they are (no fog modelled, or too little fitted).
-pub fn returns_frames_as_is(method: &str) -> bool {
-    method == AS_IS_METHOD || method == HAZE_DEPTH_UNFITTED_METHOD
-}
 
 /// One frame's dehazed output.
 #[derive(Debug, Clone)]
@@ -74,7 +112,7 @@ pub struct FusedFrame {
     /// Mean number of observations fused per pixel with a measured surface (0 when none).
     pub mean_views: f64,
     /// How it was made.
-    pub method: &'static str,
+    pub method: DehazeMethod,
 }
 
 /// The fitted medium and the noise model the fusion uses, with how it dehazes: fused through
@@ -85,18 +123,18 @@ pub struct FusedFrame {
 /// renders' residual (renders the frames whose renders are stale, frame `next` last: the first
 /// to be dehazed) and the render's 1 / [`OBSERVATION_TAU`] times it; the airlight's from its
 /// disagreement with the data's dark-channel prior.
-pub fn fusion(gpu: &mut GpuScene, next: Option<usize>) -> Result<(Fusion, &'static str)> {
+pub fn fusion(gpu: &mut GpuScene, next: Option<usize>) -> Result<(Fusion, DehazeMethod)> {
     let fog = gpu.fog()?;
     let (mode, sigma_p, method) = match gpu.layout.config.medium {
-        MediumKind::None => (Mode::AsIs, None, AS_IS_METHOD),
-        MediumKind::Field => (Mode::Fused, None, FUSED_RENDERED_METHOD),
-        MediumKind::Homogeneous => (Mode::Fused, Some(fog.sigma_p), FUSED_METHOD),
+        MediumKind::None => (Mode::AsIs, None, DehazeMethod::AsIs),
+        MediumKind::Field => (Mode::Fused, None, DehazeMethod::FusedRendered),
+        MediumKind::Homogeneous => (Mode::Fused, Some(fog.sigma_p), DehazeMethod::Fused),
     };
     let (mode, method) = match mode {
         Mode::Fused if gpu.depth_from_haze.is_some() && gpu.steps_done() < HAZE_DEPTH_MIN_STEPS => {
-            (Mode::AsIs, HAZE_DEPTH_UNFITTED_METHOD)
+            (Mode::AsIs, DehazeMethod::HazeDepthUnfitted)
         }
-        Mode::Fused if gpu.depth_from_haze.is_some() => (Mode::PerPixel, HAZE_DEPTH_METHOD),
+        Mode::Fused if gpu.depth_from_haze.is_some() => (Mode::PerPixel, DehazeMethod::HazeDepth),
         _ => (mode, method),
     };
     let airlight = fog.airlight.map(codec(gpu.config.color_space).0);
@@ -117,9 +155,9 @@ pub fn fusion(gpu: &mut GpuScene, next: Option<usize>) -> Result<(Fusion, &'stat
             height = f.profile;
             noise.optical_depth_rel = f.rel_std.max(MIN_OPTICAL_DEPTH_REL);
             method = match (f.profile, gpu.layout.config.medium) {
-                (Some(_), _) => FUSED_HEIGHT_METHOD,
-                (None, MediumKind::Field) => FUSED_MEASURED_METHOD,
-                (None, _) => FUSED_METHOD,
+                (Some(_), _) => DehazeMethod::FusedHeight,
+                (None, MediumKind::Field) => DehazeMethod::FusedMeasured,
+                (None, _) => DehazeMethod::Fused,
             };
         }
     }
@@ -281,7 +319,7 @@ pub fn dehaze_frame(
     frame: &Frame,
     index: usize,
     fusion: &Fusion,
-    method: &'static str,
+    method: DehazeMethod,
 ) -> Result<FusedFrame> {
     let mut image = RgbImage::new(frame.image.width, frame.image.height);
     let (mut std_sum, mut views, mut surfaces) = (0.0f64, 0u64, 0u64);
