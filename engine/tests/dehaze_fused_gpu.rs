@@ -206,7 +206,7 @@ fn dehaze_fused_matches_the_reference_in_every_mode() {
         let height = PathMedium::Height { sigma_p: f64::from(SIGMA as f32), profile, airlight };
         let (mut pixels, mut differing, mut multi_view) = (0usize, 0usize, 0usize);
         let mut fused_by_path = [0.0f64; 3];
-        let mut kept_as_airlight = 0usize;
+        let (mut kept_as_airlight, mut holes_fused) = (0usize, 0usize);
         for (mode, sigma_p, medium) in [
             (Mode::Fused, Some(SIGMA), &homogeneous),
             (Mode::Fused, None, &rendered),
@@ -257,6 +257,7 @@ fn dehaze_fused_matches_the_reference_in_every_mode() {
                         eprintln!("{mode:?} linear {linear} view {target} pixel {i}: GPU {g:?} vs reference {want:?}");
                     }
                     multi_view += usize::from(want.views >= 2);
+                    holes_fused += usize::from(want.fused && !measured[target][i]);
                     let obs = [0, 1, 2].map(|c| f64::from(st.decoded[target][i * 3 + c]));
                     kept_as_airlight += usize::from(
                         mode == Mode::Fused
@@ -271,6 +272,8 @@ fn dehaze_fused_matches_the_reference_in_every_mode() {
         assert!(differing * 200 <= pixels, "{differing} of {pixels} pixels differ from the reference");
         // Not a vacuous comparison: most measured pixels were seen by several views.
         assert!(multi_view * 3 > n * VIEWS / 2, "only {multi_view} pixels fused two or more views");
+        // The sensor's holes amid measured pixels were fused (reference::fusion::hole_surface).
+        assert!(holes_fused > 50, "only {holes_fused} holes fused");
         // And the sky's fitted surfaces reached the airlight test.
         assert!(kept_as_airlight > 20, "only {kept_as_airlight} pixels kept as the airlight");
         // And the paths are told apart (the rendered fog is 20% denser than the true one, the

@@ -32,6 +32,7 @@ const uint MODE_FUSED = 2u;
 const uint MODE_FUSED_RENDERED = 3u;
 const uint MODE_FUSED_HEIGHT = 4u;
 const uint SURFACE = 3u;
+const int HOLE_MIN_NEIGHBOURS = 6; // reference::fusion::HOLE_MIN_NEIGHBOURS
 
 layout(std430, set = 0, binding = 0) readonly buffer Cameras { float cam[]; };
 layout(std430, set = 0, binding = 1) readonly buffer Pixels { uint pixels[]; };
@@ -142,6 +143,40 @@ vec3 bilinear(uint c, vec2 uv, out vec3 range) {
     return mix(mix(a, b, f.x), mix(cc, d, f.x), f.y);
 }
 
+// reference::fusion::hole_surface: pixel p of frame camera c, which the sensor missed, takes
+// the mean of its measured neighbours (t, t_std) where they are one surface with its fitted t.
+bool hole_surface(uint c, uint p, uint w, inout float t, inout float t_std) {
+    uint h = camera_height(c);
+    uint first = camera_first_pixel(c);
+    int x = int(p % w);
+    int y = int(p / w);
+    float near[8];
+    uint n = 0u;
+    float sum = 0.0;
+    for (int dy = -1; dy <= 1; ++dy) {
+        for (int dx = -1; dx <= 1; ++dx) {
+            int u = x + dx;
+            int v = y + dy;
+            if ((dx == 0 && dy == 0) || u < 0 || v < 0 || u >= int(w) || v >= int(h)) continue;
+            uint k = first + uint(v) * w + uint(u);
+            float d = surfaces[SURFACE * k];
+            if (depth[k] > 0.0 && d > 0.0) {
+                near[n] = d;
+                sum += d;
+                n += 1u;
+            }
+        }
+    }
+    if (n < uint(HOLE_MIN_NEIGHBOURS)) return false;
+    float m = sum / float(n);
+    float spread = 0.0;
+    for (uint k = 0u; k < n; ++k) spread = max(spread, abs(near[k] - m));
+    if (spread > prm.occlusion_rel * m || abs(t - m) > prm.occlusion_rel * m) return false;
+    t = m;
+    t_std = max(spread, 0.01 * m);
+    return true;
+}
+
 void write_out(uint i, vec3 color, float sd, float views, float fused) {
     uint o = 8u * i;
     outv[o] = color.r;
@@ -170,13 +205,15 @@ void main() {
     vec3 render = vec3(target[4u * p], target[4u * p + 1u], target[4u * p + 2u]);
     vec3 a = vec3(prm.airlight_r, prm.airlight_g, prm.airlight_b);
     float t = surfaces[SURFACE * index];
+    float t_std = surfaces[SURFACE * index + 1u];
     bool fusing = prm.mode >= MODE_FUSED;
-    if (fusing && depth[index] > 0.0 && t > 0.0) {
+    bool measured = depth[index] > 0.0 && t > 0.0;
+    if (fusing && !measured && t > 0.0) measured = hole_surface(tc, p, w, t, t_std);
+    if (fusing && measured) {
         float z_to_distance;
         vec3 dir = camera_ray(tc, vec2(float(p % w) + 0.5, float(p / w) + 0.5), z_to_distance);
         vec3 x = camera_origin(tc) + t * dir;
         float footprint = t / cam[tc + 12u];
-        float t_std = surfaces[SURFACE * index + 1u];
         Observation anchor;
         bool has_anchor = invert(obs, vec3(0.0), optical_depth(camera_origin(tc), x, t, index), a, anchor);
         vec3 sum = vec3(0.0);

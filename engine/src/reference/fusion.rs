@@ -35,7 +35,7 @@ pub struct View<'a> {
     /// Distance along each pixel's ray to the surface, scene units; 0 where nothing is known.
     pub distance: &'a [f32],
     /// Per pixel: whether `distance` was measured (a depth sensor) rather than fitted. Only
-    /// measured pixels are fused: a fitted surface in the sky or the far field is consistent
+    /// measured pixels are fused (and the sensor's holes amid them, [`hole_surface`]): a fitted surface in the sky or the far field is consistent
     /// across views yet wrong, the views found through it see other things, and its own
     /// inversion is better left to the caller's per-pixel blend with the render's
     /// transmission (measured: fused 14.9 dB on the sky of a dense-fog street, per pixel 20.0).
@@ -278,6 +278,44 @@ fn observe(
     Some(out)
 }
 
+/// Least measured neighbours (of the 8) for [`hole_surface`] to fill a pixel.
+pub const HOLE_MIN_NEIGHBOURS: usize = 6;
+
+/// The surface of a pixel the sensor missed amid pixels it measured (a stereo matching failure,
+/// a LiDAR dropout), so that it is fused as they are: at least [`HOLE_MIN_NEIGHBOURS`] of its 8
+/// neighbours in `view` measured, all within `occlusion_rel` of their mean m (one surface, no
+/// edge), and the pixel's own fitted surface there too (nothing in front). Its distance is m,
+/// its standard deviation the neighbours' largest departure from m (at least 1% of m). None
+/// otherwise: the sky, the field beyond the sensor's range, an occlusion edge.
+pub fn hole_surface(view: &View<'_>, index: usize, occlusion_rel: f64) -> Option<(f64, f64)> {
+    let (w, h) = (view.intrinsics.width as i64, view.intrinsics.height as i64);
+    let (x, y) = ((index as i64) % w, (index as i64) / w);
+    let mut near = [0.0f64; 8];
+    let mut n = 0;
+    for (dx, dy) in [(-1, -1), (0, -1), (1, -1), (-1, 0), (1, 0), (-1, 1), (0, 1), (1, 1)] {
+        let (u, v) = (x + dx, y + dy);
+        if u < 0 || v < 0 || u >= w || v >= h {
+            continue;
+        }
+        let k = (v * w + u) as usize;
+        let d = f64::from(view.distance[k]);
+        if view.measured[k] && d > 0.0 && d.is_finite() {
+            near[n] = d;
+            n += 1;
+        }
+    }
+    if n < HOLE_MIN_NEIGHBOURS {
+        return None;
+    }
+    let m = near[..n].iter().sum::<f64>() / n as f64;
+    let spread = near[..n].iter().map(|d| (d - m).abs()).fold(0.0, f64::max);
+    let fitted = f64::from(view.distance[index]);
+    if spread > occlusion_rel * m || (fitted - m).abs() > occlusion_rel * m {
+        return None;
+    }
+    Some((m, spread.max(0.01 * m)))
+}
+
 /// Fuses pixel `index` of `views[target]`: the inverse-variance mean of every view's
 /// inversion at the pixel's surface point and of the fitted clear render `render` (compositing
 /// space). None where the pixel has no measured surface distance.
@@ -291,16 +329,21 @@ pub fn fuse_pixel(
 ) -> Option<Fused> {
     let t_view = &views[target];
     let t = f64::from(t_view.distance[index]);
-    if !(t > 0.0 && t.is_finite() && t_view.measured[index]) {
+    if !(t > 0.0 && t.is_finite()) {
         return None;
     }
+    let (t, t_std) = if t_view.measured[index] {
+        (t, f64::from(t_view.distance_std[index]))
+    } else {
+        hole_surface(t_view, index, noise.occlusion_rel)?
+    };
     let w = t_view.intrinsics.width as usize;
     let r = ray(t_view.intrinsics, t_view.pose, (index % w) as f64 + 0.5, (index / w) as f64 + 0.5);
     let x = [0, 1, 2].map(|k| r.origin[k] + t * r.dir[k]);
     let footprint = t / t_view.intrinsics.fx;
     // The target's own observation, when it has one, is the anchor of the consistency test.
     let anchor = observe(t_view, x, medium, noise, Finding::Own(index));
-    let projected = Finding::Projected { dir: r.dir, std: f64::from(t_view.distance_std[index]) };
+    let projected = Finding::Projected { dir: r.dir, std: t_std };
     let (mut sum, mut weight, mut shared) = ([0.0; 3], [0.0; 3], [0.0; 3]);
     let mut used = 0;
     for (g, view) in views.iter().enumerate() {
@@ -979,6 +1022,39 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn a_hole_amid_measured_pixels_takes_their_surface_but_not_at_an_edge_or_with_too_few() {
+        let w = wall(0.05, [0.2, 0.5, 0.7], [0.8, 0.8, 0.85], 0.0);
+        let i = 12 * 32 + 16;
+        let mut measured = [true; 768];
+        measured[i] = false;
+        let mut v = views(&w)[0];
+        v.measured = &measured;
+        let (m, sd) = hole_surface(&v, i, 0.05).unwrap();
+        let truth = f64::from(w[0].2[i]);
+        assert!((m - truth).abs() < 1e-3 * truth && sd >= 0.01 * m && sd < 0.011 * m, "{m} {sd} vs {truth}");
+        // Three neighbours missing too: 5 of 8 is too few.
+        let mut sparse = measured;
+        for k in [i - 33, i - 32, i - 31] {
+            sparse[k] = false;
+        }
+        v.measured = &sparse;
+        assert_eq!(hole_surface(&v, i, 0.05), None);
+        // A pole in front of half the neighbours: an edge, not one surface.
+        let mut dist = w[0].2.clone();
+        for k in [i - 31, i + 1, i + 33] {
+            dist[k] *= 0.5;
+        }
+        v.measured = &measured;
+        v.distance = &dist;
+        assert_eq!(hole_surface(&v, i, 0.05), None);
+        // The pixel's own fitted surface in front of its neighbours': not theirs.
+        let mut front = w[0].2.clone();
+        front[i] *= 0.8;
+        v.distance = &front;
+        assert_eq!(hole_surface(&v, i, 0.05), None);
     }
 
     #[test]
