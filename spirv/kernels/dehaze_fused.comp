@@ -1,6 +1,7 @@
 #version 450
 // dehaze_fused: every pixel of a frame dehazed (reference::fusion::dehaze_pixel is the spec).
-// Where the frame measured the pixel's surface (MODE_FUSED), its point X = o + t d is found in
+// Where the frame measured the pixel's surface (MODE_FUSED; or its sensor missed the pixel amid
+// measured ones on one surface, hole_surface), its point X = o + t d is found in
 // every frame that sees it (its own distance there agrees: the occlusion test; its pixel
 // footprint at X is not much coarser; its inversion agrees with the frame's own within
 // `consistency` combined sigma), each observation is inverted through its own path (the
