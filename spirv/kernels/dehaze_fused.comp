@@ -33,7 +33,6 @@ const uint MODE_FUSED = 2u;
 const uint MODE_FUSED_RENDERED = 3u;
 const uint MODE_FUSED_HEIGHT = 4u;
 const uint SURFACE = 3u;
-const int HOLE_MIN_NEIGHBOURS = 6; // reference::fusion::HOLE_MIN_NEIGHBOURS
 
 layout(std430, set = 0, binding = 0) readonly buffer Cameras { float cam[]; };
 layout(std430, set = 0, binding = 1) readonly buffer Pixels { uint pixels[]; };
@@ -66,6 +65,7 @@ layout(std430, set = 0, binding = 5) readonly buffer Params {
     float base;
     float scale;
     float airlight_chi2; // reference::fusion::AIRLIGHT_LIKE_CHI2
+    float hole_neighbours; // reference::fusion::HOLE_MIN_NEIGHBOURS
 } prm;
 layout(std430, set = 0, binding = 6) writeonly buffer Out { float outv[]; };
 
@@ -168,7 +168,7 @@ bool hole_surface(uint c, uint p, uint w, inout float t, inout float t_std) {
             }
         }
     }
-    if (n < uint(HOLE_MIN_NEIGHBOURS)) return false;
+    if (float(n) < prm.hole_neighbours) return false;
     float m = sum / float(n);
     float spread = 0.0;
     for (uint k = 0u; k < n; ++k) spread = max(spread, abs(near[k] - m));

@@ -94,6 +94,7 @@ pub fn params(frame: u32, first: u32, frames: u32, f: &Fusion) -> [u8; PARAMS_BY
         h.base,
         h.scale.min(f64::from(f32::MAX)),
         crate::reference::fusion::AIRLIGHT_LIKE_CHI2,
+        crate::reference::fusion::HOLE_MIN_NEIGHBOURS as f64,
     ];
     let mut b = [0u8; PARAMS_BYTES as usize];
     for (k, v) in [frame, first, frames, mode].iter().enumerate() {
