@@ -281,8 +281,12 @@ void main() {
         write_out(i, clamp(color, 0.0, 1.0), (sd.r + sd.g + sd.b) / 3.0, float(used), 1.0);
         return;
     }
-    if (!(t > 0.0)) {
-        // No surface, measured or fitted: the observation as it is (dehaze less).
+    // No surface, measured or fitted, or in MODE_FUSED (a homogeneous fog) an observation that
+    // cannot be told from the airlight: the observation as it is (dehaze less).
+    vec3 e = obs - a;
+    float s2 = prm.observation * prm.observation + prm.airlight_std * prm.airlight_std;
+    bool like_airlight = prm.mode == MODE_FUSED && dot(e, e) <= prm.airlight_chi2 * s2;
+    if (!(t > 0.0) || like_airlight) {
         write_out(i, obs, prm.render_std, 0.0, 0.0);
         return;
     }
@@ -291,17 +295,10 @@ void main() {
     if (!(tr == tr)) l = 0.0;
     if (prm.mode == MODE_FUSED || prm.mode == MODE_FUSED_HEIGHT) {
         // A fog the kernel integrates: the pixels it could not fuse go through it too, along
-        // their fitted surface; in a homogeneous fog, those that cannot be told from the
-        // airlight are kept as observed (reference::fusion::dehaze_pixel).
+        // their fitted surface (reference::fusion::dehaze_pixel).
         float z_to_distance;
         vec3 dir = camera_ray(tc, vec2(float(p % w) + 0.5, float(p / w) + 0.5), z_to_distance);
         vec3 o = camera_origin(tc);
-        vec3 e = obs - a;
-        float s2 = prm.observation * prm.observation + prm.airlight_std * prm.airlight_std;
-        if (prm.mode == MODE_FUSED && dot(e, e) <= prm.airlight_chi2 * s2) {
-            write_out(i, obs, prm.render_std, 0.0, 0.0);
-            return;
-        }
         l = exp(-optical_depth(o, o + t * dir, t, index));
     }
     float tau = prm.blend;

@@ -35,8 +35,9 @@ pub struct View<'a> {
     /// Distance along each pixel's ray to the surface, scene units; 0 where nothing is known.
     pub distance: &'a [f32],
     /// Per pixel: whether `distance` was measured (a depth sensor) rather than fitted. Only
-    /// measured pixels are fused (and the sensor's holes amid them, [`hole_surface`]): a fitted surface in the sky or the far field is consistent
-    /// across views yet wrong, the views found through it see other things, and its own
+    /// measured pixels are fused (and the sensor's holes amid them, [`hole_surface`]): a
+    /// fitted surface in the sky or the far field is consistent across views yet wrong, the
+    /// views found through it see other things, and its own
     /// inversion is better left to the caller's per-pixel blend with the render's
     /// transmission (measured: fused 14.9 dB on the sky of a dense-fog street, per pixel 20.0).
     pub measured: &'a [bool],
@@ -874,29 +875,28 @@ pub fn dehaze_pixel(
         }
     }
     let Some(obs) = obs else { return Dehazed { color: render, std: noise.render, views: 0, fused: false } };
-    if views[target].distance[index] <= 0.0 {
-        // No surface, measured or fitted (the sky, a far field the fit left empty): nothing to
-        // see through, and the render there is a guess the fog never constrained. Dehaze less:
-        // the observation as it is.
+    // No surface, measured or fitted (the sky, a far field the fit left empty), or, fused
+    // through a homogeneous fog, an observation that cannot be told from the airlight (its sky,
+    // whatever lies deep in it): nothing of the scene to see through, and the render there is
+    // a guess the fog never constrained. Dehaze less: the observation as it is.
+    let like_airlight =
+        mode == Mode::Fused && matches!(medium, PathMedium::Homogeneous { .. }) && airlight_like(obs, airlight, noise);
+    if views[target].distance[index] <= 0.0 || like_airlight {
         return Dehazed { color: obs, std: noise.render, views: 0, fused: false };
     }
     let rendered = if transmission.is_finite() { transmission.clamp(0.0, 1.0) } else { 0.0 };
     let l = match (mode, medium) {
-        // Fused through a fog the kernel integrates: along the pixel's fitted surface. In a
-        // homogeneous fog, a pixel that cannot be told from the airlight (its sky, whatever lies
-        // deep in it) lets nothing of the scene through, and the render there is a guess the fog
-        // never constrained: the observation is kept. The fitted surface alone painted a
-        // dense-fog sky with the render (15.1 vs 20.1 dB, `tests/tests/fused_dehazing.rs`); the
-        // render's transmission rescaled to the measured fog, which spared that sky,
+        // Fused through a fog the kernel integrates: along the pixel's fitted surface (the
+        // airlight-like pixels of a homogeneous fog kept as observed, above). The fitted
+        // surface alone painted a dense-fog sky with the render (15.1 vs 20.1 dB,
+        // `tests/tests/fused_dehazing.rs`); the render's transmission rescaled to the measured
+        // fog, which spared that sky,
         // under-dehazed the far field of light fog (15.59 / 15.21 vs 16.22 / 15.67 dB now, `bench
         // dehaze` light exact seeds 1 and 2; DCP 15.93 / 15.46). A height fog's sky is seen
         // through a finite fog, and the test cost its far pixels 1.4-2.4 dB on the ground-fog
         // streets (what looks like the airlight there is the far road deep in the ground fog,
         // which the measured profile sees through): not applied.
         (Mode::Fused, PathMedium::Homogeneous { .. } | PathMedium::Height { .. }) => {
-            if matches!(medium, PathMedium::Homogeneous { .. }) && airlight_like(obs, airlight, noise) {
-                return Dehazed { color: obs, std: noise.render, views: 0, fused: false };
-            }
             let v = &views[target];
             let w = v.intrinsics.width as usize;
             let r = ray(v.intrinsics, v.pose, (index % w) as f64 + 0.5, (index / w) as f64 + 0.5);
