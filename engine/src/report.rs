@@ -137,6 +137,9 @@ pub struct Report {
     pub fusion_noise: Option<crate::reference::fusion::Calibration>,
     /// GPU milliseconds per kernel over the last training submit (steps_per_submit steps).
     pub kernel_ms: Vec<(String, f64)>,
+    /// GPU milliseconds per kernel over every render of the scene (the outputs' renders, and
+    /// any before them): where a rendered frame's time goes.
+    pub render_kernel_ms: Vec<(String, f64)>,
     /// Quality against ground truth, where there is any.
     pub evaluation: Evaluation,
 }
@@ -481,6 +484,7 @@ pub fn write_outputs(
         output_seconds: seconds,
         fusion_noise: gpu.calibration(),
         kernel_ms: gpu.training_timings().iter().map(|t| (t.label.to_string(), t.ms)).collect(),
+        render_kernel_ms: gpu.render_timings().iter().map(|t| (t.label.to_string(), t.ms)).collect(),
         evaluation: eval,
     };
     let p = out.join("report.json");

@@ -68,6 +68,17 @@ fn rendering_more_frames_fog_scales_and_cameras_creates_nothing() {
         }
     }
     assert_eq!(gpu::objects_created(), before, "dehazing frames created Vulkan objects");
+    // Every render's GPU time is kept by kernel (report.json's render_kernel_ms): the encoding
+    // and the networks ran in every render above.
+    if ctx.caps().timestamps {
+        let ms = |label: &str| gpu.render_timings().iter().find(|t| t.label == label).map(|t| (t.dispatches, t.ms));
+        for label in ["hash_encode", "render_loss"] {
+            let (dispatches, ms) = ms(label).unwrap_or_else(|| panic!("no render time kept for {label}"));
+            assert!(dispatches > 0 && ms > 0.0 && ms.is_finite(), "{label}: {dispatches} dispatches, {ms} ms");
+        }
+        // The MLP kernels' names depend on the path the device measured faster.
+        assert!(gpu.render_timings().iter().any(|t| t.label.starts_with("mlp_") && t.ms > 0.0), "no MLP render time");
+    }
     drop(gpu);
     testing::assert_no_validation_messages(&ctx);
 }

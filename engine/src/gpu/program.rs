@@ -327,22 +327,28 @@ impl Program {
 
     /// Per-label GPU time of the last run, in first-recorded order (empty without timestamps).
     pub fn timings(&self) -> Vec<KernelTiming> {
-        let mut out: Vec<KernelTiming> = Vec::new();
+        let mut out = Vec::new();
+        self.add_timings(&mut out);
+        out
+    }
+
+    /// Adds the last run's GPU time per label to `totals` (labels not there yet are appended,
+    /// in first-recorded order): a caller summing many runs.
+    pub fn add_timings(&self, totals: &mut Vec<KernelTiming>) {
         if self.queries.is_none() {
-            return out;
+            return;
         }
         let period = f64::from(self.ctx.caps().timestamp_period_ns);
         for (i, &label) in self.labels.iter().enumerate() {
             let dt = self.ticks[i + 1].saturating_sub(self.ticks[i]) as f64 * period * 1e-6;
-            match out.iter_mut().find(|t| t.label == label) {
+            match totals.iter_mut().find(|t| t.label == label) {
                 Some(t) => {
                     t.dispatches += 1;
                     t.ms += dt;
                 }
-                None => out.push(KernelTiming { label, dispatches: 1, ms: dt }),
+                None => totals.push(KernelTiming { label, dispatches: 1, ms: dt }),
             }
         }
-        out
     }
 
     /// GPU time of the whole last run in milliseconds (None without timestamps).

@@ -9,7 +9,7 @@ use super::{GpuScene, Ids, Kernels, F32};
 use crate::data::camera::{check_pose, Intrinsics, Pose};
 use crate::error::{Error, Result};
 use crate::fit::config::FitConfig;
-use crate::gpu::{Arena, Context, Program};
+use crate::gpu::{Arena, Context, KernelTiming, Program};
 use crate::kernels::dehaze_fused::{self, Fusion};
 use crate::kernels::render_loss::{RayOut, RAY_OUT};
 use crate::kernels::{self, optim_schedule, render_surface, sample_rays, PushConstants};
@@ -85,6 +85,8 @@ pub(super) struct Rendered {
     pub(super) grid: Option<u32>,
     /// Samples the renders evaluated the networks at, and samples they composited.
     pub(super) samples: (u64, u64),
+    /// GPU time of the renders by kernel, summed over every run since the scene was made.
+    kernel_ms: Vec<KernelTiming>,
     /// The fusion's noise measured on the data, and the step it was measured at.
     /// (None where the data gave too few samples).
     calibration: Option<(u32, Option<Calibration>)>,
@@ -98,6 +100,7 @@ impl Rendered {
             renders: 0,
             grid: None,
             samples: (0, 0),
+            kernel_ms: Vec::new(),
             calibration: None,
         }
     }
@@ -152,7 +155,8 @@ impl GpuScene {
         let slot = self.arena.slice(self.ids.cameras).sub(u64::from(self.new_camera_slot()) * cam_bytes, cam_bytes);
         let surface = render_surface::Push { rays: r, frames: self.new_camera_slot() };
         let k = &self.kernels;
-        Program::record(&self.ctx, 256, false, |rec| {
+        // Timestamps: a render's time by kernel is reported (report.json's render_kernel_ms).
+        Program::record(&self.ctx, 256, true, |rec| {
             rec.copy(staging.sub(at.params, params.range), params, "render_params")?;
             rec.copy(staging.sub(at.camera, cam_bytes), slot, "new_camera")?;
             k.compositor.record_render_batch(rec, r)?;
@@ -205,6 +209,12 @@ impl GpuScene {
         self.rendered.samples
     }
 
+    /// GPU time of every render so far by kernel, in first-recorded order (empty where the
+    /// device has no timestamps).
+    pub fn render_timings(&self) -> &[KernelTiming] {
+        &self.rendered.kernel_ms
+    }
+
     /// Records the render grid's rebuild (at creation).
     pub(super) fn record_grid(&self) -> Result<Program> {
         let k = &self.kernels;
@@ -253,7 +263,9 @@ impl GpuScene {
             m[p..p + 16].copy_from_slice(&sample_rays::render_params(index, first, fog_scale));
             super::frames::put_words(m, at.camera as usize / 4, camera.iter().map(|v| v.to_bits()));
             let p = self.programs.get_mut(self.active).ok_or_else(|| Error::State("no render program".into()))?;
-            if skipping { &mut p.render } else { &mut p.render_full }.run()?;
+            let program = if skipping { &mut p.render } else { &mut p.render_full };
+            program.run()?;
+            program.add_timings(&mut self.rendered.kernel_ms);
             let m = self.arena.mapped(self.ids.staging)?;
             let n = (total - first).min(r) as usize;
             let all = u64::from(r * self.config.samples_per_ray);
