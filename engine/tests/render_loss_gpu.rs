@@ -76,6 +76,7 @@ fn run(weighting: AirlightWeighting) {
         clear_entropy: 0.05,
         fog_entropy: 0.02,
         depth: 0.01,
+        free_space: 0.03,
         airlight_weighting: weighting,
         ..Default::default()
     };
@@ -214,7 +215,7 @@ fn run(weighting: AirlightWeighting) {
             l.fog_entropy,
             l.depth,
             l.total,
-            0.0,
+            l.free_space,
         ];
         ref_out[k * RAY_OUT..(k + 1) * RAY_OUT].copy_from_slice(&o);
         for i in 0..c.ray.t.len() {
@@ -253,6 +254,7 @@ fn run(weighting: AirlightWeighting) {
         "loss fog entropy",
         "loss depth",
         "loss total",
+        "loss free space",
     ];
     for (j, name) in names.iter().enumerate() {
         let g: Vec<f32> = (0..rays).map(|k| out[k * RAY_OUT + j]).collect();

@@ -12,7 +12,8 @@
 //   2 sample_grads (read-write) per sample 8 floats: d sigma_c, d c_c.rgb, d sigma_p, d c_p.rgb;
 //                        slots 0..2 hold T_F, T_c, T_p before the sample between the passes
 //   3 ray_out    (write) per ray RAY_OUT floats: foggy.rgb, clear.rgb, depth, transmission,
-//                        opacity, loss rgb, airlight, clear entropy, fog entropy, depth, total
+//                        opacity, loss rgb, airlight, clear entropy, fog entropy, depth, total,
+//                        free space
 //   4 ray_grads  (write) per ray 8 floats: d tail sigma_p, d tail c_p.rgb, d c_bg.rgb, 0
 //   5 scene_constants (read) the airlight prior c_p0 at floats 6..8 (after the sampler's
 //                        normalisation; a buffer, so that recorded programs survive a new prior)
@@ -43,6 +44,8 @@ layout(push_constant) uniform Push {
     float w_clear_entropy;
     float w_fog_entropy;
     float w_depth;
+    float w_free_space;
+    float free_space_margin;
     float airlight_lambda;
     float entropy_mask;
     uint printed_weighting;
@@ -86,6 +89,10 @@ void main() {
     float tf = 1.0, tc = 1.0, tp = 1.0;
     vec3 foggy = vec3(0.0), clear = vec3(0.0);
     float depth = 0.0, transmission = 0.0, opacity = 0.0, alpha_sum = 0.0;
+    // Segments ending before this lie in the air the depth sensor saw through (none without a
+    // target: the bound is then negative).
+    float free_end = (1.0 - pc.free_space_margin) * depth_target;
+    float loss_free = 0.0;
     for (int i = 0; i < n; ++i) {
         uint b = (s0 + uint(i)) * SAMPLE_IN;
         float t = si[b], d = si[b + 1u], sc = si[b + 2u], sp = si[b + 6u];
@@ -103,6 +110,7 @@ void main() {
         transmission += wc * tp;
         opacity += wc;
         alpha_sum += alpha_of((sc + sp) * d);
+        if (depth_target >= 0.0 && t + d <= free_end) loss_free += sc * d;
         tf *= exp(-(sc + sp) * d);
         tc *= exp(-sc * d);
         tp *= exp(-sp * d);
@@ -191,6 +199,7 @@ void main() {
         if (depth_target >= 0.0) v += pc.w_depth * 2.0 * depth_err * (t + 0.5 * d);
         v *= pc.grad_scale;
         d_sc += (tc_after * v - suffix_w) * d;
+        if (depth_target >= 0.0 && t + d <= free_end) d_sc += pc.w_free_space * d * pc.grad_scale;
         suffix_w += wc * v;
         tc_after = tcb;
 
@@ -250,6 +259,6 @@ void main() {
     ro[ob + 12u] = loss_fog;
     ro[ob + 13u] = loss_depth;
     ro[ob + 14u] = pc.w_rgb * loss_rgb + pc.w_airlight * loss_air + pc.w_clear_entropy * loss_clear
-        + pc.w_fog_entropy * loss_fog + pc.w_depth * loss_depth;
-    ro[ob + 15u] = 0.0;
+        + pc.w_fog_entropy * loss_fog + pc.w_depth * loss_depth + pc.w_free_space * loss_free;
+    ro[ob + 15u] = loss_free;
 }

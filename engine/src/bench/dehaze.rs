@@ -77,6 +77,9 @@ pub struct Row {
     pub fused_sigma_p_error: Option<f64>,
     /// The medium `auto` chose.
     pub medium: crate::model::MediumKind,
+    /// Share of the rendered samples at which the networks were evaluated (the rest skipped
+    /// as empty space): what a rendered frame costs.
+    pub evaluated: f64,
     /// Scores in [`OUTPUTS`] order.
     pub scores: Vec<Scores>,
 }
@@ -105,8 +108,9 @@ pub fn oracle(cfg: &SyntheticConfig, frame: &crate::data::Frame, truth_depth: &[
     out
 }
 
-/// Fits one cell for `seconds` with the default configuration and measures every output.
-pub fn run_cell(ctx: &Arc<Context>, cell: Cell, seconds: f64) -> Result<Row> {
+/// Fits one cell for `seconds` with `base` (its compositing space set by the cell) and
+/// measures every output.
+pub fn run_cell(ctx: &Arc<Context>, cell: Cell, seconds: f64, base: &FitConfig) -> Result<Row> {
     let fog = fog_model(cell.fog).ok_or_else(|| crate::Error::Config(format!("unknown fog {}", cell.fog)))?;
     let cfg = SyntheticConfig { fog, seed: cell.seed, color_space: cell.color_space, ..Default::default() };
     let truth = generate(&cfg);
@@ -114,13 +118,14 @@ pub fn run_cell(ctx: &Arc<Context>, cell: Cell, seconds: f64) -> Result<Row> {
     cell.depth.apply(&mut scene, cell.seed);
     add_sensor_noise(&mut scene, SENSOR_NOISE, cell.seed);
     let start = Instant::now();
-    let config = FitConfig { color_space: cell.fit_space, ..FitConfig::default() };
+    let config = FitConfig { color_space: cell.fit_space, ..*base };
     let mut s = Session::from_scene(ctx, scene.clone(), &config, Medium::Auto, BudgetPolicy::Exact)?;
     let end = s.fit(None, seconds, &mut |_| Control::Continue)?;
     let fit_seconds = start.elapsed().as_secs_f64();
     // Without a modelled medium, the fog measured (on sensor or fitted depth) is the estimate.
     let measured = s.outcome(end)?.sigma_multiview;
     let (eval, fog_fit) = evaluate(&mut s)?;
+    let (evaluated, composited) = s.gpu().render_samples();
     // A measured height fog is compared where the truth is: at the normalization centre.
     let centre = s.gpu().normalization().centre;
     let fused_sigma = s.gpu().calibration().and_then(|c| c.fog).map(|f| match f.profile {
@@ -168,17 +173,19 @@ pub fn run_cell(ctx: &Arc<Context>, cell: Cell, seconds: f64) -> Result<Row> {
             / truth_sigma.max(1e-12),
         fused_sigma_p_error: fused_sigma.map(|f| (f - truth_sigma).abs() / truth_sigma.max(1e-12)),
         medium: fog_fit.medium,
+        evaluated: evaluated as f64 / composited.max(1) as f64,
         scores,
     })
 }
 
 /// The table: one line per cell, every output as PSNR all (SSIM all) / PSNR near / PSNR far.
 pub fn markdown(rows: &[Row]) -> String {
-    let mut md = String::from("| fog | space (fit) | depth | seed | s | steps | medium | sigma_p err (fused) |");
+    let mut md =
+        String::from("| fog | space (fit) | depth | seed | s | steps | medium | evaluated | sigma_p err (fused) |");
     for o in OUTPUTS {
         md.push_str(&format!(" {o} all (SSIM) / near / far |"));
     }
-    md.push_str("\n|---|---|---|---|---|---|---|---|");
+    md.push_str("\n|---|---|---|---|---|---|---|---|---|");
     md.push_str(&"---|".repeat(OUTPUTS.len()));
     md.push('\n');
     let f = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.2}"));
@@ -189,13 +196,14 @@ pub fn markdown(rows: &[Row]) -> String {
         };
         let space = format!("{} ({})", name(r.cell.color_space), name(r.cell.fit_space));
         md.push_str(&format!(
-            "| {} | {space} | {} | {} | {:.0} | {} | {:?} | {:.1}% ({}) |",
+            "| {} | {space} | {} | {} | {:.0} | {} | {:?} | {:.0}% | {:.1}% ({}) |",
             r.cell.fog,
             r.cell.depth.name(),
             r.cell.seed,
             r.seconds,
             r.steps,
             r.medium,
+            100.0 * r.evaluated,
             100.0 * r.sigma_p_error,
             r.fused_sigma_p_error.map_or("-".to_string(), |e| format!("{:.1}%", 100.0 * e))
         ));

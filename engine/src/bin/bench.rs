@@ -62,6 +62,18 @@ struct Args {
     scene: Option<std::path::PathBuf>,
     configs: String,
     max_pixels: u64,
+    config: Option<std::path::PathBuf>,
+}
+
+impl Args {
+    /// The fit configuration of dehaze and stream: the defaults, or `--config`'s file (any
+    /// FitConfig fields; the rest default), for ablations of one setting.
+    fn fit_config(&self) -> scatternerf::Result<scatternerf::fit::FitConfig> {
+        let Some(path) = &self.config else { return Ok(scatternerf::fit::FitConfig::default()) };
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| scatternerf::Error::Config(format!("--config {}: {e}", path.display())))?;
+        serde_json::from_str(&text).map_err(|e| scatternerf::Error::Config(format!("--config {}: {e}", path.display())))
+    }
 }
 
 const USAGE: &str = "usage: bench [micro|fits|ablation|scaling|dehaze|stream|render|capture|all]
@@ -70,7 +82,8 @@ const USAGE: &str = "usage: bench [micro|fits|ablation|scaling|dehaze|stream|ren
             [--out DIR (out/bench)]
   dehaze:   [--seconds S] [--seeds N (2)] [--first-seed K (1): seeds K..K+N-1] [--cells FOG:DEPTH[:SPACE[:FIT]],... (all)]
             FOG: light, moderate, dense, ground; DEPTH: exact, stereo, none; SPACE (the fog's
-            compositing) and FIT (the fit's): linear (default) or display
+            compositing) and FIT (the fit's): linear (default) or display; [--config FILE.json]:
+            FitConfig fields to fit with instead of the defaults (dehaze and stream)
   stream:   [--frames N (300)] [--ring R (20)] [--steps K (10): steps per new frame] [--seeds N]
             [--cells FOG:DEPTH[:SPACE[:FIT]],... (moderate:exact)] [--max-age STEPS (the default
             surface_max_age)] [--checkpoint N (30): a fit from scratch every N frames, 0 none]
@@ -99,6 +112,7 @@ fn parse_args() -> Result<Args, String> {
         scene: None,
         configs: "auto".into(),
         max_pixels: scatternerf::fit::MAX_FITTED_PIXELS,
+        config: None,
     };
     let mut it = std::env::args().skip(1).peekable();
     if let Some(m) = it.next_if(|m| !m.starts_with('-')) {
@@ -124,6 +138,7 @@ fn parse_args() -> Result<Args, String> {
             "--scene" => a.scene = Some(val()?.into()),
             "--configs" => a.configs = val()?,
             "--max-pixels" => a.max_pixels = val()?.parse().map_err(|e| format!("--max-pixels: {e}"))?,
+            "--config" => a.config = Some(val()?.into()),
             "-h" | "--help" => {
                 println!("{USAGE}");
                 std::process::exit(0);
@@ -384,10 +399,11 @@ mod suite {
         let mut rows = Vec::new();
         let all = "light:exact,light:stereo,light:none,moderate:exact,moderate:stereo,moderate:none,\
                    moderate:exact:display,dense:exact,dense:stereo,dense:none,ground:exact,ground:stereo,ground:none";
+        let base = args.fit_config()?;
         for (fog, depth, color_space, fit_space) in cells(args, all)? {
             for seed in args.first_seed..args.first_seed + args.seeds {
                 let cell = dehaze::Cell { fog, color_space, fit_space, depth, seed };
-                let row = dehaze::run_cell(ctx, cell, args.seconds)?;
+                let row = dehaze::run_cell(ctx, cell, args.seconds, &base)?;
                 println!("{}", dehaze::markdown(std::slice::from_ref(&row)).lines().last().unwrap_or_default());
                 rows.push(row);
             }
@@ -418,7 +434,7 @@ mod suite {
         if args.ring < 2 || args.frames <= args.ring {
             return Err(Error::Config(format!("--frames {} must exceed --ring {} (>= 2)", args.frames, args.ring)));
         }
-        let mut base = scatternerf::fit::FitConfig::default();
+        let mut base = args.fit_config()?;
         if let Some(age) = args.max_age {
             base.surface_max_age = age;
         }

@@ -154,6 +154,7 @@ impl FitConfig {
                 return bad(format!("sigma_p_init {s} must be > 0"));
             }
         }
+        self.loss.validate()?;
         self.adam.validate()
     }
 }

@@ -15,7 +15,7 @@ pub const RAY_IN: usize = 16;
 /// Floats per sample gradient: d sigma_c, d c_c.rgb, d sigma_p, d c_p.rgb.
 pub const SAMPLE_GRAD: usize = 8;
 /// Floats per ray output: foggy.rgb, clear.rgb, depth, transmission, opacity, loss rgb,
-/// airlight, clear entropy, fog entropy, depth, total, unused.
+/// airlight, clear entropy, fog entropy, depth, total, free space.
 pub const RAY_OUT: usize = 16;
 /// One ray's outputs, decoded from its [`RAY_OUT`] floats (the kernel's layout, named).
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -42,6 +42,8 @@ pub struct RayOut {
     pub loss_depth: f32,
     /// Weighted total loss.
     pub loss: f32,
+    /// Free-space loss (clear optical depth in front of the measured surface).
+    pub loss_free_space: f32,
 }
 
 impl RayOut {
@@ -59,6 +61,7 @@ impl RayOut {
             entropy_fog: o[12],
             loss_depth: o[13],
             loss: o[14],
+            loss_free_space: o[15],
         }
     }
 
@@ -87,7 +90,7 @@ pub static DECL: KernelDecl = KernelDecl {
         BindingDecl { name: "ray_grads", kind: BindingKind::Storage, access: Access::Write },
         BindingDecl { name: "scene_constants", kind: BindingKind::Storage, access: Access::Read },
     ],
-    push_size: 40,
+    push_size: 48,
     spec_count: 2,
 };
 
@@ -114,6 +117,10 @@ pub struct Push {
     pub w_fog_entropy: f32,
     /// psi5.
     pub w_depth: f32,
+    /// Free-space weight.
+    pub w_free_space: f32,
+    /// Free-space margin (relative to the depth target).
+    pub free_space_margin: f32,
     /// lambda of Eq. 20.
     pub airlight_lambda: f32,
     /// Entropy mask threshold.
@@ -121,7 +128,7 @@ pub struct Push {
     /// 1 for the printed airlight weighting.
     pub printed_weighting: u32,
 }
-super::push_size!(Push, 40);
+super::push_size!(Push, 48);
 
 impl Push {
     /// Push constants for a batch from the loss configuration (the global airlight prior is
@@ -135,6 +142,8 @@ impl Push {
             w_clear_entropy: cfg.clear_entropy as f32,
             w_fog_entropy: cfg.fog_entropy as f32,
             w_depth: cfg.depth as f32,
+            w_free_space: cfg.free_space as f32,
+            free_space_margin: cfg.free_space_margin as f32,
             airlight_lambda: cfg.airlight_lambda as f32,
             entropy_mask: cfg.entropy_mask as f32,
             printed_weighting: u32::from(cfg.airlight_weighting == AirlightWeighting::Printed),

@@ -19,7 +19,9 @@
 //! Losses per ray: rgb = |C_F - I|^2 / 3; airlight = mean over samples of |c_p,i - cbar|^2 / 3
 //! with cbar = (z^2 I + lambda c_p0) / (z^2 + lambda) and l detached; clear entropy H(w_c / W)
 //! (minimised, masked when W < mask); fog entropy -H(alpha_F / A) with sigma_c detached
-//! (maximising the entropy; masked when A < mask); depth (D - D*)^2 where a target exists.
+//! (maximising the entropy; masked when A < mask); depth (D - D*)^2 where a target exists;
+//! free space sum sigma_c,i delta_i over the segments that end before (1 - margin) D*, the clear
+//! optical depth in front of a measured surface (line of sight: the sensor saw through it).
 //! Entropy uses H = -sum p ln(p + 1e-10): p = 0 gives 0 and the gradient stays finite.
 
 use serde::{Deserialize, Serialize};
@@ -81,6 +83,15 @@ pub struct LossConfig {
     pub fog_entropy: f64,
     /// psi5, depth loss.
     pub depth: f64,
+    /// Weight of the free-space loss: the clear optical depth in front of a measured surface.
+    /// The depth loss constrains only the mean of the clear weights, so faint clear density
+    /// in the air before a surface costs it almost nothing; left there, it dims the dehazed
+    /// view and fills the occupancy grid that empty-space skipping reads.
+    pub free_space: f64,
+    /// Relative margin before the measured depth inside which the free-space loss does not
+    /// reach: a segment counts only where it ends before (1 - margin) D*. Covers the depth
+    /// sensor's error (stereo grows with the square of the distance).
+    pub free_space_margin: f64,
     /// lambda of Eq. 20. The default 100 leaves the target at c_p0 until l < 0.09 (z^2 > 100):
     /// with lambda = 1 every half-transmitting ray pulled the airlight halfway to its own pixel,
     /// so the dark road biased it 0.02 low, and every inversion through l amplified that
@@ -100,10 +111,41 @@ impl Default for LossConfig {
             clear_entropy: 1e-3,
             fog_entropy: 1e-4,
             depth: 1e-3,
+            free_space: 1e-2,
+            free_space_margin: 0.1,
             airlight_lambda: 100.0,
             airlight_weighting: AirlightWeighting::Physical,
             entropy_mask: 0.05,
         }
+    }
+}
+
+impl LossConfig {
+    /// Rejects weights that would make every gradient NaN or turn a loss around, naming the
+    /// field: weights finite and >= 0, lambda finite and > 0, margin in [0, 1).
+    pub fn validate(&self) -> crate::Result<()> {
+        let weights = [
+            ("rgb", self.rgb),
+            ("airlight", self.airlight),
+            ("clear_entropy", self.clear_entropy),
+            ("fog_entropy", self.fog_entropy),
+            ("depth", self.depth),
+            ("free_space", self.free_space),
+            ("entropy_mask", self.entropy_mask),
+        ];
+        if let Some((name, v)) = weights.iter().find(|(_, v)| !(v.is_finite() && *v >= 0.0)) {
+            return Err(crate::Error::Config(format!("loss.{name} {v} must be finite and >= 0")));
+        }
+        if !(self.airlight_lambda.is_finite() && self.airlight_lambda > 0.0) {
+            return Err(crate::Error::Config(format!("loss.airlight_lambda {} must be > 0", self.airlight_lambda)));
+        }
+        if !(0.0..1.0).contains(&self.free_space_margin) {
+            return Err(crate::Error::Config(format!(
+                "loss.free_space_margin {} not in [0, 1)",
+                self.free_space_margin
+            )));
+        }
+        Ok(())
     }
 }
 
@@ -154,6 +196,8 @@ pub struct RayLoss {
     pub fog_entropy: f64,
     /// Depth loss (0 without a target).
     pub depth: f64,
+    /// Free-space loss (0 without a target).
+    pub free_space: f64,
     /// Weighted sum.
     pub total: f64,
 }
@@ -407,6 +451,15 @@ pub fn loss_and_grad_detached(
         g.sigma_c[i] += dtau_c[i] * ray.delta[i];
     }
 
+    // --- free space: clear optical depth of the segments wholly before the measured surface ---
+    if let Some(dt) = target.depth {
+        let end = (1.0 - cfg.free_space_margin) * dt;
+        for i in (0..n).filter(|&i| ray.t[i] + ray.delta[i] <= end) {
+            loss.free_space += ray.sigma_c[i] * ray.delta[i];
+            g.sigma_c[i] += cfg.free_space * ray.delta[i];
+        }
+    }
+
     // --- fog entropy over alpha_F, gradient to sigma_p only (sigma_c detached) ---
     let sc_fixed = &detached.sigma_c;
     let alphas: Vec<f64> = (0..n).map(|i| -(-(sc_fixed[i] + ray.sigma_p[i]) * ray.delta[i]).exp_m1()).collect();
@@ -443,7 +496,8 @@ pub fn loss_and_grad_detached(
         + cfg.airlight * loss.airlight
         + cfg.clear_entropy * loss.clear_entropy
         + cfg.fog_entropy * loss.fog_entropy
-        + cfg.depth * loss.depth;
+        + cfg.depth * loss.depth
+        + cfg.free_space * loss.free_space;
     (loss, g)
 }
 
@@ -648,6 +702,7 @@ mod tests {
             clear_entropy: 0.05,
             fog_entropy: 0.02,
             depth: 0.01,
+            free_space: 0.02,
             ..Default::default()
         };
         for (k, scale) in [0.05, 0.5, 3.0].iter().enumerate() {
@@ -656,23 +711,75 @@ mod tests {
             for (name, cfg) in [
                 (
                     "rgb",
-                    LossConfig { rgb: 1.0, airlight: 0.0, clear_entropy: 0.0, fog_entropy: 0.0, depth: 0.0, ..all },
+                    LossConfig {
+                        rgb: 1.0,
+                        airlight: 0.0,
+                        clear_entropy: 0.0,
+                        fog_entropy: 0.0,
+                        depth: 0.0,
+                        free_space: 0.0,
+                        ..all
+                    },
                 ),
                 (
                     "clear entropy",
-                    LossConfig { rgb: 0.0, airlight: 0.0, clear_entropy: 1.0, fog_entropy: 0.0, depth: 0.0, ..all },
+                    LossConfig {
+                        rgb: 0.0,
+                        airlight: 0.0,
+                        clear_entropy: 1.0,
+                        fog_entropy: 0.0,
+                        depth: 0.0,
+                        free_space: 0.0,
+                        ..all
+                    },
                 ),
                 (
                     "fog entropy",
-                    LossConfig { rgb: 0.0, airlight: 0.0, clear_entropy: 0.0, fog_entropy: 1.0, depth: 0.0, ..all },
+                    LossConfig {
+                        rgb: 0.0,
+                        airlight: 0.0,
+                        clear_entropy: 0.0,
+                        fog_entropy: 1.0,
+                        depth: 0.0,
+                        free_space: 0.0,
+                        ..all
+                    },
                 ),
                 (
                     "depth",
-                    LossConfig { rgb: 0.0, airlight: 0.0, clear_entropy: 0.0, fog_entropy: 0.0, depth: 1.0, ..all },
+                    LossConfig {
+                        rgb: 0.0,
+                        airlight: 0.0,
+                        clear_entropy: 0.0,
+                        fog_entropy: 0.0,
+                        depth: 1.0,
+                        free_space: 0.0,
+                        ..all
+                    },
                 ),
                 (
                     "airlight",
-                    LossConfig { rgb: 0.0, airlight: 1.0, clear_entropy: 0.0, fog_entropy: 0.0, depth: 0.0, ..all },
+                    LossConfig {
+                        rgb: 0.0,
+                        airlight: 1.0,
+                        clear_entropy: 0.0,
+                        fog_entropy: 0.0,
+                        depth: 0.0,
+                        free_space: 0.0,
+                        ..all
+                    },
+                ),
+                (
+                    "free space",
+                    LossConfig {
+                        rgb: 0.0,
+                        airlight: 0.0,
+                        clear_entropy: 0.0,
+                        fog_entropy: 0.0,
+                        depth: 0.0,
+                        free_space: 1.0,
+                        ..all
+                    },
                 ),
             ] {
                 check_gradients(&ray, &tail, &target, &cfg, &format!("{name} {k}"));
@@ -687,6 +794,53 @@ mod tests {
         ray.sigma_c.iter_mut().for_each(|s| *s *= 1e-3);
         ray.sigma_p.iter_mut().for_each(|s| *s *= 1e-3);
         check_gradients(&ray, &tail, &target, &LossConfig { entropy_mask: 0.0, ..all }, "near sigma -> 0");
+    }
+
+    #[test]
+    fn loss_settings_that_cannot_train_are_rejected() {
+        LossConfig::default().validate().unwrap();
+        for bad in [
+            LossConfig { depth: f64::NAN, ..Default::default() },
+            LossConfig { free_space: -1.0, ..Default::default() },
+            LossConfig { rgb: f64::INFINITY, ..Default::default() },
+            LossConfig { free_space_margin: 1.0, ..Default::default() },
+            LossConfig { airlight_lambda: 0.0, ..Default::default() },
+        ] {
+            let e = bad.validate().unwrap_err().to_string();
+            assert!(e.contains("loss."), "{e}");
+        }
+    }
+
+    #[test]
+    fn free_space_counts_the_clear_optical_depth_before_the_margin_only() {
+        // Segments [1, 2), [2, 3), [3, 4), [4, 5) with density 1, 2, 4, 8; surface at 4.4 with
+        // margin 0.1: only segments ending by 3.96 count, the first two (optical depth 3).
+        let mut ray = RaySamples::default();
+        for (i, sc) in [1.0, 2.0, 4.0, 8.0].into_iter().enumerate() {
+            let rest = one(1.0 + i as f64, 1.0, sc, [0.5; 3], 0.1, [0.8; 3]);
+            ray.t.extend(rest.t);
+            ray.delta.extend(rest.delta);
+            ray.sigma_c.extend(rest.sigma_c);
+            ray.c_c.extend(rest.c_c);
+            ray.sigma_p.extend(rest.sigma_p);
+            ray.c_p.extend(rest.c_p);
+        }
+        let only = LossConfig {
+            rgb: 0.0,
+            airlight: 0.0,
+            clear_entropy: 0.0,
+            fog_entropy: 0.0,
+            depth: 0.0,
+            ..Default::default()
+        };
+        let cfg = LossConfig { free_space: 0.5, free_space_margin: 0.1, ..only };
+        let mut target = RayTarget { pixel: [0.5; 3], depth: Some(4.4), airlight_prior: [0.8; 3] };
+        let (l, g) = loss_and_grad(&ray, &no_tail(), &target, &cfg);
+        assert!((l.free_space - 3.0).abs() < 1e-12 && (l.total - 1.5).abs() < 1e-12, "{l:?}");
+        assert_eq!(g.sigma_c, vec![0.5, 0.5, 0.0, 0.0]);
+        target.depth = None;
+        let (l, g) = loss_and_grad(&ray, &no_tail(), &target, &cfg);
+        assert!(l.free_space == 0.0 && g.sigma_c.iter().all(|&v| v == 0.0), "no target, no free space: {l:?}");
     }
 
     #[test]
