@@ -54,9 +54,15 @@ fn a_fit_killed_at_any_moment_leaves_the_previous_outputs_whole() {
     let first = cli(&["fit", scene.to_str().unwrap(), "--out", out.to_str().unwrap(), "--steps", "7"]);
     assert!(first.status.success(), "{}", String::from_utf8_lossy(&first.stderr));
     assert_eq!(outputs_of_one_fit(&out), 7);
-    // A second fit killed at moments spread over its start, fit, rendering and writing.
+    // A second fit killed at moments spread over its start, fit, rendering and writing: the
+    // moments are fractions of a whole one's time on this machine (whose speed varies 4x).
+    let whole = dir.join("whole");
+    let start = std::time::Instant::now();
+    let timed = cli(&["fit", scene.to_str().unwrap(), "--out", whole.to_str().unwrap(), "--steps", "13"]);
+    assert!(timed.status.success(), "{}", String::from_utf8_lossy(&timed.stderr));
+    let span_ms = start.elapsed().as_millis() as u64;
     let mut survived = 0;
-    for delay_ms in [300u64, 900, 1500, 2100, 2700, 3300, 3900, 4500, 5200, 6000] {
+    for delay_ms in (0..10).map(|k| span_ms * (2 * k + 1) / 20) {
         let mut child = Command::new(BIN)
             .args(["fit", scene.to_str().unwrap(), "--out", out.to_str().unwrap(), "--steps", "13"])
             .stdout(Stdio::null())
