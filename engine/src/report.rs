@@ -76,6 +76,44 @@ pub struct Evaluation {
     pub sigma_p_error: Option<f64>,
     /// Largest per-channel |airlight - truth|, input encoding.
     pub airlight_error: Option<f64>,
+    /// The same as `sigma_p_error` for the fog measured on the fused view pairs
+    /// ([`FogMeasured`]); None where none was measured.
+    pub sigma_p_error_measured: Option<f64>,
+}
+
+/// The fog measured on the view pairs the fusion fuses
+/// ([`crate::reference::fusion::MeasuredFog`]): the same point seen from several distances
+/// gives the extinction directly. On generated streets it is several times nearer the truth
+/// than the fitted medium's sigma_p (README, "Fog measured on the views").
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct FogMeasured {
+    /// Extinction at the scene centre, 1 / scene unit (a height fog's value there).
+    pub sigma_p: f64,
+    /// Its relative standard error.
+    pub rel_std: f64,
+    /// Meteorological visibility 3 / sigma_p (scene units).
+    pub visibility: f64,
+    /// A height fog (false: homogeneous).
+    pub height_fog: bool,
+}
+
+impl FogMeasured {
+    /// From the fusion's measurement, at `centre`.
+    pub fn at(fog: &crate::reference::fusion::MeasuredFog, centre: [f64; 3]) -> FogMeasured {
+        let sigma_p = match fog.profile {
+            Some(p) => fog.sigma_p * (-p.height(centre) / p.scale).exp(),
+            None => fog.sigma_p,
+        };
+        let visibility = if sigma_p > 0.0 { 3.0 / sigma_p } else { f64::INFINITY };
+        FogMeasured { sigma_p, rel_std: fog.rel_std, visibility, height_fog: fog.profile.is_some() }
+    }
+}
+
+/// The fog the fusion measured on `gpu`'s frames, at the scene centre (None before a dehaze,
+/// or with too few view pairs).
+pub fn fog_measured(gpu: &crate::fit::GpuScene) -> Option<FogMeasured> {
+    let fog = gpu.calibration()?.fog?;
+    Some(FogMeasured::at(&fog, gpu.normalization().centre))
 }
 
 /// One output's PSNR on the near and the far pixels.
@@ -111,6 +149,8 @@ pub struct Report {
     pub color_space_reason: String,
     /// The fitted fog.
     pub fog: FogEstimate,
+    /// The fog measured on the fused view pairs, where one was.
+    pub fog_measured: Option<FogMeasured>,
     /// Why this medium model.
     pub medium_reason: String,
     /// The fit configuration (capacity, steps, losses, optimiser).
@@ -292,7 +332,13 @@ impl Evaluator {
 
     /// The evaluation, with the fog error when the scene has a fog ground truth (`centre_height`:
     /// height of the scene centre, where a height fog's estimate is reported).
-    pub fn finish(self, scene: &Scene, fog: &FogEstimate, centre_height: f64) -> Evaluation {
+    pub fn finish(
+        self,
+        scene: &Scene,
+        fog: &FogEstimate,
+        measured: Option<&FogMeasured>,
+        centre_height: f64,
+    ) -> Evaluation {
         let mut eval = self.eval;
         eval.foggy = self.foggy.mean();
         eval.foggy_fitted = self.foggy_fitted.mean();
@@ -318,7 +364,9 @@ impl Evaluator {
                 (Some("height"), Some(h)) if h > 0.0 => t.sigma_p * (-centre_height / h).exp(),
                 _ => t.sigma_p,
             };
-            eval.sigma_p_error = Some(if truth > 0.0 { (fog.sigma_p - truth).abs() / truth } else { fog.sigma_p });
+            let error = |sigma: f64| if truth > 0.0 { (sigma - truth).abs() / truth } else { sigma };
+            eval.sigma_p_error = Some(error(fog.sigma_p));
+            eval.sigma_p_error_measured = measured.map(|m| error(m.sigma_p));
             eval.airlight_error = Some((0..3).map(|c| (fog.airlight[c] - t.airlight[c]).abs()).fold(0.0, f64::max));
         }
         eval
@@ -335,7 +383,8 @@ pub fn evaluate(session: &mut Session) -> Result<(Evaluation, FogEstimate)> {
     for (&i, (fused, per_pixel)) in targets.iter().zip(&dehazed) {
         ev.add(&scene.frames[i], &renders[i], fused, per_pixel);
     }
-    Ok((ev.finish(scene, &fog, gpu.normalization().centre[1]), fog))
+    let measured = fog_measured(gpu);
+    Ok((ev.finish(scene, &fog, measured.as_ref(), gpu.normalization().centre[1]), fog))
 }
 
 /// A frame dehazed both ways: fused, and per pixel.
@@ -454,9 +503,10 @@ pub fn write_outputs(
     }
     let t0 = Instant::now();
     save_rgb8(&out.join("contact_sheet.png"), &contact_sheet(&sheet_rows))?;
-    let eval = ev.finish(scene, &fog, gpu.normalization().centre[1]);
+    let measured = fog_measured(gpu);
+    let eval = ev.finish(scene, &fog, measured.as_ref(), gpu.normalization().centre[1]);
     seconds.evaluate += t0.elapsed().as_secs_f64();
-    let fog_json = serde_json::json!({ "sigma_p": fog.sigma_p, "airlight": fog.airlight });
+    let fog_json = serde_json::json!({ "sigma_p": fog.sigma_p, "airlight": fog.airlight, "measured": measured });
     let p = out.join("fog_estimate.json");
     std::fs::write(&p, serde_json::to_string_pretty(&fog_json).unwrap_or_default()).map_err(|e| io_error(&p, e))?;
     let plan = gpu.arena.plan();
@@ -470,6 +520,7 @@ pub fn write_outputs(
         color_space: gpu.config.color_space,
         color_space_reason: color_space_reason.to_string(),
         fog,
+        fog_measured: measured,
         medium_reason,
         config: gpu.config,
         memory_bytes: plan.total_bytes(),
@@ -490,4 +541,24 @@ pub fn write_outputs(
     let p = out.join("report.json");
     std::fs::write(&p, serde_json::to_string_pretty(&report).unwrap_or_default()).map_err(|e| io_error(&p, e))?;
     Ok(report)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::FogMeasured;
+    use crate::reference::fusion::MeasuredFog;
+    use crate::reference::height_fog::HeightProfile;
+
+    #[test]
+    fn a_measured_height_fog_is_reported_at_the_scene_centre() {
+        let profile = HeightProfile { up: [0.0, 1.0, 0.0], base: 1.0, scale: 3.0 };
+        let fog =
+            MeasuredFog { sigma_p: 0.1, rel_std: 0.02, pairs: 100, profile: Some(profile), gain_over_render: None };
+        // The centre lies 3 units (one scale height) above the base: e times thinner.
+        let m = FogMeasured::at(&fog, [5.0, 4.0, -2.0]);
+        assert!((m.sigma_p - 0.1 / std::f64::consts::E).abs() < 1e-12 && m.height_fog, "{m:?}");
+        assert!((m.visibility - 3.0 / m.sigma_p).abs() < 1e-9 && m.rel_std == 0.02);
+        let m = FogMeasured::at(&MeasuredFog { profile: None, ..fog }, [5.0, 4.0, -2.0]);
+        assert!(m.sigma_p == 0.1 && !m.height_fog, "a homogeneous fog is the same everywhere: {m:?}");
+    }
 }

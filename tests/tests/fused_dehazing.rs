@@ -50,6 +50,9 @@ fn fused_dehazing_beats_the_per_pixel_inversion_and_dcp_in_dense_fog() {
     let fog = s.gpu().calibration().and_then(|c| c.fog).expect("the fog is measured on the fused pairs");
     let err = (fog.sigma_p / 0.08 - 1.0).abs();
     assert!(err < 3.0 * fog.rel_std.max(MIN_OPTICAL_DEPTH_REL) && err < 0.05, "{fog:?}");
+    // The evaluation reports that error beside the fitted medium's.
+    let reported = eval.sigma_p_error_measured.expect("the measured fog's error is reported");
+    assert!((reported - err).abs() < 1e-9, "reported {reported} vs {err}");
     drop(s);
     testing::assert_no_validation_messages(&ctx);
 }

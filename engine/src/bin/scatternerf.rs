@@ -421,8 +421,19 @@ fn print_table(r: &Report) {
         "\nfog: sigma_p {:.4} /unit (visibility {:.1}), airlight [{:.3}, {:.3}, {:.3}], medium {:?}",
         f.sigma_p, f.visibility, f.airlight[0], f.airlight[1], f.airlight[2], f.medium
     );
+    if let Some(m) = &r.fog_measured {
+        println!(
+            "fog measured on the views: sigma_p {:.4} /unit +- {:.1}% (visibility {:.1}){}",
+            m.sigma_p,
+            100.0 * m.rel_std,
+            m.visibility,
+            if m.height_fog { ", a height fog (at the scene centre)" } else { "" }
+        );
+    }
     if let (Some(s), Some(a)) = (e.sigma_p_error, e.airlight_error) {
-        println!("fog error vs ground truth: sigma_p {:.1}%, airlight {:.3}", 100.0 * s, a);
+        let measured =
+            e.sigma_p_error_measured.map_or(String::new(), |m| format!(" (measured on the views {:.1}%)", 100.0 * m));
+        println!("fog error vs ground truth: sigma_p {:.1}%{measured}, airlight {:.3}", 100.0 * s, a);
     }
     if let Some(d) = e.depth_mae {
         println!("depth MAE {d:.3} units");
