@@ -26,8 +26,9 @@ pub struct FitConfig {
     pub adam: AdamConfig,
     /// Factor on the learning rate of the medium's parameters (sigma_p, airlight, the `field`
     /// medium's grid), which every ray sees, against the field's, which few rays see each.
-    /// Default 1.
-    pub medium_lr_scale: f32,
+    /// Default None: [`AUTO_MEDIUM_LR_SCALE`] for the homogeneous medium of frames with
+    /// measured depth, 1 otherwise ([`FitConfig::medium_lr_scale_for`]).
+    pub medium_lr_scale: Option<f32>,
     /// Loss weights.
     pub loss: LossConfig,
     /// Composite in linear radiance (default) or on encoded values.
@@ -96,7 +97,7 @@ impl Default for FitConfig {
             time_limit_s: 0.0,
             steps_per_submit: 10,
             adam: AdamConfig { lr: 1e-2, lr_final: 1e-3, decay_steps: 600, ..AdamConfig::default() },
-            medium_lr_scale: 1.0,
+            medium_lr_scale: None,
             loss: LossConfig::default(),
             color_space: ColorSpace::Linear,
             seed: 1,
@@ -112,7 +113,26 @@ impl Default for FitConfig {
     }
 }
 
+/// The automatic medium learning-rate factor of a homogeneous fog on frames with measured
+/// depth. Every ray sees the global sigma_p, so Adam moves it at its full normalised step along
+/// a direction the photometric loss barely constrains, and it drifted from the multi-view
+/// measurement it started from (demo, 600 steps: 9.2% off; `bench dehaze` at 60 s: 8-15%). At
+/// 0.1: 0.3-1.8% off in five homogeneous cells with depth, dehazed -0.02..+0.17 dB
+/// (`docs/bench/medium_lr_2026-12-24.md`). Not for the `field` medium (its grid learns slower
+/// too: ground fog lost 0.4-1.5 dB dehazed) nor without depth (the fog starts from a haze
+/// reading and must move: 15-16% off against 2-14%).
+pub const AUTO_MEDIUM_LR_SCALE: f32 = 0.1;
+
 impl FitConfig {
+    /// The medium learning-rate factor of `medium` for frames with (`measured_depth`) or
+    /// without measured depth: `medium_lr_scale` where set, else the automatic choice.
+    pub fn medium_lr_scale_for(&self, medium: crate::model::MediumKind, measured_depth: bool) -> f32 {
+        self.medium_lr_scale.unwrap_or(match medium {
+            crate::model::MediumKind::Homogeneous if measured_depth => AUTO_MEDIUM_LR_SCALE,
+            _ => 1.0,
+        })
+    }
+
     /// Occupancy grid cells per axis actually used: 0 without cleared sampling; else
     /// `occupancy_grid`, capped so that its cells fit one batch of samples (the grid is
     /// evaluated through the batch's buffers).
@@ -146,8 +166,8 @@ impl FitConfig {
         if !(4..=128).contains(&self.occupancy_grid) {
             return bad(format!("occupancy_grid {} not in 4..=128", self.occupancy_grid));
         }
-        if !(self.medium_lr_scale.is_finite() && self.medium_lr_scale > 0.0) {
-            return bad(format!("medium_lr_scale {} must be > 0", self.medium_lr_scale));
+        if let Some(s) = self.medium_lr_scale.filter(|s| !(s.is_finite() && *s > 0.0)) {
+            return bad(format!("medium_lr_scale {s} must be > 0"));
         }
         if let Some(s) = self.sigma_p_init {
             if !(s.is_finite() && s > 0.0) {
@@ -156,5 +176,27 @@ impl FitConfig {
         }
         self.loss.validate()?;
         self.adam.validate()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{FitConfig, AUTO_MEDIUM_LR_SCALE};
+    use crate::model::MediumKind;
+
+    #[test]
+    fn the_medium_learning_rate_is_slowed_only_for_a_homogeneous_fog_on_measured_depth() {
+        let auto = FitConfig::default();
+        assert_eq!(auto.medium_lr_scale_for(MediumKind::Homogeneous, true), AUTO_MEDIUM_LR_SCALE);
+        assert_eq!(auto.medium_lr_scale_for(MediumKind::Homogeneous, false), 1.0);
+        assert_eq!(auto.medium_lr_scale_for(MediumKind::Field, true), 1.0);
+        let set = FitConfig { medium_lr_scale: Some(0.5), ..auto };
+        assert_eq!(set.medium_lr_scale_for(MediumKind::Homogeneous, true), 0.5);
+        assert_eq!(set.medium_lr_scale_for(MediumKind::Field, false), 0.5);
+        assert!(FitConfig { medium_lr_scale: Some(0.0), ..auto }.validate().is_err());
+        assert!(FitConfig { medium_lr_scale: Some(f32::NAN), ..auto }.validate().is_err());
+        // A configuration of before (a number) still reads.
+        let old: FitConfig = serde_json::from_str(r#"{"medium_lr_scale": 1.0}"#).unwrap();
+        assert_eq!(old.medium_lr_scale, Some(1.0));
     }
 }

@@ -74,7 +74,7 @@ impl AdamConfig {
 
 /// The parameters at the end of the buffer that step at a scaled learning rate: from float
 /// `first` on, the rate is `scale` times the schedule's. A fitted scene's medium block is last
-/// in its layout and takes `FitConfig::medium_lr_scale` this way.
+/// in its layout and takes `FitConfig::medium_lr_scale_for` this way.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LrTail {
     /// First parameter of the tail.

@@ -47,7 +47,10 @@ impl GpuScene {
         self.adam.as_ref().ok_or_else(|| Error::State("a render-only scene does not train".into()))?.record_step_of(
             rec,
             layout.param_floats,
-            LrTail { first: layout.medium_offset, scale: self.config.medium_lr_scale },
+            LrTail {
+                first: layout.medium_offset,
+                scale: self.config.medium_lr_scale_for(self.kernels.media.models[m].kind, self.capacity.measured_depth),
+            },
         )
     }
 }
