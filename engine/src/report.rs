@@ -104,7 +104,7 @@ impl FogMeasured {
             Some(p) => fog.sigma_p * (-p.height(centre) / p.scale).exp(),
             None => fog.sigma_p,
         };
-        let visibility = if sigma_p > 0.0 { 3.0 / sigma_p } else { f64::INFINITY };
+        let visibility = crate::model::medium::visibility(sigma_p);
         FogMeasured { sigma_p, rel_std: fog.rel_std, visibility, height_fog: fog.profile.is_some() }
     }
 }

@@ -127,11 +127,7 @@ pub fn run_cell(ctx: &Arc<Context>, cell: Cell, seconds: f64, base: &FitConfig) 
     let (eval, fog_fit) = evaluate(&mut s)?;
     let (evaluated, composited) = s.gpu().render_samples();
     // A measured height fog is compared where the truth is: at the normalization centre.
-    let centre = s.gpu().normalization().centre;
-    let fused_sigma = s.gpu().calibration().and_then(|c| c.fog).map(|f| match f.profile {
-        Some(p) => f.sigma_p * (-p.height(centre) / p.scale).exp(),
-        None => f.sigma_p,
-    });
+    let fused_sigma = crate::report::fog_measured(s.gpu()).map(|m| m.sigma_p);
     let nf = |name: &str| eval.near_far.iter().find(|n| n.output == name).cloned().unwrap_or_default();
     let mut scores: Vec<Scores> = [
         ("input", eval.foggy_input),

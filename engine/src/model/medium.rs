@@ -159,7 +159,17 @@ pub fn readout_block(layout: &FieldLayout, block: &[f32], color_space: ColorSpac
         }
     };
     airlight = airlight.map(|a| color_space.encode(a));
-    FogEstimate { medium, sigma_p, airlight, visibility: if sigma_p > 0.0 { 3.0 / sigma_p } else { f64::INFINITY } }
+    FogEstimate { medium, sigma_p, airlight, visibility: visibility(sigma_p) }
+}
+
+/// Meteorological visibility 3 / sigma_p (Koschmieder's 5% contrast threshold), in the units
+/// of 1 / sigma_p; infinite without fog.
+pub fn visibility(sigma_p: f64) -> f64 {
+    if sigma_p > 0.0 {
+        3.0 / sigma_p
+    } else {
+        f64::INFINITY
+    }
 }
 
 #[cfg(test)]
