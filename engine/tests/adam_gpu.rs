@@ -2,7 +2,8 @@
 //! several steps: schedule with warm-up and decay, global-norm clipping, and steps with
 //! non-finite gradients skipped, counted and harmless; and the scaled rate of a tail of the
 //! parameters (a fitted scene's medium block); and a host-written schedule taking over the
-//! decay mid-run (a fit's time budget), clamped at its end.
+//! decay mid-run (a fit's time budget), clamped at its end, and replacing the tail's rate
+//! factor the step was recorded with (the medium's rate, known only with the frames).
 //!
 //! Tolerance: each step is a handful of f32 operations per parameter (relative error ~1e-6),
 //! but m/sqrt(v) amplifies relative error where v is tiny; 1e-5 relative on the parameters
@@ -18,25 +19,32 @@ use scatternerf::testing::{self, assert_close, Lcg, MlpFixture};
 
 #[test]
 fn adam_steps_match_the_reference_including_clipping_schedule_and_skips() {
-    steps_match_the_reference(None, false);
+    steps_match_the_reference(None, None);
 }
 
 #[test]
 fn a_host_schedule_takes_over_the_decay_and_clamps_at_its_end() {
-    steps_match_the_reference(None, true);
+    steps_match_the_reference(None, Some(0.0));
+}
+
+#[test]
+fn a_host_schedule_replaces_the_tails_recorded_rate_factor() {
+    steps_match_the_reference(Some((0.61, 3.0)), Some(0.25));
+    steps_match_the_reference(Some((0.3, 1.0)), Some(4.0));
 }
 
 #[test]
 fn a_tail_of_the_parameters_steps_at_its_scaled_rate() {
     // A tail that starts mid-workgroup, at a rate far from 1 in both directions.
-    steps_match_the_reference(Some((0.61, 0.25)), false);
-    steps_match_the_reference(Some((0.3, 3.0)), false);
+    steps_match_the_reference(Some((0.61, 0.25)), None);
+    steps_match_the_reference(Some((0.3, 3.0)), None);
 }
 
 /// Seven steps on the GPU and in the reference; `tail`: the fraction of the parameters where
-/// the tail starts and its rate factor; `host_schedule`: from step 1 on, a host schedule
-/// (progress 0.3 + 0.3 per applied step, so it clamps at 1 two steps later).
-fn steps_match_the_reference(tail: Option<(f64, f32)>, host_schedule: bool) {
+/// the tail starts and its recorded rate factor; `host_schedule`: from step 1 on, a host
+/// schedule (progress 0.3 + 0.3 per applied step, so it clamps at 1 two steps later) with this
+/// tail factor (0: the recorded one).
+fn steps_match_the_reference(tail: Option<(f64, f32)>, host_schedule: Option<f32>) {
     let Some(ctx) = testing::context(ContextOptions::default()) else { return };
     let cfg = AdamConfig {
         lr: 1e-2,
@@ -64,7 +72,7 @@ fn steps_match_the_reference(tail: Option<(f64, f32)>, host_schedule: bool) {
         t => fx.adam.record_step_of(r, n as u32, t),
     })
     .unwrap();
-    let p_start = p_ref.clone();
+    let mut p_start = p_ref.clone();
 
     for step in 0..7 {
         // Steps 2 and 5 carry a NaN / an infinity; step 3 is large enough to be clipped.
@@ -78,8 +86,12 @@ fn steps_match_the_reference(tail: Option<(f64, f32)>, host_schedule: bool) {
         if step == 5 {
             g[n - 1] = f32::INFINITY;
         }
-        if host_schedule && step == 1 {
-            let s = Schedule { base: st.step, p0: 0.3, dp: 0.3, on: 1 };
+        if let (Some(tail_lr_scale), 1) = (host_schedule, step) {
+            let s = Schedule { base: st.step, p0: 0.3, dp: 0.3, on: 1, tail_lr_scale };
+            if tail_lr_scale > 0.0 {
+                // The travel below is measured under the schedule's factor alone.
+                p_start = p_ref.clone();
+            }
             fx.write_schedule(&s).unwrap();
             st.schedule = Some(s);
         }
@@ -104,7 +116,7 @@ fn steps_match_the_reference(tail: Option<(f64, f32)>, host_schedule: bool) {
         if step == 3 {
             assert!(out.scale < 1.0, "the large step must be clipped");
         }
-        if host_schedule && step == 6 {
+        if host_schedule.is_some() && step == 6 {
             // Steps 2 and 5 were skipped: step 6 is applied step 5, clamped at lr_final.
             assert!((out.lr - f64::from(cfg.lr_final)).abs() < 1e-9, "step {step}: lr {}", out.lr);
         }
@@ -126,7 +138,7 @@ fn steps_match_the_reference(tail: Option<(f64, f32)>, host_schedule: bool) {
             r.map(|i| (p_ref[i] - p_start[i]).abs()).sum::<f64>() / len
         };
         let ratio = travel(first..n) / travel(0..first);
-        let want = f64::from(tail.scale);
+        let want = f64::from(host_schedule.filter(|s| *s > 0.0).unwrap_or(tail.scale));
         assert!((ratio / want - 1.0).abs() < 0.25, "tail travel ratio {ratio:.3}, scale {want}");
     }
     testing::assert_no_validation_messages(&ctx);

@@ -14,7 +14,8 @@
 // positive terms: (1 - beta) is exact in f32 (Sterbenz) and S_t has relative error ~t*2^-24.
 // State layout (uint/float words): 0 step, 1 skipped, 2 grad_norm, 3 lr, 4 scale, 5 skip_now,
 // 6 bc1, 7 bc2, 8 sum1, 9 sum2; then the host's schedule, read only: 10 base, 11 p0, 12 dp,
-// 13 on (0: the push constants' decay_steps) (mirrored by engine/src/kernels/optim_schedule.rs).
+// 13 on (0: the push constants' decay_steps), 14 the tail's learning-rate factor (adam's)
+// (mirrored by engine/src/kernels/optim_schedule.rs).
 //
 // Dispatch: exactly one workgroup. Bindings: 0 partials (read), 1 state (read-write).
 // Specialization: 0 WG. Push: groups, lr0, lr_final, decay_steps, warmup_steps, max_norm,
@@ -38,6 +39,7 @@ layout(std430, set = 0, binding = 1) buffer State {
     float sched_p0;
     float sched_dp;
     uint sched_on;
+    float sched_tail_lr_scale;
 } st;
 
 layout(push_constant) uniform Push {

@@ -167,6 +167,35 @@ fn frames_added_after_a_fit_join_it_and_render_without_refitting() {
 }
 
 #[test]
+fn a_session_created_before_its_frames_moves_a_measured_fog_as_slowly_as_one_made_from_them() {
+    // The medium's learning rate depends on whether the frames carry measured depth, which a
+    // session created from a capacity (the C ABI's) learns only as the frames arrive.
+    let Some(ctx) = testing::context(ContextOptions::default()) else { return };
+    let config = scatternerf_tests::short_fit(200, 7, 16, 16);
+    let fixed = Medium::Fixed(MediumKind::Homogeneous);
+    let with_depth = scene(FogModel::Homogeneous { sigma_p: 0.04 });
+    let mut without = with_depth.clone();
+    without.frames.iter_mut().for_each(|f| f.depth = None);
+    let (w, h) = (with_depth.frames[0].image.width, with_depth.frames[0].image.height);
+    let mut scales = Vec::new();
+    for street in [&with_depth, &without] {
+        let cap = scatternerf::fit::gpu_scene::Capacity::frames_of(street.frames.len() as u32, w, h);
+        let mut s = Session::create(&ctx, cap, &config, fixed, BudgetPolicy::Exact).unwrap();
+        for f in &street.frames {
+            s.add_frame(f.clone()).unwrap();
+        }
+        s.prepare().unwrap();
+        let created = s.gpu().medium_lr_scale_now();
+        let mut made = Session::from_scene(&ctx, street.clone(), &config, fixed, BudgetPolicy::Exact).unwrap();
+        made.prepare().unwrap();
+        assert_eq!(created, made.gpu().medium_lr_scale_now());
+        scales.push(created);
+    }
+    assert_eq!(scales, [scatternerf::fit::config::AUTO_MEDIUM_LR_SCALE, 1.0]);
+    testing::assert_no_validation_messages(&ctx);
+}
+
+#[test]
 fn a_clear_capture_without_depth_gets_no_fog_and_dehazing_returns_the_input() {
     // Cameras only (most dashcams): no multi-view estimate, so no evidence of fog, so no medium,
     // and the dehazed frames are the input within 8-bit noise (once a fog assumed rather than

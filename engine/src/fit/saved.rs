@@ -305,7 +305,6 @@ impl SavedScene {
                 cams.iter().map(|c| c.intrinsics.height).max().unwrap_or(1),
             ),
             render_only: true,
-            measured_depth: false,
         };
         let (plan, _) = super::GpuScene::plan_capacity(cap, &self.header.config)?;
         plan.check(self.header.config.memory_budget, ctx.caps().max_storage_range)?;

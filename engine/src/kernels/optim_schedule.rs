@@ -64,6 +64,10 @@ pub fn paced_progress(t: u32, decay_steps: u32) -> f64 {
 /// t decays at progress `clamp(p0 + (t - 1 - base) * dp, 0, 1)` instead of the push constants'
 /// `min(t - 1, decay_steps) / decay_steps`. A fit with a time budget knows its steps only as
 /// they run, so the host re-plans them before each submit. All zero: the push constants'.
+/// With `on`, a `tail_lr_scale` above 0 also replaces the learning-rate factor of the
+/// parameters' tail that `adam` was recorded with: the host knows only when the frames arrive
+/// whether they carry measured depth, which sets the medium's rate
+/// (`FitConfig::medium_lr_scale_for`).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct Schedule {
@@ -75,17 +79,20 @@ pub struct Schedule {
     pub dp: f32,
     /// 1: this schedule; 0: the push constants'.
     pub on: u32,
+    /// The factor on the tail's learning rate (0: the one `adam` was recorded with).
+    pub tail_lr_scale: f32,
 }
 
 /// Bytes of [`Schedule`].
-pub const SCHEDULE_BYTES: u64 = 16;
+pub const SCHEDULE_BYTES: u64 = 20;
 const _: () = assert!(std::mem::size_of::<Schedule>() == SCHEDULE_BYTES as usize);
 
 impl Schedule {
     /// The little-endian words the kernel reads.
     pub fn to_bytes(&self) -> [u8; SCHEDULE_BYTES as usize] {
         let mut b = [0u8; SCHEDULE_BYTES as usize];
-        for (i, w) in [self.base, self.p0.to_bits(), self.dp.to_bits(), self.on].into_iter().enumerate() {
+        let words = [self.base, self.p0.to_bits(), self.dp.to_bits(), self.on, self.tail_lr_scale.to_bits()];
+        for (i, w) in words.into_iter().enumerate() {
             b[4 * i..4 * i + 4].copy_from_slice(&w.to_le_bytes());
         }
         b

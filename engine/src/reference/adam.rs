@@ -59,7 +59,8 @@ pub fn step(cfg: &AdamConfig, state: &mut AdamState, params: &mut [f64], grads: 
 }
 
 /// One step on `params` with `grads`, those from `tail.first` on at `tail.scale` times the
-/// rate (the clipping norm is still over every gradient).
+/// rate, or the host schedule's `tail_lr_scale` where it gives one (the clipping norm is
+/// still over every gradient).
 pub fn step_with_tail(
     cfg: &AdamConfig,
     state: &mut AdamState,
@@ -82,6 +83,10 @@ pub fn step_with_tail(
     let max_norm = f64::from(cfg.max_grad_norm);
     let scale = if max_norm > 0.0 && grad_norm > max_norm { max_norm / grad_norm } else { 1.0 };
     let lr = scheduled_learning_rate(cfg, state.schedule.as_ref(), t);
+    let tail_scale = match state.schedule {
+        Some(s) if s.on != 0 && s.tail_lr_scale > 0.0 => s.tail_lr_scale,
+        _ => tail.scale,
+    };
     let (b1, b2) = (f64::from(cfg.beta1), f64::from(cfg.beta2));
     let bc1 = 1.0 - b1.powi(t as i32);
     let bc2 = 1.0 - b2.powi(t as i32);
@@ -91,7 +96,7 @@ pub fn step_with_tail(
         state.v[i] = b2 * state.v[i] + (1.0 - b2) * g * g;
         let update = (state.m[i] / bc1) / ((state.v[i] / bc2).sqrt() + f64::from(cfg.eps))
             + f64::from(cfg.weight_decay) * params[i];
-        let lr_i = if i as u64 >= u64::from(tail.first) { lr * f64::from(tail.scale) } else { lr };
+        let lr_i = if i as u64 >= u64::from(tail.first) { lr * f64::from(tail_scale) } else { lr };
         params[i] -= lr_i * update;
     }
     StepOutcome { skipped: false, grad_norm, lr, scale }

@@ -54,6 +54,7 @@ impl GpuScene {
             packed = first + f.image.pixels() as u64;
         }
         self.write_train(&train)?;
+        self.measured_depth = self.depth_from_haze.is_none() && scene.frames.iter().any(|f| f.depth.is_some());
         self.norm = norm;
         self.write_constants()?;
         self.rendered.clear();

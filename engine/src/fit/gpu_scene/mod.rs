@@ -76,6 +76,10 @@ pub struct GpuScene {
     /// depth, [`crate::fit::run::depth_from_haze`]; frames added later are read the same way):
     /// trained on, not fused through ([`crate::render::fused::fusion`] says why).
     pub depth_from_haze: Option<crate::fit::run::HazeReading>,
+    /// Whether the frames last set carry measured depth (a sensor's, not read from the haze):
+    /// a homogeneous fog then starts from a multi-view measurement, and the automatic
+    /// [`FitConfig::medium_lr_scale`] moves it slowly.
+    measured_depth: bool,
     prior: [f64; 3],
     capacity: Capacity,
     /// The camera in the new-camera slot, once set: its size and words (copied into the slot
@@ -217,6 +221,7 @@ impl GpuScene {
             norm: Normalization { centre: [0.0; 3], radius: 1.0, near: 0.01, far: 20.0 },
             frames: Vec::new(),
             depth_from_haze: None,
+            measured_depth: false,
             prior: [0.0; 3],
             capacity: cap,
             new_camera: None,

@@ -32,10 +32,6 @@ pub struct Capacity {
     /// training buffers, no training program, and no frame pixels (one frame's worth of
     /// sampler and surface room serves every camera in turn).
     pub render_only: bool,
-    /// Whether the frames carry measured depth (a sensor's, not read from the haze): the
-    /// homogeneous fog then starts from a multi-view measurement, and the automatic
-    /// [`FitConfig::medium_lr_scale`] moves it slowly.
-    pub measured_depth: bool,
 }
 
 impl Capacity {
@@ -48,7 +44,6 @@ impl Capacity {
             pixels: scene.pixel_count(),
             max_size: (w, h),
             render_only: false,
-            measured_depth: scene.frames.iter().any(|f| f.depth.is_some()),
         }
     }
 
@@ -59,7 +54,6 @@ impl Capacity {
             pixels: u64::from(frames) * u64::from(width) * u64::from(height),
             max_size: (width, height),
             render_only: false,
-            measured_depth: false,
         }
     }
 }

@@ -47,11 +47,21 @@ impl GpuScene {
         self.adam.as_ref().ok_or_else(|| Error::State("a render-only scene does not train".into()))?.record_step_of(
             rec,
             layout.param_floats,
-            LrTail {
-                first: layout.medium_offset,
-                scale: self.config.medium_lr_scale_for(self.kernels.media.models[m].kind, self.capacity.measured_depth),
-            },
+            LrTail { first: layout.medium_offset, scale: self.medium_lr_scale(m) },
         )
+    }
+
+    /// The learning-rate factor of the medium's parameters on the frames last set
+    /// ([`FitConfig::medium_lr_scale_for`](crate::fit::FitConfig::medium_lr_scale_for)).
+    pub fn medium_lr_scale_now(&self) -> f32 {
+        self.medium_lr_scale(self.active)
+    }
+
+    /// The learning-rate factor of medium model `m`'s parameters on the frames last set: the
+    /// schedule [`GpuScene::run_steps`] writes carries it (the programs are recorded before the
+    /// frames arrive).
+    fn medium_lr_scale(&self, m: usize) -> f32 {
+        self.config.medium_lr_scale_for(self.kernels.media.models[m].kind, self.measured_depth)
     }
 }
 
@@ -134,7 +144,13 @@ impl GpuScene {
             (None, d) => (optim_schedule::paced_progress(self.steps_done + 1, d), 1.0 / f64::from(d)),
         };
         let (p0, dp) = if p0 >= self.lr_progress { (p0, dp) } else { (self.lr_progress, 0.0) };
-        let schedule = optim_schedule::Schedule { base: self.steps_done, p0: p0 as f32, dp: dp as f32, on: 1 };
+        let schedule = optim_schedule::Schedule {
+            base: self.steps_done,
+            p0: p0 as f32,
+            dp: dp as f32,
+            on: 1,
+            tail_lr_scale: self.medium_lr_scale(self.active),
+        };
         let at = self.render_staging().schedule as usize;
         self.arena.mapped_mut(self.ids.staging)?[at..at + optim_schedule::SCHEDULE_BYTES as usize]
             .copy_from_slice(&schedule.to_bytes());
