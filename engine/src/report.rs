@@ -153,6 +153,9 @@ pub struct Report {
     pub fog_measured: Option<FogMeasured>,
     /// Why this medium model.
     pub medium_reason: String,
+    /// Why the fit has its capacity (hash grid, networks, batch): the default and why, or
+    /// the caller's choice, and what the memory budget took away.
+    pub capacity_reason: String,
     /// The fit configuration (capacity, steps, losses, optimiser).
     pub config: crate::fit::FitConfig,
     /// Device memory planned, bytes.
@@ -440,6 +443,7 @@ pub fn write_outputs(
     color_space_reason: &str,
 ) -> Result<Report> {
     let medium_reason = session.medium_reason().to_string();
+    let capacity_reason = session.capacity_reason().to_string();
     let (gpu, scene) = session.parts_mut();
     let frames_dir = out.join("frames");
     std::fs::create_dir_all(&frames_dir).map_err(|e| io_error(&frames_dir, e))?;
@@ -522,6 +526,7 @@ pub fn write_outputs(
         fog,
         fog_measured: measured,
         medium_reason,
+        capacity_reason,
         config: gpu.config,
         memory_bytes: plan.total_bytes(),
         memory: plan.items().iter().map(|b| (b.name.clone(), b.size)).collect(),

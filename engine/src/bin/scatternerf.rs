@@ -224,9 +224,7 @@ fn run_fit(
     let medium = if auto.medium { Medium::Auto } else { Medium::Fixed(config.field.medium) };
     let mut session =
         Session::from_scene(&ctx, scene, config, medium, BudgetPolicy::Shrink).map_err(|e| e.to_string())?;
-    if let Some(last) = session.budget_changes().last() {
-        eprintln!("capacity reduced to fit the memory budget of {} MiB: {last}", config.memory_budget >> 20);
-    }
+    eprintln!("capacity {}", session.capacity_reason());
     let (frames, test) = (session.scene().frames.len(), session.scene().split(scatternerf::data::Split::Test).count());
     eprintln!(
         "scene {}: {frames} frames ({test} test), device memory plan:\n{}",

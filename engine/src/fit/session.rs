@@ -84,6 +84,57 @@ pub struct Plan {
     pub memory: MemoryPlan,
     /// What the budget policy changed, in order (empty when the capacity fitted as asked).
     pub changes: Vec<String>,
+    /// Why the scene has this capacity, in words (report.json's `capacity_reason`).
+    pub capacity_reason: String,
+}
+
+/// The capacity a fit learns with, in words: the hash grid, the networks and the batch.
+pub fn capacity_text(c: &FitConfig) -> String {
+    let (f, g) = (&c.field, &c.field.grid);
+    format!(
+        "{} levels of 2^{} entries x {} features ({}..{} cells per axis), networks {} wide ({} + {} hidden layers), {} rays x {} samples a step",
+        g.levels,
+        g.log2_table,
+        g.features,
+        g.base_resolution,
+        g.max_resolution,
+        f.width,
+        f.density_hidden,
+        f.color_hidden,
+        c.rays_per_step,
+        c.samples_per_ray
+    )
+}
+
+/// Whether two configurations give the fit the same capacity ([`capacity_text`]'s parts).
+fn same_capacity(a: &FitConfig, b: &FitConfig) -> bool {
+    let (fa, fb) = (&a.field, &b.field);
+    fa.grid == fb.grid
+        && (fa.width, fa.density_hidden, fa.color_hidden, fa.geo_features)
+            == (fb.width, fb.density_hidden, fb.color_hidden, fb.geo_features)
+        && (a.rays_per_step, a.samples_per_ray) == (b.rays_per_step, b.samples_per_ray)
+}
+
+/// Why a fit of `requested` runs with `chosen` under `policy` ([`Plan::capacity_reason`]):
+/// the default and why it is the default, or the caller's choice, and what the memory budget
+/// took away.
+fn capacity_reason(requested: &FitConfig, chosen: &FitConfig, changes: &[String], policy: BudgetPolicy) -> String {
+    let default = same_capacity(requested, &FitConfig::default());
+    let mib = chosen.memory_budget >> 20;
+    let budget = match (policy, changes.last()) {
+        (BudgetPolicy::Shrink, Some(_)) => {
+            format!(", reduced to fit the memory budget of {mib} MiB ({})", changes.join(", then "))
+        }
+        (BudgetPolicy::Shrink, None) => format!(", within the memory budget of {mib} MiB"),
+        (BudgetPolicy::Exact, _) => format!(", checked against the memory budget of {mib} MiB, not reduced"),
+    };
+    let why = if default {
+        ". The default because in 60 s fits of 30-frame 160x96 streets it was the best use of the time among the capacities measured (the foggy re-render 0.3-2.3 dB, the clear render 0.6-1.0 dB and depth 0.2-0.4 m better than 16 levels of 2^17 or networks 64 wide, which run half the steps; the dehazed output level; docs/bench/capacity_2026-12-24.md); it is not scaled with the time budget (not measured beyond 60 s, nor on a GPU)"
+    } else {
+        ""
+    };
+    let start = if default { "the default" } else { "as configured" };
+    format!("{}: {start}{budget}{why}", capacity_text(chosen))
 }
 
 /// What to render.
@@ -131,6 +182,7 @@ pub struct Session {
     /// saving gives it back (its render-only GPU state holds no optimiser state).
     loaded: Option<Box<SavedScene>>,
     changes: Vec<String>,
+    capacity_reason: String,
     /// The frames as the caller gave them, when they are fitted shrunk
     /// ([`Session::set_input_downscale`]).
     input: Option<InputFrames>,
@@ -171,7 +223,8 @@ impl Session {
             BudgetPolicy::Exact => (c, Vec::new()),
         };
         let (memory, _) = GpuScene::plan_capacity(cap, &c)?;
-        Ok(Plan { config: c, memory, changes })
+        let capacity_reason = capacity_reason(config, &c, &changes, policy);
+        Ok(Plan { config: c, memory, changes, capacity_reason })
     }
 
     /// Allocates a session of `cap` (see [`Session::plan`]); no frames yet.
@@ -210,6 +263,7 @@ impl Session {
             oldest: 0,
             loaded: None,
             changes: plan.changes,
+            capacity_reason: plan.capacity_reason,
             input: None,
             spent_s: 0.0,
         })
@@ -794,6 +848,7 @@ impl Session {
             oldest: 0,
             loaded: Some(Box::new(saved.clone())),
             changes: Vec::new(),
+            capacity_reason: format!("{}: loaded, as the scene was fitted", capacity_text(&saved.header.config)),
             // Cameras saved with their input size render back at it; cameras added here
             // (`extra`) at their own.
             input: (saved.header.input_downscale > 1).then(|| InputFrames {
@@ -836,6 +891,11 @@ impl Session {
         &self.changes
     }
 
+    /// Why the scene has its capacity, in words ([`Plan::capacity_reason`]).
+    pub fn capacity_reason(&self) -> &str {
+        &self.capacity_reason
+    }
+
     /// The device memory plan, itemised.
     pub fn memory_plan(&self) -> &MemoryPlan {
         self.gpu.arena.plan()
@@ -869,7 +929,7 @@ impl Session {
 
 #[cfg(test)]
 mod tests {
-    use super::{fitted_downscale, MAX_FITTED_PIXELS};
+    use super::{fitted_downscale, BudgetPolicy, Capacity, FitConfig, Medium, Session, MAX_FITTED_PIXELS};
 
     #[test]
     fn the_fitted_downscale_is_the_smallest_factor_that_fits() {
@@ -880,5 +940,30 @@ mod tests {
         assert_eq!(fitted_downscale(0, 0), 1);
         // No overflow where the factor's square leaves 32 bits.
         assert_eq!(fitted_downscale(1_000_000 * 70_000 * 70_000, 1_000_000), 70_000);
+    }
+
+    #[test]
+    fn the_plan_says_why_the_capacity_is_what_it_is() {
+        let cap = Capacity::frames_of(30, 160, 96);
+        let plan = |c: &FitConfig, p| Session::plan(cap, c, Medium::Auto, p).unwrap().capacity_reason;
+        let default = plan(&FitConfig::default(), BudgetPolicy::Shrink);
+        assert!(default.starts_with("12 levels of 2^15 entries"), "{default}");
+        assert!(default.contains("the default, within the memory budget of 512 MiB"), "{default}");
+        assert!(default.contains("capacity_2026-12-24.md"), "{default}");
+        let small = FitConfig { memory_budget: 40 << 20, ..FitConfig::default() };
+        let reduced = plan(&small, BudgetPolicy::Shrink);
+        assert!(
+            reduced.contains("the default, reduced to fit the memory budget of 40 MiB (hash table 2^14"),
+            "{reduced}"
+        );
+        assert!(!reduced.starts_with("12 levels of 2^15"), "the chosen capacity is named: {reduced}");
+        let mut wide = FitConfig::default();
+        wide.field.width = 64;
+        let configured = plan(&wide, BudgetPolicy::Exact);
+        assert!(
+            configured.contains("networks 64 wide") && configured.contains("as configured, checked"),
+            "{configured}"
+        );
+        assert!(!configured.contains("The default because"), "{configured}");
     }
 }
