@@ -437,10 +437,12 @@ fn print_table(r: &Report) {
         println!("depth MAE {d:.3} units");
     }
     println!(
-        "fit: {} steps in {:.1} s ({} skipped), {:.1} MiB device memory",
+        "fit: {} steps in {:.1} s ({} skipped; {} rays a step, {:.0} rays a second), {:.1} MiB device memory",
         r.fit.steps,
         r.fit.seconds,
         r.fit.skipped,
+        r.config.rays_per_step,
+        f64::from(r.fit.steps) * f64::from(r.config.rays_per_step) / r.fit.seconds.max(1e-9),
         r.memory_bytes as f64 / 1048576.0
     );
 }
