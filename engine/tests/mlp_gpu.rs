@@ -23,6 +23,9 @@ const KINK: f64 = 1e-3;
 struct Case {
     shape: MlpShape,
     rows: u32,
+    /// Rows whose output gradient is zero in runs, as a ray's samples behind its clear
+    /// termination are (every row r with r % 48 >= 17): the weight gradient skips them.
+    zero_runs: bool,
 }
 
 fn run_case(ctx: &std::sync::Arc<scatternerf::gpu::Context>, case: &Case, reduce: GradReduce, seed: u64) {
@@ -47,7 +50,8 @@ fn run_case(ctx: &std::sync::Arc<scatternerf::gpu::Context>, case: &Case, reduce
     };
     let mut dy = vec![0.0f32; rows as usize * n_out];
     for r in 0..rows as usize {
-        if !near_kink(r) {
+        let behind_termination = case.zero_runs && r % 48 >= 17;
+        if !(near_kink(r) || behind_termination) {
             for j in 0..shape.n_out as usize {
                 dy[r * n_out + j] = rng.next_signed() as f32;
             }
@@ -86,11 +90,12 @@ fn run_case(ctx: &std::sync::Arc<scatternerf::gpu::Context>, case: &Case, reduce
 fn cases() -> Vec<Case> {
     let s = |n_in, width, hidden, n_out, output| MlpShape { n_in, width, hidden, n_out, output };
     vec![
-        Case { shape: s(3, 16, 1, 1, Activation::Sigmoid), rows: 1 },
-        Case { shape: s(32, 64, 2, 16, Activation::None), rows: 1000 },
-        Case { shape: s(16, 128, 3, 4, Activation::Softplus), rows: 77 },
-        Case { shape: s(7, 32, 4, 3, Activation::Exp), rows: 300 },
-        Case { shape: s(128, 16, 1, 128, Activation::Relu), rows: 65 },
+        Case { shape: s(3, 16, 1, 1, Activation::Sigmoid), rows: 1, zero_runs: false },
+        Case { shape: s(32, 64, 2, 16, Activation::None), rows: 1000, zero_runs: false },
+        Case { shape: s(16, 128, 3, 4, Activation::Softplus), rows: 77, zero_runs: false },
+        Case { shape: s(7, 32, 4, 3, Activation::Exp), rows: 300, zero_runs: false },
+        Case { shape: s(128, 16, 1, 128, Activation::Relu), rows: 65, zero_runs: false },
+        Case { shape: s(32, 32, 2, 16, Activation::Sigmoid), rows: 960, zero_runs: true },
     ]
 }
 

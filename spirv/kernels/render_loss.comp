@@ -28,6 +28,8 @@ const uint SAMPLE_IN = 10u;
 const uint RAY_IN = 16u;
 const uint RAY_OUT = 16u;
 const float ENTROPY_EPS = 1e-10;
+// reference::render::FIELD_GRAD_STOP_T (render_skip's STOP_TAU: e^-9.2103404).
+const float FIELD_GRAD_STOP_T = 1e-4;
 
 layout(std430, set = 0, binding = 0) readonly buffer Samples { float si[]; };
 layout(std430, set = 0, binding = 1) readonly buffer Rays { float ri[]; };
@@ -215,6 +217,13 @@ void main() {
         loss_air += dot(e, e);
         d_cp += pc.w_airlight * 2.0 * e / (3.0 * float(n)) * pc.grad_scale;
 
+        // Behind clear transmittance FIELD_GRAD_STOP_T the networks get no gradient (what a
+        // render skips there, training does not learn from: instant-ngp's termination), so
+        // those samples' rows are exact zeros the weight gradient skips.
+        if (tcb < FIELD_GRAD_STOP_T) {
+            d_sc = 0.0;
+            d_cc = vec3(0.0);
+        }
         sg[gb] = d_sc;
         sg[gb + 1u] = d_cc.r;
         sg[gb + 2u] = d_cc.g;

@@ -23,10 +23,21 @@
 //! free space sum sigma_c,i delta_i over the segments that end before (1 - margin) D*, the clear
 //! optical depth in front of a measured surface (line of sight: the sensor saw through it).
 //! Entropy uses H = -sum p ln(p + 1e-10): p = 0 gives 0 and the gradient stays finite.
+//!
+//! The gradients are the losses' exact ones but for one stop: a segment whose clear
+//! transmittance before it is below [`FIELD_GRAD_STOP_T`] gives the clear scene (`sigma_c`,
+//! `c_c`) no gradient. That is where a render stops evaluating the networks (early ray
+//! termination), so training does not learn from it either (instant-ngp's termination): the
+//! exact gradient there carries the factor T_c < 1e-4, and the networks' backward passes skip
+//! rows whose gradient is exactly zero.
 
 use serde::{Deserialize, Serialize};
 
 const ENTROPY_EPS: f64 = 1e-10;
+
+/// Clear transmittance below which a segment's clear scene gets no gradient (the module's
+/// header says why; `render_skip`'s STOP_TAU is -ln of it).
+pub const FIELD_GRAD_STOP_T: f64 = 1e-4;
 
 /// One ray's samples.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -492,6 +503,16 @@ pub fn loss_and_grad_detached(
         loss.airlight = sum / (3.0 * n as f64);
     }
 
+    // No gradient to the clear scene behind clear transmittance FIELD_GRAD_STOP_T.
+    let mut tc_before = 1.0;
+    for i in 0..n {
+        if tc_before < FIELD_GRAD_STOP_T {
+            g.sigma_c[i] = 0.0;
+            g.c_c[i] = [0.0; 3];
+        }
+        tc_before = tc_after[i];
+    }
+
     loss.total = cfg.rgb * loss.rgb
         + cfg.airlight * loss.airlight
         + cfg.clear_entropy * loss.clear_entropy
@@ -652,12 +673,32 @@ mod tests {
             let fd = (up - down) / (2.0 * h);
             assert!((fd - analytic).abs() <= 1e-5 * (1.0 + fd.abs()), "{what}: {name}: fd {fd} vs analytic {analytic}");
         };
+        // Behind clear transmittance FIELD_GRAD_STOP_T the clear scene's gradient is stopped:
+        // zero, where the exact one is small (it carries the factor T_c).
+        let mut tc = 1.0;
+        let stopped: Vec<bool> = (0..ray.t.len())
+            .map(|i| {
+                let s = tc < FIELD_GRAD_STOP_T;
+                tc *= (-ray.sigma_c[i] * ray.delta[i]).exp();
+                s
+            })
+            .collect();
+        let largest = g.sigma_c.iter().chain(g.c_c.iter().flatten()).fold(0.0f64, |m, v| m.max(v.abs()));
+        let check_clear = |name: String, i: usize, analytic: f64, h: f64, up: f64, down: f64| {
+            if stopped[i] {
+                let fd = (up - down) / (2.0 * h);
+                assert!(analytic == 0.0, "{what}: {name}: stopped, yet {analytic}");
+                assert!(fd.abs() <= 1e-3 * (1.0 + largest), "{what}: {name}: stopped where fd {fd} is not small");
+            } else {
+                check(name, analytic, h, up, down);
+            }
+        };
         for i in 0..ray.t.len() {
             let h = step(ray.sigma_c[i]);
             let (mut a, mut b) = (ray.clone(), ray.clone());
             a.sigma_c[i] += h;
             b.sigma_c[i] -= h;
-            check(format!("sigma_c[{i}]"), g.sigma_c[i], h, f(&a, tail), f(&b, tail));
+            check_clear(format!("sigma_c[{i}]"), i, g.sigma_c[i], h, f(&a, tail), f(&b, tail));
             let h = step(ray.sigma_p[i]);
             let (mut a, mut b) = (ray.clone(), ray.clone());
             a.sigma_p[i] += h;
@@ -668,7 +709,7 @@ mod tests {
                 let (mut a, mut b) = (ray.clone(), ray.clone());
                 a.c_c[i][c] += h;
                 b.c_c[i][c] -= h;
-                check(format!("c_c[{i}][{c}]"), g.c_c[i][c], h, f(&a, tail), f(&b, tail));
+                check_clear(format!("c_c[{i}][{c}]"), i, g.c_c[i][c], h, f(&a, tail), f(&b, tail));
                 let (mut a, mut b) = (ray.clone(), ray.clone());
                 a.c_p[i][c] += h;
                 b.c_p[i][c] -= h;
@@ -691,6 +732,30 @@ mod tests {
         a.sigma_p += h;
         b.sigma_p -= h;
         check("tail sigma_p".into(), g.tail_sigma_p, h, f(ray, &a), f(ray, &b));
+    }
+
+    #[test]
+    fn the_clear_scene_behind_clear_termination_gets_no_gradient_and_the_rest_its_exact_one() {
+        let mut rng = Lcg(31);
+        let all =
+            LossConfig { clear_entropy: 0.05, fog_entropy: 0.02, depth: 0.01, free_space: 0.02, ..Default::default() };
+        let mut stopped = 0;
+        for _ in 0..4 {
+            // Dense enough that the clear transmittance falls below 1e-4 within the ray.
+            let (ray, tail, target) = random_ray(&mut rng, 9, 12.0);
+            let (_, g) = loss_and_grad(&ray, &tail, &target, &all);
+            let mut tc = 1.0;
+            for i in 0..ray.t.len() {
+                if tc < FIELD_GRAD_STOP_T {
+                    stopped += 1;
+                    assert!(g.sigma_c[i] == 0.0 && g.c_c[i] == [0.0; 3], "segment {i}: {g:?}");
+                    assert!(g.sigma_p[i] != 0.0, "the medium keeps its gradient behind the stop");
+                }
+                tc *= (-ray.sigma_c[i] * ray.delta[i]).exp();
+            }
+            check_gradients(&ray, &tail, &target, &all, "dense ray");
+        }
+        assert!(stopped >= 8, "only {stopped} segments behind the stop");
     }
 
     #[test]
