@@ -24,7 +24,7 @@ struct Case {
     shape: MlpShape,
     rows: u32,
     /// Rows whose output gradient is zero in runs, as a ray's samples behind its clear
-    /// termination are (every row r with r % 48 >= 17): the weight gradient skips them.
+    /// termination are (every row r with r % 48 >= 17).
     zero_runs: bool,
 }
 

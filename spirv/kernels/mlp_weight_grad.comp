@@ -78,23 +78,13 @@ void main() {
     for (int k = 0; k < 4 * TJ4 * TI4; ++k) acc[k] = vec4(0.0);
     for (int jj = 0; jj < TJ4; ++jj) bsum[jj] = vec4(0.0);
     for (uint r = r0; r < r1; ++r) {
-        // A row whose gradient is zero here adds nothing: skip its inputs' loads (they bound
-        // this kernel) and its multiply-adds. The samples behind a ray's clear termination
-        // are such rows (render_loss); every tile of the row sees it alike, so the branch is
-        // uniform where the whole row is zero.
-        vec4 g[TJ4];
-        bool any = false;
-        for (int jj = 0; jj < TJ4; ++jj) {
-            g[jj] = dz[r * uint(OUT4) + j4 + uint(jj)];
-            any = any || g[jj] != vec4(0.0);
-        }
-        if (!any) continue;
         vec4 xi[TI4];
         for (int ii = 0; ii < TI4; ++ii) xi[ii] = x[r * uint(IN4) + i4 + uint(ii)];
         for (int jj = 0; jj < TJ4; ++jj) {
-            bsum[jj] += g[jj];
+            vec4 g = dz[r * uint(OUT4) + j4 + uint(jj)];
+            bsum[jj] += g;
             for (int c = 0; c < 4; ++c) {
-                for (int ii = 0; ii < TI4; ++ii) acc[(jj * 4 + c) * TI4 + ii] += g[jj][c] * xi[ii];
+                for (int ii = 0; ii < TI4; ++ii) acc[(jj * 4 + c) * TI4 + ii] += g[c] * xi[ii];
             }
         }
     }

@@ -219,7 +219,7 @@ void main() {
 
         // Behind clear transmittance FIELD_GRAD_STOP_T the networks get no gradient (what a
         // render skips there, training does not learn from: instant-ngp's termination), so
-        // those samples' rows are exact zeros the weight gradient skips.
+        // those samples' rows are exact zeros that hash_encode_backward skips.
         if (tcb < FIELD_GRAD_STOP_T) {
             d_sc = 0.0;
             d_cc = vec3(0.0);

@@ -28,7 +28,7 @@
 //! transmittance before it is below [`FIELD_GRAD_STOP_T`] gives the clear scene (`sigma_c`,
 //! `c_c`) no gradient. That is where a render stops evaluating the networks (early ray
 //! termination), so training does not learn from it either (instant-ngp's termination): the
-//! exact gradient there carries the factor T_c < 1e-4, and the networks' backward passes skip
+//! exact gradient there carries the factor T_c < 1e-4, and the grid's backward scatter skips
 //! rows whose gradient is exactly zero.
 
 use serde::{Deserialize, Serialize};
