@@ -121,11 +121,11 @@ fn same_capacity(a: &FitConfig, b: &FitConfig) -> bool {
 fn capacity_reason(requested: &FitConfig, chosen: &FitConfig, changes: &[String], policy: BudgetPolicy) -> String {
     let default = same_capacity(requested, &FitConfig::default());
     let mib = chosen.memory_budget >> 20;
-    let budget = match (policy, changes.last()) {
-        (BudgetPolicy::Shrink, Some(_)) => {
+    let budget = match (policy, changes.is_empty()) {
+        (BudgetPolicy::Shrink, false) => {
             format!(", reduced to fit the memory budget of {mib} MiB ({})", changes.join(", then "))
         }
-        (BudgetPolicy::Shrink, None) => format!(", within the memory budget of {mib} MiB"),
+        (BudgetPolicy::Shrink, true) => format!(", within the memory budget of {mib} MiB"),
         (BudgetPolicy::Exact, _) => format!(", checked against the memory budget of {mib} MiB, not reduced"),
     };
     let why = if default {
