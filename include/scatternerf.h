@@ -416,9 +416,9 @@ typedef struct snf_render_output {
      *  (sigma_p, with its standard error), the pixel noise, misregistration and render error of
      *  those variances are measured on up to 4 frames with depth and every frame that sees
      *  their surfaces (the fog by the profile likelihood of the pairs of views of one point,
-     *  through the fitted airlight: 0.0-3.1% off the truth on generated streets where the
-     *  fitted sigma_p was 0.5-5.8% off, and it is the fog the fusion inverts through; the
-     *  fitted one stays in ::snf_fog_estimate) before the first dehazed output after a fit and
+     *  with the airlight: 0.0-3.1% off the truth on generated streets where the
+     *  fitted sigma_p was 0.5-5.8% off, and it is the fog and airlight the fusion inverts
+     *  through; the fitted ones stay in ::snf_fog_estimate) before the first dehazed output after a fit and
      *  again every 50 training steps (up
      *  to 4 more frame renders, and the frame's own once more). Other pixels invert the frame's own observation where the fog
      *  lets the surface through and lean on the fitted clear scene where it hides it; with no
@@ -475,6 +475,11 @@ typedef struct snf_fog_estimate {
     /** Ground fog: the height along dehaze_up (the cameras' mean) where the extinction is
      *  dehaze_sigma_p; 0 otherwise. */
     double dehaze_base;
+    /** The airlight the dehazed output inverts through, sRGB-encoded like `airlight`: for a
+     *  homogeneous fog measured with dehaze_sigma_p on the same pairs of views (a point seen
+     *  from two distances extrapolates to it at zero transmission), else the fitted one; NAN
+     *  with dehaze_sigma_p. */
+    double dehaze_airlight[3];
 } snf_fog_estimate;
 
 /** Reads the fog estimate (::SNF_ERROR_STATE before any fit). */

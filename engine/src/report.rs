@@ -79,6 +79,8 @@ pub struct Evaluation {
     /// The same as `sigma_p_error` for the fog measured on the fused view pairs
     /// ([`FogMeasured`]); None where none was measured.
     pub sigma_p_error_measured: Option<f64>,
+    /// The same as `airlight_error` for the airlight measured with it.
+    pub airlight_error_measured: Option<f64>,
 }
 
 /// The fog measured on the view pairs the fusion fuses
@@ -95,17 +97,30 @@ pub struct FogMeasured {
     pub visibility: f64,
     /// A height fog (false: homogeneous).
     pub height_fog: bool,
+    /// The airlight the fusion inverts through, input encoding: a homogeneous fog's measured
+    /// on the same pairs, a height fog's the fitted one.
+    pub airlight: [f64; 3],
+    /// Its standard error in the compositing space (0: not measured).
+    pub airlight_std: f64,
 }
 
 impl FogMeasured {
-    /// From the fusion's measurement, at `centre`.
-    pub fn at(fog: &crate::reference::fusion::MeasuredFog, centre: [f64; 3]) -> FogMeasured {
+    /// From the fusion's measurement, at `centre`, its airlight put back into the input's
+    /// encoding by `encode`.
+    pub fn at(fog: &crate::reference::fusion::MeasuredFog, centre: [f64; 3], encode: fn(f64) -> f64) -> FogMeasured {
         let sigma_p = match fog.profile {
             Some(p) => fog.sigma_p * (-p.height(centre) / p.scale).exp(),
             None => fog.sigma_p,
         };
         let visibility = crate::model::medium::visibility(sigma_p);
-        FogMeasured { sigma_p, rel_std: fog.rel_std, visibility, height_fog: fog.profile.is_some() }
+        FogMeasured {
+            sigma_p,
+            rel_std: fog.rel_std,
+            visibility,
+            height_fog: fog.profile.is_some(),
+            airlight: fog.airlight.map(encode),
+            airlight_std: fog.airlight_std,
+        }
     }
 }
 
@@ -113,7 +128,7 @@ impl FogMeasured {
 /// or with too few view pairs).
 pub fn fog_measured(gpu: &crate::fit::GpuScene) -> Option<FogMeasured> {
     let fog = gpu.calibration()?.fog?;
-    Some(FogMeasured::at(&fog, gpu.normalization().centre))
+    Some(FogMeasured::at(&fog, gpu.normalization().centre, crate::render::codec(gpu.config.color_space).1))
 }
 
 /// One output's PSNR on the near and the far pixels.
@@ -370,7 +385,9 @@ impl Evaluator {
             let error = |sigma: f64| if truth > 0.0 { (sigma - truth).abs() / truth } else { sigma };
             eval.sigma_p_error = Some(error(fog.sigma_p));
             eval.sigma_p_error_measured = measured.map(|m| error(m.sigma_p));
-            eval.airlight_error = Some((0..3).map(|c| (fog.airlight[c] - t.airlight[c]).abs()).fold(0.0, f64::max));
+            let off = |a: [f64; 3]| (0..3).map(|c| (a[c] - t.airlight[c]).abs()).fold(0.0, f64::max);
+            eval.airlight_error = Some(off(fog.airlight));
+            eval.airlight_error_measured = measured.map(|m| off(m.airlight));
         }
         eval
     }
@@ -557,13 +574,21 @@ mod tests {
     #[test]
     fn a_measured_height_fog_is_reported_at_the_scene_centre() {
         let profile = HeightProfile { up: [0.0, 1.0, 0.0], base: 1.0, scale: 3.0 };
-        let fog =
-            MeasuredFog { sigma_p: 0.1, rel_std: 0.02, pairs: 100, profile: Some(profile), gain_over_render: None };
+        let fog = MeasuredFog {
+            sigma_p: 0.1,
+            rel_std: 0.02,
+            pairs: 100,
+            profile: Some(profile),
+            gain_over_render: None,
+            airlight: [0.25, 0.5, 0.75],
+            airlight_std: 0.001,
+        };
         // The centre lies 3 units (one scale height) above the base: e times thinner.
-        let m = FogMeasured::at(&fog, [5.0, 4.0, -2.0]);
+        let m = FogMeasured::at(&fog, [5.0, 4.0, -2.0], |v| 2.0 * v);
         assert!((m.sigma_p - 0.1 / std::f64::consts::E).abs() < 1e-12 && m.height_fog, "{m:?}");
         assert!((m.visibility - 3.0 / m.sigma_p).abs() < 1e-9 && m.rel_std == 0.02);
-        let m = FogMeasured::at(&MeasuredFog { profile: None, ..fog }, [5.0, 4.0, -2.0]);
+        assert!(m.airlight == [0.5, 1.0, 1.5] && m.airlight_std == 0.001, "in the input's encoding: {m:?}");
+        let m = FogMeasured::at(&MeasuredFog { profile: None, ..fog }, [5.0, 4.0, -2.0], |v| v);
         assert!(m.sigma_p == 0.1 && !m.height_fog, "a homogeneous fog is the same everywhere: {m:?}");
     }
 }

@@ -304,6 +304,8 @@ pub struct snf_fog_estimate {
     pub dehaze_up: [f64; 3],
     /// Base height of a height fog, or 0.
     pub dehaze_base: f64,
+    /// The airlight the dehazed output inverts through (sRGB), or NAN.
+    pub dehaze_airlight: [f64; 3],
 }
 
 /// Every struct's size and field offsets, as the layout test compares them with the header's.
@@ -334,7 +336,7 @@ pub fn layout_table() -> Vec<(String, usize)> {
         snf_fit_result { steps, skipped, cancelled, seconds, loss, psnr }
         snf_render_request { frame, camera, fog_scale, flags }
         snf_render_output { dehazed, foggy, depth, transmission }
-        snf_fog_estimate { medium, sigma_p, airlight, visibility, sigma_measured, reason, dehaze_sigma_p, dehaze_sigma_rel_std, dehaze_scale_height, dehaze_up, dehaze_base }
+        snf_fog_estimate { medium, sigma_p, airlight, visibility, sigma_measured, reason, dehaze_sigma_p, dehaze_sigma_rel_std, dehaze_scale_height, dehaze_up, dehaze_base, dehaze_airlight }
     }
 }
 

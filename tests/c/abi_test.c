@@ -317,14 +317,19 @@ int main(int argc, char **argv) {
 
     /* The fog the dehazed renders went through, measured on the frames' depth at the first. */
     REQUIRE_OK(snf_scene_fog_estimate(scene, &fog));
-    printf("dehaze fog: sigma_p %.4f (rel. std %.3f), scale height %g\n", fog.dehaze_sigma_p, fog.dehaze_sigma_rel_std,
-           fog.dehaze_scale_height);
+    printf("dehaze fog: sigma_p %.4f (rel. std %.3f), scale height %g, airlight %.4f %.4f %.4f\n", fog.dehaze_sigma_p,
+           fog.dehaze_sigma_rel_std, fog.dehaze_scale_height, fog.dehaze_airlight[0], fog.dehaze_airlight[1],
+           fog.dehaze_airlight[2]);
     CHECK(isnan(fog.dehaze_sigma_p) == isnan(fog.dehaze_scale_height), "dehaze fog fields agree");
+    CHECK(isnan(fog.dehaze_sigma_p) == isnan(fog.dehaze_airlight[0]), "dehaze airlight with its fog");
     if (floors) {
         CHECK(fabs(fog.dehaze_sigma_p - s.sigma_p) < 0.3 * s.sigma_p && fog.dehaze_sigma_rel_std > 0.0,
               "dehaze sigma_p %.4f vs %.4f", fog.dehaze_sigma_p, s.sigma_p);
         CHECK(isinf(fog.dehaze_scale_height) && fog.dehaze_up[1] == 0.0 && fog.dehaze_base == 0.0,
               "a homogeneous fog: scale height %g", fog.dehaze_scale_height);
+        for (i = 0; i < 3; ++i)
+            CHECK(fabs(fog.dehaze_airlight[i] - s.airlight[i]) < 0.02, "dehaze airlight[%u] %.4f vs %.4f", i,
+                  fog.dehaze_airlight[i], s.airlight[i]);
     }
 
     /* Render errors; a new camera equal to frame 0's renders frame 0 exactly. */

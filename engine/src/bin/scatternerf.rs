@@ -421,17 +421,21 @@ fn print_table(r: &Report) {
     );
     if let Some(m) = &r.fog_measured {
         println!(
-            "fog measured on the views: sigma_p {:.4} /unit +- {:.1}% (visibility {:.1}){}",
+            "fog measured on the views: sigma_p {:.4} /unit +- {:.1}% (visibility {:.1}){}, airlight [{:.3}, {:.3}, {:.3}]",
             m.sigma_p,
             100.0 * m.rel_std,
             m.visibility,
-            if m.height_fog { ", a height fog (at the scene centre)" } else { "" }
+            if m.height_fog { ", a height fog (at the scene centre)" } else { "" },
+            m.airlight[0],
+            m.airlight[1],
+            m.airlight[2]
         );
     }
     if let (Some(s), Some(a)) = (e.sigma_p_error, e.airlight_error) {
-        let measured =
+        let sigma =
             e.sigma_p_error_measured.map_or(String::new(), |m| format!(" (measured on the views {:.1}%)", 100.0 * m));
-        println!("fog error vs ground truth: sigma_p {:.1}%{measured}, airlight {:.3}", 100.0 * s, a);
+        let air = e.airlight_error_measured.map_or(String::new(), |m| format!(" (measured on the views {m:.4})"));
+        println!("fog error vs ground truth: sigma_p {:.1}%{sigma}, airlight {a:.4}{air}", 100.0 * s);
     }
     if let Some(d) = e.depth_mae {
         println!("depth MAE {d:.3} units");

@@ -185,6 +185,32 @@ pub fn bilinear(image: &[f32], width: u32, height: u32, u: f64, v: f64) -> ([f64
     (value, range)
 }
 
+/// Catmull-Rom (bicubic) interpolation of an RGB image at pixel coordinates (u, v) (pixel
+/// centres at +0.5), the taps clamped at the border. Where [`bilinear`] averages its taps, this
+/// keeps a texture's contrast: a bilinear sample at fractional offset f has the response
+/// 1 - 2 f (1 - f) (1 - cos 2 pi k) at k cycles a pixel, a 4% loss at 9 pixels a period on
+/// average, which a fog measurement reads as fog.
+pub fn catmull_rom(image: &[f32], width: u32, height: u32, u: f64, v: f64) -> [f64; 3] {
+    let (x, y) = ((u - 0.5).clamp(0.0, f64::from(width - 1)), (v - 0.5).clamp(0.0, f64::from(height - 1)));
+    let (x0, y0) = (x.floor(), y.floor());
+    let weights = |t: f64| {
+        let (t2, t3) = (t * t, t * t * t);
+        [-0.5 * t3 + t2 - 0.5 * t, 1.5 * t3 - 2.5 * t2 + 1.0, -1.5 * t3 + 2.0 * t2 + 0.5 * t, 0.5 * t3 - 0.5 * t2]
+    };
+    let (wx, wy) = (weights(x - x0), weights(y - y0));
+    let tap = |base: f64, k: usize, size: u32| (base as i64 + k as i64 - 1).clamp(0, i64::from(size) - 1) as usize;
+    [0, 1, 2].map(|c| {
+        let mut sum = 0.0;
+        for (j, wyj) in wy.iter().enumerate() {
+            let row = tap(y0, j, height) * width as usize;
+            for (i, wxi) in wx.iter().enumerate() {
+                sum += wxi * wyj * f64::from(image[(row + tap(x0, i, width)) * 3 + c]);
+            }
+        }
+        sum
+    })
+}
+
 /// One view's inversion of surface point `x`: colour and variance per channel.
 #[derive(Debug, Clone, Copy)]
 struct Observation {
@@ -468,10 +494,9 @@ pub fn calibrate(
         PathMedium::Height { .. } => None,
     };
     let Some(fog) = fog else { return Some(first) };
-    let airlight = medium.airlight();
     // The render's error and the pairs' disagreement were measured through the fitted fog,
     // whose error they then include: measured again through the fog the fusion will use.
-    let (again, _) = measure_scales(views, renders, &fog.medium(airlight), noise, stride)?;
+    let (again, _) = measure_scales(views, renders, &fog.medium(), noise, stride)?;
     Some(Calibration { fog: Some(fog), ..again })
 }
 
@@ -541,8 +566,15 @@ fn measure_scales(
                     let gain = obs.l.powi(-2) + own.l.powi(-2);
                     pairs.push(((obs.color[c] - own.color[c]).powi(2), gain, (obs.slack[c] / obs.l).powi(2)));
                 }
+                // The fog is read from the contrast between the two: resampled without losing it.
+                let sharp = match (other.image, project(other.intrinsics, other.pose, x)) {
+                    (Some(img), Some((u, v, _))) => {
+                        catmull_rom(img, other.intrinsics.width, other.intrinsics.height, u, v)
+                    }
+                    _ => obs.observed,
+                };
                 fog_pairs.push(FogPair {
-                    observed: [own.observed, obs.observed],
+                    observed: [own.observed, sharp],
                     distance: [own.distance, obs.distance],
                     cameras: [own.origin, obs.origin],
                     point: x,
@@ -616,11 +648,17 @@ pub struct MeasuredFog {
     /// Where it was measured to replace the render's paths: how much better it explains the
     /// pairs than they do (their truncated chi-square cost minus its own); None otherwise.
     pub gain_over_render: Option<f64>,
+    /// The airlight it was measured through (compositing space): a homogeneous fog's was
+    /// measured on the pairs with it ([`measure_fog`]), a height fog's is the one given.
+    pub airlight: [f64; 3],
+    /// That airlight's standard error (the largest of the channels').
+    pub airlight_std: f64,
 }
 
 impl MeasuredFog {
     /// The medium the fusion inverts through.
-    pub fn medium(&self, airlight: [f64; 3]) -> PathMedium {
+    pub fn medium(&self) -> PathMedium {
+        let airlight = self.airlight;
         match self.profile {
             Some(profile) => PathMedium::Height { sigma_p: self.sigma_p, profile, airlight },
             None => PathMedium::Homogeneous { sigma_p: self.sigma_p, airlight },
@@ -651,19 +689,24 @@ pub(super) fn anchor_groups(pairs: &[FogPair]) -> Vec<Vec<&FogPair>> {
 /// moving object) and adds only this to [`measure_fog`]'s cost: three standard deviations.
 const FOG_OUTLIER_CHI2: f64 = 9.0;
 
-/// The homogeneous extinction that best explains `pairs` through `airlight`, searched within
-/// a factor of 4 of `start`: per pair and channel, the excesses over the airlight
+/// The homogeneous extinction that best explains `pairs`, searched within a factor of 4 of
+/// `start`, and the airlight with it: per pair and channel, the excesses over the airlight
 /// e_k = I_k - A = J l_k + n_k (l_k = exp(-sigma D_k)) share one unknown clear colour J, and
 /// minimising over J leaves (e_0 l_1 - e_1 l_0)^2 / (l_1^2 v_0 + l_0^2 v_1) (v_k: the
 /// observation's variance, `observation`^2 plus the misregistration slack scaled by
 /// `misregistration`), the profile likelihood, truncated at [`FOG_OUTLIER_CHI2`]; the
 /// variances are then rescaled to the residuals' own median and the search run again, so a
-/// rough `observation` (or 1, unknown) only sets the first pass. The median of the pairs' log
-/// ratios (the start's estimate) divides by a noisy excess and comes out 0.2-5.7% high on the
-/// generated streets (sensor noise 0.01, true airlight); this, within 1%. Its standard error:
-/// the anchors' separate estimates' spread and the change an airlight error of `airlight_std`
-/// makes, together; None with fewer than two anchors of
-/// [`MIN_CALIBRATION_SAMPLES`] pairs (per channel) each.
+/// rough `observation` (or 1, unknown) only sets the first pass. At each extinction the
+/// airlight is the one the pairs and the prior `airlight` (standard deviation `airlight_std`;
+/// 0: that airlight exactly) make most likely ([`fit_airlight`]): a point seen from two
+/// distances extrapolates to the airlight at zero transmission, so the pairs measure it too,
+/// and an airlight error is read as fog by far, dim pairs (on a noise-free dense street the
+/// fitted airlight, 0.002 below the truth, put sigma_p 2.1% off; measured with it, 0.3%).
+/// The median of the pairs' log ratios (the start's estimate) divides by a noisy excess and
+/// comes out 0.2-5.7% high on the generated streets (sensor noise 0.01, true airlight);
+/// this, within 1%. Its standard error: the anchors' separate estimates' spread and the
+/// change the measured airlight's standard error makes, together; None with fewer than two
+/// anchors of [`MIN_CALIBRATION_SAMPLES`] pairs (per channel) each.
 pub fn measure_fog(
     pairs: &[FogPair],
     airlight: [f64; 3],
@@ -680,15 +723,99 @@ pub fn measure_fog(
         return None;
     }
     let all: Vec<&FogPair> = pairs.iter().collect();
-    let (first, noise) = FogNoise::rescaled(&all, airlight, observation, misregistration, start)?;
-    let sigma_p = fit_sigma(&all, airlight, noise, first, 1.3, 8);
+    let prior = AirlightPrior { mean: airlight, std: airlight_std };
+    let (first, noise) = FogNoise::rescaled(&all, prior, observation, misregistration, start)?;
+    let sigma_p = fit_sigma(&all, prior, noise, first, 1.3, 8);
+    let (measured, conditional) = fit_airlight(&all, prior, noise, sigma_p);
+    // The airlight and the fog trade against each other along the pairs: its error is read
+    // from the anchors' separate joint estimates, not from the pairs at the one sigma_p.
+    let each: Vec<[f64; 3]> = anchor_groups(&pairs)
+        .iter()
+        .map(|g| fit_airlight(g, prior, noise, fit_sigma(g, prior, noise, sigma_p, 1.3, 8)).0)
+        .collect();
+    let n = each.len() as f64;
+    let spread = (0..3)
+        .map(|c| {
+            let mean = each.iter().map(|a| a[c]).sum::<f64>() / n;
+            (each.iter().map(|a| (a[c] - mean).powi(2)).sum::<f64>() / (n - 1.0) / n).sqrt()
+        })
+        .fold(0.0, f64::max);
+    // A view resampled at another's point keeps less of the texture's contrast than the
+    // other's own pixel, which reads as more fog where the resampled view is the farther and
+    // as less where it is the nearer: half the difference of the two sets' estimates is an
+    // error the anchors' spread does not see (on a textured wall, 3.5% with bilinear samples;
+    // those are why the pairs take Catmull-Rom ones).
+    let farther: Vec<&FogPair> = all.iter().copied().filter(|p| p.distance[1] > p.distance[0]).collect();
+    let nearer: Vec<&FogPair> = all.iter().copied().filter(|p| p.distance[1] < p.distance[0]).collect();
+    let (mut systematic, mut systematic_air) = (0.0, 0.0);
+    if farther.len().min(nearer.len()) * 3 >= MIN_CALIBRATION_SAMPLES {
+        let one = |set: &[&FogPair]| {
+            let s = fit_sigma(set, prior, noise, sigma_p, 1.3, 8);
+            (s, fit_airlight(set, prior, noise, s).0)
+        };
+        let ((s0, a0), (s1, a1)) = (one(&farther), one(&nearer));
+        systematic = 0.5 * (s0 - s1).abs();
+        systematic_air = (0..3).map(|c| 0.5 * (a0[c] - a1[c]).abs()).fold(0.0, f64::max);
+    }
+    let measured_std = if prior.std > 0.0 { spread.max(conditional).hypot(systematic_air) } else { 0.0 };
     Some(MeasuredFog {
         sigma_p,
-        rel_std: relative_std(&pairs, airlight, airlight_std, noise, sigma_p),
+        rel_std: relative_std(&pairs, measured, measured_std, noise, sigma_p).hypot(systematic / sigma_p),
         pairs: pairs.len() * 3,
         profile: None,
         gain_over_render: None,
+        airlight: measured,
+        airlight_std: measured_std,
     })
+}
+
+/// An airlight known to within a standard deviation (compositing space; 0: exactly).
+#[derive(Debug, Clone, Copy)]
+pub(super) struct AirlightPrior {
+    /// The airlight.
+    pub mean: [f64; 3],
+    /// Its standard deviation, every channel.
+    pub std: f64,
+}
+
+impl AirlightPrior {
+    /// `airlight` exactly.
+    pub fn exact(airlight: [f64; 3]) -> AirlightPrior {
+        AirlightPrior { mean: airlight, std: 0.0 }
+    }
+}
+
+/// The airlight `set` and `prior` make most likely through extinction `sigma`, and its
+/// standard error (the largest channel's): the residual e_0 l_1 - e_1 l_0 =
+/// (I_0 l_1 - I_1 l_0) - A (l_1 - l_0) is linear in A, so per channel A is the
+/// inverse-variance mean of the pairs' extrapolations and the prior, over the pairs within
+/// [`FOG_OUTLIER_CHI2`] of the current estimate (three rounds from the prior). With an exact
+/// prior, the prior and 0.
+pub(super) fn fit_airlight(set: &[&FogPair], prior: AirlightPrior, noise: FogNoise, sigma: f64) -> ([f64; 3], f64) {
+    if prior.std.is_nan() || prior.std <= 0.0 {
+        return (prior.mean, 0.0);
+    }
+    let p2 = prior.std * prior.std;
+    let mut a = prior.mean;
+    let mut den = [1.0 / p2; 3];
+    for _ in 0..3 {
+        for c in 0..3 {
+            let (mut num, mut d) = (prior.mean[c] / p2, 1.0 / p2);
+            for p in set {
+                let l = p.distance.map(|x| (-sigma * x).exp());
+                let x = p.observed[0][c] * l[1] - p.observed[1][c] * l[0];
+                let b = l[1] - l[0];
+                let v = noise.variance(p, c, l);
+                if (x - a[c] * b).powi(2) / v > FOG_OUTLIER_CHI2 {
+                    continue;
+                }
+                num += x * b / v;
+                d += b * b / v;
+            }
+            (a[c], den[c]) = (num / d, d);
+        }
+    }
+    (a, den.iter().map(|d| 1.0 / d.sqrt()).fold(0.0, f64::max))
 }
 
 /// The relative standard error of extinction `sigma_p` fitted on `pairs`: the spread of the
@@ -701,7 +828,8 @@ pub(super) fn relative_std(
     noise: FogNoise,
     sigma_p: f64,
 ) -> f64 {
-    let each: Vec<f64> = anchor_groups(pairs).iter().map(|g| fit_sigma(g, airlight, noise, sigma_p, 1.3, 8)).collect();
+    let exact = AirlightPrior::exact(airlight);
+    let each: Vec<f64> = anchor_groups(pairs).iter().map(|g| fit_sigma(g, exact, noise, sigma_p, 1.3, 8)).collect();
     let n = each.len() as f64;
     let mean = each.iter().sum::<f64>() / n;
     let spread = (each.iter().map(|e| (e - mean).powi(2)).sum::<f64>() / (n - 1.0) / n).sqrt();
@@ -709,7 +837,7 @@ pub(super) fn relative_std(
     // (on a noise-free dense street the estimate was 2% off with an airlight 0.0018 off and an
     // anchor spread of 0.3%).
     let all: Vec<&FogPair> = pairs.iter().collect();
-    let shifted = |d: f64| fit_sigma(&all, airlight.map(|a| a + d), noise, sigma_p, 1.3, 8);
+    let shifted = |d: f64| fit_sigma(&all, AirlightPrior::exact(airlight.map(|a| a + d)), noise, sigma_p, 1.3, 8);
     let from_airlight =
         if airlight_std > 0.0 { 0.5 * (shifted(airlight_std) - shifted(-airlight_std)).abs() } else { 0.0 };
     spread.hypot(from_airlight) / sigma_p
@@ -730,15 +858,15 @@ impl FogNoise {
     /// every later fit of the same pairs uses. None without residuals.
     pub(super) fn rescaled(
         set: &[&FogPair],
-        airlight: [f64; 3],
+        airlight: AirlightPrior,
         observation: f64,
         misregistration: f64,
         start: f64,
     ) -> Option<(f64, FogNoise)> {
         let noise = FogNoise { s2: observation * observation, k2: misregistration * misregistration, q: 1.0 };
         let first = fit_sigma(set, airlight, noise, start, 4.0, 32);
-        let mut r: Vec<f64> =
-            set.iter().flat_map(|p| (0..3).map(move |c| noise.residual(p, c, airlight, first))).collect();
+        let a = fit_airlight(set, airlight, noise, first).0;
+        let mut r: Vec<f64> = set.iter().flat_map(|p| (0..3).map(move |c| noise.residual(p, c, a, first))).collect();
         let q = crate::stats::median(&mut r)? / CHI2_1_MEDIAN;
         Some((first, FogNoise { q: if q > 0.0 && q.is_finite() { q } else { 1.0 }, ..noise }))
     }
@@ -747,8 +875,12 @@ impl FogNoise {
     fn residual(&self, p: &FogPair, c: usize, airlight: [f64; 3], sigma: f64) -> f64 {
         let l = p.distance.map(|d| (-sigma * d).exp());
         let e = [p.observed[0][c] - airlight[c], p.observed[1][c] - airlight[c]];
-        let v = self.q * (l[1] * l[1] * self.s2 + l[0] * l[0] * (self.s2 + self.k2 * p.slack2[c]));
-        (e[0] * l[1] - e[1] * l[0]).powi(2) / v.max(1e-30)
+        (e[0] * l[1] - e[1] * l[0]).powi(2) / self.variance(p, c, l)
+    }
+
+    /// The variance of pair `p`'s residual e_0 l_1 - e_1 l_0 in channel `c`, at transmissions `l`.
+    fn variance(&self, p: &FogPair, c: usize, l: [f64; 2]) -> f64 {
+        (self.q * (l[1] * l[1] * self.s2 + l[0] * l[0] * (self.s2 + self.k2 * p.slack2[c]))).max(1e-30)
     }
 }
 
@@ -756,13 +888,13 @@ impl FogNoise {
 /// centre * span, then a golden-section search around its best point.
 pub(super) fn fit_sigma(
     set: &[&FogPair],
-    airlight: [f64; 3],
+    airlight: AirlightPrior,
     noise: FogNoise,
     centre: f64,
     span: f64,
     steps: usize,
 ) -> f64 {
-    let cost = |sigma: f64| truncated_cost(set, airlight, noise, sigma);
+    let cost = |sigma: f64| joint_cost(set, airlight, noise, sigma);
     let (lo, hi) = ((centre / span).ln(), (centre * span).ln());
     let at = |k: usize| lo + (hi - lo) * k as f64 / steps as f64;
     let scan: Vec<f64> = (0..=steps).map(|k| cost(at(k).exp())).collect();
@@ -786,8 +918,16 @@ pub(super) fn fit_sigma(
     (0.5 * (a + b)).exp()
 }
 
-/// The cost [`fit_sigma`] minimises: the normalised squared residuals of `set` through
-/// `sigma`, each truncated at [`FOG_OUTLIER_CHI2`].
+/// The cost [`fit_sigma`] minimises: [`truncated_cost`] through `sigma` and the airlight
+/// [`fit_airlight`] finds there, with the prior's own term.
+fn joint_cost(set: &[&FogPair], prior: AirlightPrior, noise: FogNoise, sigma: f64) -> f64 {
+    let (a, _) = fit_airlight(set, prior, noise, sigma);
+    let off = if prior.std > 0.0 { (0..3).map(|c| ((a[c] - prior.mean[c]) / prior.std).powi(2)).sum() } else { 0.0 };
+    truncated_cost(set, a, noise, sigma) + off
+}
+
+/// The normalised squared residuals of `set` through `airlight` and `sigma`, each truncated
+/// at [`FOG_OUTLIER_CHI2`].
 pub(super) fn truncated_cost(set: &[&FogPair], airlight: [f64; 3], noise: FogNoise, sigma: f64) -> f64 {
     set.iter().map(|p| (0..3).map(|c| noise.residual(p, c, airlight, sigma).min(FOG_OUTLIER_CHI2)).sum::<f64>()).sum()
 }
@@ -1227,6 +1367,37 @@ mod tests {
                 assert!(err < 3.0 * fog.rel_std && fog.rel_std < 8.0 * noise, "noise {noise}, from {start}: {fog:?}");
                 // The render's error, measured again through the measured fog, is the one made.
                 assert!((c.render / 0.03 - 1.0).abs() < 0.2, "from {start}: {c:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn calibration_measures_the_airlight_with_the_fog() {
+        let truth = [0.8, 0.8, 0.85];
+        for (sigma, noise) in [(0.03, 0.01), (0.06, 0.003)] {
+            let w = textured_wall(sigma, noise, 0.03);
+            let vs = wall_views(&w, true);
+            let renders: Vec<(usize, &[f32])> = w.iter().enumerate().map(|(k, v)| (k, v.4.as_slice())).collect();
+            for off in [-0.01, 0.01] {
+                let given = truth.map(|a| a + off);
+                let medium = PathMedium::Homogeneous { sigma_p: sigma, airlight: given };
+                // The given airlight exactly: the far, dim pairs read its error as fog (3.4-13%
+                // off here, measured with it 1.0-3.1%).
+                let exact = calibrate(&vs, &renders, &medium, &model(), 1).unwrap().fog.unwrap();
+                assert_eq!(exact.airlight, given);
+                // Known to 0.01: both measured, each within three of its standard errors, and
+                // nearer than through the given airlight.
+                let loose = NoiseModel { airlight: 0.01, ..model() };
+                let fog = calibrate(&vs, &renders, &medium, &loose, 1).unwrap().fog.unwrap();
+                let err = |f: &MeasuredFog| (f.sigma_p / sigma - 1.0).abs();
+                assert!(
+                    err(&fog) < 3.0 * fog.rel_std && err(&fog) < err(&exact),
+                    "{sigma} {off}: {fog:?} vs {exact:?}"
+                );
+                for c in 0..3 {
+                    let e = (fog.airlight[c] - truth[c]).abs();
+                    assert!(e < 3.0 * fog.airlight_std && e < 0.6 * off.abs(), "{sigma} {off}: {fog:?}");
+                }
             }
         }
     }

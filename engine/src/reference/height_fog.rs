@@ -15,7 +15,8 @@
 //! below the single-frame oracle on ground fog (16.6 vs 19.5 dB on pixels with depth).
 
 use super::fusion::{
-    anchor_groups, dist, fit_sigma, relative_std, thinned, truncated_cost, FogNoise, FogPair, MeasuredFog,
+    anchor_groups, dist, fit_sigma, relative_std, thinned, truncated_cost, AirlightPrior, FogNoise, FogPair,
+    MeasuredFog,
 };
 use crate::data::camera::Pose;
 use serde::Serialize;
@@ -113,8 +114,9 @@ pub fn measure(
         .collect();
     let start = crate::stats::median(&mut implied).filter(|s| *s > 0.0 && s.is_finite())?;
     let all: Vec<&FogPair> = pairs.iter().collect();
-    let (first, noise) = FogNoise::rescaled(&all, airlight, observation, misregistration, start)?;
-    let homogeneous = fit_sigma(&all, airlight, noise, first, 1.3, 8);
+    let exact = AirlightPrior::exact(airlight);
+    let (first, noise) = FogNoise::rescaled(&all, exact, observation, misregistration, start)?;
+    let homogeneous = fit_sigma(&all, exact, noise, first, 1.3, 8);
     let homogeneous_cost = truncated_cost(&all, airlight, noise, homogeneous);
     let mut heights: Vec<f64> = pairs.iter().map(|p| axis.height(p.point).abs()).collect();
     let median_distance = crate::stats::median(&mut pairs.iter().map(|p| p.distance[0]).collect::<Vec<_>>())?;
@@ -139,8 +141,8 @@ pub fn measure(
         )
         .unwrap_or(1.0);
         let sigma = match guess {
-            Some(g) => fit_sigma(&set, airlight, noise, g, 1.5, 8),
-            None => fit_sigma(&set, airlight, noise, homogeneous * ratio, 4.0, 16),
+            Some(g) => fit_sigma(&set, exact, noise, g, 1.5, 8),
+            None => fit_sigma(&set, exact, noise, homogeneous * ratio, 4.0, 16),
         };
         (sigma, truncated_cost(&set, airlight, noise, sigma))
     };
@@ -189,6 +191,8 @@ pub fn measure(
         pairs: pairs.len() * 3,
         profile,
         gain_over_render: Some(own_cost - cost),
+        airlight,
+        airlight_std,
     })
 }
 

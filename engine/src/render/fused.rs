@@ -137,7 +137,7 @@ pub fn fusion(gpu: &mut GpuScene, next: Option<usize>) -> Result<(Fusion, Dehaze
         Mode::Fused if gpu.depth_from_haze.is_some() => (Mode::PerPixel, DehazeMethod::HazeDepth),
         _ => (mode, method),
     };
-    let airlight = fog.airlight.map(codec(gpu.config.color_space).0);
+    let mut airlight = fog.airlight.map(codec(gpu.config.color_space).0);
     let residual = gpu.observation_std(next.map(|i| i as u32))?;
     let mut noise = stated_noise(gpu, airlight, residual);
     let (mut sigma_p, mut height, mut method) = (sigma_p, None, method);
@@ -153,6 +153,8 @@ pub fn fusion(gpu: &mut GpuScene, next: Option<usize>) -> Result<(Fusion, Dehaze
         if let (Mode::Fused, Some(f)) = (mode, c.fog) {
             sigma_p = Some(f.sigma_p);
             height = f.profile;
+            airlight = f.airlight;
+            noise.airlight = f.airlight_std.max(0.5 / 255.0);
             noise.optical_depth_rel = f.rel_std.max(MIN_OPTICAL_DEPTH_REL);
             method = match (f.profile, gpu.layout.config.medium) {
                 (Some(_), _) => DehazeMethod::FusedHeight,
