@@ -726,47 +726,72 @@ pub fn measure_fog(
     let prior = AirlightPrior { mean: airlight, std: airlight_std };
     let (first, noise) = FogNoise::rescaled(&all, prior, observation, misregistration, start)?;
     let sigma_p = fit_sigma(&all, prior, noise, first, 1.3, 8);
-    let (measured, conditional) = fit_airlight(&all, prior, noise, sigma_p);
-    // The airlight and the fog trade against each other along the pairs: its error is read
-    // from the anchors' separate joint estimates, not from the pairs at the one sigma_p.
-    let each: Vec<[f64; 3]> = anchor_groups(&pairs)
-        .iter()
-        .map(|g| fit_airlight(g, prior, noise, fit_sigma(g, prior, noise, sigma_p, 1.3, 8)).0)
-        .collect();
-    let n = each.len() as f64;
-    let spread = (0..3)
-        .map(|c| {
-            let mean = each.iter().map(|a| a[c]).sum::<f64>() / n;
-            (each.iter().map(|a| (a[c] - mean).powi(2)).sum::<f64>() / (n - 1.0) / n).sqrt()
-        })
-        .fold(0.0, f64::max);
-    // A view resampled at another's point keeps less of the texture's contrast than the
-    // other's own pixel, which reads as more fog where the resampled view is the farther and
-    // as less where it is the nearer: half the difference of the two sets' estimates is an
-    // error the anchors' spread does not see (on a textured wall, 3.5% with bilinear samples;
-    // those are why the pairs take Catmull-Rom ones).
-    let farther: Vec<&FogPair> = all.iter().copied().filter(|p| p.distance[1] > p.distance[0]).collect();
-    let nearer: Vec<&FogPair> = all.iter().copied().filter(|p| p.distance[1] < p.distance[0]).collect();
-    let (mut systematic, mut systematic_air) = (0.0, 0.0);
-    if farther.len().min(nearer.len()) * 3 >= MIN_CALIBRATION_SAMPLES {
-        let one = |set: &[&FogPair]| {
-            let s = fit_sigma(set, prior, noise, sigma_p, 1.3, 8);
-            (s, fit_airlight(set, prior, noise, s).0)
-        };
-        let ((s0, a0), (s1, a1)) = (one(&farther), one(&nearer));
-        systematic = 0.5 * (s0 - s1).abs();
-        systematic_air = (0..3).map(|c| 0.5 * (a0[c] - a1[c]).abs()).fold(0.0, f64::max);
-    }
-    let measured_std = if prior.std > 0.0 { spread.max(conditional).hypot(systematic_air) } else { 0.0 };
+    let m = airlight_and_error(&pairs, prior, noise, sigma_p);
     Some(MeasuredFog {
         sigma_p,
-        rel_std: relative_std(&pairs, measured, measured_std, noise, sigma_p).hypot(systematic / sigma_p),
+        rel_std: relative_std(&pairs, m.airlight, m.airlight_std, noise, sigma_p).hypot(m.sigma_std / sigma_p),
         pairs: pairs.len() * 3,
         profile: None,
         gain_over_render: None,
-        airlight: measured,
-        airlight_std: measured_std,
+        airlight: m.airlight,
+        airlight_std: m.airlight_std,
     })
+}
+
+/// What [`airlight_and_error`] measures.
+pub(super) struct JointAirlight {
+    /// The airlight.
+    pub airlight: [f64; 3],
+    /// Its standard error (the largest channel's; 0 for an exact prior).
+    pub airlight_std: f64,
+    /// The error resampling leaves in sigma_p (absolute), which the anchors' spread does not see.
+    pub sigma_std: f64,
+}
+
+/// The airlight of `pairs` through extinction `sigma_p` ([`fit_airlight`]) and its errors.
+/// The airlight and the fog trade against each other along the pairs, so its error is read
+/// from the anchors' separate joint estimates, not from the pairs at the one sigma_p. And a
+/// view resampled at another's point keeps less of the texture's contrast than the other's own
+/// pixel, which reads as more fog where the resampled view is the farther and as less where it
+/// is the nearer: half the difference of the two sets' sigma_p (through the one airlight) is an
+/// error the anchors' spread does not see (on the textured wall of the unit tests, with the
+/// airlight free, 4.1% high and 2.5% low with bilinear samples, which is why the pairs take
+/// Catmull-Rom ones).
+pub(super) fn airlight_and_error(
+    pairs: &[FogPair],
+    prior: AirlightPrior,
+    noise: FogNoise,
+    sigma_p: f64,
+) -> JointAirlight {
+    let all: Vec<&FogPair> = pairs.iter().collect();
+    let joint = |set: &[&FogPair], start: f64| {
+        let s = fit_sigma(set, prior, noise, start, 1.3, 8);
+        (s, fit_airlight(set, prior, noise, s).0)
+    };
+    let (airlight, conditional) = fit_airlight(&all, prior, noise, sigma_p);
+    let each: Vec<[f64; 3]> = anchor_groups(pairs).iter().map(|g| joint(g, sigma_p).1).collect();
+    let n = each.len() as f64;
+    let spread = if n < 2.0 {
+        0.0
+    } else {
+        (0..3)
+            .map(|c| {
+                let mean = each.iter().map(|a| a[c]).sum::<f64>() / n;
+                (each.iter().map(|a| (a[c] - mean).powi(2)).sum::<f64>() / (n - 1.0) / n).sqrt()
+            })
+            .fold(0.0, f64::max)
+    };
+    let farther: Vec<&FogPair> = all.iter().copied().filter(|p| p.distance[1] > p.distance[0]).collect();
+    let nearer: Vec<&FogPair> = all.iter().copied().filter(|p| p.distance[1] < p.distance[0]).collect();
+    let mut sigma_std = 0.0;
+    if farther.len().min(nearer.len()) * 3 >= MIN_CALIBRATION_SAMPLES {
+        // Through the one airlight: each half's own would add its noise along the valley.
+        let exact = AirlightPrior::exact(airlight);
+        let one = |set: &[&FogPair]| fit_sigma(set, exact, noise, sigma_p, 1.3, 8);
+        sigma_std = 0.5 * (one(&farther) - one(&nearer)).abs();
+    }
+    let airlight_std = if prior.std > 0.0 { spread.max(conditional) } else { 0.0 };
+    JointAirlight { airlight, airlight_std, sigma_std }
 }
 
 /// An airlight known to within a standard deviation (compositing space; 0: exactly).
@@ -920,7 +945,7 @@ pub(super) fn fit_sigma(
 
 /// The cost [`fit_sigma`] minimises: [`truncated_cost`] through `sigma` and the airlight
 /// [`fit_airlight`] finds there, with the prior's own term.
-fn joint_cost(set: &[&FogPair], prior: AirlightPrior, noise: FogNoise, sigma: f64) -> f64 {
+pub(super) fn joint_cost(set: &[&FogPair], prior: AirlightPrior, noise: FogNoise, sigma: f64) -> f64 {
     let (a, _) = fit_airlight(set, prior, noise, sigma);
     let off = if prior.std > 0.0 { (0..3).map(|c| ((a[c] - prior.mean[c]) / prior.std).powi(2)).sum() } else { 0.0 };
     truncated_cost(set, a, noise, sigma) + off

@@ -1,5 +1,6 @@
 //! Height fog (ground fog) measured on the pairs of views the fusion fuses: extinction
-//! sigma_p e^{-(h - base) / H} at height h along the cameras' up axis, with one airlight.
+//! sigma_p e^{-(h - base) / H} at height h along the cameras' up axis, with one airlight
+//! (measured with it as [`super::fusion::measure_fog`] measures it).
 //!
 //! Along a straight path a -> b the optical depth is sigma_p times the path's effective length
 //! |b - a| e^{-(h_a - base) / H} (1 - e^{-x}) / x, x = (h_b - h_a) / H: for a fixed H the
@@ -15,8 +16,8 @@
 //! below the single-frame oracle on ground fog (16.6 vs 19.5 dB on pixels with depth).
 
 use super::fusion::{
-    anchor_groups, dist, fit_sigma, relative_std, thinned, truncated_cost, AirlightPrior, FogNoise, FogPair,
-    MeasuredFog,
+    airlight_and_error, anchor_groups, dist, fit_sigma, joint_cost, relative_std, thinned, AirlightPrior, FogNoise,
+    FogPair, MeasuredFog,
 };
 use crate::data::camera::Pose;
 use serde::Serialize;
@@ -87,7 +88,8 @@ const SCALE_STEPS: std::ops::RangeInclusive<i32> = -4..=12;
 
 /// The height fog (or the homogeneous fog, where a height profile does not explain the pairs
 /// better by more than ln of their residual count, the BIC's price of one parameter) that best
-/// explains `pairs` through `airlight`, heights along `axis` (its scale is ignored), with the
+/// explains `pairs`, heights along `axis` (its scale is ignored), with the airlight measured
+/// with it from the prior `airlight` (standard deviation `airlight_std`), and the
 /// noise handling, outlier truncation and standard error of
 /// [`super::fusion::measure_fog`] (the error at the chosen scale height); and how much better
 /// it explains them than the paths' own transmissions ([`FogPair::transmission`]: the render's,
@@ -114,10 +116,10 @@ pub fn measure(
         .collect();
     let start = crate::stats::median(&mut implied).filter(|s| *s > 0.0 && s.is_finite())?;
     let all: Vec<&FogPair> = pairs.iter().collect();
-    let exact = AirlightPrior::exact(airlight);
-    let (first, noise) = FogNoise::rescaled(&all, exact, observation, misregistration, start)?;
-    let homogeneous = fit_sigma(&all, exact, noise, first, 1.3, 8);
-    let homogeneous_cost = truncated_cost(&all, airlight, noise, homogeneous);
+    let prior = AirlightPrior { mean: airlight, std: airlight_std };
+    let (first, noise) = FogNoise::rescaled(&all, prior, observation, misregistration, start)?;
+    let homogeneous = fit_sigma(&all, prior, noise, first, 1.3, 8);
+    let homogeneous_cost = joint_cost(&all, prior, noise, homogeneous);
     let mut heights: Vec<f64> = pairs.iter().map(|p| axis.height(p.point).abs()).collect();
     let median_distance = crate::stats::median(&mut pairs.iter().map(|p| p.distance[0]).collect::<Vec<_>>())?;
     let unit = crate::stats::median(&mut heights)?.max(1e-3 * median_distance);
@@ -141,10 +143,10 @@ pub fn measure(
         )
         .unwrap_or(1.0);
         let sigma = match guess {
-            Some(g) => fit_sigma(&set, exact, noise, g, 1.5, 8),
-            None => fit_sigma(&set, exact, noise, homogeneous * ratio, 4.0, 16),
+            Some(g) => fit_sigma(&set, prior, noise, g, 1.5, 8),
+            None => fit_sigma(&set, prior, noise, homogeneous * ratio, 4.0, 16),
         };
-        (sigma, truncated_cost(&set, airlight, noise, sigma))
+        (sigma, joint_cost(&set, prior, noise, sigma))
     };
     let grid: Vec<(f64, f64, f64)> = SCALE_STEPS
         .map(|k| {
@@ -184,15 +186,17 @@ pub fn measure(
     };
     // The paths' own transmissions as lengths at sigma 1.
     let own: Vec<FogPair> = pairs.iter().map(|p| FogPair { distance: p.transmission.map(|l| -l.ln()), ..*p }).collect();
-    let own_cost = truncated_cost(&own.iter().collect::<Vec<_>>(), airlight, noise, 1.0);
+    // With the same freedom of the airlight.
+    let own_cost = joint_cost(&own.iter().collect::<Vec<_>>(), prior, noise, 1.0);
+    let m = airlight_and_error(&fog_pairs, prior, noise, sigma_p);
     Some(MeasuredFog {
         sigma_p,
-        rel_std: relative_std(&fog_pairs, airlight, airlight_std, noise, sigma_p),
+        rel_std: relative_std(&fog_pairs, m.airlight, m.airlight_std, noise, sigma_p).hypot(m.sigma_std / sigma_p),
         pairs: pairs.len() * 3,
         profile,
         gain_over_render: Some(own_cost - cost),
-        airlight,
-        airlight_std,
+        airlight: m.airlight,
+        airlight_std: m.airlight_std,
     })
 }
 

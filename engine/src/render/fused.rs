@@ -154,7 +154,6 @@ pub fn fusion(gpu: &mut GpuScene, next: Option<usize>) -> Result<(Fusion, Dehaze
             sigma_p = Some(f.sigma_p);
             height = f.profile;
             airlight = f.airlight;
-            noise.airlight = f.airlight_std.max(0.5 / 255.0);
             noise.optical_depth_rel = f.rel_std.max(MIN_OPTICAL_DEPTH_REL);
             method = match (f.profile, gpu.layout.config.medium) {
                 (Some(_), _) => DehazeMethod::FusedHeight,
