@@ -475,10 +475,10 @@ typedef struct snf_fog_estimate {
     /** Ground fog: the height along dehaze_up (the cameras' mean) where the extinction is
      *  dehaze_sigma_p; 0 otherwise. */
     double dehaze_base;
-    /** The airlight the dehazed output inverts through, sRGB-encoded like `airlight`: for a
-     *  homogeneous fog measured with dehaze_sigma_p on the same pairs of views (a point seen
-     *  from two distances extrapolates to it at zero transmission), else the fitted one; NAN
-     *  with dehaze_sigma_p. */
+    /** The airlight the dehazed output inverts through, sRGB-encoded like `airlight`: measured
+     *  with dehaze_sigma_p (homogeneous or ground fog) on the same pairs of views (a point seen
+     *  from two distances extrapolates to it at zero transmission), from the fitted one as a
+     *  prior; NAN with dehaze_sigma_p. */
     double dehaze_airlight[3];
 } snf_fog_estimate;
 

@@ -97,8 +97,8 @@ pub struct FogMeasured {
     pub visibility: f64,
     /// A height fog (false: homogeneous).
     pub height_fog: bool,
-    /// The airlight the fusion inverts through, input encoding: a homogeneous fog's measured
-    /// on the same pairs, a height fog's the fitted one.
+    /// The airlight the fusion inverts through, input encoding, measured with the fog on the
+    /// same pairs.
     pub airlight: [f64; 3],
     /// Its standard error in the compositing space (0: not measured).
     pub airlight_std: f64,

@@ -648,8 +648,9 @@ pub struct MeasuredFog {
     /// Where it was measured to replace the render's paths: how much better it explains the
     /// pairs than they do (their truncated chi-square cost minus its own); None otherwise.
     pub gain_over_render: Option<f64>,
-    /// The airlight it was measured through (compositing space): a homogeneous fog's was
-    /// measured on the pairs with it ([`measure_fog`]), a height fog's is the one given.
+    /// The airlight, compositing space: measured on the pairs with the fog ([`measure_fog`],
+    /// [`super::height_fog::measure`]) from the one given as a prior (exactly that one where
+    /// the prior's standard deviation is 0).
     pub airlight: [f64; 3],
     /// That airlight's standard error (the largest of the channels').
     pub airlight_std: f64,
