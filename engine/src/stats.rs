@@ -1,5 +1,5 @@
-//! Order statistics over sets that may be empty, and the 3x3 linear algebra of the scene's
-//! normalisation.
+//! Order statistics over sets that may be empty, the standard error of a mean, and the 3x3
+//! linear algebra of the scene's normalisation.
 
 /// The median (the upper one of an even count) of `v`, reordering it; `None` when `v` is empty
 /// or holds a NaN.
@@ -10,6 +10,17 @@ pub fn median(v: &mut [f64]) -> Option<f64> {
     let k = v.len() / 2;
     v.select_nth_unstable_by(k, f64::total_cmp);
     Some(v[k])
+}
+
+/// The standard error of the mean of `v`: its sample standard deviation over the square root
+/// of its count; 0 with fewer than two values.
+pub fn standard_error(v: &[f64]) -> f64 {
+    let n = v.len() as f64;
+    if v.len() < 2 {
+        return 0.0;
+    }
+    let mean = v.iter().sum::<f64>() / n;
+    (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0) / n).sqrt()
 }
 
 /// The least eigenvalue of a symmetric 3x3 matrix (the closed form by the characteristic
@@ -59,6 +70,14 @@ mod tests {
         assert_eq!(median(&mut [f64::NAN, 1.0]), None);
         assert_eq!(median(&mut [3.0, 1.0, 2.0]), Some(2.0));
         assert_eq!(median(&mut [4.0, 1.0, 3.0, 2.0]), Some(3.0));
+    }
+
+    #[test]
+    fn standard_error_of_a_mean() {
+        assert_eq!(standard_error(&[]), 0.0);
+        assert_eq!(standard_error(&[5.0]), 0.0);
+        // Sample variance of 1, 2, 3, 4 is 5/3; over 4 values: sqrt(5/12).
+        assert!((standard_error(&[1.0, 2.0, 3.0, 4.0]) - (5.0f64 / 12.0).sqrt()).abs() < 1e-12);
     }
 
     #[test]

@@ -543,6 +543,8 @@ pub unsafe extern "C" fn snf_scene_fog_estimate(scene: *mut SnfScene, fog: *mut 
         };
         out.dehaze_up = profile.map_or([0.0; 3], |p| p.up);
         out.dehaze_base = profile.map_or(0.0, |p| p.base);
+        // As report::fog_measured encodes it (that module needs the `io` feature the library
+        // is built without).
         let encode = scatternerf::render::codec(s.session.gpu().config.color_space).1;
         out.dehaze_airlight = measured.map_or([f64::NAN; 3], |f| f.airlight.map(encode));
         Ok(SNF_OK)

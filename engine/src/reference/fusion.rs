@@ -637,8 +637,9 @@ pub struct MeasuredFog {
     /// Extinction (1 / scene unit).
     pub sigma_p: f64,
     /// Its relative standard error: the spread of the estimates made from each anchor view's
-    /// pairs alone, over the square root of their number, and the change one standard
-    /// deviation of the airlight makes, in quadrature.
+    /// pairs alone, over the square root of their number, the change one standard deviation of
+    /// the airlight makes, and half the difference between the pairs whose resampled view is
+    /// the farther and those where it is the nearer, in quadrature.
     pub rel_std: f64,
     /// Pairs of views of one point (per channel) behind it.
     pub pairs: usize,
@@ -702,11 +703,12 @@ const FOG_OUTLIER_CHI2: f64 = 9.0;
 /// 0: that airlight exactly) make most likely ([`fit_airlight`]): a point seen from two
 /// distances extrapolates to the airlight at zero transmission, so the pairs measure it too,
 /// and an airlight error is read as fog by far, dim pairs (on a noise-free dense street the
-/// fitted airlight, 0.002 below the truth, put sigma_p 2.1% off; measured with it, 0.3%).
+/// fitted airlight, 0.0013-0.0023 below the truth, put sigma_p 2.5% off; measured with it, 0.1%).
 /// The median of the pairs' log ratios (the start's estimate) divides by a noisy excess and
 /// comes out 0.2-5.7% high on the generated streets (sensor noise 0.01, true airlight);
-/// this, within 1%. Its standard error: the anchors' separate estimates' spread and the
-/// change the measured airlight's standard error makes, together; None with fewer than two
+/// this, within 1%. Its standard error: the anchors' separate estimates' spread, the change
+/// the measured airlight's standard error makes and what resampling leaves
+/// ([`airlight_and_error`]), together; None with fewer than two
 /// anchors of [`MIN_CALIBRATION_SAMPLES`] pairs (per channel) each.
 pub fn measure_fog(
     pairs: &[FogPair],
@@ -765,23 +767,14 @@ pub(super) fn airlight_and_error(
     sigma_p: f64,
 ) -> JointAirlight {
     let all: Vec<&FogPair> = pairs.iter().collect();
-    let joint = |set: &[&FogPair], start: f64| {
-        let s = fit_sigma(set, prior, noise, start, 1.3, 8);
-        (s, fit_airlight(set, prior, noise, s).0)
-    };
     let (airlight, conditional) = fit_airlight(&all, prior, noise, sigma_p);
-    let each: Vec<[f64; 3]> = anchor_groups(pairs).iter().map(|g| joint(g, sigma_p).1).collect();
-    let n = each.len() as f64;
-    let spread = if n < 2.0 {
-        0.0
-    } else {
-        (0..3)
-            .map(|c| {
-                let mean = each.iter().map(|a| a[c]).sum::<f64>() / n;
-                (each.iter().map(|a| (a[c] - mean).powi(2)).sum::<f64>() / (n - 1.0) / n).sqrt()
-            })
-            .fold(0.0, f64::max)
-    };
+    let each: Vec<[f64; 3]> = anchor_groups(pairs)
+        .iter()
+        .map(|g| fit_airlight(g, prior, noise, fit_sigma(g, prior, noise, sigma_p, 1.3, 8)).0)
+        .collect();
+    let spread = (0..3)
+        .map(|c| crate::stats::standard_error(&each.iter().map(|a| a[c]).collect::<Vec<_>>()))
+        .fold(0.0, f64::max);
     let farther: Vec<&FogPair> = all.iter().copied().filter(|p| p.distance[1] > p.distance[0]).collect();
     let nearer: Vec<&FogPair> = all.iter().copied().filter(|p| p.distance[1] < p.distance[0]).collect();
     let mut sigma_std = 0.0;
@@ -822,13 +815,13 @@ pub(super) fn fit_airlight(set: &[&FogPair], prior: AirlightPrior, noise: FogNoi
         return (prior.mean, 0.0);
     }
     let p2 = prior.std * prior.std;
+    let ls: Vec<[f64; 2]> = set.iter().map(|p| p.distance.map(|x| (-sigma * x).exp())).collect();
     let mut a = prior.mean;
     let mut den = [1.0 / p2; 3];
     for _ in 0..3 {
         for c in 0..3 {
             let (mut num, mut d) = (prior.mean[c] / p2, 1.0 / p2);
-            for p in set {
-                let l = p.distance.map(|x| (-sigma * x).exp());
+            for (p, &l) in set.iter().zip(&ls) {
                 let x = p.observed[0][c] * l[1] - p.observed[1][c] * l[0];
                 let b = l[1] - l[0];
                 let v = noise.variance(p, c, l);
@@ -856,9 +849,7 @@ pub(super) fn relative_std(
 ) -> f64 {
     let exact = AirlightPrior::exact(airlight);
     let each: Vec<f64> = anchor_groups(pairs).iter().map(|g| fit_sigma(g, exact, noise, sigma_p, 1.3, 8)).collect();
-    let n = each.len() as f64;
-    let mean = each.iter().sum::<f64>() / n;
-    let spread = (each.iter().map(|e| (e - mean).powi(2)).sum::<f64>() / (n - 1.0) / n).sqrt();
+    let spread = crate::stats::standard_error(&each);
     // The airlight it assumes is uncertain too: far, dim pairs read an airlight error as fog
     // (on a noise-free dense street the estimate was 2% off with an airlight 0.0018 off and an
     // anchor spread of 0.3%).
