@@ -12,6 +12,28 @@ pub fn median(v: &mut [f64]) -> Option<f64> {
     Some(v[k])
 }
 
+/// The weighted median of `v` (value, weight): the least value at which the weights of it and
+/// those below it reach half the total, reordering `v`; `None` when no weight is positive or a
+/// value or weight is NaN. Negative weights count as 0.
+pub fn weighted_median(v: &mut [(f64, f64)]) -> Option<f64> {
+    if v.iter().any(|(x, w)| x.is_nan() || w.is_nan()) {
+        return None;
+    }
+    let total: f64 = v.iter().map(|p| p.1.max(0.0)).sum();
+    if !(total > 0.0 && total.is_finite()) {
+        return None;
+    }
+    v.sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
+    let mut below = 0.0;
+    for &(x, w) in v.iter() {
+        below += w.max(0.0);
+        if below >= 0.5 * total {
+            return Some(x);
+        }
+    }
+    v.last().map(|p| p.0)
+}
+
 /// The standard error of the mean of `v`: its sample standard deviation over the square root
 /// of its count; 0 with fewer than two values.
 pub fn standard_error(v: &[f64]) -> f64 {
@@ -70,6 +92,17 @@ mod tests {
         assert_eq!(median(&mut [f64::NAN, 1.0]), None);
         assert_eq!(median(&mut [3.0, 1.0, 2.0]), Some(2.0));
         assert_eq!(median(&mut [4.0, 1.0, 3.0, 2.0]), Some(3.0));
+    }
+
+    #[test]
+    fn weighted_median_follows_the_weights() {
+        assert_eq!(weighted_median(&mut []), None);
+        assert_eq!(weighted_median(&mut [(1.0, 0.0), (2.0, -1.0)]), None);
+        assert_eq!(weighted_median(&mut [(1.0, f64::NAN)]), None);
+        assert_eq!(weighted_median(&mut [(3.0, 1.0), (1.0, 1.0), (2.0, 1.0)]), Some(2.0));
+        // One heavy value outweighs many light ones, and a far outlier moves nothing.
+        assert_eq!(weighted_median(&mut [(5.0, 10.0), (1.0, 1.0), (2.0, 1.0), (3.0, 1.0)]), Some(5.0));
+        assert_eq!(weighted_median(&mut [(1.0, 1.0), (2.0, 1.0), (3.0, 1.0), (1e9, 1.0)]), Some(2.0));
     }
 
     #[test]

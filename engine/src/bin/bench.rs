@@ -7,7 +7,7 @@
 //!   run.
 //! - `fits`: speed against error: the built-in scenes fitted under several configurations for
 //!   a wall-clock budget, evaluated at regular intervals; writes `fits.csv`, `fits.md` and PNG
-//!   plots of error against time.
+//!   plots of error against time; `--scenes NAME,...` runs only those scenes.
 //! - `ablation`: the paper's Tab. 3 in our terms, each row with its time (`ablation.md`).
 //! - `scaling`: ms per step and memory as frames, resolution and fog density grow (`scaling.md`).
 //! - `dehaze`: dehazing where it is hard: fog densities, ground fog, display-space fog and
@@ -61,6 +61,7 @@ struct Args {
     checkpoint: u32,
     scene: Option<std::path::PathBuf>,
     configs: String,
+    scenes: Option<String>,
     max_pixels: u64,
     config: Option<std::path::PathBuf>,
 }
@@ -79,7 +80,8 @@ impl Args {
 const USAGE: &str = "usage: bench [micro|fits|ablation|scaling|dehaze|stream|render|capture|all]
   micro:    [--rows N (65536)] [--repeats R (5)] [--csv PATH]
   fits, ablation, scaling: [--seconds S (60): fit budget] [--every S (10): evaluation interval]
-            [--out DIR (out/bench)]
+            [--out DIR (out/bench)]; fits: [--scenes NAME,... (all)]: homogeneous (every
+            configuration), light, dense, extreme (auto and cleared), height, clear
   dehaze:   [--seconds S] [--seeds N (2)] [--first-seed K (1): seeds K..K+N-1] [--cells FOG:DEPTH[:SPACE[:FIT]],... (all)]
             FOG: light, moderate, dense, ground; DEPTH: exact, stereo, none; SPACE (the fog's
             compositing) and FIT (the fit's): linear (default) or display; [--config FILE.json]:
@@ -111,6 +113,7 @@ fn parse_args() -> Result<Args, String> {
         checkpoint: 30,
         scene: None,
         configs: "auto".into(),
+        scenes: None,
         max_pixels: scatternerf::fit::MAX_FITTED_PIXELS,
         config: None,
     };
@@ -137,6 +140,7 @@ fn parse_args() -> Result<Args, String> {
             "--checkpoint" => a.checkpoint = val()?.parse().map_err(|e| format!("--checkpoint: {e}"))?,
             "--scene" => a.scene = Some(val()?.into()),
             "--configs" => a.configs = val()?,
+            "--scenes" => a.scenes = Some(val()?),
             "--max-pixels" => a.max_pixels = val()?.parse().map_err(|e| format!("--max-pixels: {e}"))?,
             "--config" => a.config = Some(val()?.into()),
             "-h" | "--help" => {
@@ -275,6 +279,13 @@ mod suite {
         // Cleared sampling where fog takes the most of a ray: extreme fog.
         let cleared = *curves::configurations().iter().find(|n| n.name == "cleared").expect("configuration");
         runs.push(("extreme".into(), bench::scene("extreme", 1).expect("built-in scene"), cleared));
+        if let Some(only) = &args.scenes {
+            let names: Vec<&str> = only.split(',').collect();
+            if let Some(bad) = names.iter().find(|n| !bench::SCENES.contains(n)) {
+                return Err(Error::Config(format!("--scenes: unknown scene {bad:?} (one of {:?})", bench::SCENES)));
+            }
+            runs.retain(|r| names.contains(&r.0.as_str()));
+        }
         let mut all = Vec::new();
         for (scene_name, scene, named) in &runs {
             let c = curves::fit_curve(ctx, scene, scene_name, named, args.seconds, args.every, &mut |p| {
