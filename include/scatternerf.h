@@ -420,7 +420,11 @@ typedef struct snf_render_output {
      *  fitted sigma_p was 0.5-5.8% off, and it is the fog and airlight the fusion inverts
      *  through; the fitted ones stay in ::snf_fog_estimate) before the first dehazed output after a fit and
      *  again every 50 training steps (up
-     *  to 4 more frame renders, and the frame's own once more). Other pixels invert the frame's own observation where the fog
+     *  to 4 more frame renders, and the frame's own once more). Frames without depth whose
+     *  depth AUTO read from their haze (that depth trains the fit; it is not a measurement)
+     *  are fused the same way wherever the fitted surface is seen through the fog with a
+     *  transmission of at least 0.1, the fitted surface standing in for the measured one.
+     *  Other pixels invert the frame's own observation where the fog
      *  lets the surface through and lean on the fitted clear scene where it hides it; with no
      *  medium fitted (SNF_MEDIUM_NONE, also what AUTO chooses without evidence of fog) the
      *  frame is returned exactly as it is. A dehazed output renders first every frame whose

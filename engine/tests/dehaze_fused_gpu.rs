@@ -19,7 +19,7 @@ use scatternerf::kernels::render_loss::{RAY_IN, RAY_OUT};
 use scatternerf::kernels::render_surface as rs;
 use scatternerf::kernels::sample_rays::{camera_words, render_params, CAM};
 use scatternerf::kernels::{groups_for, PushConstants};
-use scatternerf::reference::fusion::{dehaze_pixel, surface, Mode, NoiseModel, PathMedium, View};
+use scatternerf::reference::fusion::{dehaze_pixel, fitted_surface_fused, surface, Mode, NoiseModel, PathMedium, View};
 use scatternerf::reference::height_fog::HeightProfile;
 use scatternerf::testing::{self, Lcg};
 
@@ -187,40 +187,58 @@ fn dehaze_fused_matches_the_reference_in_every_mode() {
         let (distances, stds, transmissions) = (field(0), field(1), field(2));
         let measured: Vec<Vec<bool>> =
             (0..VIEWS).map(|k| (0..n).map(|i| st.depth[k * n + i] > 0.0).collect()).collect();
-        let views: Vec<View<'_>> = (0..VIEWS)
-            .map(|k| View {
-                intrinsics: &cams[k].0,
-                pose: &cams[k].1,
-                image: Some(&st.decoded[k]),
-                distance: &distances[k],
-                measured: &measured[k],
-                distance_std: &stds[k],
-                transmission: &transmissions[k],
-            })
-            .collect();
+        fn views_of<'a>(
+            cams: &'a [(Intrinsics, Pose)],
+            decoded: &'a [Vec<f32>],
+            fields: [&'a [Vec<f32>]; 3],
+            measured: &'a [Vec<bool>],
+        ) -> Vec<View<'a>> {
+            (0..VIEWS)
+                .map(|k| View {
+                    intrinsics: &cams[k].0,
+                    pose: &cams[k].1,
+                    image: Some(&decoded[k]),
+                    distance: &fields[0][k],
+                    measured: &measured[k],
+                    distance_std: &fields[1][k],
+                    transmission: &fields[2][k],
+                })
+                .collect()
+        }
+        let fields = [distances.as_slice(), stds.as_slice(), transmissions.as_slice()];
+        let views = views_of(&cams, &st.decoded, fields, &measured);
         let airlight = AIRLIGHT.map(|v| f64::from(v as f32));
         let homogeneous = PathMedium::Homogeneous { sigma_p: f64::from(SIGMA as f32), airlight };
         let rendered = PathMedium::Rendered { airlight };
         // Values f32 holds exactly; the street spans heights -16..3, e^2 at the bottom.
         let profile = HeightProfile { up: [0.0, 1.0, 0.0], base: 0.5, scale: 8.0 };
         let height = PathMedium::Height { sigma_p: f64::from(SIGMA as f32), profile, airlight };
+        // With fitted_surfaces (a clip whose depth is the fit's prior) the fitted surfaces the
+        // reference fuses count as measured, whatever the sensor saw.
+        let surfaced: Vec<Vec<bool>> = (0..VIEWS)
+            .map(|k| (0..n).map(|i| fitted_surface_fused(&views[k], i, &homogeneous, &noise())).collect())
+            .collect();
+        let views_fitted = views_of(&cams, &st.decoded, fields, &surfaced);
         let (mut pixels, mut differing, mut multi_view) = (0usize, 0usize, 0usize);
         let mut fused_by_path = [0.0f64; 3];
         let (mut kept_as_airlight, mut holes_fused) = (0usize, 0usize);
-        for (mode, sigma_p, medium) in [
-            (Mode::Fused, Some(SIGMA), &homogeneous),
-            (Mode::Fused, None, &rendered),
-            (Mode::Fused, Some(SIGMA), &height),
-            (Mode::PerPixel, Some(SIGMA), &homogeneous),
-            (Mode::AsIs, Some(SIGMA), &homogeneous),
+        let mut unmeasured_fused = [0usize; 2];
+        for (mode, sigma_p, medium, fitted_surfaces) in [
+            (Mode::Fused, Some(SIGMA), &homogeneous, false),
+            (Mode::Fused, None, &rendered, false),
+            (Mode::Fused, Some(SIGMA), &height, false),
+            (Mode::Fused, Some(SIGMA), &homogeneous, true),
+            (Mode::PerPixel, Some(SIGMA), &homogeneous, false),
+            (Mode::AsIs, Some(SIGMA), &homogeneous, false),
         ] {
+            let views = if fitted_surfaces { &views_fitted } else { &views };
             let path = match medium {
                 PathMedium::Homogeneous { .. } => 0,
                 PathMedium::Rendered { .. } => 1,
                 PathMedium::Height { .. } => 2,
             };
             let height = matches!(medium, PathMedium::Height { .. }).then_some(profile);
-            let fusion = Fusion { mode, sigma_p, height, airlight: AIRLIGHT, noise: noise() };
+            let fusion = Fusion { mode, sigma_p, height, airlight: AIRLIGHT, noise: noise(), fitted_surfaces };
             for target in 0..VIEWS {
                 // The target's clear render and transmission: anything, the kernel only reads them.
                 let tgt: Vec<f32> = (0..n * rs::TARGET).map(|_| u(&mut rng) as f32).collect();
@@ -233,7 +251,7 @@ fn dehaze_fused_matches_the_reference_in_every_mode() {
                     assert!(g.iter().all(|v| v.is_finite()), "{mode:?} view {target} pixel {i}: {g:?}");
                     let render = [0, 1, 2].map(|c| f64::from(tgt[i * 4 + c]));
                     let want = dehaze_pixel(
-                        &views,
+                        views,
                         target,
                         i,
                         render,
@@ -243,8 +261,12 @@ fn dehaze_fused_matches_the_reference_in_every_mode() {
                         &noise(),
                         mode,
                     );
-                    if mode == Mode::Fused && want.fused {
+                    if mode == Mode::Fused && want.fused && !fitted_surfaces {
                         fused_by_path[path] += want.color[0];
+                    }
+                    // Pixels the sensor missed, fused through the homogeneous fog, by fitted_surfaces.
+                    if mode == Mode::Fused && path == 0 && want.fused && !measured[target][i] {
+                        unmeasured_fused[usize::from(fitted_surfaces)] += 1;
                     }
                     let close = (0..3)
                         .all(|c| (f64::from(g[c]) - want.color[c]).abs() <= 2e-3 + 1e-3 * want.color[c].abs())
@@ -257,7 +279,7 @@ fn dehaze_fused_matches_the_reference_in_every_mode() {
                         eprintln!("{mode:?} linear {linear} view {target} pixel {i}: GPU {g:?} vs reference {want:?}");
                     }
                     multi_view += usize::from(want.views >= 2);
-                    holes_fused += usize::from(want.fused && !measured[target][i]);
+                    holes_fused += usize::from(want.fused && !measured[target][i] && !fitted_surfaces);
                     let obs = [0, 1, 2].map(|c| f64::from(st.decoded[target][i * 3 + c]));
                     kept_as_airlight += usize::from(
                         mode == Mode::Fused
@@ -274,6 +296,10 @@ fn dehaze_fused_matches_the_reference_in_every_mode() {
         assert!(multi_view * 3 > n * VIEWS / 2, "only {multi_view} pixels fused two or more views");
         // The sensor's holes amid measured pixels were fused (reference::fusion::hole_surface).
         assert!(holes_fused > 50, "only {holes_fused} holes fused");
+        // And with fitted_surfaces the fitted surfaces were fused where no measurement is near
+        // (the sky's opaque ones among them), not only the holes amid measured pixels.
+        let [holes, fitted] = unmeasured_fused;
+        assert!(fitted > holes + 20, "with fitted surfaces {fitted} unmeasured pixels fused, without {holes}");
         // And the sky's fitted surfaces reached the airlight test.
         assert!(kept_as_airlight > 20, "only {kept_as_airlight} pixels kept as the airlight");
         // And the paths are told apart (the rendered fog is 20% denser than the true one, the
@@ -281,7 +307,7 @@ fn dehaze_fused_matches_the_reference_in_every_mode() {
         let [h, r, z] = fused_by_path;
         assert!((h - r).abs() > 1e-3 * h, "the rendered path fused as the homogeneous one: {h} vs {r}");
         assert!((h - z).abs() > 1e-3 * h, "the height fog fused as the homogeneous one: {h} vs {z}");
-        eprintln!("linear {linear}: {differing} of {pixels} pixels differ; {multi_view} fused from 2+ views");
+        eprintln!("linear {linear}: {differing} of {pixels} pixels differ; {multi_view} fused from 2+ views; unmeasured fused {unmeasured_fused:?}");
     }
     testing::assert_no_validation_messages(&ctx);
 }
@@ -346,10 +372,11 @@ fn render_surface_keeps_each_frames_surface_and_the_last_cameras_render() {
             .unwrap();
     let sentinel = vec![-7.0f32; (n + 5) * rs::SURFACE];
     let blank = vec![-7.0f32; rays as usize * rs::TARGET];
-    for (camera, first) in [(0u32, 0u32), (0, 20), (1, 0)] {
+    // depth_prior: the frame's depth is the fit's prior (read from its haze), not a measurement.
+    for (camera, first, depth_prior) in [(0u32, 0u32, false), (0, 20, false), (1, 0, false), (0, 0, true)] {
         arena.upload_f32(staging, sl[4], &sentinel).unwrap();
         arena.upload_f32(staging, sl[5], &blank).unwrap();
-        arena.upload(staging, sl[3], &render_params(camera, first, 1.0)).unwrap();
+        arena.upload(staging, sl[3], &render_params(camera, first, 1.0, depth_prior)).unwrap();
         prog.run().unwrap();
         let surfaces = arena.download_f32(staging, sl[4], sentinel.len()).unwrap();
         let target = arena.download_f32(staging, sl[5], blank.len()).unwrap();
@@ -370,7 +397,7 @@ fn render_surface_keeps_each_frames_surface_and_the_last_cameras_render() {
                 continue;
             }
             let m = f64::from(ray_in[r * RAY_IN + 4]);
-            let (d, sd) = surface((m > 0.0).then_some(m), f64::from(o[6]), f64::from(o[8]));
+            let (d, sd) = surface((m > 0.0 && !depth_prior).then_some(m), f64::from(o[6]), f64::from(o[8]));
             assert!(
                 (f64::from(got[0]) - d).abs() <= 1e-6 * d && (f64::from(got[1]) - sd).abs() <= 1e-5 * sd + 1e-7,
                 "pixel {p}: GPU {got:?} vs reference ({d}, {sd})"

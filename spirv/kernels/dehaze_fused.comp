@@ -1,7 +1,9 @@
 #version 450
 // dehaze_fused: every pixel of a frame dehazed (reference::fusion::dehaze_pixel is the spec).
 // Where the frame measured the pixel's surface (MODE_FUSED; or its sensor missed the pixel amid
-// measured ones on one surface, hole_surface), its point X = o + t d is found in
+// measured ones on one surface, hole_surface; or, with fitted_surfaces, a clip whose depth is
+// the fit's prior, wherever its fitted surface is seen through the fog at least as well as the
+// per-pixel blend trusts it, fitted_surface_fused), its point X = o + t d is found in
 // every frame that sees it (its own distance there agrees: the occlusion test; its pixel
 // footprint at X is not much coarser; its inversion agrees with the frame's own within
 // `consistency` combined sigma), each observation is inverted through its own path (the
@@ -66,6 +68,7 @@ layout(std430, set = 0, binding = 5) readonly buffer Params {
     float scale;
     float airlight_chi2; // reference::fusion::AIRLIGHT_LIKE_CHI2
     float hole_neighbours; // reference::fusion::HOLE_MIN_NEIGHBOURS
+    uint fitted_surfaces;  // 1: the fitted surfaces are fused (reference::fusion::fitted_surface_fused)
 } prm;
 layout(std430, set = 0, binding = 6) writeonly buffer Out { float outv[]; };
 
@@ -209,7 +212,16 @@ void main() {
     float t_std = surfaces[SURFACE * index + 1u];
     bool fusing = prm.mode >= MODE_FUSED;
     bool measured = depth[index] > 0.0 && t > 0.0;
-    if (fusing && !measured && t > 0.0) measured = hole_surface(tc, p, w, t, t_std);
+    if (prm.fitted_surfaces != 0u) {
+        // reference::fusion::fitted_surface_fused: where the observation outweighs the render
+        // in the per-pixel blend (the frames' depth is the fit's prior, not a measurement).
+        float z_to_distance;
+        vec3 dir = camera_ray(tc, vec2(float(p % w) + 0.5, float(p / w) + 0.5), z_to_distance);
+        vec3 o = camera_origin(tc);
+        measured = t > 0.0 && exp(-optical_depth(o, o + t * dir, t, index)) >= prm.blend;
+    } else if (fusing && !measured && t > 0.0) {
+        measured = hole_surface(tc, p, w, t, t_std);
+    }
     if (fusing && measured) {
         float z_to_distance;
         vec3 dir = camera_ray(tc, vec2(float(p % w) + 0.5, float(p / w) + 0.5), z_to_distance);

@@ -199,8 +199,8 @@ fn restarting_the_medium_keeps_the_clear_scene_and_starts_the_fog_again() {
 
 /// A clip whose depth was read from its haze is returned as it is until the fit on that depth
 /// has run `HAZE_DEPTH_MIN_STEPS` since its restart (a budget the warm-up nearly fills left 10
-/// steps, and frames dehazed through them came out below the input), and dehazed per pixel
-/// from then on.
+/// steps, and frames dehazed through them came out below the input), and fused through the
+/// fitted surfaces from then on.
 #[test]
 fn frames_whose_depth_was_read_from_the_haze_wait_for_the_fit_on_it() {
     use scatternerf::fit::run::{train, HazeReading};
@@ -220,11 +220,8 @@ fn frames_whose_depth_was_read_from_the_haze_wait_for_the_fit_on_it() {
     train(&mut gpu, HAZE_DEPTH_MIN_STEPS, 0.0, None, &mut |_| Control::Continue).unwrap();
     assert!(gpu.steps_done() >= HAZE_DEPTH_MIN_STEPS);
     let (f, method) = fused::fusion(&mut gpu, None).unwrap();
-    assert_eq!(
-        (f.mode, method),
-        (Mode::PerPixel, fused::DehazeMethod::HazeDepth),
-        "after {HAZE_DEPTH_MIN_STEPS} steps"
-    );
+    assert_eq!((f.mode, method), (Mode::Fused, fused::DehazeMethod::HazeDepth), "after {HAZE_DEPTH_MIN_STEPS} steps");
+    assert!(f.fitted_surfaces && method.fuses(), "the fitted surfaces are fused, not the depth read");
     drop(gpu);
     testing::assert_no_validation_messages(&ctx);
 }

@@ -1,5 +1,5 @@
 //! `dehaze_fused.comp`: every pixel of a frame dehazed, fused from every frame that sees its
-//! measured surface (the spec is [`crate::reference::fusion::dehaze_pixel`]).
+//! measured (or, for a clip without depth, fitted) surface (the spec is [`crate::reference::fusion::dehaze_pixel`]).
 
 use crate::gpu::{Access, BindingDecl, BindingKind, BufferSlice, KernelDecl};
 use crate::reference::fusion::{Mode, NoiseModel};
@@ -59,6 +59,10 @@ pub struct Fusion {
     pub airlight: [f64; 3],
     /// The noise model.
     pub noise: NoiseModel,
+    /// Every pixel with a surface, fitted where the frame has no measured one, is fused (a clip
+    /// whose depth was read from its haze: that depth is the fit's prior, not a measurement);
+    /// false: only the measured surfaces (and the holes amid them).
+    pub fitted_surfaces: bool,
 }
 
 /// The parameter record: frame `frame`'s pixels from `first`, with `frames` views.
@@ -103,6 +107,8 @@ pub fn params(frame: u32, first: u32, frames: u32, f: &Fusion) -> [u8; PARAMS_BY
     for (k, v) in floats.iter().enumerate() {
         b[16 + 4 * k..20 + 4 * k].copy_from_slice(&(*v as f32).to_le_bytes());
     }
+    let at = 16 + 4 * floats.len();
+    b[at..at + 4].copy_from_slice(&u32::from(f.fitted_surfaces).to_le_bytes());
     b
 }
 

@@ -119,13 +119,16 @@ pub fn scene_constants(near: f32, far: f32, radius: f32, centre: [f32; 3], prior
 /// Bytes of the render-parameter record.
 pub const RENDER_PARAMS_BYTES: u64 = 16;
 
-/// The render-parameter record: camera index, pixel index of ray 0, and the fog scale that
-/// `field_head` applies when told to take it from here.
-pub fn render_params(frame: u32, first_ray: u32, fog_scale: f32) -> [u8; 16] {
+/// The render-parameter record: camera index, pixel index of ray 0, the fog scale that
+/// `field_head` applies when told to take it from here, and whether the frames' depth is a
+/// prior the fit was given rather than a measurement (`render_surface` then keeps the fitted
+/// surfaces: depth read from the haze of a clip without depth).
+pub fn render_params(frame: u32, first_ray: u32, fog_scale: f32, depth_prior: bool) -> [u8; 16] {
     let mut b = [0u8; 16];
     b[..4].copy_from_slice(&frame.to_le_bytes());
     b[4..8].copy_from_slice(&first_ray.to_le_bytes());
     b[8..12].copy_from_slice(&fog_scale.to_le_bytes());
+    b[12..16].copy_from_slice(&u32::from(depth_prior).to_le_bytes());
     b
 }
 

@@ -479,10 +479,7 @@ pub fn calibrate(
     stride: usize,
 ) -> Option<Calibration> {
     let (first, fog_pairs) = measure_scales(views, renders, medium, noise, stride)?;
-    let (observation, mut misregistration) = (first.observation, first.misregistration);
-    if std::env::var("SNF_M0F").is_ok() {
-        misregistration = 0.0;
-    }
+    let (observation, misregistration) = (first.observation, first.misregistration);
     let fog = match *medium {
         PathMedium::Homogeneous { sigma_p, airlight } => {
             measure_fog(&fog_pairs, airlight, noise.airlight, sigma_p, observation, misregistration)
@@ -496,18 +493,11 @@ pub fn calibrate(
         }
         PathMedium::Height { .. } => None,
     };
-    let Some(mut fog) = fog else { return Some(first) };
-    if let Ok(v) = std::env::var("SNF_SIG") {
-        fog.sigma_p = v.parse().unwrap();
-    }
+    let Some(fog) = fog else { return Some(first) };
     // The render's error and the pairs' disagreement were measured through the fitted fog,
     // whose error they then include: measured again through the fog the fusion will use.
     let (again, _) = measure_scales(views, renders, &fog.medium(), noise, stride)?;
-    let mut c = Calibration { fog: Some(fog), ..again };
-    if std::env::var("SNF_M0").is_ok() {
-        c.misregistration = 0.0;
-    }
-    Some(c)
+    Some(Calibration { fog: Some(fog), ..again })
 }
 
 impl PathMedium {
@@ -1000,6 +990,24 @@ pub fn surface(measured: Option<f64>, fitted: f64, opacity: f64) -> (f64, f64) {
     }
 }
 
+/// Whether pixel `index` of `view`, whose surface is a fitted one (a clip without depth: the
+/// depth the fit was given was read from the haze, a prior, not a measurement), is fused as a
+/// measured one would be: where its own observation of that surface outweighs the render in
+/// the per-pixel blend (transmission at least `noise.blend`). Deeper in the fog the fitted
+/// surface is the far field's guess, and fused there the far pixels of the dense no-depth
+/// streets came out 4 dB below per pixel (8.4 vs 12.7 dB, `bench dehaze` 60 s, seeds 1-2)
+/// while the rest gained 1.2 dB.
+pub fn fitted_surface_fused(view: &View<'_>, index: usize, medium: &PathMedium, noise: &NoiseModel) -> bool {
+    let d = f64::from(view.distance[index]);
+    if !(d > 0.0 && d.is_finite()) {
+        return false;
+    }
+    let w = view.intrinsics.width as usize;
+    let r = ray(view.intrinsics, view.pose, (index % w) as f64 + 0.5, (index / w) as f64 + 0.5);
+    let x = [0, 1, 2].map(|k| r.origin[k] + d * r.dir[k]);
+    (-medium.path(r.origin, x, view, index).tau).exp() >= noise.blend
+}
+
 /// What [`dehaze_pixel`] does with a pixel.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Mode {
@@ -1450,6 +1458,26 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn fitted_surfaces_are_fused_where_the_fog_lets_them_through() {
+        let a = [0.8, 0.8, 0.85];
+        let i = 12 * 32 + 16;
+        // The wall 30-40 m from the first camera: transmission e^-1.5 at 0.05/m, e^-3 at 0.1/m.
+        for (sigma, fused) in [(0.05, true), (0.1, false)] {
+            let w = wall(sigma, [0.2, 0.5, 0.7], a, 0.0);
+            let v = views(&w);
+            let medium = PathMedium::Homogeneous { sigma_p: sigma, airlight: a };
+            assert_eq!(fitted_surface_fused(&v[0], i, &medium, &model()), fused, "sigma {sigma}");
+        }
+        // No surface, nothing to fuse.
+        let w = wall(0.01, [0.2, 0.5, 0.7], a, 0.0);
+        let mut v = views(&w);
+        let none = [0.0f32; 768];
+        v[0].distance = &none;
+        let medium = PathMedium::Homogeneous { sigma_p: 0.01, airlight: a };
+        assert!(!fitted_surface_fused(&v[0], i, &medium, &model()));
     }
 
     #[test]

@@ -12,7 +12,7 @@ use crate::fit::gpu_scene::DehazedPixel;
 use crate::fit::GpuScene;
 use crate::kernels::dehaze_fused::Fusion;
 use crate::model::MediumKind;
-use crate::reference::fusion::{Calibration, Mode, NoiseModel, PathMedium, View};
+use crate::reference::fusion::{fitted_surface_fused, Calibration, Mode, NoiseModel, PathMedium, View};
 
 /// Relative uncertainty of a path's optical depth assumed by the fusion where the fog was not
 /// measured on the data (the fitted sigma_p is trusted to about 10%).
@@ -40,11 +40,19 @@ pub enum DehazeMethod {
     FusedHeight,
     /// As [`DehazeMethod::FusedHeight`] where the measured fog is homogeneous.
     FusedMeasured,
-    /// Depth read from the haze (none given): per pixel. Fused through that depth (15-25% off
-    /// at the median on the generated streets) the held-out frames came out 2.9 dB below per
-    /// pixel in moderate fog and 1.0 dB in dense fog (their pixels with a reading; 150 steps,
-    /// seeds 3 and 4): the reprojection lands on other surfaces.
+    /// Depth read from the haze (none given): fused as [`DehazeMethod::Fused`], each pixel's
+    /// surface being the fitted one, not the reading. Fused through the reading itself (15-25%
+    /// off at the median on the generated streets) the held-out frames came out 2.9 dB below
+    /// per pixel in moderate fog and 1.0 dB in dense fog (their pixels with a reading; 150
+    /// steps, seeds 3 and 4): the reprojection lands on other surfaces. The geometry fitted
+    /// to it and to the views' parallax reprojects where the reading does not.
     HazeDepth,
+    /// Depth read from the haze, but the pairs of views on the fitted surfaces measured a height
+    /// fog (ground fog) where the reading assumed one homogeneous fog: per pixel through the
+    /// fitted fog and geometry. Fused through those surfaces, the ground-fog streets without
+    /// depth came out 0.6-2.2 dB below per pixel (`bench dehaze` 60 s, seeds 1-2) while the
+    /// homogeneous ones gained 0.3-0.9 dB.
+    HazeDepthHeightFog,
     /// Depth read from the haze, but the fit on it has run fewer than [`HAZE_DEPTH_MIN_STEPS`]:
     /// the frames as they are.
     HazeDepthUnfitted,
@@ -67,7 +75,10 @@ impl DehazeMethod {
                 "fused: every frame that sees each pixel's measured surface, by inverse variance, through the homogeneous fog measured on the views"
             }
             Self::HazeDepth => {
-                "per pixel: each frame through the fitted fog and the geometry fitted to the depth read from its haze (no depth given)"
+                "fused: every frame that sees each pixel's fitted surface, by inverse variance (no depth given: the geometry fitted to the views and to the depth read from their haze)"
+            }
+            Self::HazeDepthHeightFog => {
+                "per pixel: each frame through the fitted fog and the geometry fitted to the depth read from its haze (no depth given), not fused: the views' pairs measured a height fog the reading assumed away"
             }
             Self::HazeDepthUnfitted => {
                 "none: no depth given, and the fit on the depth read from the haze has run too few steps to dehaze through (fit longer): the frames as they are"
@@ -78,7 +89,7 @@ impl DehazeMethod {
 
     /// Whether the pixels with a measured surface are fused across the views.
     pub fn fuses(self) -> bool {
-        matches!(self, Self::Fused | Self::FusedRendered | Self::FusedHeight | Self::FusedMeasured)
+        matches!(self, Self::Fused | Self::FusedRendered | Self::FusedHeight | Self::FusedMeasured | Self::HazeDepth)
     }
 
     /// Whether the frames are returned as they are (no fog modelled, or too little fitted).
@@ -134,13 +145,13 @@ pub fn fusion(gpu: &mut GpuScene, next: Option<usize>) -> Result<(Fusion, Dehaze
         Mode::Fused if gpu.depth_from_haze.is_some() && gpu.steps_done() < HAZE_DEPTH_MIN_STEPS => {
             (Mode::AsIs, DehazeMethod::HazeDepthUnfitted)
         }
-        Mode::Fused if gpu.depth_from_haze.is_some() => (Mode::PerPixel, DehazeMethod::HazeDepth),
+        Mode::Fused if gpu.depth_from_haze.is_some() => (Mode::Fused, DehazeMethod::HazeDepth),
         _ => (mode, method),
     };
     let mut airlight = fog.airlight.map(codec(gpu.config.color_space).0);
     let residual = gpu.observation_std(next.map(|i| i as u32))?;
     let mut noise = stated_noise(gpu, airlight, residual);
-    let (mut sigma_p, mut height, mut method) = (sigma_p, None, method);
+    let (mut sigma_p, mut height, mut method, mut mode) = (sigma_p, None, method, mode);
     if let Some(c) = gpu.calibration() {
         noise.observation = c.observation;
         noise.render = c.render;
@@ -150,19 +161,27 @@ pub fn fusion(gpu: &mut GpuScene, next: Option<usize>) -> Result<(Fusion, Dehaze
         // 450 steps the fused near pixels were 30.4 dB through the fitted fog, 42.3 through this).
         // With the `field` medium the calibration keeps a fog only where it explains the pairs
         // better than the renders' transmissions ([`crate::reference::height_fog::measure`]).
+        if let (DehazeMethod::HazeDepth, Some(_)) = (method, c.fog.and_then(|f| f.profile)) {
+            // The depth read from the haze assumed one homogeneous fog; the fitted surfaces
+            // trained on it cannot be trusted to pair views in a fog their pairs say varies.
+            mode = Mode::PerPixel;
+            method = DehazeMethod::HazeDepthHeightFog;
+        }
         if let (Mode::Fused, Some(f)) = (mode, c.fog) {
             sigma_p = Some(f.sigma_p);
             height = f.profile;
             airlight = f.airlight;
             noise.optical_depth_rel = f.rel_std.max(MIN_OPTICAL_DEPTH_REL);
             method = match (f.profile, gpu.layout.config.medium) {
+                _ if method == DehazeMethod::HazeDepth => method,
                 (Some(_), _) => DehazeMethod::FusedHeight,
                 (None, MediumKind::Field) => DehazeMethod::FusedMeasured,
                 (None, _) => DehazeMethod::Fused,
             };
         }
     }
-    Ok((Fusion { mode, sigma_p, height, airlight, noise }, method))
+    let fitted_surfaces = gpu.depth_from_haze.is_some() && mode == Mode::Fused;
+    Ok((Fusion { mode, sigma_p, height, airlight, noise, fitted_surfaces }, method))
 }
 
 /// The noise model as stated, with observation noise `observation` (`airlight`: the fitted
@@ -207,6 +226,11 @@ pub fn calibrate(
     let airlight = fog.airlight.map(dec);
     let medium = match gpu.layout.config.medium {
         MediumKind::None => return Ok(None),
+        // Depth read from the haze assumed one homogeneous fog, so `auto` could not see a
+        // height fog in it; the fitted surfaces can: the renders' paths are replaced by the
+        // fog the pairs measure (a height fog where it explains them better) only where that
+        // explains them better, as for the `field` medium.
+        MediumKind::Homogeneous if gpu.depth_from_haze.is_some() => PathMedium::Rendered { airlight },
         MediumKind::Homogeneous => PathMedium::Homogeneous { sigma_p: fog.sigma_p, airlight },
         MediumKind::Field => PathMedium::Rendered { airlight },
     };
@@ -214,6 +238,10 @@ pub fn calibrate(
     let base = stated_noise(gpu, airlight, 0.5 / 255.0);
     let decoded: Vec<Vec<f32>> = frames.iter().map(|f| f.image.in_space(space).data).collect();
     let rendered = |i: usize| renders.iter().find(|r| r.0 == i).map(|r| r.1);
+    // Depth read from the haze is the fit's prior, not a measurement: the fitted surfaces are
+    // measured on as the sensor's would be (render_surface's depth_prior, dehaze_fused's
+    // fitted_surfaces).
+    let prior_only = gpu.depth_from_haze.is_some();
     let mut surfaces = Vec::with_capacity(frames.len());
     for (i, f) in frames.iter().enumerate() {
         let n = f.image.pixels();
@@ -226,6 +254,7 @@ pub fn calibrate(
             let m = f
                 .depth
                 .as_ref()
+                .filter(|_| !prior_only)
                 .map(|d| d[p])
                 .filter(|&z| z > 0.0 && z.is_finite())
                 .map(|z| f64::from(z) * to_distance());
@@ -239,6 +268,20 @@ pub fn calibrate(
                 (dist[p], std[p], measured[p]) = (d as f32, s as f32, m.is_some());
             }
             transmission[p] = r.map_or(0.0, |r| r.transmission[p]);
+        }
+        if prior_only {
+            // The fitted surfaces the fusion fuses ([`crate::reference::fusion::fitted_surface_fused`]).
+            let view = View {
+                intrinsics: &f.intrinsics,
+                pose: &f.pose,
+                image: None,
+                distance: &dist,
+                measured: &measured,
+                distance_std: &std,
+                transmission: &transmission,
+            };
+            let fused: Vec<bool> = (0..n).map(|p| fitted_surface_fused(&view, p, &medium, &base)).collect();
+            measured = fused;
         }
         surfaces.push((dist, measured, std, transmission));
     }

@@ -253,6 +253,7 @@ impl GpuScene {
         // (skipping's compaction costs more than it saves there). The choice depends on the
         // parameters and the camera alone, so a camera renders the same image every time.
         let chunks = total.div_ceil(r);
+        let depth_prior = self.depth_from_haze.is_some();
         let order = std::iter::once(chunks / 2).chain((0..chunks).filter(|&c| c != chunks / 2));
         let (mut skip_rest, mut residual) = (self.skipping, 0.0f64);
         for (k, chunk) in order.enumerate() {
@@ -260,7 +261,7 @@ impl GpuScene {
             let skipping = if k == 0 { self.skipping } else { skip_rest };
             let m = self.arena.mapped_mut(self.ids.staging)?;
             let p = at.params as usize;
-            m[p..p + 16].copy_from_slice(&sample_rays::render_params(index, first, fog_scale));
+            m[p..p + 16].copy_from_slice(&sample_rays::render_params(index, first, fog_scale, depth_prior));
             super::frames::put_words(m, at.camera as usize / 4, camera.iter().map(|v| v.to_bits()));
             let p = self.programs.get_mut(self.active).ok_or_else(|| Error::State("no render program".into()))?;
             let program = if skipping { &mut p.render } else { &mut p.render_full };
