@@ -222,6 +222,35 @@ fn frames_whose_depth_was_read_from_the_haze_wait_for_the_fit_on_it() {
     let (f, method) = fused::fusion(&mut gpu, None).unwrap();
     assert_eq!((f.mode, method), (Mode::Fused, fused::DehazeMethod::HazeDepth), "after {HAZE_DEPTH_MIN_STEPS} steps");
     assert!(f.fitted_surfaces && method.fuses(), "the fitted surfaces are fused, not the depth read");
+    // Where the pairs on those surfaces measure a height fog, which the reading assumed away,
+    // the frames stay per pixel.
+    use scatternerf::reference::fusion::{Calibration, MeasuredFog};
+    use scatternerf::reference::height_fog::HeightProfile;
+    let profile = HeightProfile { up: [0.0, 1.0, 0.0], base: 0.0, scale: 3.0 };
+    let fog = MeasuredFog {
+        sigma_p: 0.1,
+        rel_std: 0.05,
+        pairs: 3000,
+        profile: Some(profile),
+        gain_over_render: Some(10.0),
+        airlight: [0.8; 3],
+        airlight_std: 0.001,
+    };
+    let c = Calibration {
+        observation: 0.01,
+        render: 0.03,
+        misregistration: 0.3,
+        pairs: 3000,
+        pixels: 1000,
+        fog: Some(fog),
+    };
+    gpu.set_calibration(Some(c));
+    let (f, method) = fused::fusion(&mut gpu, None).unwrap();
+    assert_eq!((f.mode, method), (Mode::PerPixel, fused::DehazeMethod::HazeDepthHeightFog));
+    assert!(!f.fitted_surfaces && !method.fuses());
+    gpu.set_calibration(Some(Calibration { fog: Some(MeasuredFog { profile: None, ..fog }), ..c }));
+    let (f, method) = fused::fusion(&mut gpu, None).unwrap();
+    assert_eq!((f.mode, method, f.sigma_p), (Mode::Fused, fused::DehazeMethod::HazeDepth, Some(0.1)), "homogeneous");
     drop(gpu);
     testing::assert_no_validation_messages(&ctx);
 }

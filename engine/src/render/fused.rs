@@ -128,7 +128,9 @@ pub struct FusedFrame {
 
 /// The fitted medium and the noise model the fusion uses, with how it dehazes: fused through
 /// the homogeneous medium, fused through the views' rendered transmissions with the `field`
-/// medium, the frames as they are with none (a blend with the render would only add the render's error). The
+/// medium, the frames as they are with none (a blend with the render would only add the render's error);
+/// a clip whose depth was read from its haze through its fitted surfaces
+/// ([`DehazeMethod::HazeDepth`]; per pixel where the calibration measured a height fog). The
 /// noise model: the observation noise, the misregistration scale and the render's error as
 /// [`calibrate`] measured them ([`GpuScene::calibration`]); without a measurement, the foggy
 /// renders' residual (renders the frames whose renders are stale, frame `next` last: the first
@@ -156,17 +158,17 @@ pub fn fusion(gpu: &mut GpuScene, next: Option<usize>) -> Result<(Fusion, Dehaze
         noise.observation = c.observation;
         noise.render = c.render;
         noise.misregistration = c.misregistration;
-        // The fog measured on the pairs the fusion fuses, rather than the fitted one: the fit
-        // trades the fog against the clear scene and drifts from it (on the built-in street at
-        // 450 steps the fused near pixels were 30.4 dB through the fitted fog, 42.3 through this).
-        // With the `field` medium the calibration keeps a fog only where it explains the pairs
-        // better than the renders' transmissions ([`crate::reference::height_fog::measure`]).
         if let (DehazeMethod::HazeDepth, Some(_)) = (method, c.fog.and_then(|f| f.profile)) {
             // The depth read from the haze assumed one homogeneous fog; the fitted surfaces
             // trained on it cannot be trusted to pair views in a fog their pairs say varies.
             mode = Mode::PerPixel;
             method = DehazeMethod::HazeDepthHeightFog;
         }
+        // The fog measured on the pairs the fusion fuses, rather than the fitted one: the fit
+        // trades the fog against the clear scene and drifts from it (on the built-in street at
+        // 450 steps the fused near pixels were 30.4 dB through the fitted fog, 42.3 through this).
+        // With the `field` medium the calibration keeps a fog only where it explains the pairs
+        // better than the renders' transmissions ([`crate::reference::height_fog::measure`]).
         if let (Mode::Fused, Some(f)) = (mode, c.fog) {
             sigma_p = Some(f.sigma_p);
             height = f.profile;
