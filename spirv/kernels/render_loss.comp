@@ -19,6 +19,8 @@
 //                        normalisation; a buffer, so that recorded programs survive a new prior)
 // Specialization: 0 WG, 1 MAX_SAMPLES (samples per ray slot). Push: see Push below.
 // Gradients are of (sum over rays of the weighted loss) * grad_scale (1/rays for a mean).
+#extension GL_GOOGLE_include_directive : require
+#include "clear_stop.glsl"
 
 layout(constant_id = 0) const int WG = 64;
 layout(constant_id = 1) const int MAX_SAMPLES = 64;
@@ -28,8 +30,6 @@ const uint SAMPLE_IN = 10u;
 const uint RAY_IN = 16u;
 const uint RAY_OUT = 16u;
 const float ENTROPY_EPS = 1e-10;
-// reference::render::FIELD_GRAD_STOP_T (render_skip's STOP_TAU: e^-9.2103404).
-const float FIELD_GRAD_STOP_T = 1e-4;
 
 layout(std430, set = 0, binding = 0) readonly buffer Samples { float si[]; };
 layout(std430, set = 0, binding = 1) readonly buffer Rays { float ri[]; };
@@ -217,10 +217,10 @@ void main() {
         loss_air += dot(e, e);
         d_cp += pc.w_airlight * 2.0 * e / (3.0 * float(n)) * pc.grad_scale;
 
-        // Behind clear transmittance FIELD_GRAD_STOP_T the networks get no gradient (what a
+        // Behind clear transmittance CLEAR_STOP_T the networks get no gradient (what a
         // render skips there, training does not learn from: instant-ngp's termination), so
         // those samples' rows are exact zeros that hash_encode_backward skips.
-        if (tcb < FIELD_GRAD_STOP_T) {
+        if (tcb < CLEAR_STOP_T) {
             d_sc = 0.0;
             d_cc = vec3(0.0);
         }

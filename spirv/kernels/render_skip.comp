@@ -4,7 +4,7 @@
 // render's SAMPLES samples per ray are split into rounds of consecutive samples. Before round
 // k, ray r first adds the clear optical depth of round k-1's samples (their raw density, as
 // render_scatter left it) to its running total; a ray whose clear transmittance has fallen
-// below exp(-STOP_TAU) evaluates nothing more. Otherwise sample s of the round is evaluated
+// below exp(-CLEAR_STOP_TAU) evaluates nothing more. Otherwise sample s of the round is evaluated
 // when the render grid (max sigma_c over probes in the sample's cell) gives it an opacity
 // sigma_max * delta of at least SKIP_ALPHA. Evaluated samples get consecutive rows (an atomic
 // counter, one add per ray, so rows of a ray are contiguous and their order across rays does
@@ -30,14 +30,14 @@ layout(constant_id = 2) const int RES = 32;
 layout(local_size_x_id = 0) in;
 
 #include "field_head.glsl"
+#include "clear_stop.glsl"
 
 const uint SAMPLE_IN = 10u;
 const uint NONE = 0xFFFFFFFFu;
 // Mirrors reference::skipping: a skipped sample's opacity is below 1e-3 by the grid's bound;
-// a ray stops at clear transmittance 1e-4 (instant-ngp's threshold: 1e-3 rendered 5% faster
-// but moved a depth by up to 0.9%, as the far samples' leftover weight pulls it out).
+// a ray stops at clear transmittance CLEAR_STOP_T (1e-3 rendered 5% faster but moved a depth by
+// up to 0.9%, as the far samples' leftover weight pulls it out).
 const float SKIP_ALPHA = 1e-3;
-const float STOP_TAU = 9.2103404;
 
 layout(std430, set = 0, binding = 0) readonly buffer Samples { float si[]; };
 layout(std430, set = 0, binding = 1) readonly buffer Pos { float pos[]; };
@@ -75,7 +75,7 @@ void main() {
         t += sigma * si[(base + i) * SAMPLE_IN + 1u];
     }
     tau[r] = t;
-    bool alive = !(t > STOP_TAU);
+    bool alive = !(t > CLEAR_STOP_TAU);
     uint kept = 0u;
     for (uint i = pc.first; i < pc.first + pc.count; ++i) {
         if (alive && evaluated(base + i)) kept += 1u;

@@ -36,7 +36,8 @@ use serde::{Deserialize, Serialize};
 const ENTROPY_EPS: f64 = 1e-10;
 
 /// Clear transmittance below which a segment's clear scene gets no gradient (the module's
-/// header says why; `render_skip`'s STOP_TAU is -ln of it).
+/// header says why; [`super::skipping::STOP_TAU`] is -ln of it; both kernels read it from
+/// `clear_stop.glsl`).
 pub const FIELD_GRAD_STOP_T: f64 = 1e-4;
 
 /// One ray's samples.
