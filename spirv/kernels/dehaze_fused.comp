@@ -211,24 +211,22 @@ void main() {
     float t = surfaces[SURFACE * index];
     float t_std = surfaces[SURFACE * index + 1u];
     bool fusing = prm.mode >= MODE_FUSED;
+    float z_to_distance;
+    vec3 dir = camera_ray(tc, vec2(float(p % w) + 0.5, float(p / w) + 0.5), z_to_distance);
+    vec3 o = camera_origin(tc);
     bool measured = depth[index] > 0.0 && t > 0.0;
     if (prm.fitted_surfaces != 0u) {
         // reference::fusion::fitted_surface_fused: where the observation outweighs the render
         // in the per-pixel blend (the frames' depth is the fit's prior, not a measurement).
-        float z_to_distance;
-        vec3 dir = camera_ray(tc, vec2(float(p % w) + 0.5, float(p / w) + 0.5), z_to_distance);
-        vec3 o = camera_origin(tc);
         measured = t > 0.0 && exp(-optical_depth(o, o + t * dir, t, index)) >= prm.blend;
     } else if (fusing && !measured && t > 0.0) {
         measured = hole_surface(tc, p, w, t, t_std);
     }
     if (fusing && measured) {
-        float z_to_distance;
-        vec3 dir = camera_ray(tc, vec2(float(p % w) + 0.5, float(p / w) + 0.5), z_to_distance);
-        vec3 x = camera_origin(tc) + t * dir;
+        vec3 x = o + t * dir;
         float footprint = t / cam[tc + 12u];
         Observation anchor;
-        bool has_anchor = invert(obs, vec3(0.0), optical_depth(camera_origin(tc), x, t, index), a, anchor);
+        bool has_anchor = invert(obs, vec3(0.0), optical_depth(o, x, t, index), a, anchor);
         vec3 sum = vec3(0.0);
         vec3 weight = vec3(0.0);
         vec3 shared_sum = vec3(0.0);
@@ -269,7 +267,7 @@ void main() {
         }
         // The render is gated as the views are: left out where it disagrees with their mean.
         // The render's error grows as the fog hides the surface (reference::fusion::NoiseModel::render).
-        float lt = max(exp(-optical_depth(camera_origin(tc), x, t, index)), prm.min_transmission);
+        float lt = max(exp(-optical_depth(o, x, t, index)), prm.min_transmission);
         float r2 = prm.render_std * prm.render_std / (lt * lt);
         bool agrees = true;
         for (int k = 0; k < 3; ++k) {
@@ -308,9 +306,6 @@ void main() {
     if (prm.mode == MODE_FUSED || prm.mode == MODE_FUSED_HEIGHT) {
         // A fog the kernel integrates: the pixels it could not fuse go through it too, along
         // their fitted surface (reference::fusion::dehaze_pixel).
-        float z_to_distance;
-        vec3 dir = camera_ray(tc, vec2(float(p % w) + 0.5, float(p / w) + 0.5), z_to_distance);
-        vec3 o = camera_origin(tc);
         l = exp(-optical_depth(o, o + t * dir, t, index));
     }
     float tau = prm.blend;

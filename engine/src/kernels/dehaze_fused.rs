@@ -59,9 +59,10 @@ pub struct Fusion {
     pub airlight: [f64; 3],
     /// The noise model.
     pub noise: NoiseModel,
-    /// Every pixel with a surface, fitted where the frame has no measured one, is fused (a clip
-    /// whose depth was read from its haze: that depth is the fit's prior, not a measurement);
-    /// false: only the measured surfaces (and the holes amid them).
+    /// The frames' depth is the fit's prior, not a measurement (a clip whose depth was read from
+    /// its haze): a pixel's fitted surface is fused where the fog lets it through
+    /// ([`crate::reference::fusion::fitted_surface_fused`]); false: the measured surfaces (and
+    /// the holes amid them).
     pub fitted_surfaces: bool,
 }
 

@@ -826,6 +826,8 @@ pub(super) fn fit_airlight(set: &[&FogPair], prior: AirlightPrior, noise: FogNoi
     // could move the airlight lies beyond the gate of a prior a few thousandths off, and the
     // estimate stayed at the prior (noise-free extreme fog: 0.0035 off, fused 3 dB worse).
     // Evenly thinned: a start only has to fall well inside the gate.
+    // Pair p's residual in channel c is x - A b.
+    let xb = |p: &FogPair, l: [f64; 2], c: usize| (p.observed[0][c] * l[1] - p.observed[1][c] * l[0], l[1] - l[0]);
     let every = set.len().div_ceil(AIRLIGHT_START_PAIRS).max(1);
     let mut a = [0, 1, 2].map(|c| {
         let mut each: Vec<(f64, f64)> = set
@@ -834,8 +836,8 @@ pub(super) fn fit_airlight(set: &[&FogPair], prior: AirlightPrior, noise: FogNoi
             .step_by(every)
             .filter(|(_, l)| l[1] != l[0])
             .map(|(p, &l)| {
-                let b = l[1] - l[0];
-                ((p.observed[0][c] * l[1] - p.observed[1][c] * l[0]) / b, b * b / noise.variance(p, c, l))
+                let (x, b) = xb(p, l, c);
+                (x / b, b * b / noise.variance(p, c, l))
             })
             .chain(std::iter::once((prior.mean[c], 1.0 / p2)))
             .collect();
@@ -845,8 +847,7 @@ pub(super) fn fit_airlight(set: &[&FogPair], prior: AirlightPrior, noise: FogNoi
         for c in 0..3 {
             let (mut num, mut d) = (prior.mean[c] / p2, 1.0 / p2);
             for (p, &l) in set.iter().zip(&ls) {
-                let x = p.observed[0][c] * l[1] - p.observed[1][c] * l[0];
-                let b = l[1] - l[0];
+                let (x, b) = xb(p, l, c);
                 let v = noise.variance(p, c, l);
                 if (x - a[c] * b).powi(2) / v > FOG_OUTLIER_CHI2 {
                     continue;
@@ -999,13 +1000,17 @@ pub fn surface(measured: Option<f64>, fitted: f64, opacity: f64) -> (f64, f64) {
 /// while the rest gained 1.2 dB.
 pub fn fitted_surface_fused(view: &View<'_>, index: usize, medium: &PathMedium, noise: &NoiseModel) -> bool {
     let d = f64::from(view.distance[index]);
-    if !(d > 0.0 && d.is_finite()) {
-        return false;
-    }
+    d > 0.0 && d.is_finite() && surface_transmission(view, index, medium) >= noise.blend
+}
+
+/// The transmission through `medium` from `view`'s camera to pixel `index`'s surface (at its
+/// distance in `view`).
+fn surface_transmission(view: &View<'_>, index: usize, medium: &PathMedium) -> f64 {
     let w = view.intrinsics.width as usize;
     let r = ray(view.intrinsics, view.pose, (index % w) as f64 + 0.5, (index / w) as f64 + 0.5);
+    let d = f64::from(view.distance[index]);
     let x = [0, 1, 2].map(|k| r.origin[k] + d * r.dir[k]);
-    (-medium.path(r.origin, x, view, index).tau).exp() >= noise.blend
+    (-medium.path(r.origin, x, view, index).tau).exp()
 }
 
 /// What [`dehaze_pixel`] does with a pixel.
@@ -1095,12 +1100,7 @@ pub fn dehaze_pixel(
         // streets (what looks like the airlight there is the far road deep in the ground fog,
         // which the measured profile sees through): not applied.
         (Mode::Fused, PathMedium::Homogeneous { .. } | PathMedium::Height { .. }) => {
-            let v = &views[target];
-            let w = v.intrinsics.width as usize;
-            let r = ray(v.intrinsics, v.pose, (index % w) as f64 + 0.5, (index / w) as f64 + 0.5);
-            let d = f64::from(v.distance[index]);
-            let x = [0, 1, 2].map(|k| r.origin[k] + d * r.dir[k]);
-            (-medium.path(r.origin, x, v, index).tau).exp()
+            surface_transmission(&views[target], index, medium)
         }
         _ => rendered,
     };
