@@ -42,6 +42,13 @@ fn run_grid(opts: ContextOptions, deterministic: bool, features: u32, levels: u3
     let params: Vec<f32> = (0..grid_floats).map(|_| rng.next_signed() as f32).collect();
     let mut pos: Vec<[f64; 3]> = (0..300).map(|_| [0.0; 3].map(|_: f64| 0.5 * (rng.next_signed() + 1.0))).collect();
     pos.extend([[0.0, 0.0, 0.0], [1.0, 1.0, 1.0], [1.0, 0.0, 0.5], [0.25, 0.5, 0.75]]);
+    // Rays' consecutive samples, as a training step orders them: many adds to one entry from
+    // neighbouring invocations. 37 samples a ray, so that rays straddle workgroups.
+    for _ in 0..12 {
+        let o = [0.0; 3].map(|_: f64| 0.5 * (rng.next_signed() + 1.0));
+        let d = [0.0; 3].map(|_: f64| 0.02 * rng.next_signed());
+        pos.extend((0..37).map(|s| [0, 1, 2].map(|k| (o[k] + f64::from(s) * d[k]).clamp(0.0, 1.0))));
+    }
     let pos32: Vec<f32> = pos.iter().flatten().map(|&v| v as f32).collect();
     let pos: Vec<[f64; 3]> = pos32.chunks(3).map(|c| [f64::from(c[0]), f64::from(c[1]), f64::from(c[2])]).collect();
     let n = pos.len();
@@ -63,8 +70,10 @@ fn run_grid(opts: ContextOptions, deterministic: bool, features: u32, levels: u3
     sc.put_u32("levels", &he::level_table(&layout.levels, 0)).unwrap();
     sc.put_f32("params", &params).unwrap();
     sc.put_f32("grads", &vec![0.0; grid_floats]).unwrap();
-    let d_enc: Vec<f32> =
-        (0..n * stride).map(|k| if k % stride < dims { rng.next_signed() as f32 } else { 0.0 }).collect();
+    // Every 5th point's gradient row is zero (a terminated sample's): it adds nothing.
+    let d_enc: Vec<f32> = (0..n * stride)
+        .map(|k| if k % stride < dims && (k / stride) % 5 != 3 { rng.next_signed() as f32 } else { 0.0 })
+        .collect();
 
     let fwd = BoundKernel::new(
         &ctx,

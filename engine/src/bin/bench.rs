@@ -742,6 +742,21 @@ fn bench_grid(ctx: &Arc<Context>, args: &Args, rows: &mut Vec<Row>) -> scatterne
     let d_enc: Vec<f32> =
         (0..n * stride).map(|k| if k % stride < dims { rng.next_signed() as f32 } else { 0.0 }).collect();
     sc.put_f32("enc", &d_enc)?;
+    // A training step's points: rays' 48 consecutive samples, across the cube (the contracted
+    // scene) in a straight line of length 1; neighbouring invocations hit neighbouring entries.
+    let mut rays = Vec::with_capacity(3 * n);
+    while rays.len() < 3 * n {
+        let o = [0.0; 3].map(|_: f64| 0.5 * (rng.next_signed() + 1.0));
+        let d = [0.0; 3].map(|_: f64| rng.next_signed());
+        let len = d.iter().map(|v| v * v).sum::<f64>().sqrt().max(1e-9);
+        for s in 0..48 {
+            rays.extend(
+                d.map(|v| v / len).iter().zip(o).map(|(v, o)| (o + v * f64::from(s) / 48.0).clamp(0.0, 1.0) as f32),
+            );
+        }
+    }
+    rays.truncate(3 * n);
+    // Built once: the bindings read whichever points the buffer holds.
     let decl = heb::decl(ctx.caps().float32_atomic_add, false);
     let bwd = BoundKernel::new(
         ctx,
@@ -757,12 +772,15 @@ fn bench_grid(ctx: &Arc<Context>, args: &Args, rows: &mut Vec<Row>) -> scatterne
     )?;
     let push = heb::Push { points: n as u32, in_stride: stride as u32 };
     let mut prog = Program::record(ctx, 1, true, |r| r.dispatch(&bwd, push.bytes(), groups))?;
-    let ms = time_ms(&mut prog, args.repeats)?;
-    rows.push(Row {
-        what: format!("{name} backward, {}", decl.name),
-        value: n as f64 / (ms * 1e-3) / 1e6,
-        unit: "M points/s",
-        note: format!("{ms:.1} ms, {} atomic adds per point", g.levels * 8 * g.features),
-    });
+    for (points, p) in [("random", &pos), ("ray-ordered", &rays)] {
+        sc.put_f32("pos", p)?;
+        let ms = time_ms(&mut prog, args.repeats)?;
+        rows.push(Row {
+            what: format!("{name} backward, {points} points, {}", decl.name),
+            value: n as f64 / (ms * 1e-3) / 1e6,
+            unit: "M points/s",
+            note: format!("{ms:.1} ms, {} atomic adds per point", g.levels * 8 * g.features),
+        });
+    }
     Ok(())
 }
