@@ -13,6 +13,7 @@
 //! Metrics: PSNR/SSIM on the held-out test frames (all frames when there are none), on the
 //! 8-bit encoded images; depth MAE over pixels with ground-truth depth.
 
+use crate::data::color::ColorSpace;
 use crate::data::image::RgbImage;
 use crate::data::image_io::{save_gray16, save_rgb8};
 use crate::data::scene::{Frame, Scene, Split};
@@ -65,8 +66,12 @@ pub struct Evaluation {
     /// The fitted clear scene rendered alone (no observation; what a new pose gets) vs the clear
     /// ground truth.
     pub clear_render: Option<Quality>,
-    /// Dark-channel-prior dehaze of the input vs the clear ground truth.
+    /// Dark-channel-prior dehaze of the input vs the clear ground truth (the plain method on
+    /// the input encoding, [`crate::dehaze::dehaze`]).
     pub dcp_baseline: Option<Quality>,
+    /// The stronger baseline: the dark channel prior with the guided filter's refinement, in
+    /// the fit's compositing space ([`crate::dehaze::dehaze_guided`]).
+    pub dcp_guided: Option<Quality>,
     /// The unprocessed foggy input vs the clear ground truth.
     pub foggy_input: Option<Quality>,
     /// Mean absolute z-depth error (scene units) over pixels with ground-truth depth.
@@ -134,7 +139,7 @@ pub fn fog_measured(gpu: &crate::fit::GpuScene) -> Option<FogMeasured> {
 /// One output's PSNR on the near and the far pixels.
 #[derive(Debug, Clone, Default, PartialEq, Serialize)]
 pub struct NearFar {
-    /// Which output: input, dcp, per_pixel, fused, clear_render.
+    /// Which output: input, dcp, dcp_guided, per_pixel, fused, clear_render.
     pub output: &'static str,
     /// dB over pixels with input depth (None: there are none).
     pub near: Option<f64>,
@@ -218,7 +223,7 @@ pub struct OutputSeconds {
 }
 
 /// The outputs compared on near and far pixels, in [`Evaluation::near_far`]'s order.
-pub const NEAR_FAR_OUTPUTS: [&str; 5] = ["input", "dcp", "per_pixel", "fused", "clear_render"];
+pub const NEAR_FAR_OUTPUTS: [&str; 6] = ["input", "dcp", "dcp_guided", "per_pixel", "fused", "clear_render"];
 
 /// An image on 8-bit quantised values, as it is written.
 fn quantised(i: &RgbImage) -> RgbImage {
@@ -300,19 +305,22 @@ pub struct Evaluator {
     dehazed: QualitySum,
     per_pixel: QualitySum,
     /// Per output of [`NEAR_FAR_OUTPUTS`].
-    near_far: [NearFarError; 5],
+    near_far: [NearFarError; 6],
     render: QualitySum,
     dcp: QualitySum,
+    dcp_guided: QualitySum,
+    /// The fit's compositing space, which the guided baseline dehazes in.
+    space: ColorSpace,
     input: QualitySum,
     depth_err_sum: f64,
     depth_n: usize,
 }
 
 impl Evaluator {
-    /// Evaluates held-out test frames, or all frames when `scene` has none.
-    pub fn new(scene: &Scene) -> Self {
+    /// Evaluates held-out test frames, or all frames when `scene` has none, fitted in `space`.
+    pub fn new(scene: &Scene, space: ColorSpace) -> Self {
         let held_out = scene.split(Split::Test).next().is_some();
-        Evaluator { eval: Evaluation { held_out, ..Default::default() }, ..Default::default() }
+        Evaluator { eval: Evaluation { held_out, ..Default::default() }, space, ..Default::default() }
     }
 
     /// Whether `f` is one of the evaluated frames.
@@ -340,11 +348,13 @@ impl Evaluator {
         self.per_pixel.add(per_pixel, clear);
         self.render.add(&r.clear, clear);
         let baseline = dehaze::dehaze(&f.image).image;
-        let outputs = [&f.image, &baseline, per_pixel, dehazed, &r.clear];
+        let guided = dehaze::dehaze_guided(&f.image, self.space).image;
+        let outputs = [&f.image, &baseline, &guided, per_pixel, dehazed, &r.clear];
         for (errors, img) in self.near_far.iter_mut().zip(outputs) {
             errors.add(f, img, clear);
         }
         self.dcp.add(&baseline, clear);
+        self.dcp_guided.add(&guided, clear);
         self.input.add(&f.image, clear);
     }
 
@@ -374,6 +384,7 @@ impl Evaluator {
         }
         eval.clear_render = self.render.mean();
         eval.dcp_baseline = self.dcp.mean();
+        eval.dcp_guided = self.dcp_guided.mean();
         eval.foggy_input = self.input.mean();
         eval.depth_mae = (self.depth_n > 0).then(|| self.depth_err_sum / self.depth_n as f64);
         if let Some(t) = &scene.fog_truth {
@@ -397,7 +408,7 @@ impl Evaluator {
 pub fn evaluate(session: &mut Session) -> Result<(Evaluation, FogEstimate)> {
     let (gpu, scene) = session.parts_mut();
     let fog = gpu.fog()?;
-    let mut ev = Evaluator::new(scene);
+    let mut ev = Evaluator::new(scene, gpu.config.color_space);
     let targets: Vec<usize> = (0..scene.frames.len()).filter(|&i| ev.evaluates(&scene.frames[i])).collect();
     let (renders, dehazed) = dehazed_frames(gpu, scene, &fog, &targets, &mut OutputSeconds::default())?;
     for (&i, (fused, per_pixel)) in targets.iter().zip(&dehazed) {
@@ -465,7 +476,7 @@ pub fn write_outputs(
     let frames_dir = out.join("frames");
     std::fs::create_dir_all(&frames_dir).map_err(|e| io_error(&frames_dir, e))?;
     let fog = gpu.fog()?;
-    let mut ev = Evaluator::new(scene);
+    let mut ev = Evaluator::new(scene, gpu.config.color_space);
     let mut sheet_rows = Vec::new();
     let all: Vec<usize> = (0..scene.frames.len()).collect();
     let mut seconds = OutputSeconds::default();

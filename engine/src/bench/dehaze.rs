@@ -1,7 +1,8 @@
 //! Dehazing where it is hard: generated streets over fog densities, compositing spaces, ground
 //! fog and depth conditions (exact, stereo-like, none), each fitted with the defaults for a
 //! time budget (frames with sensor noise 0.01 and 8-bit values) and evaluated on the held-out
-//! frames: the foggy input, the dark channel prior,
+//! frames: the foggy input, the dark channel prior (plain, on the input encoding; and with the
+//! guided filter in the fit's compositing space),
 //! the per-pixel inversion, the fused output, the fitted clear render alone, and the
 //! single-frame oracle (true depth, true fog, one frame), each on all pixels and on the near
 //! (with input depth) and far (without) pixels, with the seconds and steps that produced them.
@@ -85,7 +86,7 @@ pub struct Row {
 }
 
 /// The outputs compared, in [`Row::scores`] order.
-pub const OUTPUTS: [&str; 6] = ["input", "dcp", "per_pixel", "fused", "clear_render", "oracle"];
+pub const OUTPUTS: [&str; 7] = ["input", "dcp", "dcp_guided", "per_pixel", "fused", "clear_render", "oracle"];
 
 /// The single-frame oracle: each pixel with a true surface inverted through the true fog and
 /// the true airlight (in the space the fog was composited in); the input elsewhere.
@@ -132,6 +133,7 @@ pub fn run_cell(ctx: &Arc<Context>, cell: Cell, seconds: f64, base: &FitConfig) 
     let mut scores: Vec<Scores> = [
         ("input", eval.foggy_input),
         ("dcp", eval.dcp_baseline),
+        ("dcp_guided", eval.dcp_guided),
         ("per_pixel", eval.dehazed_per_pixel),
         ("fused", eval.dehazed),
         ("clear_render", eval.clear_render),

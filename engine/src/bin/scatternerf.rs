@@ -399,6 +399,7 @@ fn print_table(r: &Report) {
     println!("| dehazed per pixel (the frame alone through the fitted fog) vs clear | {} |", q(&e.dehazed_per_pixel));
     println!("| fitted clear scene rendered alone vs clear | {} |", q(&e.clear_render));
     println!("| dark channel prior vs clear | {} |", q(&e.dcp_baseline));
+    println!("| dark channel prior, guided filter, in the compositing space, vs clear | {} |", q(&e.dcp_guided));
     println!("| foggy input vs clear | {} |", q(&e.foggy_input));
     if !e.near_far.is_empty() {
         let db = |v: Option<f64>| v.map_or("n/a".to_string(), |v| format!("{v:.2} dB"));
