@@ -125,7 +125,10 @@ fn extreme_fog_reports_low_transmission_beyond_the_visibility() {
 
 /// Known failure, measured 2026-12-16 (issue 11): in extreme fog the far field dehazed through
 /// the fitted fog (MSE 0.196 against the clear frame beyond 30 m) and the fitted clear render
-/// (0.183) are both worse than the unprocessed input (0.129). Run with `--ignored`.
+/// (0.183) are both worse than the unprocessed input (0.129). Run with `--ignored`. On
+/// 2026-12-24: per pixel 0.137, render 0.134, and the fused output the command line writes
+/// (`render::fused::dehaze_rendered`; the render alone there to the printed digits: at
+/// transmission 0.04 the views' inversions weigh next to nothing) 0.134, against the input's 0.129.
 #[test]
 #[ignore = "known failure (issue 11): dehazing is worse than the input in the far field of extreme fog"]
 fn extreme_fog_far_field_dehazes_no_worse_than_the_input() {
