@@ -305,7 +305,7 @@ pub struct Evaluator {
     dehazed: QualitySum,
     per_pixel: QualitySum,
     /// Per output of [`NEAR_FAR_OUTPUTS`].
-    near_far: [NearFarError; 6],
+    near_far: [NearFarError; NEAR_FAR_OUTPUTS.len()],
     render: QualitySum,
     dcp: QualitySum,
     dcp_guided: QualitySum,

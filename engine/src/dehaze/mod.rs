@@ -84,14 +84,19 @@ pub struct Dehazed {
 pub fn dehaze(img: &RgbImage) -> Dehazed {
     let airlight = estimate_airlight(img);
     let t = transmission(img, airlight);
+    Dehazed { image: invert(img, airlight, &t, |v| v), airlight, transmission: t }
+}
+
+/// `J = (I - A) / t + A` per pixel, clamped to [0, 1], then `encode`d.
+fn invert(img: &RgbImage, airlight: [f64; 3], t: &[f64], encode: impl Fn(f64) -> f64) -> RgbImage {
     let mut out = RgbImage::new(img.width, img.height);
     for (i, ti) in t.iter().enumerate() {
         for (c, a) in airlight.iter().enumerate() {
-            let v = (f64::from(img.data[i * 3 + c]) - a) / ti + a;
-            out.data[i * 3 + c] = v.clamp(0.0, 1.0) as f32;
+            let v = ((f64::from(img.data[i * 3 + c]) - a) / ti + a).clamp(0.0, 1.0);
+            out.data[i * 3 + c] = encode(v) as f32;
         }
     }
-    Dehazed { image: out, airlight, transmission: t }
+    out
 }
 
 /// Box mean over a `(2r + 1)^2` window of a single-channel image, edges clamped to the image
@@ -161,14 +166,7 @@ pub fn dehaze_guided(img: &RgbImage, space: crate::data::color::ColorSpace) -> D
         .into_iter()
         .map(|t| t.clamp(T0, 1.0))
         .collect();
-    let mut out = RgbImage::new(img.width, img.height);
-    for (i, ti) in t.iter().enumerate() {
-        for (c, a) in airlight.iter().enumerate() {
-            let v = ((f64::from(decoded.data[i * 3 + c]) - a) / ti + a).clamp(0.0, 1.0);
-            out.data[i * 3 + c] = space.encode(v) as f32;
-        }
-    }
-    Dehazed { image: out, airlight, transmission: t }
+    Dehazed { image: invert(&decoded, airlight, &t, |v| space.encode(v)), airlight, transmission: t }
 }
 
 /// The transmissions between which the haze is read as depth ([`depth_from_haze`]): below,
