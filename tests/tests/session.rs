@@ -232,7 +232,8 @@ fn a_foggy_clip_without_depth_reads_its_depth_from_the_haze_and_dehazes_better_t
     // is dehazed per pixel through the fitted fog and geometry. (Dehazed through the warm-up's geometry alone, frames came out worse than the
     // input, so they were once returned as they are.)
     let Some(ctx) = testing::context(ContextOptions::default()) else { return };
-    for (sigma, seed) in [(0.04, 3), (0.08, 5)] {
+    // Light fog too (0.29 across the street): below optical depth 0.5 it was once not read.
+    for (sigma, seed) in [(0.015, 2), (0.04, 3), (0.08, 5)] {
         let cfg = SyntheticConfig { fog: FogModel::Homogeneous { sigma_p: sigma }, seed, ..Default::default() };
         let mut street = synthetic::generate(&cfg);
         street.frames.iter_mut().for_each(|f| f.depth = None);
@@ -247,7 +248,10 @@ fn a_foggy_clip_without_depth_reads_its_depth_from_the_haze_and_dehazes_better_t
         assert!((measured - sigma).abs() < 0.25 * sigma, "measured {measured} for {sigma}");
         let (eval, _) = scatternerf::report::evaluate(&mut s).unwrap();
         let (d, i) = (eval.dehazed.unwrap(), eval.foggy_input.unwrap());
-        eprintln!("no depth, sigma_p {sigma}: dehazed {d:?}, input {i:?}, dcp {:?}", eval.dcp_baseline);
+        eprintln!(
+            "no depth, sigma_p {sigma}: dehazed {d:?}, input {i:?}, dcp {:?}, guided dcp {:?}",
+            eval.dcp_baseline, eval.dcp_guided
+        );
         assert!(d.psnr > i.psnr + 1.0 && d.ssim > i.ssim, "dehazed {d:?} vs input {i:?}");
     }
     testing::assert_no_validation_messages(&ctx);

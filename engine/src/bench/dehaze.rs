@@ -25,7 +25,7 @@ pub const SENSOR_NOISE: f64 = 0.01;
 /// One cell of the table.
 #[derive(Debug, Clone, Copy)]
 pub struct Cell {
-    /// Fog name: light, moderate, dense, ground.
+    /// Fog name, one of [`FOGS`].
     pub fog: &'static str,
     /// Which values the generator composited the fog on.
     pub color_space: ColorSpace,
@@ -37,9 +37,16 @@ pub struct Cell {
     pub seed: u64,
 }
 
-/// The fog of a named cell.
+/// The named fogs of the cells: `clear` (none, where dehazing must return the input),
+/// `thin` (0.007/m, optical depth about 0.13 across a street), `light` (0.015/m), `moderate`
+/// (0.04/m), `dense` (0.08/m) and `ground` (0.15/m at the ground, scale height 3 m).
+pub const FOGS: [&str; 6] = ["clear", "thin", "light", "moderate", "dense", "ground"];
+
+/// The fog of a named cell ([`FOGS`]).
 pub fn fog_model(name: &str) -> Option<FogModel> {
     Some(match name {
+        "clear" => FogModel::None,
+        "thin" => FogModel::Homogeneous { sigma_p: 0.007 },
         "light" => FogModel::Homogeneous { sigma_p: 0.015 },
         "moderate" => FogModel::Homogeneous { sigma_p: 0.04 },
         "dense" => FogModel::Homogeneous { sigma_p: 0.08 },
@@ -70,9 +77,9 @@ pub struct Row {
     pub seconds: f64,
     /// Steps fitted.
     pub steps: u32,
-    /// |sigma_p - truth| / truth.
+    /// |sigma_p - truth| / truth (in clear air, sigma_p itself, 1/m).
     pub sigma_p_error: f64,
-    /// |sigma_p - truth| / truth of the fog the fusion inverted through: the one measured on
+    /// The same error of the fog the fusion inverted through: the one measured on
     /// the fused pairs ([`crate::reference::fusion::MeasuredFog`]); None where it used the
     /// fitted one.
     pub fused_sigma_p_error: Option<f64>,
@@ -163,13 +170,14 @@ pub fn run_cell(ctx: &Arc<Context>, cell: Cell, seconds: f64, base: &FitConfig) 
         }
         FogModel::None => 0.0,
     };
+    // Clear air has no relative error: there the sigma_p found is the error.
+    let error = |sigma: f64| if truth_sigma > 0.0 { (sigma - truth_sigma).abs() / truth_sigma } else { sigma };
     Ok(Row {
         cell,
         seconds: fit_seconds,
         steps: end.last.step,
-        sigma_p_error: (measured.filter(|_| fog_fit.sigma_p == 0.0).unwrap_or(fog_fit.sigma_p) - truth_sigma).abs()
-            / truth_sigma.max(1e-12),
-        fused_sigma_p_error: fused_sigma.map(|f| (f - truth_sigma).abs() / truth_sigma.max(1e-12)),
+        sigma_p_error: error(measured.filter(|_| fog_fit.sigma_p == 0.0).unwrap_or(fog_fit.sigma_p)),
+        fused_sigma_p_error: fused_sigma.map(error),
         medium: fog_fit.medium,
         evaluated: evaluated as f64 / composited.max(1) as f64,
         scores,
@@ -188,13 +196,15 @@ pub fn markdown(rows: &[Row]) -> String {
     md.push('\n');
     let f = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.2}"));
     for r in rows {
+        let clear = matches!(fog_model(r.cell.fog), Some(FogModel::None));
+        let sigma_error = |e: f64| if clear { format!("{e:.4}/m") } else { format!("{:.1}%", 100.0 * e) };
         let name = |c: ColorSpace| match c {
             ColorSpace::Linear => "linear",
             ColorSpace::Display => "display",
         };
         let space = format!("{} ({})", name(r.cell.color_space), name(r.cell.fit_space));
         md.push_str(&format!(
-            "| {} | {space} | {} | {} | {:.0} | {} | {:?} | {:.0}% | {:.1}% ({}) |",
+            "| {} | {space} | {} | {} | {:.0} | {} | {:?} | {:.0}% | {} ({}) |",
             r.cell.fog,
             r.cell.depth.name(),
             r.cell.seed,
@@ -202,8 +212,8 @@ pub fn markdown(rows: &[Row]) -> String {
             r.steps,
             r.medium,
             100.0 * r.evaluated,
-            100.0 * r.sigma_p_error,
-            r.fused_sigma_p_error.map_or("-".to_string(), |e| format!("{:.1}%", 100.0 * e))
+            sigma_error(r.sigma_p_error),
+            r.fused_sigma_p_error.map_or("-".to_string(), sigma_error)
         ));
         for s in &r.scores {
             md.push_str(&format!(" {:.2} ({:.3}) / {} / {} |", s.all, s.ssim, f(s.near), f(s.far)));

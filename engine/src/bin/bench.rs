@@ -83,7 +83,7 @@ const USAGE: &str = "usage: bench [micro|fits|ablation|scaling|dehaze|stream|ren
             [--out DIR (out/bench)]; fits: [--scenes NAME,... (all)]: homogeneous (every
             configuration), light, dense, extreme (auto and cleared), height, clear
   dehaze:   [--seconds S] [--seeds N (2)] [--first-seed K (1): seeds K..K+N-1] [--cells FOG:DEPTH[:SPACE[:FIT]],... (all)]
-            FOG: light, moderate, dense, ground; DEPTH: exact, stereo, none; SPACE (the fog's
+            FOG: clear, thin, light, moderate, dense, ground; DEPTH: exact, stereo, none; SPACE (the fog's
             compositing) and FIT (the fit's): linear (default) or display; [--config FILE.json]:
             FitConfig fields to fit with instead of the defaults (dehaze and stream)
   stream:   [--frames N (300)] [--ring R (20)] [--steps K (10): steps per new frame] [--seeds N]
@@ -393,7 +393,7 @@ mod suite {
         spec.split(',')
             .map(|c| {
                 let parts: Vec<&str> = c.trim().split(':').collect();
-                let fog = ["light", "moderate", "dense", "ground"].into_iter().find(|f| Some(f) == parts.first());
+                let fog = dehaze::FOGS.into_iter().find(|f| Some(f) == parts.first());
                 let depth = DepthCondition::ALL.into_iter().find(|d| Some(&d.name()) == parts.get(1));
                 match (fog, depth, space(parts.get(2)), space(parts.get(3)), parts.len() <= 4) {
                     (Some(f), Some(d), Some(s), Some(fit), true) => Ok((f, d, s, fit)),

@@ -645,10 +645,16 @@ pub fn measure_on_geometry(gpu: &mut GpuScene, scene: &Scene, mut priors: Priors
 pub const HAZE_DEPTH_AGREEMENT: f64 = 2.0;
 
 /// Optical depth across the scene radius (of the warm-up's measurement) below which the haze
-/// is not read as depth: in light fog (0.015/m, 0.29 across a street) the reading, biased by
-/// sensor noise in the dark channel's minimum, measured sigma_p 55% off and dehazed frames
-/// came out 1.8 dB below the input (16.80 vs 18.56), which DCP also trails there (15.82).
-pub const HAZE_DEPTH_MIN_OPTICAL_DEPTH: f64 = 0.5;
+/// is not read as depth: below it the frames are returned as they are. It was 0.5 until
+/// 2026-12-24, when light fog (0.015/m, 0.29 across a street) read as depth had dehazed 1.8 dB
+/// below the input; with the fusion and the fog measured on the fused pairs since, the same
+/// fog read at 0.1 is fused 1.5-2.5 dB above the input and the guided dark channel prior,
+/// SSIM above both, and a thinner one (0.007/m, 0.13) 1.6-2.3 dB above (`bench dehaze`, 60 s,
+/// seeds 1-3, docs/bench/dehaze_thin_fog_no_depth_2026-12-24.md). In clear air the warm-up
+/// measures a false fog of about this size (0.005-0.007/unit on the generated streets, 0.043-
+/// 0.071 in instant-ngp's clear fox room): the agreement check ([`HAZE_DEPTH_AGREEMENT`]),
+/// not this gate, sends those back as they are.
+pub const HAZE_DEPTH_MIN_OPTICAL_DEPTH: f64 = 0.1;
 
 /// How a depth is read from the haze of a frame without one: at this sigma_p (the scale),
 /// through this airlight (the dark-channel one, in the compositing space).

@@ -503,9 +503,9 @@ impl Session {
                     3.0 / s,
                     priors.estimates.len(),
                     if s * priors.norm.radius < HAZE_DEPTH_MIN_OPTICAL_DEPTH {
-                        "too thin to read depth from (optical depth across the scene radius below 0.5)"
+                        format!("too thin to read depth from (optical depth across the scene radius below {HAZE_DEPTH_MIN_OPTICAL_DEPTH})")
                     } else {
-                        "and too few multi-view estimates on the depth read from its haze"
+                        "and too few multi-view estimates on the depth read from its haze".into()
                     }
                 ),
                 (None, None) => format!("too few multi-view estimates on the fitted depth of a {GEOMETRY_WARMUP_STEPS}-step warm-up: no evidence of fog"),
