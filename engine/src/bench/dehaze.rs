@@ -85,6 +85,8 @@ pub struct Row {
     pub fused_sigma_p_error: Option<f64>,
     /// The medium `auto` chose.
     pub medium: crate::model::MediumKind,
+    /// Why, in the session's words (report.json's medium reason).
+    pub medium_reason: String,
     /// Share of the rendered samples at which the networks were evaluated (the rest skipped
     /// as empty space): what a rendered frame costs.
     pub evaluated: f64,
@@ -179,6 +181,7 @@ pub fn run_cell(ctx: &Arc<Context>, cell: Cell, seconds: f64, base: &FitConfig) 
         sigma_p_error: error(measured.filter(|_| fog_fit.sigma_p == 0.0).unwrap_or(fog_fit.sigma_p)),
         fused_sigma_p_error: fused_sigma.map(error),
         medium: fog_fit.medium,
+        medium_reason: s.medium_reason().to_string(),
         evaluated: evaluated as f64 / composited.max(1) as f64,
         scores,
     })

@@ -416,6 +416,7 @@ mod suite {
                 let cell = dehaze::Cell { fog, color_space, fit_space, depth, seed };
                 let row = dehaze::run_cell(ctx, cell, args.seconds, &base)?;
                 println!("{}", dehaze::markdown(std::slice::from_ref(&row)).lines().last().unwrap_or_default());
+                println!("  medium: {}", row.medium_reason);
                 rows.push(row);
             }
         }
