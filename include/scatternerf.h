@@ -152,7 +152,7 @@ void snf_engine_destroy(snf_engine *engine);
 /** @name Scenes: creation and footprint */
 /**@{*/
 /** Medium model. */
-#define SNF_MEDIUM_AUTO 0        /**< Chosen from the frames' multi-view fog estimate at the first fit (see snf_fog_estimate::medium); frames without depth get a depth read from their haze where the fog measured on a warm-up's geometry is thick enough (optical depth 0.1 across the scene's radius) and agrees with one homogeneous fog measured on it; otherwise no medium. */
+#define SNF_MEDIUM_AUTO 0        /**< Chosen from the frames' multi-view fog estimate at the first fit (see snf_fog_estimate::medium); frames without depth get a depth read from their haze where the fog measured on a warm-up's geometry is thick enough (optical depth 0.2 across the scene's radius) and agrees with one homogeneous fog measured on it (0.85-2x); otherwise no medium. */
 #define SNF_MEDIUM_NONE 1        /**< Plain NeRF, no fog. */
 #define SNF_MEDIUM_HOMOGENEOUS 2 /**< One sigma_p and airlight (Koschmieder). */
 #define SNF_MEDIUM_FIELD 3       /**< Spatially varying sigma_p(x) and airlight c_p(x) (a coarse grid). */

@@ -225,6 +225,30 @@ fn a_clear_capture_without_depth_gets_no_fog_and_dehazing_returns_the_input() {
 }
 
 #[test]
+fn a_clear_street_without_depth_is_not_read_as_fog() {
+    // With the default capacity the warm-up measures a false fog in clear air (0.005-0.007/unit
+    // on the generated streets, 0.12-0.18 across the scene); read as depth and dehazed through,
+    // clear frames lost 4-19 dB (docs/bench/clear_air_no_depth_2026-12-24.md). The gate and the
+    // haze check keep them as they are; sensor noise as the bench has it.
+    let Some(ctx) = testing::context(ContextOptions::default()) else { return };
+    let cfg = SyntheticConfig { fog: FogModel::None, seed: 2, ..Default::default() };
+    let mut street = synthetic::generate(&cfg);
+    synthetic::add_sensor_noise(&mut street, 0.01, 2);
+    street.frames.iter_mut().for_each(|f| f.depth = None);
+    let config = FitConfig { steps: 30, ..FitConfig::default() };
+    let mut s = Session::from_scene(&ctx, street, &config, Medium::Auto, BudgetPolicy::Exact).unwrap();
+    s.fit(Some(30), 0.0, &mut |_| Control::Continue).unwrap();
+    eprintln!("clear street, no depth: {}", s.medium_reason());
+    assert_eq!(s.config().field.medium, MediumKind::None, "{}", s.medium_reason());
+    assert!(s.medium_reason().contains("returned as they are"), "{}", s.medium_reason());
+    let (eval, _) = scatternerf::report::evaluate(&mut s).unwrap();
+    let (d, i) = (eval.dehazed.unwrap(), eval.foggy_input.unwrap());
+    assert!((d.psnr - i.psnr).abs() < 0.01 && (d.ssim - i.ssim).abs() < 1e-4, "dehazed {d:?} vs input {i:?}");
+    drop(s);
+    testing::assert_no_validation_messages(&ctx);
+}
+
+#[test]
 fn a_foggy_clip_without_depth_reads_its_depth_from_the_haze_and_dehazes_better_than_its_input() {
     // Cameras only, in fog: the warm-up's fitted depth measures the fog (multi-view), the haze
     // read at that fog gives every frame a depth (dark channel), and the fit continues from the

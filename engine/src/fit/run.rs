@@ -636,25 +636,37 @@ pub fn measure_on_geometry(gpu: &mut GpuScene, scene: &Scene, mut priors: Priors
     Ok(priors)
 }
 
-/// The factor within which the fog measured on the depth read from the haze must agree with
-/// the warm-up's it was read at (two measurements of one homogeneous fog through different
-/// geometry) for the reading to be kept: on the generated streets with 0.01 sensor noise they
-/// agree within 1.4-1.6x (0.0382 / 0.0526 and 0.0348 / 0.0485 for 0.04, 0.0666 / 0.107 for
-/// 0.08); in instant-ngp's clear fox room the warm-up's false 0.071 became 0.33 on the haze's
-/// "depth", which the room's colours make.
-pub const HAZE_DEPTH_AGREEMENT: f64 = 2.0;
+/// The range within which the fog measured on the depth read from the haze, over the warm-up's
+/// it was read at (two measurements of one homogeneous fog through different geometry), must
+/// lie for the reading to be kept. In fog the read depth reproduces the darkening with
+/// distance and the second measurement comes out near or above the first (the clear scene's own
+/// dark channel reads as extra haze): with 0.01 sensor noise 1.4-1.6x for 0.04 and 0.08 /m
+/// (0.0382 / 0.0526, 0.0348 / 0.0485, 0.0666 / 0.107; 1.27-1.88x on the bench's cells, display-
+/// space fog and ground fog included), 1.09-1.31x for 0.015/m; for 0.007/m 1.10 and 0.90x, and
+/// 0.71x on one street, which is then returned as it is
+/// (docs/bench/dehaze_thin_fog_no_depth_2026-12-24.md). In clear air the "depth" is the
+/// scene's own dark channel, which does not darken with distance, and it falls below: 0 /
+/// 0.70 / 0.67x on the generated clear streets (the warm-up's false 0.005-0.007/unit), where
+/// frames dehazed through the reading fell from 39.9 dB to 20.7-35.7
+/// (docs/bench/clear_air_no_depth_2026-12-24.md). Above: instant-ngp's
+/// clear fox room, the warm-up's false 0.071 became 0.33 (4.6x) on the haze's "depth", which
+/// the room's colours make.
+pub const HAZE_DEPTH_AGREEMENT: (f64, f64) = (0.85, 2.0);
 
-/// Optical depth across the scene radius (of the warm-up's measurement) below which the haze
-/// is not read as depth: below it the frames are returned as they are. It was 0.5 until
-/// 2026-12-24, when light fog (0.015/m, 0.29 across a street) read as depth had dehazed 1.8 dB
-/// below the input; with the fusion and the fog measured on the fused pairs since, the same
-/// fog read at 0.1 is fused 1.5-2.5 dB above the input and the guided dark channel prior,
-/// SSIM above both, and a thinner one (0.007/m, 0.13) 1.6-2.3 dB above (`bench dehaze`, 60 s,
-/// seeds 1-3, docs/bench/dehaze_thin_fog_no_depth_2026-12-24.md). In clear air the warm-up
-/// measures a false fog of about this size (0.005-0.007/unit on the generated streets, 0.043-
-/// 0.071 in instant-ngp's clear fox room): the agreement check ([`HAZE_DEPTH_AGREEMENT`]),
-/// not this gate, sends those back as they are.
-pub const HAZE_DEPTH_MIN_OPTICAL_DEPTH: f64 = 0.1;
+/// Optical depth across the scene radius (the warm-up's fog across the radius of the cameras'
+/// normalisation) below which the haze is not read as depth: below it the frames are returned
+/// as they are. It was 0.5 until 2026-12-24, when light fog read as depth had dehazed 1.8 dB
+/// below the input; with the fusion and the fog measured on the fused pairs since, light fog
+/// (0.015/m, the warm-up's 0.43-0.46 across the generated streets) read as depth is fused
+/// 1.5-2.5 dB above the input and the guided dark channel prior, SSIM above both, and a
+/// thinner one (0.007/m, 0.26-0.28) 1.6-2.3 dB above (`bench dehaze`, 60 s, seeds 1-3,
+/// docs/bench/dehaze_thin_fog_no_depth_2026-12-24.md). In clear air the warm-up measures a
+/// false fog of 0.12-0.18 across the same streets (0.005-0.007/unit), which this gate keeps
+/// out, and of 0.22-0.36 in instant-ngp's clear fox room, which the agreement check
+/// ([`HAZE_DEPTH_AGREEMENT`], which also rejects the streets' false fog) sends back: dehazed
+/// through such a false fog, clear frames lost 4-19 dB
+/// (docs/bench/clear_air_no_depth_2026-12-24.md).
+pub const HAZE_DEPTH_MIN_OPTICAL_DEPTH: f64 = 0.2;
 
 /// How a depth is read from the haze of a frame without one: at this sigma_p (the scale),
 /// through this airlight (the dark-channel one, in the compositing space).

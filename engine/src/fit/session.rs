@@ -458,8 +458,12 @@ impl Session {
         // Cameras only: the fog is measured on the geometry a short warm-up fit finds.
         let warmed = self.medium == Medium::Auto && self.scene.frames.iter().all(|f| f.depth.is_none());
         let mut haze = None;
+        // The warm-up's radius (the cameras' path): the gate is measured across it, and the
+        // priors on a depth read from the haze have their own.
+        let mut warm_radius = priors.norm.radius;
         if warmed {
             priors = fog_from_geometry(&mut self.gpu, &self.scene, priors, progress)?;
+            warm_radius = priors.norm.radius;
             if let Some(s) = priors.sigma_multiview.filter(|s| s * priors.norm.radius >= HAZE_DEPTH_MIN_OPTICAL_DEPTH) {
                 let reading = HazeReading { sigma_p: s, airlight: priors.airlight };
                 if let Some((p, measured)) = depth_from_haze(&mut self.scene, self.gpu.config.color_space, &reading) {
@@ -474,15 +478,19 @@ impl Session {
         };
         let agrees = |(r, measured): &(HazeReading, f64)| {
             medium == MediumKind::Homogeneous
-                && (1.0 / HAZE_DEPTH_AGREEMENT..=HAZE_DEPTH_AGREEMENT).contains(&(measured / r.sigma_p))
+                && (HAZE_DEPTH_AGREEMENT.0..=HAZE_DEPTH_AGREEMENT.1).contains(&(measured / r.sigma_p))
         };
         if let Some((reading, measured)) = haze.filter(agrees) {
             // Fog thick enough to read depth from: the haze is the depth sensor. Dehazed
             // through the warm-up's fitted geometry alone, frames came out worse than their
             // input (moderate fog: 11.6 dB vs 14.4, light: 8.8 vs 18.6).
             reason = format!(
-                "auto: no depth, so depth read from the haze (dark channel: t = 1 - dark(I / A) = exp(-sigma_p d)) at sigma_p {:.4}/unit, measured on the fitted depth of a {GEOMETRY_WARMUP_STEPS}-step warm-up, where the fit continues from that warm-up (its fog started there); on the depth read, sigma_p {measured:.4} (within {HAZE_DEPTH_AGREEMENT}x), {}",
+                "auto: no depth, so depth read from the haze (dark channel: t = 1 - dark(I / A) = exp(-sigma_p d)) at sigma_p {:.4}/unit (optical depth {:.3} across the warm-up's scene radius {warm_radius:.1}), measured on the fitted depth of a {GEOMETRY_WARMUP_STEPS}-step warm-up, where the fit continues from that warm-up (its fog started there); on the depth read, sigma_p {measured:.4} ({:.2}x, within {}-{}x), {}",
                 reading.sigma_p,
+                reading.sigma_p * warm_radius,
+                measured / reading.sigma_p,
+                HAZE_DEPTH_AGREEMENT.0,
+                HAZE_DEPTH_AGREEMENT.1,
                 reason.trim_start_matches("auto: ")
             );
             self.gpu.depth_from_haze = Some(reading);
@@ -494,16 +502,20 @@ impl Session {
             medium = MediumKind::None;
             let why = match (haze, priors.sigma_multiview) {
                 (Some((r, measured)), _) => format!(
-                    "the fog measured on the fitted depth of a {GEOMETRY_WARMUP_STEPS}-step warm-up, sigma_p {:.4}/unit, read as depth from the haze, gave sigma_p {measured:.4} on it ({}): not one homogeneous fog within {HAZE_DEPTH_AGREEMENT}x of it, so no evidence of fog",
+                    "the fog measured on the fitted depth of a {GEOMETRY_WARMUP_STEPS}-step warm-up, sigma_p {:.4}/unit ({:.3} across its scene radius {warm_radius:.1}), read as depth from the haze, gave sigma_p {measured:.4} on it ({:.2}x; {}): not one homogeneous fog within {}-{}x of it, so no evidence of fog",
                     r.sigma_p,
-                    reason.trim_start_matches("auto: ")
+                    r.sigma_p * warm_radius,
+                    measured / r.sigma_p,
+                    reason.trim_start_matches("auto: "),
+                    HAZE_DEPTH_AGREEMENT.0,
+                    HAZE_DEPTH_AGREEMENT.1
                 ),
                 (None, Some(s)) => format!(
                     "the fog measured on the fitted depth of a {GEOMETRY_WARMUP_STEPS}-step warm-up is sigma_p {s:.4}/unit (visibility {:.1}, from {} estimates), {}",
                     3.0 / s,
                     priors.estimates.len(),
-                    if s * priors.norm.radius < HAZE_DEPTH_MIN_OPTICAL_DEPTH {
-                        format!("too thin to read depth from (optical depth across the scene radius below {HAZE_DEPTH_MIN_OPTICAL_DEPTH})")
+                    if s * warm_radius < HAZE_DEPTH_MIN_OPTICAL_DEPTH {
+                        format!("too thin to read depth from (optical depth {:.3} across the scene radius {warm_radius:.1}, below {HAZE_DEPTH_MIN_OPTICAL_DEPTH})", s * warm_radius)
                     } else {
                         "and too few multi-view estimates on the depth read from its haze".into()
                     }
