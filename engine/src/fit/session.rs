@@ -460,11 +460,10 @@ impl Session {
         let mut haze = None;
         // The warm-up's radius (the cameras' path): the gate is measured across it, and the
         // priors on a depth read from the haze have their own.
-        let mut warm_radius = priors.norm.radius;
+        let warm_radius = priors.norm.radius;
         if warmed {
             priors = fog_from_geometry(&mut self.gpu, &self.scene, priors, progress)?;
-            warm_radius = priors.norm.radius;
-            if let Some(s) = priors.sigma_multiview.filter(|s| s * priors.norm.radius >= HAZE_DEPTH_MIN_OPTICAL_DEPTH) {
+            if let Some(s) = priors.sigma_multiview.filter(|s| s * warm_radius >= HAZE_DEPTH_MIN_OPTICAL_DEPTH) {
                 let reading = HazeReading { sigma_p: s, airlight: priors.airlight };
                 if let Some((p, measured)) = depth_from_haze(&mut self.scene, self.gpu.config.color_space, &reading) {
                     haze = Some((reading, measured));
