@@ -1,5 +1,6 @@
 //! The hash encoding and its backward scatter against the f64 reference, with dense and
-//! hashed levels, points on the unit cube's faces and corners, both atomic variants and the
+//! hashed levels, points on the unit cube's faces and corners, both atomic variants, the
+//! subgroup-merged scatter (on some levels and on all) and the
 //! deterministic mode's fixed point (with fixed_to_float: the same bits run after run, and a
 //! non-finite contribution turns every gradient into NaN).
 //!
@@ -17,16 +18,30 @@ use scatternerf::model::field_layout::{FieldConfig, HashGridConfig};
 use scatternerf::reference::field;
 use scatternerf::testing::{self, assert_close, max_abs, Lcg, Scratch};
 
-fn run(opts: ContextOptions, deterministic: bool) {
+/// Which scatter runs: the device's choice, or one variant with the resolution up to which the
+/// merged one merges.
+#[derive(Clone, Copy)]
+enum Scatter {
+    Chosen,
+    Variant(&'static scatternerf::gpu::KernelDecl, u32),
+}
+
+fn run(opts: ContextOptions, deterministic: bool, scatter: Scatter) {
     // Every feature count the layout allows; one level fewer with 1 feature, so that the kernel's
     // pairs of floats end on a half pair (the float after the levels is zeroed).
     for (features, levels) in [(2, 6), (1, 5), (4, 3)] {
-        run_grid(opts.clone(), deterministic, features, levels);
+        run_grid(opts.clone(), deterministic, scatter, features, levels);
     }
 }
 
-fn run_grid(opts: ContextOptions, deterministic: bool, features: u32, levels: u32) {
+fn run_grid(opts: ContextOptions, deterministic: bool, scatter: Scatter, features: u32, levels: u32) {
     let Some(ctx) = testing::context(opts) else { return };
+    if matches!(scatter, Scatter::Variant(d, _) if d.name == heb::DECL_MERGED.name)
+        && !(ctx.caps().subgroup_ops && ctx.caps().float32_atomic_add)
+    {
+        eprintln!("skipped: no subgroup operations or float atomics on this device");
+        return;
+    }
     if deterministic && !ctx.caps().int64_atomics {
         eprintln!("skipped: no 64-bit integer atomics on this device");
         return;
@@ -111,11 +126,14 @@ fn run_grid(opts: ContextOptions, deterministic: bool, features: u32, levels: u3
     assert_close(&format!("hash encoding ({features} features)"), &gpu_enc, &ref_enc, 1e-5, weight_err * max_abs(&p64));
 
     sc.put_f32("enc", &d_enc).unwrap();
-    let decl = heb::decl(ctx.caps().float32_atomic_add, deterministic);
+    let (decl, merge_resolution) = match scatter {
+        Scatter::Chosen => (heb::decl(ctx.caps(), deterministic), 0),
+        Scatter::Variant(d, r) => (d, r),
+    };
     sc.put_u32("acc", &vec![0; 2 * grid_floats + 2]).unwrap();
     let bwd = BoundKernel::new(
         &ctx,
-        ctx.pipeline(decl, &heb::spec(&layout)).unwrap(),
+        ctx.pipeline(decl, &heb::spec(decl, &layout, merge_resolution)).unwrap(),
         &heb::Bindings {
             pos: sc.slice("pos"),
             levels: sc.slice("levels"),
@@ -172,16 +190,25 @@ fn run_grid(opts: ContextOptions, deterministic: bool, features: u32, levels: u3
 }
 
 #[test]
-fn hash_encoding_matches_the_reference_with_float_atomics() {
-    run(ContextOptions::default(), false);
+fn hash_encoding_matches_the_reference_with_the_devices_scatter() {
+    run(ContextOptions::default(), false, Scatter::Chosen);
+}
+
+#[test]
+fn hash_encoding_matches_the_reference_merged_on_some_levels_or_all() {
+    // The test grids' levels run from resolution 4 to 96: 12 merges the coarsest two or three,
+    // 1 << 16 every level (the hashed ones too, where cells of a subgroup collide in the table).
+    for r in [12, 1 << 16] {
+        run(ContextOptions::default(), false, Scatter::Variant(&heb::DECL_MERGED, r));
+    }
 }
 
 #[test]
 fn hash_encoding_matches_the_reference_in_fixed_point_bit_for_bit() {
-    run(ContextOptions::default(), true);
+    run(ContextOptions::default(), true, Scatter::Chosen);
 }
 
 #[test]
 fn hash_encoding_matches_the_reference_with_the_compare_and_swap_fallback() {
-    run(ContextOptions { disable_float_atomics: true, ..Default::default() }, false);
+    run(ContextOptions { disable_float_atomics: true, ..Default::default() }, false, Scatter::Chosen);
 }

@@ -62,6 +62,11 @@ pub const VARIANTS: &[Variant] = &[
         source: "hash_encode_backward.comp",
         defines: &["ATOMIC_FLOAT"],
     },
+    Variant {
+        name: "hash_encode_backward_merged",
+        source: "hash_encode_backward.comp",
+        defines: &["ATOMIC_FLOAT", "SUBGROUP_MERGE"],
+    },
     Variant { name: "hash_encode_backward_atomic_cas", source: "hash_encode_backward.comp", defines: &["ATOMIC_CAS"] },
     Variant { name: "hash_encode_backward_fixed", source: "hash_encode_backward.comp", defines: &["FIXED_POINT"] },
     Variant { name: "field_head_backward_fixed", source: "field_head_backward.comp", defines: &["FIXED_POINT"] },

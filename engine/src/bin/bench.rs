@@ -699,7 +699,7 @@ fn bench_grid(ctx: &Arc<Context>, args: &Args, rows: &mut Vec<Row>) -> scatterne
             ("levels", 16 * layout.levels.len() as u64),
             ("params", (grid_floats * 4) as u64),
             ("enc", (n * stride * 4) as u64),
-            ("grads", (grid_floats * 4) as u64),
+            ("grads", (grid_floats as u64 + 1) * 8),
         ],
     )?;
     sc.put_f32("pos", &pos)?;
@@ -757,31 +757,46 @@ fn bench_grid(ctx: &Arc<Context>, args: &Args, rows: &mut Vec<Row>) -> scatterne
         }
     }
     rays.truncate(3 * n);
-    // Built once: the bindings read whichever points the buffer holds.
-    let decl = heb::decl(ctx.caps().float32_atomic_add, false);
-    let bwd = BoundKernel::new(
-        ctx,
-        ctx.pipeline(decl, &heb::spec(&layout))?,
-        &heb::Bindings {
-            pos: sc.slice("pos"),
-            levels: sc.slice("levels"),
-            d_enc: sc.slice("enc"),
-            grads: sc.slice("grads"),
+    // Built once each: the bindings read whichever points the buffer holds. The plain float
+    // atomics against the merged scatter at several merge depths (levels no finer than the
+    // resolution), where the device has both.
+    let caps = ctx.caps();
+    let mut variants = vec![(heb::decl(caps, false), 0)];
+    if caps.float32_atomic_add && caps.subgroup_ops {
+        variants = vec![(&heb::DECL_ATOMIC_FLOAT, 0)];
+        variants.extend([16, 32, 64, 128, 256].map(|r| (&heb::DECL_MERGED, r)));
+        variants.push((&heb::DECL_FIXED, 0));
+    }
+    for (decl, merge_res) in variants {
+        let spec = heb::spec(decl, &layout, merge_res);
+        let bwd = BoundKernel::new(
+            ctx,
+            ctx.pipeline(decl, &spec)?,
+            &heb::Bindings {
+                pos: sc.slice("pos"),
+                levels: sc.slice("levels"),
+                d_enc: sc.slice("enc"),
+                grads: sc.slice("grads"),
+            }
+            .slices(),
+            "hash_encode_backward",
+        )?;
+        let push = heb::Push { points: n as u32, in_stride: stride as u32 };
+        let mut prog = Program::record(ctx, 1, true, |r| r.dispatch(&bwd, push.bytes(), groups))?;
+        let merged = match spec.get(3) {
+            Some(m) => format!(", {m} coarsest levels (resolution <= {merge_res}) merged"),
+            None => String::new(),
+        };
+        for (points, p) in [("random", &pos), ("ray-ordered", &rays)] {
+            sc.put_f32("pos", p)?;
+            let ms = time_ms(&mut prog, args.repeats)?;
+            rows.push(Row {
+                what: format!("{name} backward, {points} points, {}{merged}", decl.name),
+                value: n as f64 / (ms * 1e-3) / 1e6,
+                unit: "M points/s",
+                note: format!("{ms:.1} ms, {} atomic adds per point unmerged", g.levels * 8 * g.features),
+            });
         }
-        .slices(),
-        "hash_encode_backward",
-    )?;
-    let push = heb::Push { points: n as u32, in_stride: stride as u32 };
-    let mut prog = Program::record(ctx, 1, true, |r| r.dispatch(&bwd, push.bytes(), groups))?;
-    for (points, p) in [("random", &pos), ("ray-ordered", &rays)] {
-        sc.put_f32("pos", p)?;
-        let ms = time_ms(&mut prog, args.repeats)?;
-        rows.push(Row {
-            what: format!("{name} backward, {points} points, {}", decl.name),
-            value: n as f64 / (ms * 1e-3) / 1e6,
-            unit: "M points/s",
-            note: format!("{ms:.1} ms, {} atomic adds per point", g.levels * 8 * g.features),
-        });
     }
     Ok(())
 }

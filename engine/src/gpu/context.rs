@@ -238,8 +238,12 @@ impl Context {
             float32_atomic_add: float_atomics,
             float32_atomic_add_hardware: has_atomic_ext && fatomic.shader_buffer_float32_atomic_add == vk::TRUE,
             subgroup_size: sg.subgroup_size,
-            subgroup_arithmetic: sg.supported_operations.contains(vk::SubgroupFeatureFlags::ARITHMETIC)
-                && sg.supported_stages.contains(vk::ShaderStageFlags::COMPUTE),
+            subgroup_ops: sg.supported_operations.contains(
+                vk::SubgroupFeatureFlags::BASIC
+                    | vk::SubgroupFeatureFlags::VOTE
+                    | vk::SubgroupFeatureFlags::BALLOT
+                    | vk::SubgroupFeatureFlags::ARITHMETIC,
+            ) && sg.supported_stages.contains(vk::ShaderStageFlags::COMPUTE),
             storage_buffer_16bit: f11.storage_buffer16_bit_access == vk::TRUE,
             shader_float16: f12.shader_float16 == vk::TRUE,
             timestamps: props.limits.timestamp_compute_and_graphics == vk::TRUE,
@@ -338,7 +342,7 @@ impl Context {
         let v = self.info.api_version;
         let c = &self.caps;
         format!(
-            "device {} \"{}\" ({:?}, Vulkan {}.{}.{}); float atomics {}, subgroup {} (arithmetic {}), \
+            "device {} \"{}\" ({:?}, Vulkan {}.{}.{}); float atomics {}, subgroup {} (vote, ballot, arithmetic {}), \
              16-bit storage {}, float16 {}; limits: UBO {} B, SSBO {} B, push {} B, shared {} B, \
              workgroup {} invocations; validation {}",
             self.info.index,
@@ -353,7 +357,7 @@ impl Context {
                 (false, false) => "unsupported (compare-and-swap fallback)",
             },
             c.subgroup_size,
-            c.subgroup_arithmetic,
+            c.subgroup_ops,
             c.storage_buffer_16bit,
             c.shader_float16,
             c.max_uniform_range,

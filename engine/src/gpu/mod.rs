@@ -32,8 +32,9 @@ pub struct Capabilities {
     pub float32_atomic_add_hardware: bool,
     /// Subgroup size.
     pub subgroup_size: u32,
-    /// Subgroup arithmetic in compute shaders.
-    pub subgroup_arithmetic: bool,
+    /// Subgroup basic, vote, ballot and arithmetic operations in compute shaders (what the
+    /// hash grid's merged backward scatter uses).
+    pub subgroup_ops: bool,
     /// 16-bit storage buffer access.
     pub storage_buffer_16bit: bool,
     /// float16 arithmetic in shaders.

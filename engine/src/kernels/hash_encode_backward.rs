@@ -1,9 +1,11 @@
 //! `hash_encode_backward.comp`: scatters encoding gradients into the hash tables with float
-//! atomics or the compare-and-swap fallback.
+//! atomics (merged across a subgroup on the coarse levels where the device can), the
+//! compare-and-swap fallback, or fixed point.
 
-use crate::gpu::{Access, BindingDecl, BindingKind, BufferSlice, KernelDecl};
+use crate::gpu::{Access, BindingDecl, BindingKind, BufferSlice, Capabilities, KernelDecl};
+use crate::model::FieldLayout;
 
-pub use super::hash_encode::{spec, WG};
+pub use super::hash_encode::WG;
 
 const BINDINGS: &[BindingDecl] = &[
     BindingDecl { name: "pos", kind: BindingKind::Storage, access: Access::Read },
@@ -19,6 +21,16 @@ pub static DECL_ATOMIC_FLOAT: KernelDecl = KernelDecl {
     bindings: BINDINGS,
     push_size: 8,
     spec_count: 3,
+};
+
+/// Float atomics, with the lanes of a subgroup that share a cell of one of the first
+/// `MERGED_LEVELS` levels summing first (spec constant 3).
+pub static DECL_MERGED: KernelDecl = KernelDecl {
+    name: "hash_encode_backward_merged",
+    spirv: super::spv!("hash_encode_backward_merged"),
+    bindings: BINDINGS,
+    push_size: 8,
+    spec_count: 4,
 };
 
 /// Compare-and-swap variant.
@@ -40,14 +52,29 @@ pub static DECL_FIXED: KernelDecl = KernelDecl {
     spec_count: 3,
 };
 
-/// The variant for a device and mode: fixed point when deterministic, else float atomics
-/// when available.
-pub fn decl(float_atomics: bool, deterministic: bool) -> &'static KernelDecl {
-    match (deterministic, float_atomics) {
+/// The variant a fit uses: fixed point when deterministic, else float atomics when available.
+/// Not the merged one: on lavapipe it was slower at every merge depth (`bench micro`,
+/// 2026-12-24, two runs: ray-ordered points 2.00 / 1.44 M points/s plain, 1.46 / 0.92 merging
+/// the coarsest level, 0.83 / 0.29 merging nine; a lavapipe atomic add costs about 2.5 ns
+/// whether or not another lane or thread hits the entry, and the subgroup passes cost more
+/// than the adds they save). It stays in
+/// the micro-benchmark for devices where coarse-level contention is what costs (real GPUs).
+pub fn decl(caps: &Capabilities, deterministic: bool) -> &'static KernelDecl {
+    match (deterministic, caps.float32_atomic_add) {
         (true, _) => &DECL_FIXED,
         (false, true) => &DECL_ATOMIC_FLOAT,
         (false, false) => &DECL_ATOMIC_CAS,
     }
+}
+
+/// The specialization constants of variant `decl` for `layout`: the merged one also takes the
+/// levels it merges (those no finer than `merge_max_resolution`; the others ignore it).
+pub fn spec(decl: &KernelDecl, layout: &FieldLayout, merge_max_resolution: u32) -> Vec<i32> {
+    let mut s = super::hash_encode::spec(layout).to_vec();
+    if decl.spec_count == 4 {
+        s.push(layout.levels.iter().filter(|l| l.resolution <= merge_max_resolution).count() as i32);
+    }
+    s
 }
 
 /// Push constants.

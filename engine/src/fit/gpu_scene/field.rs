@@ -95,11 +95,12 @@ impl Field {
         } else {
             None
         };
+        let scatter = hash_encode_backward::decl(b.ctx.caps(), config.deterministic);
         let backward = match out.grads {
             Some((density_grads, _)) => Some(Backward {
                 encode: b.kernel(
-                    hash_encode_backward::decl(b.ctx.caps().float32_atomic_add, config.deterministic),
-                    &hash_encode_backward::spec(layout),
+                    scatter,
+                    &hash_encode_backward::spec(scatter, layout, 0),
                     &hash_encode_backward::Bindings {
                         pos: sl(ids.positions),
                         levels: sl(ids.levels),
