@@ -54,7 +54,8 @@ pub struct Named {
 }
 
 /// The configurations compared on one scene: `auto` (default capacity), each fixed medium,
-/// small and large capacity (auto medium), display-space compositing, cleared sampling, and
+/// small and large capacity (auto medium), small's width alone (`narrow`) and its grid alone
+/// (`coarse`), display-space compositing, cleared sampling, and
 /// the learning rate decayed over `decay_steps` steps instead of the time budget.
 pub fn configurations() -> Vec<Named> {
     let base = FitConfig::default();
@@ -75,6 +76,9 @@ pub fn configurations() -> Vec<Named> {
         },
         ..base
     };
+    // Each half of `small` alone: the networks' width, the grid.
+    let narrow = FitConfig { field: FieldConfig { width: 16, ..base.field }, ..base };
+    let coarse = FitConfig { field: FieldConfig { grid: small.field.grid, ..base.field }, ..base };
     let display = FitConfig { color_space: crate::data::color::ColorSpace::Display, ..base };
     let cleared = FitConfig { cleared_sampling: true, ..base };
     let step_lr = FitConfig { lr_schedule: crate::fit::LrSchedule::Steps, ..base };
@@ -85,6 +89,8 @@ pub fn configurations() -> Vec<Named> {
         Named { name: "field", config: with_medium(MediumKind::Field), auto: false },
         Named { name: "small", config: small, auto: true },
         Named { name: "large", config: large, auto: true },
+        Named { name: "narrow", config: narrow, auto: true },
+        Named { name: "coarse", config: coarse, auto: true },
         Named { name: "display", config: display, auto: true },
         Named { name: "cleared", config: cleared, auto: true },
         Named { name: "step-lr", config: step_lr, auto: true },

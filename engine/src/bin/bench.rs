@@ -92,7 +92,8 @@ const USAGE: &str = "usage: bench [micro|fits|ablation|scaling|dehaze|stream|ren
   render:   [--seconds S (60): the last fit budget] [--seeds N]
   capture:  --scene DIR [--seconds S] [--every S] [--configs NAME,... (auto)] [--max-pixels N
             (1048576)]: a transforms.json capture's held-out re-render against time; NAME one
-            of auto, none, homogeneous, field, small, large, display, cleared, step-lr";
+            of auto, none, homogeneous, field, small, large, narrow, coarse, display, cleared,
+            step-lr, or file: --config FILE.json's settings (auto medium)";
 
 fn parse_args() -> Result<Args, String> {
     let mut a = Args {
@@ -342,13 +343,15 @@ mod suite {
             scene.frames.len(),
             scene.split(scatternerf::data::Split::Test).count()
         );
-        let known = curves::configurations();
+        let mut known = curves::configurations();
+        if args.config.is_some() {
+            known.push(curves::Named { name: "file", config: args.fit_config()?, auto: true });
+        }
         let mut all = Vec::new();
         for name in args.configs.split(',') {
-            let named = known
-                .iter()
-                .find(|n| n.name == name)
-                .ok_or_else(|| Error::Config(format!("--configs: unknown configuration {name:?}")))?;
+            let named = known.iter().find(|n| n.name == name).ok_or_else(|| {
+                Error::Config(format!("--configs: unknown configuration {name:?} (\"file\" needs --config)"))
+            })?;
             let c = curves::fit_curve(ctx, &scene, "capture", named, args.seconds, args.every, &mut |p| {
                 let q = |q: Option<scatternerf::report::Quality>| {
                     q.map_or("n/a".into(), |q| format!("{:.2} dB / {:.3}", q.psnr, q.ssim))

@@ -277,6 +277,25 @@ pub fn downscale_rgb(img: &RgbImage, factor: u32) -> RgbImage {
     o
 }
 
+/// A test scene of 10 frames (16x8) on a 100-degree arc of radius 4 around `subject`, 0.5
+/// above it, up +z, each looking at it: an object-centric capture.
+#[cfg(test)]
+pub(crate) fn arc_around(subject: [f64; 3]) -> Scene {
+    use crate::data::synthetic::{generate, SyntheticConfig};
+    let mut ring = generate(&SyntheticConfig { width: 16, height: 8, frames: 10, ..Default::default() });
+    for (k, f) in ring.frames.iter_mut().enumerate() {
+        let a = (k as f64 / 9.0 - 0.5) * 100f64.to_radians();
+        let o = [subject[0] + 4.0 * a.cos(), subject[1] + 4.0 * a.sin(), subject[2] + 0.5];
+        let back = [0, 1, 2].map(|i| o[i] - subject[i]);
+        let norm = back.iter().map(|v| v * v).sum::<f64>().sqrt();
+        let z = back.map(|v| v / norm);
+        let x = [-z[1], z[0], 0.0].map(|v| v / z[0].hypot(z[1]));
+        let y = [z[1] * x[2] - z[2] * x[1], z[2] * x[0] - z[0] * x[2], z[0] * x[1] - z[1] * x[0]];
+        f.pose = [[x[0], y[0], z[0], o[0]], [x[1], y[1], z[1], o[1]], [x[2], y[2], z[2], o[2]], [0.0, 0.0, 0.0, 1.0]];
+    }
+    ring
+}
+
 #[cfg(test)]
 mod tests {
     use super::{look_at, Normalization};
@@ -289,19 +308,8 @@ mod tests {
             assert!(look_at(&street).is_none(), "seed {seed}: a street clip is not object-centric");
         }
         // 10 cameras on a 100-degree arc of radius 4 around (1, 2, -3), up +z, looking at it.
-        let mut ring = generate(&SyntheticConfig { width: 16, height: 8, frames: 10, ..Default::default() });
         let subject = [1.0, 2.0, -3.0];
-        for (k, f) in ring.frames.iter_mut().enumerate() {
-            let a = (k as f64 / 9.0 - 0.5) * 100f64.to_radians();
-            let o = [subject[0] + 4.0 * a.cos(), subject[1] + 4.0 * a.sin(), subject[2] + 0.5];
-            let back = [0, 1, 2].map(|i| o[i] - subject[i]);
-            let norm = back.iter().map(|v| v * v).sum::<f64>().sqrt();
-            let z = back.map(|v| v / norm);
-            let x = [-z[1], z[0], 0.0].map(|v| v / z[0].hypot(z[1]));
-            let y = [z[1] * x[2] - z[2] * x[1], z[2] * x[0] - z[0] * x[2], z[0] * x[1] - z[1] * x[0]];
-            f.pose =
-                [[x[0], y[0], z[0], o[0]], [x[1], y[1], z[1], o[1]], [x[2], y[2], z[2], o[2]], [0.0, 0.0, 0.0, 1.0]];
-        }
+        let mut ring = super::arc_around(subject);
         let (c, r) = look_at(&ring).expect("an arc of cameras around a subject");
         assert!((0..3).all(|k| (c[k] - subject[k]).abs() < 1e-9), "{c:?}");
         assert!((r - 16.25f64.sqrt()).abs() < 1e-9, "{r}");

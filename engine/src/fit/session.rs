@@ -21,7 +21,7 @@ use super::run::{
 use super::{FitConfig, LrSchedule, SavedCamera, SavedScene};
 use crate::data::camera::{Intrinsics, Pose};
 use crate::data::image::RgbImage;
-use crate::data::scene::{Frame, Scene, Split};
+use crate::data::scene::{look_at, Frame, Scene, Split};
 use crate::error::{Error, Result};
 use crate::gpu::{Context, MemoryPlan};
 use crate::kernels::render_loss::RayOut;
@@ -118,7 +118,13 @@ fn same_capacity(a: &FitConfig, b: &FitConfig) -> bool {
 /// Why a fit of `requested` runs with `chosen` under `policy` ([`Plan::capacity_reason`]):
 /// the default and why it is the default, or the caller's choice, and what the memory budget
 /// took away.
-fn capacity_reason(requested: &FitConfig, chosen: &FitConfig, changes: &[String], policy: BudgetPolicy) -> String {
+fn capacity_reason(
+    requested: &FitConfig,
+    chosen: &FitConfig,
+    changes: &[String],
+    policy: BudgetPolicy,
+    object_centric: bool,
+) -> String {
     let default = same_capacity(requested, &FitConfig::default());
     let mib = chosen.memory_budget >> 20;
     let budget = match (policy, changes.is_empty()) {
@@ -133,8 +139,28 @@ fn capacity_reason(requested: &FitConfig, chosen: &FitConfig, changes: &[String]
     } else {
         ""
     };
-    let start = if default { "the default" } else { "as configured" };
-    format!("{}: {start}{budget}{why}", capacity_text(chosen))
+    let start = match (default, object_centric) {
+        (true, true) => "the default grid and networks, with an object-centric capture's rays and samples",
+        (true, false) => "the default",
+        (false, _) => "as configured",
+    };
+    let sampling = if object_centric { OBJECT_CENTRIC_WHY } else { "" };
+    format!("{}: {start}{budget}{why}{sampling}", capacity_text(chosen))
+}
+
+/// Rays and samples of a step for an object-centric capture ([`look_at`]) when the caller left
+/// the default 1024 x 48: the same samples a step, twice as many a ray.
+pub const OBJECT_CENTRIC_SAMPLING: (u32, u32) = (512, 96);
+
+const OBJECT_CENTRIC_WHY: &str = ". An object-centric capture takes 512 rays x 96 samples a step instead of 1024 x 48 (the same samples a step): its cameras stand at the normalisation's radius from the subject, so the samples, uniform in contracted distance, put most of a ray's on the air before the subject and on the room behind it. On instant-ngp's fox, 120 s: held-out re-render 21.21 dB against 20.14 with 1024 x 48; on the generated streets (not object-centric) 60 s fits were level (clear 21.72 / 22.08, foggy 28.74 / 28.87, dehazed 24.49 / 24.43; docs/bench/sampling_object_centric_2026-12-24.md)";
+
+/// `config` with [`OBJECT_CENTRIC_SAMPLING`] when `scene` is an object-centric capture
+/// ([`look_at`]) and `config` has the default rays and samples; None otherwise.
+pub fn object_centric_sampling(scene: &Scene, config: &FitConfig) -> Option<FitConfig> {
+    let d = FitConfig::default();
+    let default = (config.rays_per_step, config.samples_per_ray) == (d.rays_per_step, d.samples_per_ray);
+    let (rays_per_step, samples_per_ray) = OBJECT_CENTRIC_SAMPLING;
+    (default && look_at(scene).is_some()).then_some(FitConfig { rays_per_step, samples_per_ray, ..*config })
 }
 
 /// What to render.
@@ -223,7 +249,7 @@ impl Session {
             BudgetPolicy::Exact => (c, Vec::new()),
         };
         let (memory, _) = GpuScene::plan_capacity(cap, &c)?;
-        let capacity_reason = capacity_reason(config, &c, &changes, policy);
+        let capacity_reason = capacity_reason(config, &c, &changes, policy, false);
         Ok(Plan { config: c, memory, changes, capacity_reason })
     }
 
@@ -269,7 +295,9 @@ impl Session {
         })
     }
 
-    /// A session sized for `scene` exactly, holding its frames.
+    /// A session sized for `scene` exactly, holding its frames. An object-centric capture
+    /// given the default rays and samples takes [`OBJECT_CENTRIC_SAMPLING`] (the reason says
+    /// so).
     pub fn from_scene(
         ctx: &Arc<Context>,
         scene: Scene,
@@ -277,7 +305,11 @@ impl Session {
         medium: Medium,
         policy: BudgetPolicy,
     ) -> Result<Session> {
-        let mut s = Self::create(ctx, Capacity::of(&scene), config, medium, policy)?;
+        let sampled = object_centric_sampling(&scene, config);
+        let mut s = Self::create(ctx, Capacity::of(&scene), sampled.as_ref().unwrap_or(config), medium, policy)?;
+        if sampled.is_some() {
+            s.capacity_reason = capacity_reason(config, &s.gpu.config, &s.changes, policy, true);
+        }
         s.scene = scene;
         Ok(s)
     }
@@ -940,7 +972,28 @@ impl Session {
 
 #[cfg(test)]
 mod tests {
-    use super::{fitted_downscale, BudgetPolicy, Capacity, FitConfig, Medium, Session, MAX_FITTED_PIXELS};
+    use super::{
+        fitted_downscale, object_centric_sampling, BudgetPolicy, Capacity, FitConfig, Medium, Session,
+        MAX_FITTED_PIXELS, OBJECT_CENTRIC_SAMPLING,
+    };
+
+    #[test]
+    fn an_object_centric_capture_takes_more_samples_a_ray_unless_the_caller_chose() {
+        let ring = crate::data::scene::arc_around([1.0, 2.0, -3.0]);
+        let d = FitConfig::default();
+        let c = object_centric_sampling(&ring, &d).expect("an arc of cameras around a subject");
+        assert_eq!((c.rays_per_step, c.samples_per_ray), OBJECT_CENTRIC_SAMPLING);
+        assert_eq!(c.rays_per_step * c.samples_per_ray, d.rays_per_step * d.samples_per_ray);
+        let chosen = FitConfig { samples_per_ray: 32, ..d };
+        assert!(object_centric_sampling(&ring, &chosen).is_none(), "the caller's samples are kept");
+        let street = crate::data::synthetic::generate(&crate::data::synthetic::SyntheticConfig {
+            width: 16,
+            height: 8,
+            frames: 12,
+            ..Default::default()
+        });
+        assert!(object_centric_sampling(&street, &d).is_none(), "a driving clip keeps the default");
+    }
 
     #[test]
     fn the_fitted_downscale_is_the_smallest_factor_that_fits() {
