@@ -6,7 +6,8 @@
 //!
 //! Weight gradients are shared by both: 4x4-tiled per layer, combined across row chunks by
 //! partial sums and a deterministic second pass, or by float / compare-and-swap atomics.
-//! Which path runs is measured on the device ([`Mlp::choose_path`]) unless forced.
+//! [`Mlp::choose_path`] measures both on the device (or forces one); a network starts on the
+//! per-layer path, which the scene field keeps (it does not measure at start-up).
 
 use crate::error::{Error, Result};
 use crate::gpu::{Arena, BoundKernel, BufferId, BufferKind, BufferSlice, Context, MemoryPlan, Program, Recorder};
