@@ -219,7 +219,7 @@ fn dehaze_fused_matches_the_reference_in_every_mode() {
             .map(|k| (0..n).map(|i| fitted_surface_fused(&views[k], i, &homogeneous, &noise())).collect())
             .collect();
         let views_fitted = views_of(&cams, &st.decoded, fields, &surfaced);
-        let (mut pixels, mut differing, mut multi_view) = (0usize, 0usize, 0usize);
+        let (mut pixels, mut differing, mut multi_view, mut shrunk) = (0usize, 0usize, 0usize, 0usize);
         let mut fused_by_path = [0.0f64; 3];
         let (mut kept_as_airlight, mut holes_fused) = (0usize, 0usize);
         let mut unmeasured_fused = [0usize; 2];
@@ -272,13 +272,15 @@ fn dehaze_fused_matches_the_reference_in_every_mode() {
                         .all(|c| (f64::from(g[c]) - want.color[c]).abs() <= 2e-3 + 1e-3 * want.color[c].abs())
                         && (f64::from(g[3]) - want.std).abs() <= 1e-2 * want.std + 1e-7
                         && g[4] as u32 == want.views
-                        && (g[5] > 0.5) == want.fused;
+                        && (g[5] > 0.5) == want.fused
+                        && (f64::from(g[6]) - want.observed).abs() <= 2e-3;
                     pixels += 1;
                     if !close {
                         differing += 1;
                         eprintln!("{mode:?} linear {linear} view {target} pixel {i}: GPU {g:?} vs reference {want:?}");
                     }
                     multi_view += usize::from(want.views >= 2);
+                    shrunk += usize::from(want.observed > 0.02 && want.observed < 0.98);
                     holes_fused += usize::from(want.fused && !measured[target][i] && !fitted_surfaces);
                     let obs = [0, 1, 2].map(|c| f64::from(st.decoded[target][i * 3 + c]));
                     kept_as_airlight += usize::from(
@@ -292,6 +294,8 @@ fn dehaze_fused_matches_the_reference_in_every_mode() {
             }
         }
         assert!(differing * 200 <= pixels, "{differing} of {pixels} pixels differ from the reference");
+        // Not vacuous either: some outputs were moved part of the way to the observation.
+        assert!(shrunk > 20, "only {shrunk} pixels shrunk part of the way toward the observation");
         // Not a vacuous comparison: most measured pixels were seen by several views.
         assert!(multi_view * 3 > n * VIEWS / 2, "only {multi_view} pixels fused two or more views");
         // The sensor's holes amid measured pixels were fused (reference::fusion::hole_surface).

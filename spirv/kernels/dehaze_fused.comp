@@ -15,8 +15,11 @@
 // fitted surface in MODE_FUSED and MODE_FUSED_HEIGHT, else through the render's transmission,
 // and blended with the render where the fog hides the surface, except where the pixel has no
 // surface at all (measured or fitted: the sky) or, in MODE_FUSED, cannot be told from the
-// airlight: returned as observed. MODE_AS_IS returns the observation. Output per pixel (8 floats): colour
-// (compositing space), its standard deviation (mean over channels), views fused, 1 if fused.
+// airlight: returned as observed. In MODE_FUSED every dehazed colour is then moved toward the
+// observation where it departs from it by no more than its own noise (shrink_to_observation).
+// MODE_AS_IS returns the observation. Output per pixel (8 floats): colour
+// (compositing space), its standard deviation (mean over channels), views fused, 1 if fused,
+// the observation's weight in the colour (1 where returned as observed; 1 - k where shrunk).
 //
 // Dispatch: one invocation per output pixel of the chunk, ceil(count / WG) workgroups.
 // Bindings: 0 cameras (read, see camera.glsl), 1 pixels (read, RGBA8), 2 depth (read, z-depth,
@@ -181,7 +184,7 @@ bool hole_surface(uint c, uint p, uint w, inout float t, inout float t_std) {
     return true;
 }
 
-void write_out(uint i, vec3 color, float sd, float views, float fused) {
+void write_out(uint i, vec3 color, float sd, float views, float fused, float observed) {
     uint o = 8u * i;
     outv[o] = color.r;
     outv[o + 1u] = color.g;
@@ -189,8 +192,19 @@ void write_out(uint i, vec3 color, float sd, float views, float fused) {
     outv[o + 3u] = sd;
     outv[o + 4u] = views;
     outv[o + 5u] = fused;
-    outv[o + 6u] = 0.0;
+    outv[o + 6u] = observed;
     outv[o + 7u] = 0.0;
+}
+
+// reference::fusion::shrink_to_observation: toward the observation by the positive-part
+// James-Stein factor, where the estimate departs from it by no more than its own noise.
+// Returns the colour; `observed` is the observation's weight in it, 1 - k.
+vec3 shrink_to_observation(vec3 estimate, vec3 obs, float var, out float observed) {
+    vec3 d = estimate - obs;
+    float d2 = dot(d, d);
+    float k = d2 > 0.0 && !isinf(var) && !isnan(var) ? max(1.0 - var / d2, 0.0) : 0.0;
+    observed = 1.0 - k;
+    return obs + k * d;
 }
 
 void main() {
@@ -203,7 +217,7 @@ void main() {
     uint index = camera_first_pixel(tc) + p;
     vec3 obs = pixel_color(index);
     if (prm.mode == MODE_AS_IS) {
-        write_out(i, obs, 0.0, 0.0, 0.0);
+        write_out(i, obs, 0.0, 0.0, 0.0, 1.0);
         return;
     }
     vec3 render = vec3(target[4u * p], target[4u * p + 1u], target[4u * p + 2u]);
@@ -288,7 +302,11 @@ void main() {
                 sd[k] = sqrt(1.0 / (wv + render_w));
             }
         }
-        write_out(i, clamp(color, 0.0, 1.0), (sd.r + sd.g + sd.b) / 3.0, float(used), 1.0);
+        color = clamp(color, 0.0, 1.0);
+        float var = dot(sd, sd) / 3.0;
+        float observed = 0.0;
+        if (prm.mode == MODE_FUSED) color = shrink_to_observation(color, obs, var, observed);
+        write_out(i, color, sqrt(var), float(used), 1.0, observed);
         return;
     }
     // No surface, measured or fitted, or in MODE_FUSED (a homogeneous fog) an observation that
@@ -297,7 +315,7 @@ void main() {
     float s2 = prm.observation * prm.observation + prm.airlight_std * prm.airlight_std;
     bool like_airlight = prm.mode == MODE_FUSED && dot(e, e) <= prm.airlight_chi2 * s2;
     if (!(t > 0.0) || like_airlight) {
-        write_out(i, obs, prm.render_std, 0.0, 0.0);
+        write_out(i, obs, prm.render_std, 0.0, 0.0, 1.0);
         return;
     }
     float tr = target[4u * p + 3u];
@@ -313,6 +331,18 @@ void main() {
     vec3 inverted = wb > 0.0 ? (obs - a * (1.0 - l)) / l : render;
     vec3 color = clamp(wb * inverted + (1.0 - wb) * render, 0.0, 1.0);
     float lo = l / prm.observation;
+    if (prm.mode == MODE_FUSED) {
+        // The blend's error (its weights are not inverse variances); the render's grows as
+        // 1 / l here as where it is fused.
+        float lr = max(l, prm.min_transmission);
+        float so = wb * prm.observation / lr;
+        float sr = (1.0 - wb) * prm.render_std / lr;
+        float var = so * so + sr * sr;
+        float observed;
+        vec3 shrunk = shrink_to_observation(color, obs, var, observed);
+        write_out(i, shrunk, sqrt(var), 0.0, 0.0, observed);
+        return;
+    }
     float sd = 1.0 / sqrt(lo * lo + 1.0 / (prm.render_std * prm.render_std));
-    write_out(i, color, sd, 0.0, 0.0);
+    write_out(i, color, sd, 0.0, 0.0, 0.0);
 }

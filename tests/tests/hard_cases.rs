@@ -1,6 +1,6 @@
 //! Fits on hard inputs, asserting finite results, a quality floor and the right limits: extreme
-//! fog (far objects invisible: low transmission reported; that its far field dehazes no worse
-//! than the input is a known failure, ignored with its reason), saturated and black pixels, depth with holes and non-finite values (masked),
+//! fog (far objects invisible: low transmission reported, and the far field dehazed no worse
+//! than the input), saturated and black pixels, depth with holes and non-finite values (masked),
 //! non-finite pixels (an error naming the frame), a single frame, duplicated frames, scenes in
 //! millimetres and in kilometres (the fog comes back in the input's units), and a learning rate
 //! high enough to diverge (non-finite steps skipped and counted, parameters never poisoned).
@@ -13,6 +13,7 @@ use scatternerf::fit::run::{initialise, train};
 use scatternerf::fit::{fit, fog_estimate, Control, FitConfig, GpuScene};
 use scatternerf::gpu::ContextOptions;
 use scatternerf::metrics::psnr;
+use scatternerf::render::fused::dehaze_rendered;
 use scatternerf::render::{dehaze_observed, render_frame, OBSERVATION_TAU};
 use scatternerf::testing;
 
@@ -67,6 +68,7 @@ fn fit_finite(scene: &Scene, config: &FitConfig) -> f64 {
 struct FarField {
     transmission: f64,
     dehazed_mse: f32,
+    per_pixel_mse: f32,
     render_mse: f32,
     input_mse: f32,
 }
@@ -84,8 +86,12 @@ fn extreme_fog_far_field() -> Option<FarField> {
     let (truth, clear) = (f.depth.as_ref().unwrap(), f.clear.as_ref().unwrap());
     let far: Vec<usize> = (0..truth.len()).filter(|&i| truth[i] > 30.0).collect();
     assert!(!far.is_empty());
-    let d = dehaze_observed(&f.image, &r, fog.airlight, config.color_space, OBSERVATION_TAU);
-    assert!(d.is_finite() && r.foggy.is_finite());
+    let per_pixel = dehaze_observed(&f.image, &r, fog.airlight, config.color_space, OBSERVATION_TAU);
+    let renders: Vec<_> =
+        scene.frames.iter().enumerate().map(|(i, g)| render_frame(&mut gpu, g, i, 1.0).unwrap()).collect();
+    let fused = dehaze_rendered(&mut gpu, &scene.frames, &renders, &[0]).unwrap().remove(0);
+    let d = fused.image;
+    assert!(d.is_finite() && per_pixel.is_finite() && r.foggy.is_finite());
     let mse = |img: &RgbImage| {
         far.iter()
             .map(|&i| (0..3).map(|c| (img.data[i * 3 + c] - clear.data[i * 3 + c]).powi(2)).sum::<f32>())
@@ -95,16 +101,19 @@ fn extreme_fog_far_field() -> Option<FarField> {
     let out = FarField {
         transmission: far.iter().map(|&i| f64::from(r.transmission[i])).sum::<f64>() / far.len() as f64,
         dehazed_mse: mse(&d),
+        per_pixel_mse: mse(&per_pixel),
         render_mse: mse(&r.clear),
         input_mse: mse(&f.image),
     };
     let hidden = far.iter().filter(|&&i| r.transmission[i] < 0.01).count();
     eprintln!(
-        "extreme fog: sigma_p {:.3} (truth 0.3); beyond 30 m: mean transmission {:.4}, {hidden} of {} pixels below 1%; MSE vs clear: dehazed {:.5}, fitted render {:.5}, input {:.5}",
+        "extreme fog: sigma_p {:.3} (truth 0.3); beyond 30 m: mean transmission {:.4}, {hidden} of {} pixels below 1%; MSE vs clear: dehazed (fused, {}) {:.5}, per pixel {:.5}, fitted render {:.5}, input {:.5}",
         fog.sigma_p,
         out.transmission,
         far.len(),
+        fused.method.text(),
         out.dehazed_mse,
+        out.per_pixel_mse,
         out.render_mse,
         out.input_mse
     );
@@ -123,17 +132,18 @@ fn extreme_fog_reports_low_transmission_beyond_the_visibility() {
     assert!(t < 0.05, "transmission beyond 30 m is {t}: the fog there must be reported as opaque");
 }
 
-/// Known failure, measured 2026-12-16 (issue 11): in extreme fog the far field dehazed through
-/// the fitted fog (MSE 0.196 against the clear frame beyond 30 m) and the fitted clear render
-/// (0.183) are both worse than the unprocessed input (0.129). Run with `--ignored`. On
-/// 2026-12-24: per pixel 0.137, render 0.134, and the fused output the command line writes
-/// (`render::fused::dehaze_rendered`; the render alone there to the printed digits: at
-/// transmission 0.04 the views' inversions weigh next to nothing) 0.134, against the input's 0.129.
+/// Issue 11: in extreme fog the far field (beyond 30 m, transmission 1e-4 at the measured
+/// depth) dehazed through the fitted fog (MSE 0.196 against the clear frame on 2026-12-16;
+/// per pixel 0.137 on 2026-12-24), the fitted clear render (0.134) and the fused output that
+/// was the render there (0.134) were all worse than the unprocessed input (0.129). The fused
+/// output now shrinks toward the observation where it departs from it by no more than its own
+/// noise (`reference::fusion::shrink_to_observation`: 0.12899), and the observation it returns
+/// is the input's own value, not the kernel's 8-bit copy (0.12859, the input's). Equal up to
+/// the float rounding of that copy's round trip (1e-4 relative allows it).
 #[test]
-#[ignore = "known failure (issue 11): dehazing is worse than the input in the far field of extreme fog"]
 fn extreme_fog_far_field_dehazes_no_worse_than_the_input() {
     let Some(far) = extreme_fog_far_field() else { return };
-    assert!(far.dehazed_mse <= far.input_mse, "dehazed {} vs input {}", far.dehazed_mse, far.input_mse);
+    assert!(far.dehazed_mse <= far.input_mse * (1.0 + 1e-4), "dehazed {} vs input {}", far.dehazed_mse, far.input_mse);
 }
 
 #[test]

@@ -8,7 +8,8 @@ use crate::reference::height_fog::HeightProfile;
 /// Workgroup size.
 pub const WG: u32 = 64;
 /// Floats per output pixel: colour (compositing space), standard deviation, views fused, 1 if
-/// fused, two unused.
+/// fused, the observation's weight in the colour
+/// ([`crate::reference::fusion::Dehazed::observed`]), one unused.
 pub const OUT: usize = 8;
 /// Bytes of the [`params`] record.
 pub const PARAMS_BYTES: u64 = 112;

@@ -1049,6 +1049,11 @@ pub struct Dehazed {
     pub views: u32,
     /// Whether it went through the fusion (a measured surface).
     pub fused: bool,
+    /// The weight of the observation as it is in `color` (`color` = observed x obs + (1 -
+    /// observed) x an estimate): 1 where the pixel is returned as observed, 1 - k where
+    /// [`shrink_to_observation`] moved it, else 0. Whoever holds the observation more exactly
+    /// than the kernel's 8-bit copy puts that part back exactly.
+    pub observed: f64,
 }
 
 /// Dehazes pixel `index` of `views[target]` (the spec of `dehaze_fused.comp`): `render` is
@@ -1070,22 +1075,35 @@ pub fn dehaze_pixel(
 ) -> Dehazed {
     let obs = views[target].image.map(|img| [0, 1, 2].map(|c| f64::from(img[index * 3 + c])));
     if mode == Mode::AsIs {
-        return Dehazed { color: obs.unwrap_or(render), std: 0.0, views: 0, fused: false };
+        return Dehazed {
+            color: obs.unwrap_or(render),
+            std: 0.0,
+            views: 0,
+            fused: false,
+            observed: f64::from(u8::from(obs.is_some())),
+        };
     }
+    let homogeneous = mode == Mode::Fused && matches!(medium, PathMedium::Homogeneous { .. });
     if mode == Mode::Fused {
         if let Some(f) = fuse_pixel(views, target, index, render, medium, noise) {
-            return Dehazed { color: f.color, std: f.std.iter().sum::<f64>() / 3.0, views: f.views, fused: true };
+            let var = f.std.iter().map(|s| s * s).sum::<f64>() / 3.0;
+            let (color, observed) = match obs {
+                Some(obs) if homogeneous => shrink_to_observation(f.color, obs, var),
+                _ => (f.color, 0.0),
+            };
+            return Dehazed { color, std: var.sqrt(), views: f.views, fused: true, observed };
         }
     }
-    let Some(obs) = obs else { return Dehazed { color: render, std: noise.render, views: 0, fused: false } };
+    let Some(obs) = obs else {
+        return Dehazed { color: render, std: noise.render, views: 0, fused: false, observed: 0.0 };
+    };
     // No surface, measured or fitted (the sky, a far field the fit left empty), or, fused
     // through a homogeneous fog, an observation that cannot be told from the airlight (its sky,
     // whatever lies deep in it): nothing of the scene to see through, and the render there is
     // a guess the fog never constrained. Dehaze less: the observation as it is.
-    let like_airlight =
-        mode == Mode::Fused && matches!(medium, PathMedium::Homogeneous { .. }) && airlight_like(obs, airlight, noise);
+    let like_airlight = homogeneous && airlight_like(obs, airlight, noise);
     if views[target].distance[index] <= 0.0 || like_airlight {
-        return Dehazed { color: obs, std: noise.render, views: 0, fused: false };
+        return Dehazed { color: obs, std: noise.render, views: 0, fused: false, observed: 1.0 };
     }
     let rendered = if transmission.is_finite() { transmission.clamp(0.0, 1.0) } else { 0.0 };
     let l = match (mode, medium) {
@@ -1106,8 +1124,33 @@ pub fn dehaze_pixel(
     };
     let tau = noise.blend;
     let color = crate::render::blend_observation(obs, render, l, airlight, tau);
+    if homogeneous {
+        // The blend's error: its weights are the blend's, not inverse variances, and the
+        // render's error grows as 1 / l here as where it is fused ([`NoiseModel::render`]).
+        let lr = l.max(noise.min_transmission);
+        let w = if l > 0.0 { l * l / (l * l + tau * tau) } else { 0.0 };
+        let var = (w * noise.observation / lr).powi(2) + ((1.0 - w) * noise.render / lr).powi(2);
+        let (color, observed) = shrink_to_observation(color, obs, var);
+        return Dehazed { color, std: var.sqrt(), views: 0, fused: false, observed };
+    }
     let std = ((l / noise.observation).powi(2) + noise.render.powi(-2)).sqrt().recip();
-    Dehazed { color, std, views: 0, fused: false }
+    Dehazed { color, std, views: 0, fused: false, observed: 0.0 }
+}
+
+/// Moves a dehazed colour `estimate` (error variance `var` per channel) toward the pixel's
+/// observation `obs` by the positive-part James-Stein factor max(0, 1 - var / |estimate - obs|^2)
+/// (three channels: p - 2 = 1). Where the estimate's departure from the observation is not
+/// larger than its own noise (deep fog, a render the fog never constrained), the evidence for
+/// dehazing is weak and the output stays near the input; where the fog measurably changed
+/// the pixel, the estimate stands. Shrunk toward a point independent of the estimate, the
+/// James-Stein estimate has a lower expected squared error than the estimate itself, whatever
+/// the truth; the observation is nearly independent of it exactly where the shrinkage acts
+/// (where the estimate rests on the render and other views, not on the observation's inversion).
+/// Returns the colour and the observation's weight in it, 1 - k.
+pub fn shrink_to_observation(estimate: [f64; 3], obs: [f64; 3], var: f64) -> ([f64; 3], f64) {
+    let d2: f64 = (0..3).map(|c| (estimate[c] - obs[c]).powi(2)).sum();
+    let k = if d2 > 0.0 && var.is_finite() { (1.0 - var / d2).max(0.0) } else { 0.0 };
+    ([0, 1, 2].map(|c| obs[c] + k * (estimate[c] - obs[c])), 1.0 - k)
 }
 
 #[cfg(test)]
@@ -1211,15 +1254,62 @@ mod tests {
                 // l = e^-12: the render would have been returned; the observation is.
                 assert_eq!(d.color, obs, "sigma {sigma}");
             } else {
-                // l = e^-0.6: the blend leans on the inversion, which is exact here.
+                // l = e^-0.6: the blend leans on the inversion, which is exact here, and its
+                // departure from the observation (|d|^2 0.09) is far beyond its noise (variance
+                // 0.004, most of it the render's 1 / l): shrunk by 4%.
                 let l = (-sigma * f64::from(w[0].2[i])).exp();
                 let wb = l * l / (l * l + 0.01);
+                let blend = [0, 1, 2].map(|c| wb * j[c] + (1.0 - wb) * render[c]);
+                let n = model();
+                let var = (wb * n.observation / l).powi(2) + ((1.0 - wb) * n.render / l).powi(2);
+                assert!((d.std - var.sqrt()).abs() < 1e-12, "{} vs {}", d.std, var.sqrt());
+                let (want, observed) = shrink_to_observation(blend, obs, var);
+                assert!((d.observed - observed).abs() < 1e-12 && observed > 0.0, "{d:?}");
                 for c in 0..3 {
-                    let want = wb * j[c] + (1.0 - wb) * render[c];
-                    assert!((d.color[c] - want).abs() < 1e-6, "{:?} vs {want}", d.color);
+                    assert!((d.color[c] - want[c]).abs() < 1e-6, "{:?} vs {want:?}", d.color);
+                    assert!((want[c] - blend[c]).abs() < 0.05 * (blend[c] - obs[c]).abs(), "{want:?} vs {blend:?}");
                 }
             }
         }
+    }
+
+    #[test]
+    fn shrinking_toward_the_observation_lowers_the_error_and_spares_clear_evidence() {
+        // Estimates of random truths with known noise, shrunk toward a point apart from them:
+        // lower mean squared error than the estimates, by most where the noise dwarfs the
+        // distance to the point, and nothing moved where the departure is far beyond the noise.
+        let mut seed = 0x2545_f491_4f6c_dd1du64;
+        let mut uniform = || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        for (sd, spread) in [(0.3, 0.1), (0.1, 0.1), (0.02, 0.3)] {
+            let (mut raw, mut shrunk) = (0.0, 0.0);
+            for _ in 0..20_000 {
+                let obs = [0, 1, 2].map(|_| uniform());
+                let truth = obs.map(|o| o + spread * (2.0 * uniform() - 1.0));
+                // A Gaussian from the sum of four uniforms (variance 4 / 12), scaled to sd.
+                let est = truth.map(|t| t + sd * ((0..4).map(|_| uniform()).sum::<f64>() - 2.0) * 3f64.sqrt());
+                let out = shrink_to_observation(est, obs, sd * sd).0;
+                raw += (0..3).map(|c| (est[c] - truth[c]).powi(2)).sum::<f64>();
+                shrunk += (0..3).map(|c| (out[c] - truth[c]).powi(2)).sum::<f64>();
+            }
+            assert!(shrunk < raw, "sd {sd}, spread {spread}: {shrunk} vs {raw}");
+            // With three channels plain James-Stein saves about a third of the error there
+            // (1 - sd^2 / (3 (sd^2 + spread^2 / 3))); the positive part saves more.
+            if sd > spread {
+                assert!(shrunk < 0.66 * raw, "sd {sd}, spread {spread}: {shrunk} vs {raw}");
+            }
+        }
+        let (obs, est) = ([0.5, 0.5, 0.5], [0.1, 0.2, 0.3]);
+        assert_eq!(shrink_to_observation(est, obs, 1.0), (obs, 1.0));
+        assert_eq!(shrink_to_observation(est, obs, f64::INFINITY), (obs, 1.0));
+        assert_eq!(shrink_to_observation(obs, obs, 0.0), (obs, 1.0));
+        let (kept, observed) = shrink_to_observation(est, obs, 1e-6);
+        assert!(observed < 1e-4, "{observed}");
+        assert!((0..3).all(|c| (kept[c] - est[c]).abs() < 1e-5), "{kept:?}");
     }
 
     #[test]

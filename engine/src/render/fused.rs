@@ -350,13 +350,24 @@ pub fn dehaze_into(
 ) -> Result<()> {
     if fusion.mode == Mode::AsIs {
         for (i, c) in frame.image.data.chunks_exact(3).enumerate() {
-            let px = DehazedPixel { color: [c[0], c[1], c[2]], std: 0.0, views: 0, fused: false };
+            let px = DehazedPixel { color: [c[0], c[1], c[2]], std: 0.0, views: 0, fused: false, observed: 1.0 };
             sink(i, px.color, &px);
         }
         return Ok(());
     }
     let enc = codec(gpu.config.color_space).1;
-    gpu.dehaze_into(index as u32, fusion, &mut |i, px| sink(i, px.color.map(|v| enc(f64::from(v)) as f32), px))
+    let input = &frame.image.data;
+    gpu.dehaze_into(index as u32, fusion, &mut |i, px| {
+        // The kernel saw the frame's 8-bit copy: the part of the colour that is the observation
+        // as it is takes the input's own value (a sky returned as observed is the input, not its
+        // rounding, which moved a near-uniform sky by up to 1/510 alike in every pixel).
+        let color = [0, 1, 2].map(|c| {
+            let x = input[i * 3 + c];
+            let stored = (x.clamp(0.0, 1.0) * 255.0).round() / 255.0;
+            enc(f64::from(px.color[c])) as f32 + px.observed * (x - stored)
+        });
+        sink(i, color, px)
+    })
 }
 
 /// Frame `index` of a fitted scene (`frame`) dehazed as `fusion` says ([`dehaze_into`]).

@@ -135,6 +135,9 @@ pub struct DehazedPixel {
     pub views: u32,
     /// Whether it was fused (it has a measured surface).
     pub fused: bool,
+    /// The observation's weight in `color` ([`crate::reference::fusion::Dehazed::observed`]):
+    /// the part of the kernel's 8-bit copy of the pixel that the caller replaces by the input.
+    pub observed: f32,
 }
 
 impl GpuScene {
@@ -417,7 +420,13 @@ impl GpuScene {
             for (i, bytes) in m.chunks_exact(dehaze_fused::OUT * 4).take(n).enumerate() {
                 let f =
                     |k: usize| f32::from_le_bytes([bytes[4 * k], bytes[4 * k + 1], bytes[4 * k + 2], bytes[4 * k + 3]]);
-                let px = DehazedPixel { color: [f(0), f(1), f(2)], std: f(3), views: f(4) as u32, fused: f(5) > 0.5 };
+                let px = DehazedPixel {
+                    color: [f(0), f(1), f(2)],
+                    std: f(3),
+                    views: f(4) as u32,
+                    fused: f(5) > 0.5,
+                    observed: f(6),
+                };
                 sink(first as usize + i, &px);
             }
             first += chunk;
