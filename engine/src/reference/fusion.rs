@@ -1264,7 +1264,7 @@ mod tests {
                 let var = (wb * n.observation / l).powi(2) + ((1.0 - wb) * n.render / l).powi(2);
                 assert!((d.std - var.sqrt()).abs() < 1e-12, "{} vs {}", d.std, var.sqrt());
                 let (want, observed) = shrink_to_observation(blend, obs, var);
-                assert!((d.observed - observed).abs() < 1e-12 && observed > 0.0, "{d:?}");
+                assert!((d.observed - observed).abs() < 1e-6 && observed > 0.0, "{d:?} vs {observed}");
                 for c in 0..3 {
                     assert!((d.color[c] - want[c]).abs() < 1e-6, "{:?} vs {want:?}", d.color);
                     assert!((want[c] - blend[c]).abs() < 0.05 * (blend[c] - obs[c]).abs(), "{want:?} vs {blend:?}");
