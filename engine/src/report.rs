@@ -488,7 +488,8 @@ pub fn write_outputs(
             let t0 = std::time::Instant::now();
             let f = &inp.scene.frames[i];
             let as_is = fused.method.returns_frames_as_is();
-            let low = Fitted { input: &fitted.image, render: r, dehazed: &fused.image, per_pixel };
+            let low =
+                Fitted { input: &fitted.image, render: r, dehazed: &fused.image, per_pixel, observed: &fused.observed };
             let u = to_input_resolution(&f.image, inp.factor, &low, gpu.config.color_space, OBSERVATION_TAU, as_is);
             upsampling_s.push(t0.elapsed().as_secs_f64());
             seconds.upsample += t0.elapsed().as_secs_f64();

@@ -766,6 +766,16 @@ impl Session {
         index: usize,
         sink: &mut dyn FnMut(usize, [f32; 3]),
     ) -> Result<crate::render::fused::DehazeMethod> {
+        self.dehaze_weighted(index, &mut |i, c, _| sink(i, c))
+    }
+
+    /// [`Session::dehaze`], handing `sink` each pixel's weight of the observation as it is in
+    /// its colour too ([`crate::reference::fusion::Dehazed::observed`]).
+    fn dehaze_weighted(
+        &mut self,
+        index: usize,
+        sink: &mut dyn FnMut(usize, [f32; 3], f32),
+    ) -> Result<crate::render::fused::DehazeMethod> {
         self.initialisation()?;
         if self.loaded.is_some() {
             return Err(Error::State("a loaded scene holds no pixels to dehaze: render its clear scene".into()));
@@ -775,7 +785,9 @@ impl Session {
         crate::render::fused::calibrate_if_due(&mut self.gpu, &self.scene.frames, Some(slot))?;
         let frame = &self.scene.frames[slot];
         let (fusion, method) = crate::render::fused::fusion(&mut self.gpu, Some(slot))?;
-        crate::render::fused::dehaze_into(&mut self.gpu, frame, slot, &fusion, &mut |i, c, _| sink(i, c))?;
+        crate::render::fused::dehaze_into(&mut self.gpu, frame, slot, &fusion, &mut |i, c, px| {
+            sink(i, c, px.observed)
+        })?;
         Ok(method)
     }
 
@@ -802,13 +814,18 @@ impl Session {
     ) -> Result<(Upsampled, Option<crate::render::fused::DehazeMethod>)> {
         let k = self.input_downscale();
         let cs = self.gpu.config.color_space;
+        let mut observed = Vec::new();
         let (render, size, slot, dehazed, method) = match target {
             Target::Frame(i) => {
                 let render = self.render_frame(i, fog_scale)?;
                 let (dehazed, method) = if dehaze {
                     let (w, h) = (render.foggy.width, render.foggy.height);
                     let mut img = RgbImage::new(w, h);
-                    let m = self.dehaze(i, &mut |p, c| img.data[p * 3..p * 3 + 3].copy_from_slice(&c))?;
+                    observed = vec![0.0; img.pixels()];
+                    let m = self.dehaze_weighted(i, &mut |p, c, o| {
+                        img.data[p * 3..p * 3 + 3].copy_from_slice(&c);
+                        observed[p] = o;
+                    })?;
                     (img, Some(m))
                 } else {
                     (render.clear.clone(), None)
@@ -842,7 +859,13 @@ impl Session {
                 (&interpolated, &render.foggy)
             }
         };
-        let fitted = Fitted { input: fitted_input, render: &render, dehazed: &dehazed, per_pixel: &dehazed };
+        let fitted = Fitted {
+            input: fitted_input,
+            render: &render,
+            dehazed: &dehazed,
+            per_pixel: &dehazed,
+            observed: &observed,
+        };
         Ok((to_input_resolution(guide, k, &fitted, cs, OBSERVATION_TAU, as_is), method))
     }
 

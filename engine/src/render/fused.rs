@@ -124,6 +124,9 @@ pub struct FusedFrame {
     pub mean_views: f64,
     /// How it was made.
     pub method: DehazeMethod,
+    /// Per pixel, the weight of the observation as it is in its colour
+    /// ([`crate::reference::fusion::Dehazed::observed`]).
+    pub observed: Vec<f32>,
 }
 
 /// The fitted medium and the noise model the fusion uses, with how it dehazes: fused through
@@ -379,9 +382,11 @@ pub fn dehaze_frame(
     method: DehazeMethod,
 ) -> Result<FusedFrame> {
     let mut image = RgbImage::new(frame.image.width, frame.image.height);
+    let mut observed = vec![0.0; image.pixels()];
     let (mut std_sum, mut views, mut surfaces) = (0.0f64, 0u64, 0u64);
     dehaze_into(gpu, frame, index, fusion, &mut |i, color, px| {
         image.data[i * 3..i * 3 + 3].copy_from_slice(&color);
+        observed[i] = px.observed;
         std_sum += f64::from(px.std);
         if px.fused {
             views += u64::from(px.views);
@@ -389,7 +394,7 @@ pub fn dehaze_frame(
         }
     })?;
     let n = image.pixels().max(1) as f64;
-    Ok(FusedFrame { image, mean_std: std_sum / n, mean_views: views as f64 / surfaces.max(1) as f64, method })
+    Ok(FusedFrame { image, mean_std: std_sum / n, mean_views: views as f64 / surfaces.max(1) as f64, method, observed })
 }
 
 /// Dehazes the frames `targets` of a fitted scene whose frames are `frames` ([`fusion`],

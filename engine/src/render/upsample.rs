@@ -15,7 +15,10 @@
 //!   J(p) = U(J_fit)(p) + l(p) / (l(p)^2 + tau^2) (I(p) - U(I_fit)(p)),   l = U(l_fit)
 //!
 //! in the compositing space, clamped to [0, 1]; U is the guided upsampling and I_fit the
-//! downscaled input the fit saw. A frame dehazed as it is (no medium) is the input itself.
+//! downscaled input the fit saw. The part of a dehazed colour that is the observation as it is
+//! (weight o, [`crate::reference::fusion::Dehazed::observed`]: a sky returned as observed, a
+//! pixel shrunk toward its observation) takes the input's detail as it is: the gain is
+//! o + (1 - o) l / (l^2 + tau^2). A frame dehazed as it is (no medium) is the input itself.
 
 use super::{codec, FrameRender};
 use crate::data::color::ColorSpace;
@@ -39,6 +42,9 @@ pub struct Fitted<'a> {
     pub dehazed: &'a RgbImage,
     /// The dehazed frame through its own observation alone.
     pub per_pixel: &'a RgbImage,
+    /// Per pixel of `dehazed`, the weight of the observation as it is in its colour
+    /// ([`crate::reference::fusion::Dehazed::observed`]); empty: none.
+    pub observed: &'a [f32],
 }
 
 /// The same outputs at the input resolution.
@@ -238,10 +244,15 @@ impl Sources<'_> {
             }
             let l = if l.is_finite() { l.clamp(0.0, 1.0) } else { 0.0 };
             let gain = l / (l * l + self.tau * self.tau);
+            // The part of the dehazed colour that is the observation as it is takes the input's
+            // detail as it is (gain 1).
+            let ob =
+                if self.fitted.observed.is_empty() { 0.0 } else { mix(self.fitted.observed, 1, 0).clamp(0.0, 1.0) };
             for c in 0..3 {
-                let detail = gain * (dec(f64::from(guide[c])) - mix64(&self.input_fit, c));
-                band.dehazed[i * 3 + c] = enc((mix64(&self.dehazed_fit, c) + detail).clamp(0.0, 1.0)) as f32;
-                band.per_pixel[i * 3 + c] = enc((mix64(&self.per_pixel_fit, c) + detail).clamp(0.0, 1.0)) as f32;
+                let detail = dec(f64::from(guide[c])) - mix64(&self.input_fit, c);
+                let dehazed = mix64(&self.dehazed_fit, c) + (ob + (1.0 - ob) * gain) * detail;
+                band.dehazed[i * 3 + c] = enc(dehazed.clamp(0.0, 1.0)) as f32;
+                band.per_pixel[i * 3 + c] = enc((mix64(&self.per_pixel_fit, c) + gain * detail).clamp(0.0, 1.0)) as f32;
             }
         }
     }
@@ -306,7 +317,13 @@ mod tests {
                 transmission: fit_l,
                 opacity: vec![1.0; (lw * lh) as usize],
             };
-            let fitted = Fitted { input: &fit_foggy, render: &render, dehazed: &fit_clear, per_pixel: &fit_clear };
+            let fitted = Fitted {
+                input: &fit_foggy,
+                render: &render,
+                dehazed: &fit_clear,
+                per_pixel: &fit_clear,
+                observed: &[],
+            };
             let up = to_input_resolution(&foggy, factor, &fitted, ColorSpace::Linear, 0.02, false);
             assert_eq!((up.dehazed.width, up.dehazed.height), (w, h));
             let ours = psnr(&up.dehazed, &clear);
@@ -347,7 +364,8 @@ mod tests {
             transmission: vec![1e-6; n],
             opacity: vec![0.0; n],
         };
-        let fitted = Fitted { input: &fit_input, render: &render, dehazed: &fit_input, per_pixel: &fit_input };
+        let fitted =
+            Fitted { input: &fit_input, render: &render, dehazed: &fit_input, per_pixel: &fit_input, observed: &[] };
         let up = to_input_resolution(&input, factor, &fitted, ColorSpace::Display, 0.1, false);
         let spread = |img: &RgbImage| img.data.iter().fold((f32::MAX, f32::MIN), |(a, b), &v| (a.min(v), b.max(v)));
         let (lo, hi) = spread(&up.dehazed);
@@ -356,6 +374,44 @@ mod tests {
         // Half the fitted pixels hit nothing: the upsampled depth is 5 or 0, never in between.
         assert!(up.render.depth.iter().all(|&z| z == 0.0 || (z - 5.0).abs() < 1e-5));
         assert!(up.render.depth.contains(&0.0) && up.render.depth.iter().any(|&z| z > 0.0));
+    }
+
+    #[test]
+    fn pixels_returned_as_observed_come_back_as_the_input_at_full_resolution() {
+        // Deep fog (l = 1e-6, where the blend's gain would drop the detail), the fitted frame
+        // returned as observed: at full resolution the input, detail and noise included.
+        let (w, h, factor) = (30u32, 24u32, 3u32);
+        let mut rng = Lcg(4);
+        let mut input = RgbImage::new(w, h);
+        for v in &mut input.data {
+            *v = (0.7 + 0.2 * rng.next_signed()) as f32;
+        }
+        let fit_input = downscale_rgb(&input, factor);
+        let n = (fit_input.width * fit_input.height) as usize;
+        let render = FrameRender {
+            foggy: fit_input.clone(),
+            clear: fit_input.clone(),
+            depth: vec![50.0; n],
+            transmission: vec![1e-6; n],
+            opacity: vec![1.0; n],
+        };
+        let observed = vec![1.0f32; n];
+        for cs in [ColorSpace::Linear, ColorSpace::Display] {
+            let fitted = Fitted {
+                input: &fit_input,
+                render: &render,
+                dehazed: &fit_input,
+                per_pixel: &fit_input,
+                observed: &observed,
+            };
+            let up = to_input_resolution(&input, factor, &fitted, cs, 0.1, false);
+            let worst = up.dehazed.data.iter().zip(&input.data).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+            assert!(worst < 1e-5, "{cs:?}: {worst}");
+            // Without the weight, the blend's gain: the detail is gone.
+            let blend = to_input_resolution(&input, factor, &Fitted { observed: &[], ..fitted }, cs, 0.1, false);
+            let lost = blend.dehazed.data.iter().zip(&input.data).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+            assert!(lost > 0.05, "{cs:?}: {lost}");
+        }
     }
 
     #[test]
