@@ -425,9 +425,9 @@ typedef struct snf_render_output {
      *  are fused the same way wherever the fitted surface is seen through the fog with a
      *  transmission of at least 0.1, the fitted surface standing in for the measured one.
      *  Other pixels invert the frame's own observation where the fog
-     *  lets the surface through and lean on the fitted clear scene where it hides it. In a
-     *  homogeneous fog every dehazed pixel is then moved toward the frame's own pixel where it
-     *  departs from it by no more than its stated noise (deep in the fog: the frame as it is
+     *  lets the surface through and lean on the fitted clear scene where it hides it. Every
+     *  fused pixel (and in a homogeneous fog every other one too) is then moved toward the
+     *  frame's own pixel where it departs from it by no more than its stated noise (deep in the fog: the frame as it is
      *  there, its exact input values); with no
      *  medium fitted (SNF_MEDIUM_NONE, also what AUTO chooses without evidence of fog) the
      *  frame is returned exactly as it is. A dehazed output renders first every frame whose

@@ -15,8 +15,9 @@
 // fitted surface in MODE_FUSED and MODE_FUSED_HEIGHT, else through the render's transmission,
 // and blended with the render where the fog hides the surface, except where the pixel has no
 // surface at all (measured or fitted: the sky) or, in MODE_FUSED, cannot be told from the
-// airlight: returned as observed. In MODE_FUSED every dehazed colour is then moved toward the
-// observation where it departs from it by no more than its own noise (shrink_to_observation).
+// airlight: returned as observed. Each fused colour (and in MODE_FUSED each dehazed one) is then
+// moved toward the observation where it departs from it by no more than its own noise
+// (shrink_to_observation).
 // MODE_AS_IS returns the observation. Output per pixel (8 floats): colour
 // (compositing space), its standard deviation (mean over channels), views fused, 1 if fused,
 // the observation's weight in the colour (1 where returned as observed; 1 - k where shrunk).
@@ -305,7 +306,7 @@ void main() {
         color = clamp(color, 0.0, 1.0);
         float var = dot(sd, sd) / 3.0;
         float observed = 0.0;
-        if (prm.mode == MODE_FUSED) color = shrink_to_observation(color, obs, var, observed);
+        if (fusing) color = shrink_to_observation(color, obs, var, observed);
         write_out(i, color, sqrt(var), float(used), 1.0, observed);
         return;
     }

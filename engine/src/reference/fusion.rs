@@ -1084,11 +1084,14 @@ pub fn dehaze_pixel(
         };
     }
     let homogeneous = mode == Mode::Fused && matches!(medium, PathMedium::Homogeneous { .. });
+    // Every medium's fused pixels are shrunk toward the observation (ground fog, 160 steps,
+    // seeds 1-2: exact depth +0.84 / +0.75 dB, stereo +0.30 / +0.51; far pixels within 0.01 dB,
+    // `docs/bench/dehaze_shrink_2026-12-25.md`), and the unfused ones of a homogeneous fog only.
     if mode == Mode::Fused {
         if let Some(f) = fuse_pixel(views, target, index, render, medium, noise) {
             let var = f.std.iter().map(|s| s * s).sum::<f64>() / 3.0;
             let (color, observed) = match obs {
-                Some(obs) if homogeneous => shrink_to_observation(f.color, obs, var),
+                Some(obs) => shrink_to_observation(f.color, obs, var),
                 _ => (f.color, 0.0),
             };
             return Dehazed { color, std: var.sqrt(), views: f.views, fused: true, observed };
@@ -1125,6 +1128,9 @@ pub fn dehaze_pixel(
     let tau = noise.blend;
     let color = crate::render::blend_observation(obs, render, l, airlight, tau);
     if homogeneous {
+        // Not in a height fog or through the render's transmission: there the far road deep in
+        // the fog, which the fitted medium sees through, was pulled back toward its observation
+        // (ground fog's far pixels 19.50 / 19.03 -> 16.44 / 16.02 dB, exact depth, seeds 1-2).
         // The blend's error: its weights are the blend's, not inverse variances, and the
         // render's error grows as 1 / l here as where it is fused ([`NoiseModel::render`]).
         let lr = l.max(noise.min_transmission);
