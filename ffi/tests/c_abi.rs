@@ -227,8 +227,8 @@ fn resolution_result(text: &str) -> (f64, f64) {
 /// resolution, and lifted the full-resolution fit more than the downscaled ones. Held-out
 /// dehazed dB on this scene, fitted at 1/1, 1/2, 1/3, 1/4: without the shrink 22.80, 21.47,
 /// 23.88, 20.11; with it 25.28, 23.14, 23.15, 21.11 (1/3 is 0.13 dB short of 1/1 - 2). At the
-/// fit's resolution it gains on every scene tried; after upsampling, the upsampled detail of the
-/// pixels it leaves alone dominates the error (issue 11's note): the upsampling is what to improve.
+/// fit's resolution it gains on every scene tried; after upsampling its gain is diluted by the
+/// borders of the pixels it pulls back and the upsampling error of the rest (issue 11's note).
 #[test]
 #[ignore = "known failure: the shrink toward the observation is decided at the fit's resolution"]
 fn c_program_gets_outputs_at_the_size_it_sent_from_a_downscaled_fit() {
