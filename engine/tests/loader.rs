@@ -351,12 +351,26 @@ fn published_layouts_load_and_fit_a_few_steps() {
     if let Some(ctx) = &ctx {
         scatternerf::testing::assert_no_validation_messages(ctx);
     }
-    // Lenses this camera model cannot represent are refused, naming the key.
-    for (key, value, wants) in [("k3", Value::from(0.01), "k3"), ("is_fisheye", Value::from(true), "fisheye")] {
+    // Lenses this camera model cannot represent are refused, naming the key: also camera
+    // models without distortion terms (a nerfstudio 360 capture writes EQUIRECTANGULAR with
+    // fl_x = h, cx = w / 2, which was read as a pinhole).
+    for (key, value, wants) in [
+        ("k3", Value::from(0.01), "k3"),
+        ("is_fisheye", Value::from(true), "fisheye"),
+        ("camera_model", Value::from("EQUIRECTANGULAR"), "camera_model"),
+        ("camera_model", Value::from("OPENCV_FISHEYE"), "OPENCV_FISHEYE cameras are not supported"),
+    ] {
         let mut v = pristine.clone();
         v[key] = value;
         std::fs::write(&tf, serde_json::to_string(&v).unwrap()).unwrap();
         let e = load_err(&dir);
         assert!(e.contains(wants), "{key}: {e}");
+    }
+    // The perspective models COLMAP and nerfstudio name load, in any case.
+    for model in ["PINHOLE", "simple_pinhole", "SIMPLE_RADIAL", "RADIAL", "OPENCV"] {
+        let mut v = pristine.clone();
+        v["camera_model"] = Value::from(model);
+        std::fs::write(&tf, serde_json::to_string(&v).unwrap()).unwrap();
+        load(&dir).unwrap_or_else(|e| panic!("{model}: {e}"));
     }
 }

@@ -158,6 +158,11 @@ fn parse_pose(v: &Value) -> Option<Pose> {
     Some(m)
 }
 
+/// The `camera_model` values read (any case): the perspective models of COLMAP, instant-ngp
+/// and nerfstudio, all of them the OPENCV model with some of k1, k2, p1, p2 zero. Absent means
+/// OPENCV.
+pub const PERSPECTIVE_MODELS: [&str; 5] = ["OPENCV", "PINHOLE", "SIMPLE_PINHOLE", "SIMPLE_RADIAL", "RADIAL"];
+
 /// The intrinsics of frame `i` from its own keys over the global ones; errors name the key
 /// where it was given (`frames[3].fl_x` or the global `fl_x`).
 fn intrinsics(global: &CameraKeys, local: &CameraKeys, size: (u32, u32), file: &Path, i: usize) -> Result<Intrinsics> {
@@ -183,6 +188,15 @@ fn intrinsics(global: &CameraKeys, local: &CameraKeys, size: (u32, u32), file: &
         return Err(err(file, key("fl_x", false), "no focal length: give fl_x (and fl_y) or camera_angle_x"));
     };
     let model = local.camera_model.as_deref().or(global.camera_model.as_deref()).unwrap_or("OPENCV");
+    // Any other model (a fisheye, an equirectangular 360-degree camera) would be read as a
+    // pinhole: every ray wrong, with nothing to say so.
+    if !PERSPECTIVE_MODELS.iter().any(|m| m.eq_ignore_ascii_case(model)) {
+        return Err(err(
+            file,
+            key("camera_model", local.camera_model.is_some()),
+            format!("{model} cameras are not supported (perspective only: {})", PERSPECTIVE_MODELS.join(", ")),
+        ));
+    }
     // Written as zero by instant-ngp and nerfstudio for pinhole/OPENCV cameras; anything else is
     // a lens this camera model cannot represent, and ignoring it would bend every ray.
     for (name, a, g) in [("k3", local.k3, global.k3), ("k4", local.k4, global.k4)] {
@@ -203,13 +217,6 @@ fn intrinsics(global: &CameraKeys, local: &CameraKeys, size: (u32, u32), file: &
         p1: pick(local.p1, global.p1).unwrap_or(0.0),
         p2: pick(local.p2, global.p2).unwrap_or(0.0),
     };
-    if !d.is_identity() && model != "OPENCV" && model != "PINHOLE" {
-        return Err(err(
-            file,
-            key("camera_model", local.camera_model.is_some()),
-            format!("{model} is not supported (OPENCV and PINHOLE are)"),
-        ));
-    }
     let c = Intrinsics {
         width: size.0,
         height: size.1,
