@@ -316,8 +316,40 @@ fn published_layouts_load_and_fit_a_few_steps() {
             f.insert("colmap_im_id".into(), 3.into());
         }
     }
+    // A drone survey as Blender-style writers publish it: `camera_angle_x` alone (the size
+    // from the images), JPEGs named `./images/NAME.JPG`, no depth, world up +Z with the cameras
+    // 400 units up (the street turned rigidly: the frames still agree with their poses).
+    let mut drone = pristine.clone();
+    let fx0 = pristine["fl_x"].as_f64().unwrap();
+    {
+        let o = drone.as_object_mut().unwrap();
+        for k in ["fl_x", "fl_y", "cx", "cy", "w", "h"] {
+            o.remove(k);
+        }
+        o.insert("camera_angle_x".into(), (2.0 * (20.0 / fx0).atan()).into());
+        for f in o["frames"].as_array_mut().unwrap() {
+            let f = f.as_object_mut().unwrap();
+            f.remove("depth_file_path");
+            let png = dir.join(f["file_path"].as_str().unwrap());
+            let stem = png.file_stem().unwrap().to_str().unwrap().to_string();
+            image::open(&png)
+                .unwrap()
+                .to_rgb8()
+                .save_with_format(dir.join(format!("images/{stem}.JPG")), image::ImageFormat::Jpeg)
+                .unwrap();
+            f.insert("file_path".into(), format!("./images/{stem}.JPG").into());
+            // (x, y, z) -> (x, -z, y + 400): a rotation about x and a lift.
+            let m: Vec<Vec<f64>> = serde_json::from_value(f["transform_matrix"].clone()).unwrap();
+            let turned = vec![m[0].clone(), m[2].iter().map(|v| -v).collect(), m[1].clone(), m[3].clone()];
+            let mut turned = turned;
+            turned[2][3] += 400.0;
+            f.insert("transform_matrix".into(), serde_json::to_value(turned).unwrap());
+        }
+    }
     let ctx = scatternerf::testing::context(Default::default());
-    for (name, v, crlf) in [("instant-ngp (Windows)", &ngp, true), ("nerfstudio", &ns, false)] {
+    for (name, v, crlf) in
+        [("instant-ngp (Windows)", &ngp, true), ("nerfstudio", &ns, false), ("drone survey", &drone, false)]
+    {
         let mut text = serde_json::to_string_pretty(v).unwrap();
         if crlf {
             text = text.replace('\n', "\r\n");
@@ -325,7 +357,12 @@ fn published_layouts_load_and_fit_a_few_steps() {
         std::fs::write(&tf, text).unwrap();
         let scene = load(&dir).unwrap_or_else(|e| panic!("{name}: {e}"));
         assert_eq!(scene.frames.len(), 5, "{name}");
-        assert!(scene.frames.iter().all(|f| f.depth.is_some()), "{name}: depth files");
+        let with_depth = !std::ptr::eq(v, &drone);
+        assert!(scene.frames.iter().all(|f| f.depth.is_some() == with_depth), "{name}: depth files");
+        for f in &scene.frames {
+            let i = &f.intrinsics;
+            assert!((i.width, i.height) == (40, 24) && (i.fx / fx0 - 1.0).abs() < 1e-9, "{name}: {i:?}");
+        }
         let Some(ctx) = &ctx else { continue };
         let config = scatternerf::fit::FitConfig {
             field: scatternerf::model::FieldConfig {
