@@ -314,6 +314,7 @@ fn published_layouts_load_and_fit_a_few_steps() {
                 f.insert(k.clone(), v.clone());
             }
             f.insert("colmap_im_id".into(), 3.into());
+            f.insert("mask_path".into(), "masks/mask.png".into());
         }
     }
     // A drone survey as Blender-style writers publish it: `camera_angle_x` alone (the size
@@ -357,6 +358,9 @@ fn published_layouts_load_and_fit_a_few_steps() {
         std::fs::write(&tf, text).unwrap();
         let scene = load(&dir).unwrap_or_else(|e| panic!("{name}: {e}"));
         assert_eq!(scene.frames.len(), 5, "{name}");
+        // Masks are not applied, and the loader says so rather than fit the masked pixels silently.
+        let masked = scene.warnings.iter().any(|w| w.contains("5 frames give a mask_path, and masks are not applied"));
+        assert_eq!(masked, std::ptr::eq(v, &ns), "{name}: {:?}", scene.warnings);
         let with_depth = !std::ptr::eq(v, &drone);
         assert!(scene.frames.iter().all(|f| f.depth.is_some() == with_depth), "{name}: depth files");
         for f in &scene.frames {

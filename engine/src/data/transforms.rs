@@ -47,6 +47,8 @@ struct FrameEntry {
     depth_file_path: Option<String>,
     clear_file_path: Option<String>,
     split: Option<Split>,
+    /// nerfstudio's per-frame mask, not applied: read only to say so.
+    mask_path: Option<Value>,
     #[serde(flatten)]
     camera: CameraKeys,
 }
@@ -365,6 +367,13 @@ pub fn load(path: &Path) -> Result<Scene> {
             file.display(),
             skipped.len(),
             skipped.join(", ")
+        ));
+    }
+    let masked = tf.frames.iter().filter(|f| f.mask_path.as_ref().is_some_and(|m| !m.is_null())).count();
+    if masked > 0 {
+        warnings.push(format!(
+            "{}: {masked} frames give a mask_path, and masks are not applied: every pixel is fitted and dehazed, the masked ones too",
+            file.display()
         ));
     }
     let mut seen = std::collections::HashSet::new();
