@@ -270,7 +270,7 @@ fn hostile_inputs_are_refused_before_they_cost_anything_and_errors_name_the_key(
 }
 
 /// The layouts other tools publish, written from our own synthetic scene (no copied data):
-/// instant-ngp on Windows (CRLF, `./` paths, frames out of order, zero k3/k4, `is_fisheye:
+/// instant-ngp on Windows (CRLF, `./` and `.\` paths, frames out of order, zero k3/k4, `is_fisheye:
 /// false`, aabb_scale 32, w/h as floats, a `sharpness` per frame, no split) and nerfstudio's
 /// ns-process-data (`camera_model: OPENCV`, per-frame intrinsics only, depth files, extra
 /// keys). Each loads, and fits a few steps where a device exists.
@@ -294,7 +294,9 @@ fn published_layouts_load_and_fit_a_few_steps() {
         for (i, f) in frames.iter_mut().enumerate() {
             let f = f.as_object_mut().unwrap();
             f.remove("split");
-            let p = format!("./{}", f["file_path"].as_str().unwrap());
+            // colmap2nerf on Windows writes its relative paths with backslashes.
+            let rel = f["file_path"].as_str().unwrap();
+            let p = if i % 2 == 0 { format!("./{rel}") } else { format!(".\\{}", rel.replace('/', "\\")) };
             f.insert("file_path".into(), p.into());
             f.insert("sharpness".into(), (30.0 + i as f64).into());
         }

@@ -122,16 +122,20 @@ fn err(file: &Path, field: impl Into<String>, msg: impl Into<String>) -> Error {
     Error::Data { file: file.display().to_string(), field: field.into(), msg: msg.into() }
 }
 
-/// Finds `file_path` relative to `root`, trying common extensions when it has none. The error
-/// says what is there instead: nothing, a directory, or a FIFO or device.
+/// Finds `file_path` relative to `root`, trying common extensions when it has none, and with
+/// `\` read as `/` when it is not found as written (instant-ngp's colmap2nerf run on Windows
+/// writes `./images\0001.jpg`, which names no file elsewhere). The error says what is there
+/// instead: nothing, a directory, or a FIFO or device.
 fn resolve(root: &Path, rel: &str) -> std::result::Result<PathBuf, String> {
     let p = root.join(rel);
     let Some(problem) = files::regular_file_problem(&p) else { return Ok(p) };
-    if let Some(found) = ["png", "jpg", "jpeg", "PNG", "JPG", "JPEG"]
-        .iter()
-        .map(|e| root.join(format!("{rel}.{e}")))
-        .find(|p| files::regular_file_problem(p).is_none())
-    {
+    let slashed = rel.replace('\\', "/");
+    let written = std::iter::once(rel).chain((slashed != rel).then_some(slashed.as_str()));
+    let found = written.flat_map(|r| {
+        std::iter::once(root.join(r))
+            .chain(["png", "jpg", "jpeg", "PNG", "JPG", "JPEG"].iter().map(move |e| root.join(format!("{r}.{e}"))))
+    });
+    if let Some(found) = found.skip(1).find(|p| files::regular_file_problem(p).is_none()) {
         return Ok(found);
     }
     Err(format!("{}: {problem}", p.display()))
