@@ -612,61 +612,72 @@ fn occupancy_update_places_a_point_in_every_cell_and_folds_density_into_the_grid
     let res = 6u32;
     let cells = res.pow(3) as usize;
     let d_stride = 4u32;
-    let mut sc = Scratch::new(
-        &ctx,
-        &[
-            ("positions", cells as u64 * 12),
-            ("density_out", cells as u64 * u64::from(d_stride) * 4),
-            ("grid", cells as u64 * 4),
-            ("state", 64),
-        ],
-    )
-    .unwrap();
-    let mut rng = Lcg(17);
-    let raw: Vec<f32> = (0..cells * d_stride as usize).map(|_| 12.0 * rng.next_signed() as f32).collect();
-    let old: Vec<f32> = (0..cells).map(|_| 40.0 * rng.next_signed().abs() as f32).collect();
-    sc.put_f32("density_out", &raw).unwrap();
-    let b = occ::Bindings {
-        positions: sc.slice("positions"),
-        density_out: sc.slice("density_out"),
-        grid: sc.slice("grid"),
-        optim_state: sc.slice("state"),
-    };
-    let push = occ::Push { d_stride, warmup: 100, decay: occ::DECAY, salt: 0 };
-    let run = |mode| {
-        let k = BoundKernel::new(&ctx, ctx.pipeline(&occ::DECL, &occ::spec(res, mode)).unwrap(), &b.slices(), "occ")
-            .unwrap();
-        let mut p = Program::record(&ctx, 1, false, |r| {
-            r.dispatch(&k, push.bytes(), [kernels::groups_for(cells as u32, occ::WG), 1, 1])
-        })
+    // All cells in one chunk, and in chunks of 100 (the last one short), as a grid of more
+    // cells than a batch has rows is updated.
+    for rows in [cells as u32, 100] {
+        let mut sc = Scratch::new(
+            &ctx,
+            &[
+                ("positions", u64::from(rows) * 12),
+                ("density_out", u64::from(rows) * u64::from(d_stride) * 4),
+                ("grid", cells as u64 * 4),
+                ("state", 64),
+            ],
+        )
         .unwrap();
-        p.run().unwrap();
-    };
-    for (step, filled) in [(99u32, false), (100, true)] {
-        sc.put_u32("state", &[step, 0, 0, 0]).unwrap();
-        sc.put_f32("grid", &old).unwrap();
-        run(occ::MODE_POINTS);
-        let pos = sc.get_f32("positions", cells * 3).unwrap();
-        for c in 0..cells {
-            let v = [c % 6, (c / 6) % 6, c / 36];
-            for a in 0..3 {
-                let cell = (f64::from(pos[c * 3 + a]) * f64::from(res)).floor() as usize;
-                assert_eq!(cell, v[a], "cell {c} axis {a}: point {} outside its cell", pos[c * 3 + a]);
-            }
-        }
-        run(occ::MODE_UPDATE);
-        let grid = sc.get_f32("grid", cells).unwrap();
-        let want: Vec<f64> = (0..cells)
-            .map(|c| {
-                let decayed = f64::from(occ::DECAY) * f64::from(old[c]);
-                if filled {
-                    decayed.max(density(f64::from(raw[c * d_stride as usize])).0)
-                } else {
-                    f64::from(old[c])
-                }
+        let mut rng = Lcg(17);
+        let raw: Vec<f32> = (0..cells * d_stride as usize).map(|_| 12.0 * rng.next_signed() as f32).collect();
+        let old: Vec<f32> = (0..cells).map(|_| 40.0 * rng.next_signed().abs() as f32).collect();
+        let b = occ::Bindings {
+            positions: sc.slice("positions"),
+            density_out: sc.slice("density_out"),
+            grid: sc.slice("grid"),
+            optim_state: sc.slice("state"),
+        };
+        let run = |mode, first: u32, count: u32| {
+            let push = occ::Push { d_stride, warmup: 100, decay: occ::DECAY, salt: 0, first, count };
+            let k =
+                BoundKernel::new(&ctx, ctx.pipeline(&occ::DECL, &occ::spec(res, mode)).unwrap(), &b.slices(), "occ")
+                    .unwrap();
+            let mut p = Program::record(&ctx, 1, false, |r| {
+                r.dispatch(&k, push.bytes(), [kernels::groups_for(count, occ::WG), 1, 1])
             })
-            .collect();
-        assert_close(&format!("occupancy grid at step {step}"), &grid, &want, 1e-5, 1e-6);
+            .unwrap();
+            p.run().unwrap();
+        };
+        let chunks: Vec<(u32, u32)> = occ::chunks(cells as u32, rows).collect();
+        assert_eq!(chunks.iter().map(|c| c.1).sum::<u32>(), cells as u32, "chunks {chunks:?}");
+        for (step, filled) in [(99u32, false), (100, true)] {
+            sc.put_u32("state", &[step, 0, 0, 0]).unwrap();
+            sc.put_f32("grid", &old).unwrap();
+            for &(first, count) in &chunks {
+                run(occ::MODE_POINTS, first, count);
+                let pos = sc.get_f32("positions", count as usize * 3).unwrap();
+                for i in 0..count as usize {
+                    let c = first as usize + i;
+                    let v = [c % 6, (c / 6) % 6, c / 36];
+                    for a in 0..3 {
+                        let cell = (f64::from(pos[i * 3 + a]) * f64::from(res)).floor() as usize;
+                        assert_eq!(cell, v[a], "cell {c} axis {a}: point {} outside its cell", pos[i * 3 + a]);
+                    }
+                }
+                let rows_of_chunk = (first * d_stride) as usize..((first + count) * d_stride) as usize;
+                sc.put_f32("density_out", &raw[rows_of_chunk]).unwrap();
+                run(occ::MODE_UPDATE, first, count);
+            }
+            let grid = sc.get_f32("grid", cells).unwrap();
+            let want: Vec<f64> = (0..cells)
+                .map(|c| {
+                    let decayed = f64::from(occ::DECAY) * f64::from(old[c]);
+                    if filled {
+                        decayed.max(density(f64::from(raw[c * d_stride as usize])).0)
+                    } else {
+                        f64::from(old[c])
+                    }
+                })
+                .collect();
+            assert_close(&format!("occupancy grid at step {step}, chunks of {rows}"), &grid, &want, 1e-5, 1e-6);
+        }
     }
     testing::assert_no_validation_messages(&ctx);
 }

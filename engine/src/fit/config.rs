@@ -45,7 +45,7 @@ pub struct FitConfig {
     /// Default off: on the built-in street (everything within 20 m, 48 samples per ray) it
     /// measured no better than uniform sampling (`bench ablation`, README).
     pub cleared_sampling: bool,
-    /// Occupancy grid cells per axis (capped so that the grid fits one batch of samples).
+    /// Occupancy grid cells per axis, 4 to 128 (updated a batch of cells at a time).
     /// Default 32.
     pub occupancy_grid: u32,
     /// Steps before the occupancy grid is first filled (the sampler is uniform until then).
@@ -134,18 +134,14 @@ impl FitConfig {
     }
 
     /// Occupancy grid cells per axis actually used: 0 without cleared sampling; else
-    /// `occupancy_grid`, capped so that its cells fit one batch of samples (the grid is
-    /// evaluated through the batch's buffers).
+    /// `occupancy_grid` (its update evaluates the cells through the batch's buffers, a batch of
+    /// cells at a time).
     pub fn occupancy_res(&self) -> u32 {
-        if !self.cleared_sampling {
-            return 0;
+        if self.cleared_sampling {
+            self.occupancy_grid
+        } else {
+            0
         }
-        let n = self.rays_per_step * self.samples_per_ray;
-        let mut r = self.occupancy_grid;
-        while r > 1 && r * r * r > n {
-            r -= 1;
-        }
-        r
     }
 
     /// Rejects settings that cannot run, naming the field.

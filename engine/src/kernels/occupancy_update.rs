@@ -23,7 +23,7 @@ pub static DECL: KernelDecl = KernelDecl {
         BindingDecl { name: "grid", kind: BindingKind::Storage, access: Access::ReadWrite },
         BindingDecl { name: "optim_state", kind: BindingKind::Storage, access: Access::Read },
     ],
-    push_size: 16,
+    push_size: 24,
     spec_count: 3,
 };
 
@@ -44,14 +44,25 @@ pub struct Push {
     pub decay: f32,
     /// Mixed into the points' jitter (0 in training; the probe index for the render grid).
     pub salt: u32,
+    /// First cell of this chunk (cells in x-fastest order).
+    pub first: u32,
+    /// Cells in this chunk: their points and density rows are 0 .. count.
+    pub count: u32,
 }
-super::push_size!(Push, 16);
+super::push_size!(Push, 24);
+
+/// The chunks (first cell, cells) in which a grid of `cells` cells is updated through a batch
+/// of `rows` rows.
+pub fn chunks(cells: u32, rows: u32) -> impl Iterator<Item = (u32, u32)> {
+    let rows = rows.max(1);
+    (0..cells.div_ceil(rows)).map(move |k| (k * rows, rows.min(cells - k * rows)))
+}
 
 /// Named buffers.
 pub struct Bindings {
-    /// 3 floats per cell (mode 0).
+    /// 3 floats per cell of the chunk (mode 0).
     pub positions: BufferSlice,
-    /// Density MLP output rows (mode 1).
+    /// Density MLP output rows, one per cell of the chunk (mode 1).
     pub density_out: BufferSlice,
     /// RES^3 sigma_c.
     pub grid: BufferSlice,

@@ -187,25 +187,30 @@ impl Field {
     }
 
     /// One occupancy update of `cells` cells (once per submit, before its steps): the density
-    /// network at a jittered point per cell, folded into the grid. Uses the batch's buffers,
-    /// which the steps after it overwrite.
+    /// network at a jittered point per cell, folded into the grid, in chunks of at most `rows`
+    /// cells (the batch's rows). Uses the batch's buffers, which the steps after it overwrite.
     pub(super) fn record_occupancy(
         &self,
         rec: &mut Recorder<'_>,
         layout: &FieldLayout,
-        cells: u32,
+        (cells, rows): (u32, u32),
         warmup: u32,
     ) -> Result<()> {
         let Some((points, update)) = &self.occupancy else { return Ok(()) };
-        let push = occupancy_update::Push {
-            d_stride: layout.density.shape.out_padded(),
-            warmup,
-            decay: occupancy_update::DECAY,
-            salt: 0,
-        };
-        let g = |wg| [kernels::groups_for(cells, wg), 1, 1];
-        rec.dispatch(points, push.bytes(), g(occupancy_update::WG))?;
-        self.record_density(rec, layout, cells)?;
-        rec.dispatch(update, push.bytes(), g(occupancy_update::WG))
+        for (first, count) in occupancy_update::chunks(cells, rows) {
+            let push = occupancy_update::Push {
+                d_stride: layout.density.shape.out_padded(),
+                warmup,
+                decay: occupancy_update::DECAY,
+                salt: 0,
+                first,
+                count,
+            };
+            let g = [kernels::groups_for(count, occupancy_update::WG), 1, 1];
+            rec.dispatch(points, push.bytes(), g)?;
+            self.record_density(rec, layout, count)?;
+            rec.dispatch(update, push.bytes(), g)?;
+        }
+        Ok(())
     }
 }

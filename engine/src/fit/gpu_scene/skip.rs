@@ -165,6 +165,8 @@ impl Skipping {
                 warmup: 0,
                 decay: 1.0,
                 salt: probe + 1,
+                first: 0,
+                count: cells,
             };
             rec.dispatch(&self.grid_points, push.bytes(), g)?;
             field.record_density(rec, layout, cells)?;

@@ -129,7 +129,8 @@ impl GpuScene {
     /// One occupancy update (once per submit, before its steps).
     fn record_occupancy(&self, rec: &mut Recorder<'_>) -> Result<()> {
         let cells = self.occupancy_cells() as u32;
-        self.kernels.field.record_occupancy(rec, &self.layout, cells, self.config.occupancy_warmup)
+        let rows = self.config.rays_per_step * self.config.samples_per_ray;
+        self.kernels.field.record_occupancy(rec, &self.layout, (cells, rows), self.config.occupancy_warmup)
     }
 
     /// Runs one submit of `steps_per_submit` training steps (`single`: of one step, for the
