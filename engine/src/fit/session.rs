@@ -152,15 +152,28 @@ fn capacity_reason(
 /// the default 1024 x 48: the same samples a step, twice as many a ray.
 pub const OBJECT_CENTRIC_SAMPLING: (u32, u32) = (512, 96);
 
-const OBJECT_CENTRIC_WHY: &str = ". An object-centric capture takes 512 rays x 96 samples a step instead of 1024 x 48 (the same samples a step): its cameras stand at the normalisation's radius from the subject, so the samples, uniform in contracted distance, put most of a ray's on the air before the subject and on the room behind it. On instant-ngp's fox, 120 s: held-out re-render 21.21 dB against 20.14 with 1024 x 48; on the generated streets (not object-centric) 60 s fits were level (clear 21.72 / 22.08, foggy 28.74 / 28.87, dehazed 24.49 / 24.43; docs/bench/sampling_object_centric_2026-12-24.md)";
+/// The occupancy grid (cells per axis) of the cleared sampling an object-centric capture takes.
+pub const OBJECT_CENTRIC_GRID: u32 = 64;
+
+const OBJECT_CENTRIC_WHY: &str = ". An object-centric capture takes 512 rays x 96 samples a step instead of 1024 x 48 (the same samples a step), with cleared sampling on a 64^3 occupancy grid: its cameras stand at the normalisation's radius from the subject, so samples uniform in contracted distance put most of a ray's on the air before the subject and on the room behind it. On instant-ngp's fox, 120 s, held-out re-render: 21.21 dB at 512 x 96 against 20.14 at 1024 x 48 (docs/bench/sampling_object_centric_2026-12-24.md); then 21.44 and 21.28 dB with the 64^3 grid against 20.64 and 20.76 without it and 20.75 with a 32^3 one, in one sitting (docs/bench/fox_occupancy_2026-12-25.md); on the generated streets (not object-centric) the sampling made no difference";
 
 /// `config` with [`OBJECT_CENTRIC_SAMPLING`] when `scene` is an object-centric capture
-/// ([`look_at`]) and `config` has the default rays and samples; None otherwise.
+/// ([`look_at`]) and `config` has the default rays and samples, and with cleared sampling on an
+/// [`OBJECT_CENTRIC_GRID`]^3 occupancy grid where it has the default sampler; None otherwise.
 pub fn object_centric_sampling(scene: &Scene, config: &FitConfig) -> Option<FitConfig> {
     let d = FitConfig::default();
     let default = (config.rays_per_step, config.samples_per_ray) == (d.rays_per_step, d.samples_per_ray);
     let (rays_per_step, samples_per_ray) = OBJECT_CENTRIC_SAMPLING;
-    (default && look_at(scene).is_some()).then_some(FitConfig { rays_per_step, samples_per_ray, ..*config })
+    let uniform = (config.cleared_sampling, config.occupancy_grid) == (d.cleared_sampling, d.occupancy_grid);
+    let (cleared_sampling, occupancy_grid) =
+        if uniform { (true, OBJECT_CENTRIC_GRID) } else { (config.cleared_sampling, config.occupancy_grid) };
+    (default && look_at(scene).is_some()).then_some(FitConfig {
+        rays_per_step,
+        samples_per_ray,
+        cleared_sampling,
+        occupancy_grid,
+        ..*config
+    })
 }
 
 /// What to render.
@@ -997,7 +1010,7 @@ impl Session {
 mod tests {
     use super::{
         fitted_downscale, object_centric_sampling, BudgetPolicy, Capacity, FitConfig, Medium, Session,
-        MAX_FITTED_PIXELS, OBJECT_CENTRIC_SAMPLING,
+        MAX_FITTED_PIXELS, OBJECT_CENTRIC_GRID, OBJECT_CENTRIC_SAMPLING,
     };
 
     #[test]
@@ -1006,6 +1019,10 @@ mod tests {
         let d = FitConfig::default();
         let c = object_centric_sampling(&ring, &d).expect("an arc of cameras around a subject");
         assert_eq!((c.rays_per_step, c.samples_per_ray), OBJECT_CENTRIC_SAMPLING);
+        assert!(c.cleared_sampling && c.occupancy_res() == OBJECT_CENTRIC_GRID, "{c:?}");
+        let grid = FitConfig { occupancy_grid: 16, ..d };
+        let c = object_centric_sampling(&ring, &grid).unwrap();
+        assert!(!c.cleared_sampling && c.occupancy_grid == 16, "the caller's sampler is kept");
         assert_eq!(c.rays_per_step * c.samples_per_ray, d.rays_per_step * d.samples_per_ray);
         let chosen = FitConfig { samples_per_ray: 32, ..d };
         assert!(object_centric_sampling(&ring, &chosen).is_none(), "the caller's samples are kept");
